@@ -1,0 +1,29 @@
+cmake_minimum_required(VERSION 3.18)
+project(m3vs VERSION 0.1.0 LANGUAGES CXX)
+
+# M3VS_TORCH_ONLY builds the modules that need nothing but LibTorch (util, geometry, model, loss,
+# train): this is how the project is built against an official CUDA LibTorch on a GPU machine that
+# has none of the Debian packages.
+option(M3VS_TORCH_ONLY "Build only the LibTorch-only modules (util geometry model loss train)" OFF)
+option(M3VS_BUILD_TESTS "Build the gtest binaries" ON)
+option(M3VS_BUILD_BENCH "Build the Google Benchmark programs" ON)
+option(M3VS_WERROR "Treat warnings as errors" OFF)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "" FORCE)
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(M3vsHelpers)
+include(M3vsDependencies)
+
+enable_testing()
+add_subdirectory(src/m3vs)
+if(M3VS_BUILD_BENCH AND NOT M3VS_TORCH_ONLY)
+  add_subdirectory(bench)
+endif()

@@ -1,0 +1,35 @@
+# make demo  -- install missing packages, configure, build, then run `m3vs demo`
+# make test  -- install missing packages, configure, build, then run every test (ctest)
+BUILD ?= build
+JOBS ?= $(shell nproc)
+CMAKE_ARGS ?=
+
+.PHONY: all deps configure build test demo bench format clean
+
+all: build
+
+deps:
+	bash scripts/install-deps.sh
+
+$(BUILD)/build.ninja:
+	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release $(CMAKE_ARGS)
+
+configure: deps $(BUILD)/build.ninja
+
+build: configure
+	cmake --build $(BUILD) -j $(JOBS)
+
+test: build
+	cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 1200
+
+demo: build
+	$(BUILD)/m3vs demo
+
+bench: build
+	@echo "benchmarks: see BENCHMARKS.md for the commands"
+
+format:
+	bash scripts/format.sh
+
+clean:
+	rm -rf $(BUILD)

@@ -1,0 +1,12 @@
+// The CLI's commands. Each is `int RunXCommand(int argc, char** argv)` (argv[0] is the command
+// name) defined in its own <name>_command.cc, and listed once in the table in main.cc.
+#pragma once
+
+namespace m3vs::cli {
+
+int RunSynthCommand(int argc, char** argv);
+int RunInspectCommand(int argc, char** argv);
+int RunImportColmapCommand(int argc, char** argv);
+int RunDemoCommand(int argc, char** argv);
+
+}  // namespace m3vs::cli

@@ -1,0 +1,47 @@
+// Paths of the two DTU layouts that every m3vs tool reads and writes.
+//
+// Training layout (MVSNet's dtu_training), view ids 0-based except the 1-based image index:
+//   Cameras/pair.txt, Cameras/train/%08d_cam.txt (K at the 1/4 depth grid, 160x128)
+//   Rectified/scanN_train/rect_%03d_%d_r5000.png (view+1, light 0..6; 640x512)
+//   Depths/scanN_train/depth_map_%04d.pfm, depth_visual_%04d.png (160x128)
+//   lists: train.txt, val.txt, test.txt (one scan name per line, e.g. "scan1")
+// Scan ("test") layout: scanN/images/%08d.jpg, scanN/cams/%08d_cam.txt, scanN/pair.txt, plus for
+//   synthetic scans scanN/depth_gt/%08d.pfm, scanN/gt/points.ply, scanN/gt/ObsMask.mat,
+//   scanN/gt/Plane.mat.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+namespace m3vs::io {
+
+struct TrainingLayout {
+  std::filesystem::path root;
+
+  std::filesystem::path PairPath() const;
+  std::filesystem::path CameraPath(int view) const;
+  std::filesystem::path ImagePath(const std::string& scan, int view, int light) const;
+  std::filesystem::path DepthPath(const std::string& scan, int view) const;
+  std::filesystem::path DepthMaskPath(const std::string& scan, int view) const;
+  std::filesystem::path ListPath(const std::string& split) const;  // split: train, val, test
+};
+
+struct ScanLayout {
+  std::filesystem::path root;  // the scan folder itself
+
+  std::filesystem::path PairPath() const;
+  std::filesystem::path CameraPath(int view) const;
+  // images/%08d.jpg; if that does not exist but a .png of the same stem does, the .png.
+  std::filesystem::path ImagePath(int view) const;
+  std::filesystem::path GtDepthPath(int view) const;
+  std::filesystem::path GtPointsPath() const;
+  std::filesystem::path ObsMaskPath() const;
+  std::filesystem::path PlanePath() const;
+};
+
+enum class LayoutKind { kTraining, kScan, kScanCollection, kUnknown };
+// Recognises a layout: Cameras/ + Rectified/ -> training; cams/ + pair.txt -> scan; a folder of
+// scan folders -> collection.
+LayoutKind DetectLayout(const std::filesystem::path& path);
+
+}  // namespace m3vs::io

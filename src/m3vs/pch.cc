@@ -1,0 +1,1 @@
+// Compiles pch.h once; the TORCH modules reuse it.

@@ -1,0 +1,81 @@
+#include <ATen/Functions.h>
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <fstream>
+
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+#include "m3vs/util/progress.h"
+#include "m3vs/util/system.h"
+#include "m3vs/util/tensor_checks.h"
+#include "tests/testing.h"
+
+namespace m3vs {
+namespace {
+
+namespace fs = std::filesystem;
+
+TEST(Errors, FormatErrorNamesPathAndLine) {
+  FormatError e("/x/cam.txt", 7, "expected 'intrinsic'");
+  EXPECT_EQ(std::string(e.what()), "/x/cam.txt:7: expected 'intrinsic'");
+  EXPECT_EQ(e.line(), 7);
+  auto b = FormatError::AtOffset("/x/a.bin", 12, "truncated");
+  EXPECT_EQ(std::string(b.what()), "/x/a.bin (byte 12): truncated");
+}
+
+TEST(FileUtils, AtomicWriteLeavesNoPartialFileOnFailure) {
+  const fs::path dir = testing::CreateTestDir();
+  const fs::path target = dir / "out.txt";
+  EXPECT_THROW(WriteStreamAtomically(target,
+                                     [](std::ostream& out) {
+                                       out << "half";
+                                       throw InvalidArgument("boom");
+                                     }),
+               InvalidArgument);
+  EXPECT_FALSE(fs::exists(target));
+  EXPECT_TRUE(fs::is_empty(dir));  // the temporary file is gone too
+  WriteStreamAtomically(target, [](std::ostream& out) { out << "whole"; });
+  EXPECT_EQ(ReadFileToString(target), "whole");
+  EXPECT_TRUE(TemporaryPathFor(dir / "a.png").extension() == ".png");
+}
+
+TEST(FileUtils, MissingFileIsIoError) {
+  EXPECT_THROW(ReadFileToString("/nonexistent/m3vs"), IoError);
+  EXPECT_THROW(RequireDirectory("/nonexistent/m3vs"), IoError);
+}
+
+TEST(TensorChecks, ShapeContract) {
+  auto k = at::zeros({2, 3, 3});
+  EXPECT_NO_THROW(CheckShape(k, {kAnyDim, 3, 3}, "K"));
+  try {
+    CheckShape(k, {kAnyDim, 4, 4}, "E");
+    FAIL() << "no throw";
+  } catch (const InvalidArgument& e) {
+    EXPECT_EQ(std::string(e.what()), "E: expected shape (*, 4, 4), got (2, 3, 3)");
+  }
+  EXPECT_THROW(CheckFloating(at::zeros({1}, at::kLong), "x"), InvalidArgument);
+}
+
+TEST(System, ParallelForCoversRangeAndRethrows) {
+  std::vector<std::atomic<int>> hits(1000);
+  ParallelFor(0, 1000, [&](int64_t i) { hits[i]++; }, 4);
+  for (auto& h : hits) EXPECT_EQ(h.load(), 1);
+  EXPECT_THROW(ParallelFor(0, 10, [](int64_t i) {
+                 if (i == 7) throw DataError("bad");
+               }, 3),
+               DataError);
+  EXPECT_GT(PeakRssBytes(), 0);
+}
+
+TEST(Progress, FormatDuration) {
+  EXPECT_EQ(ProgressBar::FormatDuration(3.21), "3.2s");
+  EXPECT_EQ(ProgressBar::FormatDuration(65), "1m05s");
+  EXPECT_EQ(ProgressBar::FormatDuration(7260), "2h01m");
+  ProgressBar bar("test", 3, "it", /*enabled=*/false);
+  bar.Tick(2);
+  EXPECT_EQ(bar.done(), 2);
+}
+
+}  // namespace
+}  // namespace m3vs
