@@ -4,9 +4,5 @@
 
 namespace m3vs::cli {
 
-int RunSynthCommand(int argc, char** argv);
-int RunInspectCommand(int argc, char** argv);
-int RunImportColmapCommand(int argc, char** argv);
-int RunDemoCommand(int argc, char** argv);
 
 }  // namespace m3vs::cli

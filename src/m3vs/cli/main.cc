@@ -25,10 +25,7 @@ struct Command {
 const std::vector<Command>& Commands() {
   using namespace m3vs::cli;
   static const std::vector<Command> commands = {
-      {"synth", RunSynthCommand, "render synthetic scans with exact ground truth (DTU layouts)"},
-      {"inspect", RunInspectCommand, "recognise a dataset layout and check it"},
-      {"import-colmap", RunImportColmapCommand, "turn a COLMAP model into a scan folder"},
-      {"demo", RunDemoCommand, "generate a synthetic scan and inspect it (the README's demo)"},
+      // name, function, one-line help. Keep in pipeline order.
   };
   return commands;
 }
