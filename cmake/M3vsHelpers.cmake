@@ -1,9 +1,29 @@
 # m3vs_add_module(NAME SRCS a.cc b.cc DEPS m3vs_util ... [TORCH])
 #   Builds one layer of the library as a static library m3vs_<NAME>. TORCH modules link LibTorch
 #   and reuse one precompiled header (src/m3vs/pch.h) so a one-file rebuild takes seconds.
+# While several modules are developed side by side, M3VS_TOLERATE_MISSING_SOURCES skips listed
+# sources that do not exist yet (with a warning) instead of failing the whole configure.
+option(M3VS_TOLERATE_MISSING_SOURCES "Skip listed sources that do not exist" ON)
+function(m3vs_existing_sources out)
+  set(result)
+  foreach(src ${ARGN})
+    if(M3VS_TOLERATE_MISSING_SOURCES AND NOT IS_ABSOLUTE ${src}
+       AND NOT EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${src})
+      message(WARNING "${CMAKE_CURRENT_SOURCE_DIR}: skipping missing source ${src}")
+    else()
+      list(APPEND result ${src})
+    endif()
+  endforeach()
+  set(${out} ${result} PARENT_SCOPE)
+endfunction()
+
 function(m3vs_add_module NAME)
   cmake_parse_arguments(ARG "TORCH" "" "SRCS;DEPS" ${ARGN})
   set(target m3vs_${NAME})
+  m3vs_existing_sources(ARG_SRCS ${ARG_SRCS})
+  if(NOT ARG_SRCS)
+    set(ARG_SRCS ${PROJECT_SOURCE_DIR}/src/m3vs/pch.cc)
+  endif()
   add_library(${target} STATIC ${ARG_SRCS})
   target_include_directories(${target} PUBLIC
       $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/src> $<INSTALL_INTERFACE:include>)
@@ -23,6 +43,10 @@ function(m3vs_add_test NAME)
     return()
   endif()
   cmake_parse_arguments(ARG "TORCH" "" "SRCS;DEPS" ${ARGN})
+  m3vs_existing_sources(ARG_SRCS ${ARG_SRCS})
+  if(NOT ARG_SRCS)
+    return()
+  endif()
   add_executable(${NAME} ${ARG_SRCS})
   target_link_libraries(${NAME} PRIVATE ${ARG_DEPS} m3vs_testing GTest::gtest)
   m3vs_set_warnings(${NAME})

@@ -12,6 +12,7 @@
 
 #include <filesystem>
 #include <string>
+#include <vector>
 
 namespace m3vs::io {
 
@@ -43,5 +44,13 @@ enum class LayoutKind { kTraining, kScan, kScanCollection, kUnknown };
 // Recognises a layout: Cameras/ + Rectified/ -> training; cams/ + pair.txt -> scan; a folder of
 // scan folders -> collection.
 LayoutKind DetectLayout(const std::filesystem::path& path);
+// "training", "scan", "scan collection", "unknown".
+std::string ToString(LayoutKind kind);
+
+// The scan folders of a collection (direct subfolders that are scans), sorted by name with
+// numbers in natural order (scan2 before scan10).
+std::vector<std::filesystem::path> ListScanFolders(const std::filesystem::path& collection);
+// The scan names of a training layout: the folders Rectified/<name>_train, naturally sorted.
+std::vector<std::string> ListTrainingScans(const TrainingLayout& layout);
 
 }  // namespace m3vs::io

@@ -23,9 +23,18 @@ struct ObsMask {
   bool At(int64_t x, int64_t y, int64_t z) const;
 };
 
+// Readers accept v5 and v7 (zlib-compressed v5) files; numeric variables of any real class are
+// converted to double, ObsMask may be logical, uint8 or double (nonzero = observed).
+// Errors: IoError (missing/unreadable), FormatError (not a MAT file, variable missing, wrong size
+// or type).
 ObsMask ReadObsMask(const std::filesystem::path& path);
-void WriteObsMask(const std::filesystem::path& path, const ObsMask& mask);
 Eigen::Vector4d ReadPlane(const std::filesystem::path& path);
-void WritePlane(const std::filesystem::path& path, const Eigen::Vector4d& plane);
+
+enum class MatVersion { kV5, kV7Compressed };
+// Writes atomically. ObsMask is stored as a logical array, BB and Res as double.
+void WriteObsMask(const std::filesystem::path& path, const ObsMask& mask,
+                  MatVersion version = MatVersion::kV7Compressed);
+void WritePlane(const std::filesystem::path& path, const Eigen::Vector4d& plane,
+                MatVersion version = MatVersion::kV7Compressed);
 
 }  // namespace m3vs::io

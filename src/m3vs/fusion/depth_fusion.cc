@@ -1,0 +1,402 @@
+#include "m3vs/fusion/depth_fusion.h"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <map>
+#include <sstream>
+#include <thread>
+
+#include "m3vs/fusion/consistency.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/progress.h"
+#include "m3vs/util/system.h"
+
+namespace m3vs::fusion {
+namespace {
+
+constexpr int kRowsPerItem = 8;
+
+// Runs body(i) for i in [0, n) with dynamic scheduling on `threads` threads.
+template <typename Body>
+void ParallelDynamic(int64_t n, int threads, const Body& body) {
+  std::atomic<int64_t> next{0};
+  const int t = static_cast<int>(std::min<int64_t>(n, threads > 0 ? threads : HardwareThreads()));
+  ParallelFor(
+      0, std::max(t, 1),
+      [&](int64_t) {
+        for (int64_t i = next++; i < n; i = next++) body(i);
+      },
+      std::max(t, 1));
+}
+
+struct PreparedView {
+  const FusionView* view = nullptr;
+  io::MvsCamera camera;  // at depth-map resolution
+  DepthScale scale;
+  BackProjection back;
+};
+
+struct SourceLink {
+  int view = 0;  // index into the prepared views
+  PairGeometry geometry;
+};
+
+struct RefTask {
+  int view = 0;
+  std::vector<SourceLink> sources;
+  cv::Mat fused;              // (H, W) CV_32FC1, averaged depth where kept, else 0
+  cv::Mat photo, geo, final;  // (H, W) CV_8UC1
+};
+
+std::string SizeString(const cv::Mat& m) {
+  return std::to_string(m.cols) + "x" + std::to_string(m.rows);
+}
+
+void CheckView(const FusionView& v) {
+  const std::string name = "view " + std::to_string(v.id);
+  if (v.depth.empty() || v.depth.type() != CV_32FC1)
+    throw DataError(name + ": the depth map must be a non-empty CV_32FC1 image");
+  if (v.image_size.width <= 0 || v.image_size.height <= 0)
+    throw DataError(name + ": the camera's image size is not set");
+  if (!v.confidence.empty() &&
+      (v.confidence.type() != CV_32FC1 || v.confidence.size() != v.depth.size()))
+    throw DataError(name + ": confidence map " + SizeString(v.confidence) +
+                    " does not match the depth map " + SizeString(v.depth) +
+                    " (both must be CV_32FC1)");
+  if (!v.normal.empty() && (v.normal.type() != CV_32FC3 || v.normal.size() != v.depth.size()))
+    throw DataError(name + ": normal map " + SizeString(v.normal) +
+                    " does not match the depth map " + SizeString(v.depth) +
+                    " (it must be CV_32FC3)");
+  if (!v.image.empty() && (v.image.type() != CV_8UC3 || v.image.size() != v.image_size))
+    throw DataError(name + ": image " + SizeString(v.image) + " does not match the camera's " +
+                    std::to_string(v.image_size.width) + "x" +
+                    std::to_string(v.image_size.height) + " (it must be CV_8UC3 RGB)");
+}
+
+// Filters rows [v0, v1) of one reference view.
+void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, int v1,
+                const FusionOptions& opt, const RemapSampler& sampler) {
+  const FusionView& ref = *views[task.view].view;
+  const int width = ref.depth.cols;
+  const bool dynamic = opt.method == FusionMethod::kDynamic;
+  const bool all_geo = opt.full_geo_mask || opt.keep_masks;
+  const int num_src = static_cast<int>(task.sources.size());
+  const int max_level = opt.dynamic_max_level;
+  const int top_level = std::min(num_src, max_level);
+  const double reproj2 = opt.max_reproj_error * opt.max_reproj_error;
+  const double rel_thr = opt.max_relative_depth_diff;
+  double level_reproj2[64], level_rel[64];
+  for (int n = 0; n <= max_level; ++n) {
+    level_reproj2[n] = (n * opt.dynamic_reproj_base) * (n * opt.dynamic_reproj_base);
+    level_rel[n] = n * opt.dynamic_relative_base;
+  }
+  thread_local std::vector<double> sum;
+  thread_local std::vector<int> count;
+  thread_local std::vector<int> level_hist;  // (W, max_level + 1): sources whose min level is n
+  thread_local std::vector<uint8_t> active;
+  sum.resize(width);
+  count.resize(width);
+  active.resize(width);
+  if (dynamic) level_hist.resize(static_cast<size_t>(width) * (max_level + 1));
+  for (int v = v0; v < v1; ++v) {
+    const float* d_row = ref.depth.ptr<float>(v);
+    const float* c_row = ref.confidence.empty() ? nullptr : ref.confidence.ptr<float>(v);
+    uint8_t* photo_row = task.photo.ptr<uint8_t>(v);
+    uint8_t* geo_row = task.geo.ptr<uint8_t>(v);
+    uint8_t* final_row = task.final.ptr<uint8_t>(v);
+    float* fused_row = task.fused.ptr<float>(v);
+    for (int u = 0; u < width; ++u) {
+      const float d = d_row[u];
+      const bool photo = c_row == nullptr || c_row[u] > opt.confidence_threshold;
+      const bool has_depth = std::isfinite(d) && d > 0.f;
+      photo_row[u] = photo ? 255 : 0;
+      active[u] = has_depth && (photo || all_geo);
+      sum[u] = d;
+      count[u] = 0;
+    }
+    if (dynamic) std::fill(level_hist.begin(), level_hist.end(), 0);
+    for (const SourceLink& link : task.sources) {
+      const cv::Mat& src_depth = views[link.view].view->depth;
+      const Eigen::Matrix3d& a = link.geometry.src_from_ref_pixel;
+      const Eigen::Vector3d& b = link.geometry.src_from_ref_offset;
+      const Eigen::Matrix3d& c = link.geometry.ref_from_src_pixel;
+      const Eigen::Vector3d& e = link.geometry.ref_from_src_offset;
+      // a * [u v 1] = row_base + u * a.col(0)
+      const Eigen::Vector3d row_base = a.col(1) * v + a.col(2);
+      const Eigen::Vector3d du_step = a.col(0);
+      for (int u = 0; u < width; ++u) {
+        if (!active[u]) continue;
+        const double d = d_row[u];
+        const double qx = d * (row_base.x() + u * du_step.x()) + b.x();
+        const double qy = d * (row_base.y() + u * du_step.y()) + b.y();
+        const double qz = d * (row_base.z() + u * du_step.z()) + b.z();
+        if (!(qz > 0.0)) continue;
+        const double xs = qx / qz, ys = qy / qz;
+        const double ds = sampler.Sample(src_depth, static_cast<float>(xs), static_cast<float>(ys));
+        // Outside the source or no depth there: never consistent (the release would reproject
+        // the source camera centre instead, which can only pass by accident).
+        if (ds == 0.0) continue;
+        const double px = ds * (c(0, 0) * xs + c(0, 1) * ys + c(0, 2)) + e.x();
+        const double py = ds * (c(1, 0) * xs + c(1, 1) * ys + c(1, 2)) + e.y();
+        const double pz = ds * (c(2, 0) * xs + c(2, 1) * ys + c(2, 2)) + e.z();
+        const double ex = px / pz - u, ey = py / pz - v;
+        const double dist2 = ex * ex + ey * ey;
+        const double rel = std::fabs(pz - d) / d;
+        if (!dynamic) {
+          if (dist2 < reproj2 && rel < rel_thr) {
+            ++count[u];
+            sum[u] += pz;
+          }
+          continue;
+        }
+        for (int n = opt.dynamic_min_level; n <= max_level; ++n) {
+          if (dist2 < level_reproj2[n] && rel < level_rel[n]) {
+            ++level_hist[static_cast<size_t>(u) * (max_level + 1) + n];
+            ++count[u];  // passes the loosest level too (levels are nested)
+            sum[u] += pz;
+            break;
+          }
+        }
+      }
+    }
+    for (int u = 0; u < width; ++u) {
+      bool geo = false;
+      if (active[u]) {
+        if (!dynamic) {
+          geo = count[u] >= opt.min_consistent_views;
+        } else {
+          const int* hist = &level_hist[static_cast<size_t>(u) * (max_level + 1)];
+          int passing = 0;  // sources passing level n = sum of hist[min_level..n]
+          for (int n = opt.dynamic_min_level; n <= top_level && !geo; ++n) {
+            passing += hist[n];
+            geo = passing >= n;
+          }
+        }
+      }
+      geo_row[u] = geo ? 255 : 0;
+      const bool keep = geo && photo_row[u];
+      final_row[u] = keep ? 255 : 0;
+      fused_row[u] = keep ? static_cast<float>(sum[u] / (1 + count[u])) : 0.f;
+    }
+  }
+}
+
+}  // namespace
+
+std::string ToString(FusionMethod method) {
+  switch (method) {
+    case FusionMethod::kMvsnet:
+      return "mvsnet";
+    case FusionMethod::kDynamic:
+      return "dypcd";
+  }
+  return "unknown";
+}
+
+FusionMethod ParseFusionMethod(const std::string& name) {
+  if (name == "mvsnet" || name == "normal") return FusionMethod::kMvsnet;
+  if (name == "dypcd" || name == "dynamic") return FusionMethod::kDynamic;
+  throw InvalidArgument("unknown fusion method '" + name + "' (expected mvsnet or dypcd)");
+}
+
+void FusionOptions::Check() const {
+  CheckArg(std::isfinite(confidence_threshold), "confidence_threshold must be finite");
+  CheckArg(max_reproj_error > 0 && std::isfinite(max_reproj_error),
+           "max_reproj_error must be > 0");
+  CheckArg(max_relative_depth_diff > 0 && std::isfinite(max_relative_depth_diff),
+           "max_relative_depth_diff must be > 0");
+  CheckArg(min_consistent_views >= 0, "min_consistent_views must be >= 0");
+  CheckArg(dynamic_reproj_base > 0 && std::isfinite(dynamic_reproj_base),
+           "dynamic_reproj_base must be > 0");
+  CheckArg(dynamic_relative_base > 0 && std::isfinite(dynamic_relative_base),
+           "dynamic_relative_base must be > 0");
+  CheckArg(dynamic_min_level >= 1 && dynamic_min_level <= dynamic_max_level,
+           "dynamic levels must satisfy 1 <= dynamic_min_level <= dynamic_max_level");
+  CheckArg(dynamic_max_level <= 60, "dynamic_max_level must be <= 60");
+  CheckArg(depth_scale >= 0 && std::isfinite(depth_scale), "depth_scale must be >= 0 (0 = auto)");
+}
+
+std::string FusionOptions::ToString() const {
+  std::ostringstream s;
+  s << "FusionOptions(method=" << fusion::ToString(method)
+    << ", confidence_threshold=" << confidence_threshold << ", num_sources=" << num_sources;
+  if (method == FusionMethod::kMvsnet) {
+    s << ", max_reproj_error=" << max_reproj_error
+      << ", max_relative_depth_diff=" << max_relative_depth_diff
+      << ", min_consistent_views=" << min_consistent_views;
+  } else {
+    s << ", dynamic_reproj_base=" << dynamic_reproj_base
+      << ", dynamic_relative_base=" << dynamic_relative_base << ", levels=[" << dynamic_min_level
+      << ", " << dynamic_max_level << "]";
+  }
+  s << ", depth_scale=" << (depth_scale > 0 ? std::to_string(depth_scale) : std::string("auto"))
+    << ", threads=" << threads << ")";
+  return s.str();
+}
+
+FusionResult FuseDepthMaps(const std::vector<FusionView>& views, const io::PairFile& pairs,
+                           const FusionOptions& options) {
+  options.Check();
+  Timer timer;
+  std::map<int, int> index_of;
+  for (size_t i = 0; i < views.size(); ++i) {
+    if (!index_of.emplace(views[i].id, static_cast<int>(i)).second)
+      throw DataError("view " + std::to_string(views[i].id) + " is given twice");
+  }
+  auto find_view = [&](int id, const std::string& role) {
+    auto it = index_of.find(id);
+    if (it == index_of.end())
+      throw DataError("view " + std::to_string(id) + " (" + role +
+                      " in pair.txt) has no depth map / camera");
+    return it->second;
+  };
+  if (pairs.views.empty()) throw DataError("pair.txt lists no views");
+
+  // Prepare only the views that are used, once each.
+  std::vector<PreparedView> prepared(views.size());
+  std::vector<uint8_t> is_prepared(views.size(), 0);
+  auto prepare = [&](int index) {
+    if (is_prepared[index]) return;
+    const FusionView& v = views[index];
+    CheckView(v);
+    PreparedView& p = prepared[index];
+    p.view = &v;
+    p.scale = ComputeDepthScale(v.image_size, v.depth.size(), options.depth_scale);
+    p.camera = ScaleCamera(v.camera, p.scale);
+    try {
+      p.back = ComputeBackProjection(p.camera);
+    } catch (const InvalidArgument& e) {
+      throw DataError("view " + std::to_string(v.id) + ": " + e.what());
+    }
+    is_prepared[index] = 1;
+  };
+
+  std::vector<RefTask> tasks;
+  tasks.reserve(pairs.views.size());
+  for (const io::ViewPair& pair : pairs.views) {
+    RefTask task;
+    task.view = find_view(pair.ref_id, "reference");
+    prepare(task.view);
+    int n = static_cast<int>(pair.sources.size());
+    if (options.num_sources > 0) n = std::min(n, options.num_sources);
+    for (int k = 0; k < n; ++k) {
+      const int src = find_view(pair.sources[k].first, "source of " + std::to_string(pair.ref_id));
+      prepare(src);
+      SourceLink link;
+      link.view = src;
+      try {
+        link.geometry = ComputePairGeometry(prepared[task.view].camera, prepared[src].camera);
+      } catch (const InvalidArgument& e) {
+        throw DataError("views " + std::to_string(pair.ref_id) + "/" +
+                        std::to_string(pair.sources[k].first) + ": " + e.what());
+      }
+      task.sources.push_back(link);
+    }
+    const cv::Size size = views[task.view].depth.size();
+    task.fused.create(size, CV_32FC1);
+    task.photo.create(size, CV_8UC1);
+    task.geo.create(size, CV_8UC1);
+    task.final.create(size, CV_8UC1);
+    tasks.push_back(std::move(task));
+  }
+  const bool any_image = std::any_of(tasks.begin(), tasks.end(),
+                                     [&](const RefTask& t) { return !views[t.view].image.empty(); });
+  const bool all_image = std::all_of(tasks.begin(), tasks.end(),
+                                     [&](const RefTask& t) { return !views[t.view].image.empty(); });
+  const bool any_normal = std::any_of(
+      tasks.begin(), tasks.end(), [&](const RefTask& t) { return !views[t.view].normal.empty(); });
+  const bool all_normal = std::all_of(
+      tasks.begin(), tasks.end(), [&](const RefTask& t) { return !views[t.view].normal.empty(); });
+  if (any_image != all_image) throw DataError("some reference views have an image, others not");
+  if (any_normal != all_normal)
+    throw DataError("some reference views have a normal map, others not");
+
+  // Work items: blocks of rows of every reference view.
+  std::vector<std::pair<int, int>> items;  // (task, first row)
+  int64_t total_rows = 0;
+  for (size_t t = 0; t < tasks.size(); ++t) {
+    const int rows = tasks[t].fused.rows;
+    total_rows += rows;
+    for (int r = 0; r < rows; r += kRowsPerItem) items.emplace_back(static_cast<int>(t), r);
+  }
+  const RemapSampler sampler;
+  ProgressBar progress("fusion", total_rows, "row", options.show_progress);
+  ParallelDynamic(static_cast<int64_t>(items.size()), options.threads, [&](int64_t i) {
+    RefTask& task = tasks[items[i].first];
+    const int r0 = items[i].second, r1 = std::min(r0 + kRowsPerItem, task.fused.rows);
+    FilterRows(task, prepared, r0, r1, options, sampler);
+    progress.Tick(r1 - r0);
+  });
+
+  // Count, then back-project in parallel into disjoint ranges of the cloud.
+  FusionResult result;
+  result.stats.resize(tasks.size());
+  std::vector<int64_t> offsets(tasks.size() + 1, 0);
+  for (size_t t = 0; t < tasks.size(); ++t) {
+    ViewFusionStats& s = result.stats[t];
+    s.id = views[tasks[t].view].id;
+    s.num_sources = static_cast<int>(tasks[t].sources.size());
+    const cv::Mat& depth = views[tasks[t].view].depth;
+    for (int v = 0; v < depth.rows; ++v) {
+      const float* d = depth.ptr<float>(v);
+      const uint8_t* p = tasks[t].photo.ptr<uint8_t>(v);
+      const uint8_t* g = tasks[t].geo.ptr<uint8_t>(v);
+      const uint8_t* f = tasks[t].final.ptr<uint8_t>(v);
+      for (int u = 0; u < depth.cols; ++u) {
+        s.valid += std::isfinite(d[u]) && d[u] > 0.f;
+        s.photo += p[u] != 0;
+        s.geo += g[u] != 0;
+        s.fused += f[u] != 0;
+      }
+    }
+    offsets[t + 1] = offsets[t] + s.fused;
+  }
+  io::PointCloud& cloud = result.cloud;
+  cloud.points.resize(offsets.back());
+  if (all_image) cloud.colors.resize(offsets.back());
+  if (all_normal) cloud.normals.resize(offsets.back());
+  ParallelDynamic(static_cast<int64_t>(tasks.size()), options.threads, [&](int64_t t) {
+    const RefTask& task = tasks[t];
+    const PreparedView& pv = prepared[task.view];
+    const FusionView& view = *pv.view;
+    int64_t k = offsets[t];
+    for (int v = 0; v < task.fused.rows; ++v) {
+      const float* fused = task.fused.ptr<float>(v);
+      const int img_y = std::clamp(static_cast<int>(std::lround(v / pv.scale.sy)), 0,
+                                   view.image_size.height - 1);
+      for (int u = 0; u < task.fused.cols; ++u) {
+        if (fused[u] == 0.f) continue;
+        const double d = fused[u];
+        const Eigen::Vector3d x =
+            d * (pv.back.world_from_pixel * Eigen::Vector3d(u, v, 1.0)) + pv.back.world_offset;
+        cloud.points[k] = x.cast<float>();
+        if (all_image) {
+          const int img_x = std::clamp(static_cast<int>(std::lround(u / pv.scale.sx)), 0,
+                                       view.image_size.width - 1);
+          const cv::Vec3b& c = view.image.at<cv::Vec3b>(img_y, img_x);
+          cloud.colors[k] = {c[0], c[1], c[2]};
+        }
+        if (all_normal) {
+          const cv::Vec3f& n = view.normal.at<cv::Vec3f>(v, u);
+          Eigen::Vector3d nw = pv.back.world_from_cam_rotation * Eigen::Vector3d(n[0], n[1], n[2]);
+          const double len = nw.norm();
+          if (len > 0 && std::isfinite(len)) nw /= len;
+          cloud.normals[k] = nw.cast<float>();
+        }
+        ++k;
+      }
+    }
+  });
+  if (options.keep_masks) {
+    for (RefTask& task : tasks) {
+      result.masks.push_back({views[task.view].id, task.photo, task.geo, task.final});
+    }
+  }
+  result.seconds = timer.Seconds();
+  int64_t fused = cloud.size();
+  progress.Finish(std::to_string(fused) + " points");
+  return result;
+}
+
+}  // namespace m3vs::fusion

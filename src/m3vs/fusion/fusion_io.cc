@@ -1,0 +1,156 @@
+#include "m3vs/fusion/fusion_io.h"
+
+#include <opencv2/core.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <cstdio>
+#include <set>
+#include <sstream>
+
+#include "m3vs/io/image.h"
+#include "m3vs/io/layout.h"
+#include "m3vs/io/pfm.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+#include "m3vs/util/logging.h"
+#include "m3vs/util/progress.h"
+#include "m3vs/util/system.h"
+
+namespace m3vs::fusion {
+namespace fs = std::filesystem;
+namespace {
+
+std::string ViewName(int view) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%08d", view);
+  return buf;
+}
+
+bool IsDirectory(const fs::path& p) {
+  std::error_code ec;
+  return fs::is_directory(p, ec);
+}
+
+bool IsFile(const fs::path& p) {
+  std::error_code ec;
+  return fs::is_regular_file(p, ec);
+}
+
+}  // namespace
+
+fs::path DepthEstimatePath(const fs::path& depth_dir, int view) {
+  return depth_dir / "depth_est" / (ViewName(view) + ".pfm");
+}
+fs::path ConfidencePath(const fs::path& depth_dir, int view) {
+  return depth_dir / "confidence" / (ViewName(view) + ".pfm");
+}
+fs::path NormalPath(const fs::path& depth_dir, int view) {
+  return depth_dir / "normal" / (ViewName(view) + ".pfm");
+}
+
+// Every value of every field is meaningful (threads <= 0 and num_sources <= 0 mean "all").
+void FusionLoadOptions::Check() const {}
+
+std::string FusionLoadOptions::ToString() const {
+  std::ostringstream s;
+  s << "FusionLoadOptions(load_images=" << load_images << ", load_normals=" << load_normals
+    << ", num_sources=" << num_sources << ", threads=" << threads << ")";
+  return s.str();
+}
+
+FusionInputs LoadFusionInputs(const fs::path& scan_dir, const fs::path& depth_dir,
+                              const FusionLoadOptions& options) {
+  options.Check();
+  RequireDirectory(scan_dir);
+  RequireDirectory(depth_dir);
+  const io::ScanLayout scan{scan_dir};
+  FusionInputs inputs;
+  inputs.pairs = io::ReadPairFile(scan.PairPath());
+  if (!IsDirectory(depth_dir / "depth_est"))
+    throw DataError("no depth_est/ folder in " + depth_dir.string());
+  inputs.has_confidence = IsDirectory(depth_dir / "confidence");
+  if (!inputs.has_confidence)
+    LogWarning("no confidence/ folder in " + depth_dir.string() +
+               ": the photometric mask is disabled");
+  inputs.has_normals = options.load_normals && IsDirectory(depth_dir / "normal");
+
+  std::set<int> ids;
+  for (const io::ViewPair& pair : inputs.pairs.views) {
+    ids.insert(pair.ref_id);
+    int n = static_cast<int>(pair.sources.size());
+    if (options.num_sources > 0) n = std::min(n, options.num_sources);
+    for (int k = 0; k < n; ++k) ids.insert(pair.sources[k].first);
+  }
+  inputs.views.resize(ids.size());
+  const std::vector<int> id_list(ids.begin(), ids.end());
+  for (const int id : id_list) {
+    if (!IsFile(DepthEstimatePath(depth_dir, id)))
+      throw DataError("view " + std::to_string(id) + " is listed in " +
+                      scan.PairPath().string() + " but has no depth map " +
+                      DepthEstimatePath(depth_dir, id).string());
+  }
+
+  ProgressBar progress("load views", static_cast<int64_t>(id_list.size()), "view",
+                       options.show_progress);
+  std::atomic<int64_t> next{0};
+  const int threads = std::max(1, options.threads > 0 ? options.threads : HardwareThreads());
+  ParallelFor(
+      0, threads,
+      [&](int64_t) {
+        for (int64_t i = next++; i < static_cast<int64_t>(id_list.size()); i = next++) {
+          const int id = id_list[i];
+          FusionView& view = inputs.views[i];
+          view.id = id;
+          view.camera = io::ReadMvsCamera(scan.CameraPath(id));
+          view.depth = io::ReadPfm(DepthEstimatePath(depth_dir, id));
+          if (view.depth.type() != CV_32FC1)
+            throw DataError(DepthEstimatePath(depth_dir, id).string() +
+                            ": a depth map must be a 1-channel (Pf) PFM");
+          if (inputs.has_confidence) {
+            const fs::path p = ConfidencePath(depth_dir, id);
+            if (!IsFile(p)) throw DataError("missing confidence map " + p.string());
+            view.confidence = io::ReadPfm(p);
+            if (view.confidence.type() != CV_32FC1 || view.confidence.size() != view.depth.size())
+              throw DataError(p.string() + ": a confidence map must be a 1-channel PFM of the " +
+                              "depth map's size");
+          }
+          if (inputs.has_normals) {
+            const fs::path p = NormalPath(depth_dir, id);
+            if (!IsFile(p)) throw DataError("missing normal map " + p.string());
+            view.normal = io::ReadPfm(p);
+            if (view.normal.type() != CV_32FC3 || view.normal.size() != view.depth.size())
+              throw DataError(p.string() + ": a normal map must be a 3-channel (PF) PFM of " +
+                              "the depth map's size");
+          }
+          const fs::path image_path = scan.ImagePath(id);
+          // The image is needed even without colours: its size is the resolution of K.
+          if (!IsFile(image_path))
+            throw DataError("view " + std::to_string(id) + " has no image " +
+                            image_path.string());
+          if (options.load_images) {
+            cv::Mat image = io::ReadImage(image_path, io::ImageColor::kRgb);
+            if (image.depth() == CV_16U) image.convertTo(image, CV_8U, 1.0 / 257.0);
+            view.image = image;
+            view.image_size = image.size();
+          } else {
+            view.image_size = io::ReadImageSize(image_path);
+          }
+          progress.Tick();
+        }
+      },
+      threads);
+  progress.Finish();
+  return inputs;
+}
+
+void WriteFusionMasks(const fs::path& dir, const std::vector<ViewMasks>& masks) {
+  for (const ViewMasks& m : masks) {
+    const std::string name = ViewName(m.id);
+    io::WriteImage(dir / (name + "_photo.png"), m.photo);
+    io::WriteImage(dir / (name + "_geo.png"), m.geo);
+    io::WriteImage(dir / (name + "_final.png"), m.final);
+  }
+}
+
+}  // namespace m3vs::fusion

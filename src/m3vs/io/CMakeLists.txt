@@ -1,0 +1,22 @@
+# io: file formats (cam.txt, pair.txt, PFM, PLY, images, .mat) and the DTU layouts.
+m3vs_add_module(io SRCS
+  config_file.cc
+  image.cc
+  layout.cc
+  layout_check.cc
+  mat_file.cc
+  mvsnet_cam.cc
+  pfm.cc
+  ply.cc
+  text_tokens.cc
+  DEPS m3vs_util Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::MATIO
+)
+m3vs_add_test(io_test TORCH SRCS
+  config_file_test.cc
+  io_test.cc
+  io_malformed_test.cc
+  layout_check_test.cc
+  DEPS m3vs_io
+)
+# Config files (JSON, YAML, TOML) for the commands' option structs.
+target_link_libraries(m3vs_io PRIVATE nlohmann_json::nlohmann_json yaml-cpp tomlplusplus::tomlplusplus)

@@ -1,0 +1,246 @@
+#include "m3vs/io/mat_file.h"
+
+#include <matio.h>
+
+#include <cmath>
+#include <cstring>
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+
+namespace m3vs::io {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// matio reports problems through its log function; keep the last message for our errors instead
+// of letting it print to stderr.
+thread_local std::string last_matio_message;
+
+void MatioLog(int /*level*/, char* message) {
+  if (message) last_matio_message = message;
+}
+
+void InstallMatioLogger() {
+  static std::once_flag once;
+  std::call_once(once, [] { Mat_LogInitFunc("m3vs", MatioLog); });
+}
+
+std::string MatioDetail() {
+  if (last_matio_message.empty()) return "";
+  return " (matio: " + last_matio_message + ")";
+}
+
+struct MatCloser {
+  void operator()(mat_t* m) const { Mat_Close(m); }
+};
+struct VarFreer {
+  void operator()(matvar_t* v) const { Mat_VarFree(v); }
+};
+using MatPtr = std::unique_ptr<mat_t, MatCloser>;
+using VarPtr = std::unique_ptr<matvar_t, VarFreer>;
+
+MatPtr OpenForReading(const fs::path& path) {
+  InstallMatioLogger();
+  RequireFile(path);
+  last_matio_message.clear();
+  MatPtr mat(Mat_Open(path.c_str(), MAT_ACC_RDONLY));
+  if (!mat) throw FormatError(path, 0, "not a MATLAB .mat file" + MatioDetail());
+  return mat;
+}
+
+VarPtr ReadVariable(mat_t* mat, const char* name, const fs::path& path) {
+  last_matio_message.clear();
+  VarPtr var(Mat_VarReadInfo(mat, name));
+  if (!var) throw FormatError(path, 0, std::string("missing variable '") + name + "'");
+  var.reset(Mat_VarRead(mat, name));
+  if (!var || (!var->data && var->nbytes > 0)) {
+    throw FormatError(path, 0, std::string("cannot read variable '") + name + "'" + MatioDetail());
+  }
+  return var;
+}
+
+std::string DimsString(const matvar_t& var) {
+  std::string s;
+  for (int i = 0; i < var.rank; ++i) s += (i ? "x" : "") + std::to_string(var.dims[i]);
+  return s;
+}
+
+size_t NumElements(const matvar_t& var) {
+  size_t n = var.rank > 0 ? 1 : 0;
+  for (int i = 0; i < var.rank; ++i) n *= var.dims[i];
+  return n;
+}
+
+size_t ElementBytes(matio_classes c) {
+  switch (c) {
+    case MAT_C_DOUBLE: case MAT_C_INT64: case MAT_C_UINT64: return 8;
+    case MAT_C_SINGLE: case MAT_C_INT32: case MAT_C_UINT32: return 4;
+    case MAT_C_INT16: case MAT_C_UINT16: return 2;
+    case MAT_C_INT8: case MAT_C_UINT8: return 1;
+    default: return 0;
+  }
+}
+
+double ElementAt(const matvar_t& var, size_t i) {
+  const char* p = static_cast<const char*>(var.data) + i * ElementBytes(var.class_type);
+  switch (var.class_type) {
+    case MAT_C_DOUBLE: { double v; std::memcpy(&v, p, 8); return v; }
+    case MAT_C_SINGLE: { float v; std::memcpy(&v, p, 4); return v; }
+    case MAT_C_INT64: { int64_t v; std::memcpy(&v, p, 8); return static_cast<double>(v); }
+    case MAT_C_UINT64: { uint64_t v; std::memcpy(&v, p, 8); return static_cast<double>(v); }
+    case MAT_C_INT32: { int32_t v; std::memcpy(&v, p, 4); return v; }
+    case MAT_C_UINT32: { uint32_t v; std::memcpy(&v, p, 4); return v; }
+    case MAT_C_INT16: { int16_t v; std::memcpy(&v, p, 2); return v; }
+    case MAT_C_UINT16: { uint16_t v; std::memcpy(&v, p, 2); return v; }
+    case MAT_C_INT8: { int8_t v; std::memcpy(&v, p, 1); return v; }
+    case MAT_C_UINT8: { uint8_t v; std::memcpy(&v, p, 1); return v; }
+    default: return 0.0;
+  }
+}
+
+// Checks that `var` is a real numeric array with the data to back its dims.
+void RequireNumeric(const matvar_t& var, const char* name, const fs::path& path) {
+  if (ElementBytes(var.class_type) == 0 || var.isComplex) {
+    throw FormatError(path, 0,
+                      std::string("variable '") + name +
+                          "' must be a real numeric or logical array (found class " +
+                          std::to_string(static_cast<int>(var.class_type)) + ")");
+  }
+  if (var.nbytes < NumElements(var) * ElementBytes(var.class_type) || !var.data) {
+    throw FormatError(path, 0, std::string("variable '") + name + "' has truncated data");
+  }
+}
+
+// Reads a numeric variable of exactly rows x cols (column-major) into doubles.
+std::vector<double> ReadMatrix(mat_t* mat, const char* name, size_t rows, size_t cols,
+                               const fs::path& path, bool allow_transposed = false) {
+  VarPtr var = ReadVariable(mat, name, path);
+  RequireNumeric(*var, name, path);
+  const bool exact = var->rank == 2 && var->dims[0] == rows && var->dims[1] == cols;
+  const bool transposed = allow_transposed && var->rank == 2 && var->dims[0] == cols &&
+                          var->dims[1] == rows && (rows == 1 || cols == 1);
+  if (!exact && !transposed) {
+    throw FormatError(path, 0,
+                      std::string("variable '") + name + "' must be " + std::to_string(rows) +
+                          "x" + std::to_string(cols) + ", found " + DimsString(*var));
+  }
+  std::vector<double> values(rows * cols);
+  for (size_t i = 0; i < values.size(); ++i) {
+    values[i] = ElementAt(*var, i);
+    if (!std::isfinite(values[i])) {
+      throw FormatError(path, 0, std::string("variable '") + name + "' has non-finite values");
+    }
+  }
+  return values;
+}
+
+MatPtr CreateForWriting(const fs::path& tmp) {
+  InstallMatioLogger();
+  last_matio_message.clear();
+  MatPtr mat(Mat_CreateVer(tmp.c_str(), nullptr, MAT_FT_MAT5));
+  if (!mat) throw IoError(tmp, "cannot create the .mat file" + MatioDetail());
+  return mat;
+}
+
+void WriteVariable(mat_t* mat, const char* name, matio_classes class_type, matio_types data_type,
+                   std::vector<size_t> dims, const void* data, int flags, MatVersion version,
+                   const fs::path& path) {
+  VarPtr var(Mat_VarCreate(name, class_type, data_type, static_cast<int>(dims.size()),
+                           dims.data(), const_cast<void*>(data), flags | MAT_F_DONT_COPY_DATA));
+  if (!var) throw IoError(path, std::string("cannot create variable ") + name + MatioDetail());
+  const matio_compression compression =
+      version == MatVersion::kV7Compressed ? MAT_COMPRESSION_ZLIB : MAT_COMPRESSION_NONE;
+  if (Mat_VarWrite(mat, var.get(), compression) != 0) {
+    throw IoError(path, std::string("cannot write variable ") + name + MatioDetail());
+  }
+}
+
+}  // namespace
+
+bool ObsMask::At(int64_t x, int64_t y, int64_t z) const {
+  if (x < 0 || y < 0 || z < 0 || x >= dims[0] || y >= dims[1] || z >= dims[2]) return false;
+  const size_t index = static_cast<size_t>(x + dims[0] * (y + dims[1] * z));
+  return index < mask.size() && mask[index] != 0;
+}
+
+ObsMask ReadObsMask(const fs::path& path) {
+  MatPtr mat = OpenForReading(path);
+  ObsMask out;
+  const std::vector<double> bb = ReadMatrix(mat.get(), "BB", 2, 3, path);
+  for (int k = 0; k < 3; ++k) {
+    out.bb_min[k] = bb[0 + 2 * k];  // column-major: row 0 = min corner
+    out.bb_max[k] = bb[1 + 2 * k];
+  }
+  if (!(out.bb_max.array() >= out.bb_min.array()).all()) {
+    throw FormatError(path, 0, "variable 'BB' must hold the min corner in row 1, max in row 2");
+  }
+  out.resolution = ReadMatrix(mat.get(), "Res", 1, 1, path)[0];
+  if (!(out.resolution > 0)) throw FormatError(path, 0, "variable 'Res' must be positive");
+
+  VarPtr var = ReadVariable(mat.get(), "ObsMask", path);
+  RequireNumeric(*var, "ObsMask", path);
+  if (var->rank != 2 && var->rank != 3) {
+    throw FormatError(path, 0, "variable 'ObsMask' must be a 3-D array X*Y*Z, found " +
+                                   DimsString(*var));
+  }
+  out.dims = {static_cast<int64_t>(var->dims[0]), static_cast<int64_t>(var->dims[1]),
+              var->rank == 3 ? static_cast<int64_t>(var->dims[2]) : 1};
+  const size_t n = NumElements(*var);
+  out.mask.resize(n);
+  if (var->class_type == MAT_C_UINT8) {
+    const auto* p = static_cast<const uint8_t*>(var->data);
+    for (size_t i = 0; i < n; ++i) out.mask[i] = p[i] != 0;
+  } else {
+    for (size_t i = 0; i < n; ++i) out.mask[i] = ElementAt(*var, i) != 0.0;
+  }
+  return out;
+}
+
+Eigen::Vector4d ReadPlane(const fs::path& path) {
+  MatPtr mat = OpenForReading(path);
+  const std::vector<double> p = ReadMatrix(mat.get(), "P", 4, 1, path, /*allow_transposed=*/true);
+  return Eigen::Vector4d(p[0], p[1], p[2], p[3]);
+}
+
+void WriteObsMask(const fs::path& path, const ObsMask& mask, MatVersion version) {
+  CheckArg(mask.dims[0] > 0 && mask.dims[1] > 0 && mask.dims[2] > 0,
+           "WriteObsMask: dims must be positive");
+  CheckArg(static_cast<size_t>(mask.dims[0] * mask.dims[1] * mask.dims[2]) == mask.mask.size(),
+           "WriteObsMask: mask.size() must equal X*Y*Z");
+  CheckArg(mask.bb_min.allFinite() && mask.bb_max.allFinite() && std::isfinite(mask.resolution) &&
+               mask.resolution > 0,
+           "WriteObsMask: BB and Res must be finite, Res > 0");
+  double bb[6];
+  for (int k = 0; k < 3; ++k) {
+    bb[0 + 2 * k] = mask.bb_min[k];
+    bb[1 + 2 * k] = mask.bb_max[k];
+  }
+  double res = mask.resolution;
+  std::vector<uint8_t> logical(mask.mask.size());
+  for (size_t i = 0; i < logical.size(); ++i) logical[i] = mask.mask[i] != 0;
+  WriteAtomically(path, [&](const fs::path& tmp) {
+    MatPtr mat = CreateForWriting(tmp);
+    WriteVariable(mat.get(), "BB", MAT_C_DOUBLE, MAT_T_DOUBLE, {2, 3}, bb, 0, version, path);
+    WriteVariable(mat.get(), "Res", MAT_C_DOUBLE, MAT_T_DOUBLE, {1, 1}, &res, 0, version, path);
+    WriteVariable(mat.get(), "ObsMask", MAT_C_UINT8, MAT_T_UINT8,
+                  {static_cast<size_t>(mask.dims[0]), static_cast<size_t>(mask.dims[1]),
+                   static_cast<size_t>(mask.dims[2])},
+                  logical.data(), MAT_F_LOGICAL, version, path);
+  });
+}
+
+void WritePlane(const fs::path& path, const Eigen::Vector4d& plane, MatVersion version) {
+  CheckArg(plane.allFinite(), "WritePlane: the plane must be finite");
+  double p[4] = {plane[0], plane[1], plane[2], plane[3]};
+  WriteAtomically(path, [&](const fs::path& tmp) {
+    MatPtr mat = CreateForWriting(tmp);
+    WriteVariable(mat.get(), "P", MAT_C_DOUBLE, MAT_T_DOUBLE, {4, 1}, p, 0, version, path);
+  });
+}
+
+}  // namespace m3vs::io

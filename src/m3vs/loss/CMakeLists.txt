@@ -1,0 +1,17 @@
+# loss: the M3VSNet multi-metric loss (pixel-wise + VGG16 feature-wise) and the supervised depth
+# loss. LibTorch only.
+m3vs_add_module(loss TORCH SRCS
+  loss_config.cc
+  loss_options.cc
+  multi_metric_loss.cc
+  pixel_loss.cc
+  reproject.cc
+  vgg16.cc
+  DEPS m3vs_util
+)
+m3vs_add_test(loss_test TORCH SRCS
+  loss_config_test.cc
+  loss_test.cc
+  vgg16_test.cc
+  DEPS m3vs_loss
+)

@@ -1,0 +1,189 @@
+#include "m3vs/loss/multi_metric_loss.h"
+
+#include <ATen/ATen.h>
+
+#include "m3vs/loss/pixel_loss.h"
+#include "m3vs/loss/reproject.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/tensor_checks.h"
+
+namespace m3vs::loss {
+namespace {
+
+constexpr int kGridStride = 4;  // the depth map is at 1/4 of the image resolution
+
+at::Tensor Zero(const at::Tensor& like) { return at::zeros({}, like.options()); }
+
+// Depth (B, h, w) on the 1/4 grid -> (B, out_h, out_w) on the grid of a VGG layer of `stride`.
+at::Tensor DepthAtLayer(const at::Tensor& depth, int stride, int64_t out_h, int64_t out_w,
+                        DepthResampling mode) {
+  if (stride == kGridStride) return depth;
+  const auto d = depth.unsqueeze(1);
+  at::Tensor r;
+  if (mode == DepthResampling::kAligned) {
+    r = ResampleAligned(d, out_h, out_w, static_cast<double>(stride) / kGridStride);
+  } else {
+    const std::vector<int64_t> size = {out_h, out_w};
+    r = at::upsample_bilinear2d(d, at::IntArrayRef(size), /*align_corners=*/false, c10::nullopt,
+                                c10::nullopt);
+  }
+  return r.squeeze(1);
+}
+
+}  // namespace
+
+std::vector<std::pair<std::string, double>> LossResult::Scalars() const {
+  std::vector<std::pair<std::string, double>> s = {
+      {"total", total.item<double>()},
+      {"pixel", pixel.item<double>()},
+      {"photo", photo.item<double>()},
+      {"photo_colour", photo_colour.item<double>()},
+      {"photo_gradient", photo_gradient.item<double>()},
+      {"ssim", ssim.item<double>()},
+      {"smooth", smooth.item<double>()},
+      {"smooth_first", smooth_first.item<double>()},
+      {"smooth_second", smooth_second.item<double>()},
+      {"feature", feature.item<double>()},
+  };
+  for (size_t i = 0; i < feature_layers.size(); ++i) {
+    s.emplace_back("feature_" + std::to_string(feature_layers[i]),
+                   feature_per_layer[i].item<double>());
+  }
+  s.emplace_back("supervised", supervised.item<double>());
+  s.emplace_back("valid_fraction", valid_fraction.item<double>());
+  return s;
+}
+
+MultiMetricLoss::MultiMetricLoss(LossOptions options) : options_(std::move(options)) {
+  options_.Check();
+}
+
+at::Tensor ColourAtGrid(const at::Tensor& images, ColourGrid grid) {
+  CheckShape(images, {kAnyDim, kAnyDim, 3, kAnyDim, kAnyDim}, "images");
+  const int64_t h = images.size(3);
+  const int64_t w = images.size(4);
+  CheckArg(h % kGridStride == 0 && w % kGridStride == 0,
+           "loss: image height and width must be multiples of 4");
+  const int64_t o = grid == ColourGrid::kOffset0 ? 0 : 1;
+  return images.slice(3, o, h, kGridStride).slice(4, o, w, kGridStride);
+}
+
+at::Tensor SupervisedDepthLoss(const at::Tensor& depth, const at::Tensor& depth_gt,
+                               const at::Tensor& mask, Penalty penalty) {
+  CheckShape(depth, {kAnyDim, kAnyDim, kAnyDim}, "depth");
+  CheckShape(depth_gt, {depth.size(0), depth.size(1), depth.size(2)}, "depth_gt");
+  CheckShape(mask, {depth.size(0), depth.size(1), depth.size(2)}, "depth_gt_mask");
+  const auto m = (mask.to(at::kFloat) > 0.5).to(depth.dtype()).unsqueeze(1);
+  return MaskedMean(ApplyPenalty((depth - depth_gt).unsqueeze(1), penalty), m);
+}
+
+LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
+  const auto& o = options_;
+  CheckShape(in.images, {kAnyDim, kAnyDim, 3, kAnyDim, kAnyDim}, "images");
+  CheckFloating(in.images, "images");
+  const int64_t b = in.images.size(0);
+  const int64_t v = in.images.size(1);
+  const int64_t img_h = in.images.size(3);
+  const int64_t img_w = in.images.size(4);
+  CheckShape(in.intrinsics, {b, v, 3, 3}, "intrinsics");
+  CheckShape(in.extrinsics, {b, v, 4, 4}, "extrinsics");
+  CheckShape(in.depth, {b, img_h / kGridStride, img_w / kGridStride}, "depth");
+  CheckSameDevice(in.images, in.depth, "depth");
+  const bool multi_view = o.photo.enabled || o.ssim.enabled || o.feature.enabled;
+  CheckArg(!multi_view || v >= 2, "loss: the photo, SSIM and feature terms need V >= 2 views");
+
+  LossResult r;
+  const auto zero = Zero(in.depth);
+  r.photo = r.photo_colour = r.photo_gradient = r.ssim = zero;
+  r.smooth = r.smooth_first = r.smooth_second = r.feature = r.supervised = zero;
+  r.valid_fraction = zero;
+
+  const auto colours = ColourAtGrid(in.images, o.colour_grid).to(in.depth.dtype());
+  const auto k_grid = ScaleIntrinsics(in.intrinsics, 1.0 / kGridStride);  // (B, V, 3, 3)
+  const auto ref_colour = colours.select(1, 0);                           // (B, 3, h, w)
+  const int64_t h = in.depth.size(1);
+  const int64_t w = in.depth.size(2);
+
+  if (o.feature.enabled) {
+    CheckArg(in.features != nullptr, "loss: the feature term is on but no VGG features given");
+    for (const auto& layer : o.feature.layers) {
+      const int stride = VggLayerStride(layer.index);
+      CheckArg(img_h % stride == 0 && img_w % stride == 0,
+               "loss: image size must be a multiple of " + std::to_string(stride) +
+                   " for VGG layer " + std::to_string(layer.index));
+      const auto& f = in.features->Get(layer.index);
+      CheckShape(f, {b, v, kAnyDim, img_h / stride, img_w / stride},
+                 "VGG features of layer " + std::to_string(layer.index));
+      r.feature_layers.push_back(layer.index);
+      r.feature_per_layer.push_back(zero);
+    }
+  }
+
+  for (int64_t src = 1; src < v; ++src) {
+    const auto src_from_ref =
+        SourceFromReference(in.extrinsics.select(1, 0), in.extrinsics.select(1, src));
+    if (o.photo.enabled || o.ssim.enabled) {
+      const auto proj = ProjectToSource(in.depth, k_grid.select(1, 0), k_grid.select(1, src),
+                                        src_from_ref, h, w, o.min_depth);
+      const auto valid = proj.valid.unsqueeze(1).to(in.depth.dtype());  // (B, 1, h, w)
+      const auto warped = SampleAtPixels(colours.select(1, src), proj.x, proj.y);
+      r.valid_fraction = r.valid_fraction + valid.mean() / static_cast<double>(v - 1);
+      if (o.photo.enabled) {
+        const auto photo = PhotometricLoss(ref_colour, warped, valid, o.photo.penalty);
+        r.photo_colour = r.photo_colour + photo.colour;
+        if (o.photo.gradient_enabled) r.photo_gradient = r.photo_gradient + photo.gradient;
+      }
+      if (o.ssim.enabled) r.ssim = r.ssim + SsimLoss(ref_colour, warped, valid, o.ssim);
+    }
+    if (o.feature.enabled) {
+      for (size_t l = 0; l < o.feature.layers.size(); ++l) {
+        const int index = o.feature.layers[l].index;
+        const int stride = VggLayerStride(index);
+        const auto& maps = in.features->Get(index);
+        const auto ref_f = maps.select(1, 0).to(in.depth.dtype());  // (B, C, H / s, W / s)
+        const auto src_f = maps.select(1, src).to(in.depth.dtype());
+        const int64_t fh = ref_f.size(2);
+        const int64_t fw = ref_f.size(3);
+        // Each layer uses the intrinsics of its own scale; the release's layer-22 bug kept K/4.
+        const double scale = (o.feature.release_layer22_intrinsics && index == 22)
+                                 ? 1.0 / kGridStride
+                                 : 1.0 / stride;
+        const auto k_layer = ScaleIntrinsics(in.intrinsics, scale);
+        const auto depth_l = DepthAtLayer(in.depth, stride, fh, fw, o.feature.depth_resampling);
+        const auto proj = ProjectToSource(depth_l, k_layer.select(1, 0), k_layer.select(1, src),
+                                          src_from_ref, fh, fw, o.min_depth);
+        const auto valid = proj.valid.unsqueeze(1).to(in.depth.dtype());
+        const auto warped = SampleAtPixels(src_f, proj.x, proj.y);
+        r.feature_per_layer[l] =
+            r.feature_per_layer[l] + MaskedMean(ApplyPenalty(ref_f - warped, o.feature.penalty),
+                                                valid);
+      }
+    }
+  }
+  if (o.photo.enabled) r.photo = r.photo_colour + o.photo.gradient_weight * r.photo_gradient;
+  if (o.smooth.enabled) {
+    const auto s =
+        SmoothnessLoss(in.depth, ref_colour, o.smooth.alpha_first, o.smooth.alpha_second);
+    r.smooth_first = s.first;
+    r.smooth_second = s.second;
+    r.smooth = o.smooth.first_order_weight * s.first + o.smooth.second_order_weight * s.second;
+  }
+  for (size_t l = 0; l < r.feature_per_layer.size(); ++l) {
+    r.feature = r.feature + o.feature.layers[l].weight * r.feature_per_layer[l];
+  }
+  if (o.supervised.enabled) {
+    CheckArg(in.depth_gt.defined(), "loss: the supervised term is on but no depth_gt given");
+    const auto mask = in.depth_gt_mask.defined() ? in.depth_gt_mask : (in.depth_gt > 0);
+    r.supervised = SupervisedDepthLoss(in.depth, in.depth_gt.to(in.depth.dtype()), mask,
+                                       o.supervised.penalty);
+  }
+  r.pixel = zero;
+  if (o.photo.enabled) r.pixel = r.pixel + o.photo.weight * r.photo;
+  if (o.ssim.enabled) r.pixel = r.pixel + o.ssim.weight * r.ssim;
+  if (o.smooth.enabled) r.pixel = r.pixel + o.smooth.weight * r.smooth;
+  r.total = o.gamma_pixel * r.pixel + o.gamma_feature * r.feature;
+  if (o.supervised.enabled) r.total = r.total + o.supervised.weight * r.supervised;
+  return r;
+}
+
+}  // namespace m3vs::loss

@@ -1,0 +1,77 @@
+// VGG16 feature extractor for the feature-wise loss: torchvision's `vgg16().features` with the same
+// layout and parameter names (features.0.weight, features.0.bias, ..., features.28.bias), returning
+// the post-ReLU outputs after features[8] (relu2_2, 1/2 size), [15] (relu3_3, 1/4), [22] (relu4_3,
+// 1/8) and [29] (relu5_3, 1/16). ImageNet normalisation happens inside forward.
+//
+// Weights: a local file written by tools/export_vgg16.py, i.e.
+//   torch.save(dict(torchvision.models.vgg16(weights=...).state_dict()), path)
+// (zip-format pickle of a plain dict; keys with or without "features.", classifier keys ignored).
+// Without a file the network is a seeded random VGG16 (loudly warned about; see source()).
+#pragma once
+
+#include <ATen/core/Tensor.h>
+#include <torch/nn/module.h>
+#include <torch/nn/modules/container/sequential.h>
+#include <torch/nn/modules/conv.h>
+#include <torch/nn/pimpl.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace m3vs::loss {
+
+// Output stride of a tap layer relative to the input image: 8 -> 2, 15 -> 4, 22 -> 8, 29 -> 16.
+// Throws InvalidArgument for other indices.
+int VggLayerStride(int layer_index);
+
+class Vgg16Impl : public torch::nn::Module {
+ public:
+  // A VGG16 with random weights drawn from a generator seeded with `seed` (torchvision's init:
+  // Kaiming-normal fan_out conv weights, zero biases). Does not warn; see MakeVgg16.
+  explicit Vgg16Impl(uint64_t seed = 0);
+
+  // Loads torchvision weights from `path` (see the file comment). Throws IoError if the file
+  // cannot be read and CheckpointError if it is not a dict of tensors, a key is missing, or a
+  // shape differs. The parameters keep their device and dtype.
+  void LoadWeights(const std::filesystem::path& path);
+
+  // images (N, 3, H, W) float in [0, 1] (H, W multiples of the largest stride requested) ->
+  // one tensor per entry of `layers` (any of 8, 15, 22, 29, any order):
+  // (N, C, H / stride, W / stride) with C = 128, 256, 512, 512. Runs only up to the deepest one.
+  std::vector<at::Tensor> forward(const at::Tensor& images, const std::vector<int>& layers);
+
+  // "torchvision:<path>" or "random(seed=<n>)".
+  const std::string& source() const { return source_; }
+  bool is_random() const { return is_random_; }
+
+ private:
+  torch::nn::Sequential features_;
+  std::vector<int> conv_indices_;           // indices of the 13 convolutions in features_
+  std::vector<torch::nn::Conv2d> convs_;    // the same modules, typed
+  std::string source_;
+  bool is_random_ = true;
+};
+TORCH_MODULE(Vgg16);
+
+// VGG16 from `weights` if given (throws as LoadWeights), else a random one with a loud warning
+// (the feature loss then measures random features, not the paper's). Frozen: requires_grad off,
+// eval mode.
+Vgg16 MakeVgg16(const std::optional<std::filesystem::path>& weights, uint64_t seed = 0);
+
+// Features of every view, computed once per batch without gradients.
+struct VggFeatures {
+  std::vector<int> layers;       // VGG layer indices, ascending
+  std::vector<at::Tensor> maps;  // maps[i]: (B, V, C_i, H / stride_i, W / stride_i) float32
+  // The map of `layer` (throws InvalidArgument if absent).
+  const at::Tensor& Get(int layer) const;
+};
+
+// images (B, V, 3, H, W) float in [0, 1] -> VggFeatures for `layers` (deduplicated, sorted).
+// Views are processed in chunks of `views_per_chunk` images to bound memory.
+VggFeatures ComputeVggFeatures(Vgg16& vgg, const at::Tensor& images, std::vector<int> layers,
+                               int64_t views_per_chunk = 4);
+
+}  // namespace m3vs::loss

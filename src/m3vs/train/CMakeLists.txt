@@ -1,0 +1,19 @@
+# train: the training loop, checkpoints, schedule and data-parallel training (LibTorch only).
+m3vs_add_module(train TORCH SRCS
+  checkpoint.cc
+  distributed.cc
+  lr_schedule.cc
+  DEPS m3vs_util
+)
+if(TARGET gloo)
+  target_link_libraries(m3vs_train PUBLIC gloo)
+endif()
+option(M3VS_WITH_NCCL "Use NCCL for distributed training (CUDA LibTorch only)" OFF)
+if(M3VS_WITH_NCCL)
+  target_compile_definitions(m3vs_train PRIVATE M3VS_WITH_NCCL)
+endif()
+m3vs_add_test(train_test TORCH SRCS
+  checkpoint_test.cc
+  distributed_test.cc
+  DEPS m3vs_train
+)

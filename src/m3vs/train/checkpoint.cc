@@ -1,0 +1,186 @@
+#include "m3vs/train/checkpoint.h"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <ATen/core/ivalue.h>
+#include <torch/serialize/input-archive.h>
+#include <torch/serialize/output-archive.h>
+#include <torch/utils.h>
+
+#include <mutex>
+#include <sstream>
+
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+
+namespace m3vs::train {
+namespace {
+
+constexpr int64_t kFormatVersion = 1;
+
+void WriteState(torch::serialize::OutputArchive& ar, const TrainState& s) {
+  ar.write("m3vs_format", c10::IValue(kFormatVersion));
+  ar.write("epoch", c10::IValue(s.epoch));
+  ar.write("step_in_epoch", c10::IValue(s.step_in_epoch));
+  ar.write("global_step", c10::IValue(s.global_step));
+  ar.write("nonfinite_skipped", c10::IValue(s.nonfinite_skipped));
+  ar.write("config", c10::IValue(s.config));
+  ar.write("model_options", c10::IValue(s.model_options));
+  ar.write("vgg_source", c10::IValue(s.vgg_source));
+  if (s.rng_state.defined()) ar.write("rng_state", s.rng_state, /*is_buffer=*/true);
+}
+
+TrainState ReadState(torch::serialize::InputArchive& ar, const std::filesystem::path& path) {
+  c10::IValue v;
+  if (!ar.try_read("m3vs_format", v)) {
+    throw CheckpointError(path.string() + ": not an m3vs training checkpoint (no m3vs_format)");
+  }
+  if (v.toInt() != kFormatVersion) {
+    throw CheckpointError(path.string() + ": unsupported checkpoint format " +
+                          std::to_string(v.toInt()));
+  }
+  TrainState s;
+  auto read_int = [&](const char* key) {
+    c10::IValue x;
+    ar.read(key, x);
+    return x.toInt();
+  };
+  auto read_str = [&](const char* key) {
+    c10::IValue x;
+    return ar.try_read(key, x) ? x.toStringRef() : std::string();
+  };
+  s.epoch = read_int("epoch");
+  s.step_in_epoch = read_int("step_in_epoch");
+  s.global_step = read_int("global_step");
+  s.nonfinite_skipped = read_int("nonfinite_skipped");
+  s.config = read_str("config");
+  s.model_options = read_str("model_options");
+  s.vgg_source = read_str("vgg_source");
+  at::Tensor rng;
+  if (ar.try_read("rng_state", rng, /*is_buffer=*/true)) s.rng_state = rng;
+  return s;
+}
+
+// torch::nn::Module::load silently accepts tensors of another shape; this checks every one.
+void LoadModuleChecked(torch::nn::Module& module, torch::serialize::InputArchive& ar,
+                       const std::string& prefix, const std::filesystem::path& path) {
+  torch::NoGradGuard no_grad;
+  auto load = [&](const std::string& name, at::Tensor& target, bool is_buffer) {
+    at::Tensor value;
+    if (!ar.try_read(name, value, is_buffer)) {
+      throw CheckpointError(path.string() + ": missing " + prefix + name);
+    }
+    if (value.sizes() != target.sizes()) {
+      std::ostringstream os;
+      os << path.string() << ": " << prefix << name << " has shape " << value.sizes()
+         << ", the model expects " << target.sizes();
+      throw CheckpointError(os.str());
+    }
+    target.copy_(value);
+  };
+  for (auto& p : module.named_parameters(/*recurse=*/false)) load(p.key(), p.value(), false);
+  for (auto& b : module.named_buffers(/*recurse=*/false)) load(b.key(), b.value(), true);
+  for (auto& c : module.named_children()) {
+    torch::serialize::InputArchive child;
+    if (!ar.try_read(c.key(), child)) {
+      throw CheckpointError(path.string() + ": missing module " + prefix + c.key());
+    }
+    LoadModuleChecked(*c.value(), child, prefix + c.key() + ".", path);
+  }
+}
+
+template <typename F>
+auto Guard(const std::filesystem::path& path, F&& f) {
+  RequireFile(path);
+  try {
+    return f();
+  } catch (const Error&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw CheckpointError(path.string() + ": corrupt or incompatible checkpoint: " + e.what());
+  }
+}
+
+}  // namespace
+
+at::Tensor CaptureRngState() {
+  auto gen = at::detail::getDefaultCPUGenerator();
+  std::lock_guard<std::mutex> lock(gen.mutex());
+  return gen.get_state();
+}
+
+void RestoreRngState(const at::Tensor& state) {
+  if (!state.defined()) return;
+  auto gen = at::detail::getDefaultCPUGenerator();
+  std::lock_guard<std::mutex> lock(gen.mutex());
+  gen.set_state(state);
+}
+
+void SaveCheckpoint(const std::filesystem::path& path,
+                    const torch::nn::Module& model,
+                    const torch::optim::Optimizer& optimizer,
+                    const TrainState& state) {
+  torch::serialize::OutputArchive root, model_ar, optim_ar;
+  model.save(model_ar);
+  optimizer.save(optim_ar);
+  root.write("model", model_ar);
+  root.write("optimizer", optim_ar);
+  WriteState(root, state);
+  WriteAtomically(path, [&](const std::filesystem::path& tmp) { root.save_to(tmp.string()); });
+}
+
+TrainState ReadTrainState(const std::filesystem::path& path) {
+  return Guard(path, [&] {
+    torch::serialize::InputArchive ar;
+    ar.load_from(path.string());
+    return ReadState(ar, path);
+  });
+}
+
+TrainState LoadCheckpoint(const std::filesystem::path& path,
+                          torch::nn::Module& model,
+                          torch::optim::Optimizer& optimizer,
+                          const std::string& expected_model_options) {
+  return Guard(path, [&] {
+    torch::serialize::InputArchive ar, model_ar, optim_ar;
+    ar.load_from(path.string());
+    TrainState s = ReadState(ar, path);
+    if (!expected_model_options.empty() && s.model_options != expected_model_options) {
+      throw CheckpointError(path.string() + ": checkpoint model options {" + s.model_options +
+                            "} differ from the configured {" + expected_model_options + "}");
+    }
+    ar.read("model", model_ar);
+    ar.read("optimizer", optim_ar);
+    LoadModuleChecked(model, model_ar, "", path);
+    optimizer.load(optim_ar);
+    return s;
+  });
+}
+
+TrainState LoadCheckpointWeights(const std::filesystem::path& path, torch::nn::Module& model) {
+  return Guard(path, [&] {
+    torch::serialize::InputArchive ar, model_ar;
+    ar.load_from(path.string());
+    TrainState s = ReadState(ar, path);
+    ar.read("model", model_ar);
+    LoadModuleChecked(model, model_ar, "", path);
+    return s;
+  });
+}
+
+std::filesystem::path LatestCheckpoint(const std::filesystem::path& dir) {
+  std::filesystem::path best;
+  int64_t best_step = -1;
+  if (!std::filesystem::is_directory(dir)) return best;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) {
+    if (e.path().extension() != ".ckpt" || e.path().filename().string()[0] == '.') continue;
+    try {
+      const int64_t step = ReadTrainState(e.path()).global_step;
+      if (step > best_step) best_step = step, best = e.path();
+    } catch (const Error&) {
+      // Unreadable files are not candidates.
+    }
+  }
+  return best;
+}
+
+}  // namespace m3vs::train

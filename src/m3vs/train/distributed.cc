@@ -1,0 +1,160 @@
+#include "m3vs/train/distributed.h"
+
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#ifdef M3VS_WITH_NCCL
+#include <torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp>
+#endif
+
+#include <cstdlib>
+#include <exception>
+
+#include "m3vs/util/errors.h"
+
+namespace m3vs::train {
+namespace {
+
+int EnvInt(const char* name, int fallback) {
+  const char* v = std::getenv(name);
+  if (!v || !*v) return fallback;
+  char* end = nullptr;
+  const long x = std::strtol(v, &end, 10);
+  if (*end != '\0' || x < 0 || x > 1 << 20) {
+    throw InvalidArgument(std::string("environment variable ") + name + "='" + v +
+                          "' is not a non-negative integer");
+  }
+  return static_cast<int>(x);
+}
+
+template <typename F>
+void Collective(const char* what, F&& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    throw Error(std::string("distributed ") + what +
+                " failed (a peer rank may have died or timed out): " + e.what());
+  }
+}
+
+}  // namespace
+
+class ProcessGroupHandle {
+ public:
+  c10::intrusive_ptr<c10d::Store> store;
+#ifdef M3VS_WITH_NCCL
+  c10::intrusive_ptr<c10d::ProcessGroupNCCL> nccl;
+#endif
+  c10::intrusive_ptr<c10d::ProcessGroupGloo> gloo;
+
+  c10::intrusive_ptr<c10d::Work> AllReduce(std::vector<at::Tensor>& t) {
+#ifdef M3VS_WITH_NCCL
+    if (nccl) return nccl->allreduce(t);
+#endif
+    return gloo->allreduce(t);
+  }
+  c10::intrusive_ptr<c10d::Work> Broadcast(std::vector<at::Tensor>& t) {
+#ifdef M3VS_WITH_NCCL
+    if (nccl) return nccl->broadcast(t);
+#endif
+    return gloo->broadcast(t);
+  }
+  c10::intrusive_ptr<c10d::Work> Barrier() {
+#ifdef M3VS_WITH_NCCL
+    if (nccl) return nccl->barrier();
+#endif
+    return gloo->barrier();
+  }
+};
+
+void DistributedOptions::Check() const {
+  CheckArg(timeout.count() > 0, "distributed timeout must be positive");
+#ifndef M3VS_WITH_NCCL
+  CheckArg(backend != DistributedBackend::kNccl,
+           "this build has no NCCL: build against a CUDA LibTorch with -DM3VS_WITH_NCCL=ON");
+#endif
+}
+
+std::optional<DistributedEnv> DistributedEnvFromEnvironment() {
+  DistributedEnv env;
+  env.world_size = EnvInt("WORLD_SIZE", 1);
+  if (env.world_size <= 1) return std::nullopt;
+  env.rank = EnvInt("RANK", 0);
+  env.local_rank = EnvInt("LOCAL_RANK", env.rank);
+  env.master_port = EnvInt("MASTER_PORT", 29500);
+  if (const char* a = std::getenv("MASTER_ADDR"); a && *a) env.master_addr = a;
+  CheckArg(env.rank < env.world_size, "RANK must be smaller than WORLD_SIZE");
+  CheckArg(env.master_port > 0 && env.master_port < 65536, "MASTER_PORT out of range");
+  return env;
+}
+
+Distributed::Distributed(const DistributedEnv& env, const DistributedOptions& options)
+    : env_(env), options_(options), group_(std::make_unique<ProcessGroupHandle>()) {
+  options_.Check();
+  const auto timeout = std::chrono::duration_cast<std::chrono::milliseconds>(options_.timeout);
+  try {
+    c10d::TCPStoreOptions so;
+    so.port = static_cast<std::uint16_t>(env_.master_port);
+    so.isServer = env_.rank == 0;
+    so.numWorkers = static_cast<std::size_t>(env_.world_size);
+    so.waitWorkers = true;
+    so.timeout = timeout;
+    group_->store = c10::make_intrusive<c10d::TCPStore>(env_.master_addr, so);
+#ifdef M3VS_WITH_NCCL
+    if (options_.backend == DistributedBackend::kNccl) {
+      auto o = c10d::ProcessGroupNCCL::Options::create();
+      o->timeout = timeout;
+      group_->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(group_->store, env_.rank,
+                                                                 env_.world_size, o);
+      return;
+    }
+#endif
+    auto o = c10d::ProcessGroupGloo::Options::create(timeout);
+    o->devices.push_back(c10d::ProcessGroupGloo::createDefaultDevice());
+    group_->gloo =
+        c10::make_intrusive<c10d::ProcessGroupGloo>(group_->store, env_.rank, env_.world_size, o);
+  } catch (const std::exception& e) {
+    throw Error("distributed rendezvous at " + env_.master_addr + ":" +
+                std::to_string(env_.master_port) + " failed for rank " +
+                std::to_string(env_.rank) + "/" + std::to_string(env_.world_size) + ": " +
+                e.what());
+  }
+}
+
+Distributed::~Distributed() = default;
+
+void Distributed::AllReduceMean(std::vector<at::Tensor>& tensors) {
+  if (tensors.empty()) return;
+  Collective("all-reduce", [&] {
+    // One flat buffer: one collective per step instead of one per parameter.
+    std::vector<at::Tensor> flat = {at::cat(
+        [&] {
+          std::vector<at::Tensor> parts;
+          for (auto& t : tensors) parts.push_back(t.reshape(-1));
+          return parts;
+        }(),
+        0)};
+    group_->AllReduce(flat)->wait(options_.timeout);
+    flat[0].div_(env_.world_size);
+    int64_t offset = 0;
+    for (auto& t : tensors) {
+      const int64_t n = t.numel();
+      t.copy_(flat[0].narrow(0, offset, n).view_as(t));
+      offset += n;
+    }
+  });
+}
+
+void Distributed::Broadcast(std::vector<at::Tensor>& tensors) {
+  Collective("broadcast", [&] {
+    for (auto& t : tensors) {
+      std::vector<at::Tensor> one = {t};
+      group_->Broadcast(one)->wait(options_.timeout);
+    }
+  });
+}
+
+void Distributed::Barrier() {
+  Collective("barrier", [&] { group_->Barrier()->wait(options_.timeout); });
+}
+
+}  // namespace m3vs::train
