@@ -1,6 +1,7 @@
 # The `m3vs` executable: main.cc (the command table) plus one <name>_command.cc per command.
 add_executable(m3vs_cli
   main.cc
+  import_colmap_command.cc
 )
 set_target_properties(m3vs_cli PROPERTIES OUTPUT_NAME m3vs RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 target_compile_definitions(m3vs_cli PRIVATE M3VS_VERSION="${PROJECT_VERSION}")

@@ -4,5 +4,7 @@
 
 namespace m3vs::cli {
 
+int RunImportColmapCommand(int argc, char** argv);
+
 
 }  // namespace m3vs::cli

@@ -26,6 +26,7 @@ const std::vector<Command>& Commands() {
   using namespace m3vs::cli;
   static const std::vector<Command> commands = {
       // name, function, one-line help. Keep in pipeline order.
+      {"import-colmap", RunImportColmapCommand, "COLMAP model + undistorted images -> scan folder"},
   };
   return commands;
 }

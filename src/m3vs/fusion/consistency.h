@@ -90,6 +90,30 @@ struct PairGeometry {
 // `ref` and `src` are at depth-map resolution. Throws InvalidArgument for singular K or E.
 PairGeometry ComputePairGeometry(const io::MvsCamera& ref, const io::MvsCamera& src);
 
+// Dynamic consistency ("dypcd"). Level n accepts a source when dist2 < level_dist2[n] and
+// rel < level_rel[n] (n * base, squared for the distance); levels are nested, so a source is
+// described by the smallest level it passes. Returns that level in [min_level, max_level], or
+// 0 when it fails even max_level.
+inline int MinimalPassingLevel(double dist2, double rel, const double* level_dist2,
+                               const double* level_rel, int min_level, int max_level) {
+  for (int n = min_level; n <= max_level; ++n) {
+    if (dist2 < level_dist2[n] && rel < level_rel[n]) return n;
+  }
+  return 0;
+}
+
+// `level_count[n]` = number of sources whose minimal passing level is n. The pixel is consistent
+// iff for some n in [min_level, top_level] at least n sources pass level n, where
+// top_level = min(#sources, max_level) (D2HC-RMVSNet fusion.py).
+inline bool DynamicConsistent(const int* level_count, int min_level, int top_level) {
+  int passing = 0;
+  for (int n = min_level; n <= top_level; ++n) {
+    passing += level_count[n];
+    if (passing >= n) return true;
+  }
+  return false;
+}
+
 // World point of reference pixel (u, v) with depth d: world = d * (M * [u v 1]) + offset.
 // With W = E^-1 (the full 4x4 inverse, = [R^T | -R^T t] for a rigid E).
 struct BackProjection {

@@ -150,13 +150,12 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
           }
           continue;
         }
-        for (int n = opt.dynamic_min_level; n <= max_level; ++n) {
-          if (dist2 < level_reproj2[n] && rel < level_rel[n]) {
-            ++level_hist[static_cast<size_t>(u) * (max_level + 1) + n];
-            ++count[u];  // passes the loosest level too (levels are nested)
-            sum[u] += pz;
-            break;
-          }
+        const int level = MinimalPassingLevel(dist2, rel, level_reproj2, level_rel,
+                                              opt.dynamic_min_level, max_level);
+        if (level > 0) {
+          ++level_hist[static_cast<size_t>(u) * (max_level + 1) + level];
+          ++count[u];  // passes the loosest level too (levels are nested): averaged
+          sum[u] += pz;
         }
       }
     }
@@ -166,12 +165,8 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
         if (!dynamic) {
           geo = count[u] >= opt.min_consistent_views;
         } else {
-          const int* hist = &level_hist[static_cast<size_t>(u) * (max_level + 1)];
-          int passing = 0;  // sources passing level n = sum of hist[min_level..n]
-          for (int n = opt.dynamic_min_level; n <= top_level && !geo; ++n) {
-            passing += hist[n];
-            geo = passing >= n;
-          }
+          geo = DynamicConsistent(&level_hist[static_cast<size_t>(u) * (max_level + 1)],
+                                  opt.dynamic_min_level, top_level);
         }
       }
       geo_row[u] = geo ? 255 : 0;

@@ -1,5 +1,7 @@
 # io: file formats (cam.txt, pair.txt, PFM, PLY, images, .mat) and the DTU layouts.
 m3vs_add_module(io SRCS
+  colmap_import.cc
+  colmap_model.cc
   config_file.cc
   image.cc
   layout.cc
@@ -9,13 +11,17 @@ m3vs_add_module(io SRCS
   pfm.cc
   ply.cc
   text_tokens.cc
+  visualize.cc
   DEPS m3vs_util Eigen3::Eigen ${OpenCV_LIBS} PkgConfig::MATIO
 )
 m3vs_add_test(io_test TORCH SRCS
+  colmap_import_test.cc
+  colmap_model_test.cc
   config_file_test.cc
   io_test.cc
   io_malformed_test.cc
   layout_check_test.cc
+  visualize_test.cc
   DEPS m3vs_io
 )
 # Config files (JSON, YAML, TOML) for the commands' option structs.

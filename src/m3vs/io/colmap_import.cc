@@ -1,6 +1,7 @@
 #include "m3vs/io/colmap_import.h"
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -235,7 +236,7 @@ ColmapImportResult ImportColmap(const fs::path& model_dir, const fs::path& image
         });
       } else {
         WriteImage(dst.parent_path() / (std::string(stem) + ".png"),
-                   ReadImage(src, ImageColor::kUnchanged));
+                   ReadImage(src, ImageColor::kRgb));
       }
     }
     WriteMvsCamera(layout.CameraPath(i), conv.cameras[i]);

@@ -10,6 +10,7 @@
 #include <sstream>
 #include <utility>
 
+#include "m3vs/io/text_tokens.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -177,12 +178,6 @@ class BinaryWriter {
   }
   std::ostream& out_;
 };
-
-std::string FormatDouble(double v) {
-  char buf[40];
-  std::snprintf(buf, sizeof(buf), "%.17g", v);
-  return buf;
-}
 
 void CheckUnique(bool inserted, const fs::path& path, int line, size_t offset,
                  const std::string& what) {

@@ -128,8 +128,8 @@ std::map<uint32_t, ColmapCamera> ReadColmapCamerasBinary(const std::filesystem::
 std::map<uint32_t, ColmapImage> ReadColmapImagesBinary(const std::filesystem::path& path);
 std::map<uint64_t, ColmapPoint3D> ReadColmapPoints3DBinary(const std::filesystem::path& path);
 
-// Writes the three files into `dir` (created if needed), each atomically. Text uses 17
-// significant digits, so text and binary round-trip to identical doubles.
+// Writes the three files into `dir` (created if needed), each atomically. Text numbers are the
+// shortest that parse back exactly, so text and binary round-trip to identical doubles.
 void WriteColmapModel(const std::filesystem::path& dir, const ColmapModel& model,
                       ColmapFormat format);
 

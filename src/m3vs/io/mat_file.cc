@@ -44,12 +44,52 @@ struct VarFreer {
 using MatPtr = std::unique_ptr<mat_t, MatCloser>;
 using VarPtr = std::unique_ptr<matvar_t, VarFreer>;
 
+// matio does not notice a v5 file whose last element is cut short (it reads what is there), so
+// walk the top-level element tags (type, byte count) and check that each fits in the file.
+void CheckV5Elements(const fs::path& path) {
+  const std::string bytes = ReadFileToString(path);
+  constexpr size_t kHeaderBytes = 128;
+  if (bytes.size() < kHeaderBytes) {
+    throw FormatError::AtOffset(path, 0, "truncated MAT header");
+  }
+  const bool swap = bytes[126] == 'M' && bytes[127] == 'I';  // written on a big-endian machine
+  auto u32 = [&](size_t offset) {
+    uint32_t v;
+    std::memcpy(&v, bytes.data() + offset, 4);
+    if (swap) v = __builtin_bswap32(v);
+    return v;
+  };
+  size_t offset = kHeaderBytes;
+  while (offset < bytes.size()) {
+    if (bytes.size() - offset < 8) {
+      throw FormatError::AtOffset(path, static_cast<long long>(offset), "truncated element tag");
+    }
+    const uint32_t type = u32(offset);
+    uint64_t length = u32(offset + 4);
+    if ((type >> 16) != 0) {
+      length = 0;  // small data element: the data lives in the tag
+    } else if (type != 14 && type != 15) {
+      throw FormatError::AtOffset(path, static_cast<long long>(offset),
+                                  "expected a matrix or compressed element at the top level");
+    }
+    const uint64_t padded = type == 15 ? length : (length + 7) / 8 * 8;
+    if (padded > bytes.size() - offset - 8) {
+      throw FormatError::AtOffset(path, static_cast<long long>(offset),
+                                  "truncated MAT file: an element declares " +
+                                      std::to_string(length) + " bytes, only " +
+                                      std::to_string(bytes.size() - offset - 8) + " remain");
+    }
+    offset += 8 + padded;
+  }
+}
+
 MatPtr OpenForReading(const fs::path& path) {
   InstallMatioLogger();
   RequireFile(path);
   last_matio_message.clear();
   MatPtr mat(Mat_Open(path.c_str(), MAT_ACC_RDONLY));
   if (!mat) throw FormatError(path, 0, "not a MATLAB .mat file" + MatioDetail());
+  if (Mat_GetVersion(mat.get()) == MAT_FT_MAT5) CheckV5Elements(path);
   return mat;
 }
 

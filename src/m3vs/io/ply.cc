@@ -240,8 +240,10 @@ class AsciiReader {
     int c;
     while ((c = in_.get()) != EOF && std::isspace(c)) line_ += (c == '\n');
     if (c == EOF) {
-      throw FormatError(path_, line_, "truncated PLY data (fewer records than declared)");
+      throw FormatError(path_, last_token_line_,
+                        "truncated PLY data (fewer records than declared)");
     }
+    last_token_line_ = line_;
     token.push_back(static_cast<char>(c));
     while ((c = in_.peek()) != EOF && !std::isspace(c) && token.size() < 64) {
       token.push_back(static_cast<char>(in_.get()));
@@ -266,6 +268,7 @@ class AsciiReader {
   std::istream& in_;
   const fs::path& path_;
   int line_;
+  int last_token_line_ = line_;
 };
 
 template <typename Reader>

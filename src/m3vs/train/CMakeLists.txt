@@ -3,7 +3,10 @@ m3vs_add_module(train TORCH SRCS
   checkpoint.cc
   distributed.cc
   lr_schedule.cc
-  DEPS m3vs_util
+  train_config.cc
+  train_options.cc
+  trainer.cc
+  DEPS m3vs_model m3vs_loss m3vs_util
 )
 if(TARGET gloo)
   target_link_libraries(m3vs_train PUBLIC gloo)
@@ -15,5 +18,6 @@ endif()
 m3vs_add_test(train_test TORCH SRCS
   checkpoint_test.cc
   distributed_test.cc
+  trainer_test.cc
   DEPS m3vs_train
 )

@@ -1,4 +1,5 @@
 m3vs_add_module(util TORCH SRCS
+  config_values.cc
   errors.cc
   file_utils.cc
   logging.cc

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <fstream>
 
+#include "m3vs/util/config_values.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 #include "m3vs/util/progress.h"
@@ -66,6 +67,24 @@ TEST(System, ParallelForCoversRangeAndRethrows) {
                }, 3),
                DataError);
   EXPECT_GT(PeakRssBytes(), 0);
+}
+
+TEST(ConfigValues, ParseOrNameTheKey) {
+  EXPECT_DOUBLE_EQ(ParseConfigDouble("a", " 1e-3 "), 1e-3);
+  EXPECT_EQ(ParseConfigInt("a", "42"), 42);
+  EXPECT_TRUE(ParseConfigBool("a", "true"));
+  EXPECT_FALSE(ParseConfigBool("a", "off"));
+  EXPECT_EQ(SplitConfigList("[1, 3,5 ,7]"), (std::vector<std::string>{"1", "3", "5", "7"}));
+  EXPECT_TRUE(SplitConfigList(" ").empty());
+  try {
+    ParseConfigInt("train.epochs", "ten");
+    FAIL();
+  } catch (const InvalidArgument& e) {
+    EXPECT_EQ(std::string(e.what()), "train.epochs: expected an integer, got 'ten'");
+  }
+  EXPECT_THROW(ParseConfigDouble("x", "1.5x"), InvalidArgument);
+  EXPECT_THROW(ParseConfigInt("x", "1.5"), InvalidArgument);
+  EXPECT_THROW(ParseConfigBool("x", "maybe"), InvalidArgument);
 }
 
 TEST(Progress, FormatDuration) {

@@ -1,0 +1,125 @@
+#include "m3vs/data/dataset.h"
+
+#include <ATen/Functions.h>
+
+#include <sstream>
+
+#include "m3vs/io/image.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+
+namespace m3vs::data {
+namespace fs = std::filesystem;
+
+std::vector<std::string> ReadScanList(const fs::path& path) {
+  std::istringstream in(ReadFileToString(path));
+  std::vector<std::string> scans;
+  std::string line;
+  while (std::getline(in, line)) {
+    const size_t b = line.find_first_not_of(" \t\r");
+    if (b == std::string::npos || line[b] == '#') continue;
+    const size_t e = line.find_last_not_of(" \t\r");
+    scans.push_back(line.substr(b, e - b + 1));
+  }
+  if (scans.empty()) throw DataError(path.string() + ": the scan list is empty");
+  return scans;
+}
+
+void ViewOptions::Check() const {
+  CheckArg(num_views >= 1, "ViewOptions: num_views must be >= 1");
+  CheckArg(num_depths >= 2, "ViewOptions: num_depths must be >= 2");
+  CheckArg(interval_scale > 0.0, "ViewOptions: interval_scale must be > 0");
+  resolution.Check();
+}
+
+std::string ViewOptions::ToString() const {
+  std::ostringstream ss;
+  ss << "ViewOptions{num_views=" << num_views << ", num_depths=" << num_depths
+     << ", interval_scale=" << interval_scale << ", depth_sampling="
+     << (depth_sampling == DepthSampling::kFileInterval ? "file_interval" : "fit_range")
+     << ", load_depth_gt=" << load_depth_gt << ", " << resolution.ToString() << "}";
+  return ss.str();
+}
+
+std::optional<std::vector<int>> SelectSources(const io::ViewPair& pair, int n) {
+  if (n <= 0) return std::vector<int>{};
+  if (pair.sources.empty()) return std::nullopt;
+  std::vector<int> out;
+  for (int k = 0; k < n; ++k) out.push_back(pair.sources[k % pair.sources.size()].first);
+  return out;
+}
+
+at::Tensor DepthValuesFor(const io::MvsCamera& cam, const ViewOptions& options) {
+  double interval = cam.depth_interval;
+  if (options.depth_sampling == DepthSampling::kFitRange && cam.depth_max) {
+    interval = (*cam.depth_max - cam.depth_min) / (options.num_depths - 1);
+  }
+  return MakeDepthValues(cam.depth_min, interval * options.interval_scale, options.num_depths);
+}
+
+LoadedView LoadView(const std::filesystem::path& image_path, const Eigen::Matrix3d& K_image,
+                    const ResolutionOptions& resolution) {
+  const cv::Mat image = io::ReadImage(image_path, io::ImageColor::kRgb);
+  LoadedView view;
+  view.transform = PlanViewTransform(image.cols, image.rows, resolution);
+  view.image = ImageToTensor(TransformImage(image, view.transform));
+  view.K = TransformIntrinsics(K_image, view.transform);
+  return view;
+}
+
+MvsSample AssembleSample(const std::vector<std::filesystem::path>& image_paths,
+                         const std::vector<io::MvsCamera>& cams,
+                         const std::vector<Eigen::Matrix3d>& image_K, const ViewOptions& options,
+                         ViewTransform* ref_transform) {
+  CheckArg(!image_paths.empty() && image_paths.size() == cams.size() &&
+               cams.size() == image_K.size(),
+           "AssembleSample: need one image, cam and K per view");
+  std::vector<at::Tensor> images, intrinsics, extrinsics;
+  for (size_t v = 0; v < image_paths.size(); ++v) {
+    LoadedView view = LoadView(image_paths[v], image_K[v], options.resolution);
+    if (v == 0) {
+      if (ref_transform) *ref_transform = view.transform;
+    } else if (!view.image.sizes().equals(images.front().sizes())) {
+      throw DataError(image_paths[v].string() + ": image gives " +
+                      std::to_string(view.image.size(2)) + "x" +
+                      std::to_string(view.image.size(1)) + " after resizing, the reference " +
+                      image_paths[0].string() + " gives " + std::to_string(images[0].size(2)) +
+                      "x" + std::to_string(images[0].size(1)));
+    }
+    images.push_back(view.image);
+    intrinsics.push_back(MatrixToTensor(view.K));
+    extrinsics.push_back(MatrixToTensor(cams[v].cam_from_world));
+  }
+  MvsSample sample;
+  sample.images = at::stack(images, 0);          // (V, 3, H, W)
+  sample.intrinsics = at::stack(intrinsics, 0);  // (V, 3, 3)
+  sample.extrinsics = at::stack(extrinsics, 0);  // (V, 4, 4)
+  sample.depth_values = DepthValuesFor(cams[0], options);
+  return sample;
+}
+
+void AttachDepthGt(const cv::Mat& depth, const ViewTransform& ref_transform, MaskRule rule,
+                   MvsSample* sample, const cv::Mat& visual) {
+  const cv::Mat d = TransformDepth(depth, ref_transform, 4);
+  sample->depth_gt = DepthToTensor(d);  // (H/4, W/4)
+  switch (rule) {
+    case MaskRule::kPositive:
+      sample->mask = (sample->depth_gt > 0).to(at::kFloat);
+      break;
+    case MaskRule::kDepthRange: {
+      const at::Tensor& dv = sample->depth_values;
+      CheckArg(dv.size(0) >= 3, "MaskRule::kDepthRange needs num_depths >= 3");
+      const float lo = dv[1].item<float>(), hi = dv[dv.size(0) - 2].item<float>();
+      sample->mask = ((sample->depth_gt > lo) & (sample->depth_gt < hi)).to(at::kFloat);
+      break;
+    }
+    case MaskRule::kDepthVisual: {
+      CheckArg(visual.type() == CV_32FC1, "MaskRule::kDepthVisual needs a CV_32FC1 mask image");
+      sample->mask = (DepthToTensor(TransformDepth(visual, ref_transform, 4)) > 0.5f)
+                         .to(at::kFloat);
+      break;
+    }
+  }
+}
+
+}  // namespace m3vs::data

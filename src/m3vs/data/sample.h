@@ -1,0 +1,64 @@
+// One multi-view stereo training/inference sample and a batch of them.
+//
+// Conventions (formats-and-evaluation.md): view 0 is the reference; `intrinsics` refer to the
+// pixel grid of `images` (H, W) with integer coordinates at pixel centres and no half-pixel
+// terms; the network's 1/4 feature grid uses K with rows 0 and 1 divided by 4. The DTU training
+// cams are stored for the 1/4 grid (160x128), so DtuTrainingDataset multiplies fx, fy, cx, cy by 4
+// to give K for the 640x512 images. `extrinsics` are world->camera ([R | t; 0 0 0 1]).
+#pragma once
+
+#include <ATen/ATen.h>
+#include <c10/core/Device.h>
+
+#include <string>
+#include <vector>
+
+namespace m3vs::data {
+
+struct MvsSample {
+  at::Tensor images;        // (V, 3, H, W) float32 RGB in [0, 1]; V = 1 + number of sources
+  at::Tensor intrinsics;    // (V, 3, 3) float32, K for the (H, W) grid of `images`
+  at::Tensor extrinsics;    // (V, 4, 4) float32, world->camera
+  at::Tensor depth_values;  // (D) float32, depth_min + k * interval * interval_scale, k = 0..D-1
+  at::Tensor depth_gt;      // (H/4, W/4) float32 reference depth, 0 = invalid; undefined if no GT
+  at::Tensor mask;          // (H/4, W/4) float32 in {0, 1}; defined iff depth_gt is
+  std::string scan;              // "scan1", a scene name or a scan folder name
+  int ref_view = 0;              // view id of the reference (as in pair.txt / cam file names)
+  std::vector<int> src_views;    // view ids of views 1..V-1
+  int light = -1;                // DTU light index 0..6; -1 where not applicable
+
+  bool has_depth_gt() const { return depth_gt.defined(); }
+  int64_t num_views() const { return images.size(0); }
+  int64_t height() const { return images.size(2); }
+  int64_t width() const { return images.size(3); }
+};
+
+struct MvsBatch {
+  at::Tensor images;        // (B, V, 3, H, W) float32 in [0, 1]
+  at::Tensor intrinsics;    // (B, V, 3, 3) float32, K for (H, W)
+  at::Tensor extrinsics;    // (B, V, 4, 4) float32, world->camera
+  at::Tensor depth_values;  // (B, D) float32
+  at::Tensor depth_gt;      // (B, H/4, W/4) float32; undefined unless every sample has GT
+  at::Tensor mask;          // (B, H/4, W/4) float32; defined iff depth_gt is
+  std::vector<std::string> scans;           // (B)
+  std::vector<int> ref_views;               // (B)
+  std::vector<std::vector<int>> src_views;  // (B, V-1)
+  std::vector<int> lights;                  // (B)
+
+  int64_t size() const { return images.defined() ? images.size(0) : 0; }
+  bool has_depth_gt() const { return depth_gt.defined(); }
+  // A copy with every tensor on `device` (non_blocking where the source is pinned).
+  MvsBatch To(const c10::Device& device) const;
+};
+
+// Stacks samples along a new leading B dimension. Throws InvalidArgument for an empty list, for
+// samples whose shapes differ (V, H, W, D) or when only some samples carry depth_gt.
+MvsBatch Collate(const std::vector<MvsSample>& samples);
+
+// (D) float32: depth_min + k * interval, k = 0..D-1, computed in double and rounded once.
+at::Tensor MakeDepthValues(double depth_min, double interval, int num_depths);
+
+// Throws InvalidArgument unless the sample's tensors have the documented shapes and dtypes.
+void CheckSample(const MvsSample& sample);
+
+}  // namespace m3vs::data

@@ -1,0 +1,16 @@
+m3vs_add_module(model TORCH SRCS
+  layers.cc
+  feature_net.cc
+  cost_volume.cc
+  cost_regularization.cc
+  normal_depth.cc
+  m3vsnet.cc
+  checkpoint.cc
+  DEPS m3vs_geometry m3vs_util
+)
+m3vs_add_test(model_test TORCH SRCS
+  normal_depth_test.cc
+  m3vsnet_test.cc
+  checkpoint_test.cc
+  DEPS m3vs_model
+)

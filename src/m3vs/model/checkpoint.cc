@@ -1,0 +1,178 @@
+#include "m3vs/model/checkpoint.h"
+
+#include <ATen/ATen.h>
+#include <torch/csrc/autograd/grad_mode.h>
+#include <torch/serialize.h>
+#include <torch/serialize/archive.h>
+
+#include <algorithm>
+#include <map>
+#include <sstream>
+
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+
+namespace m3vs::model {
+namespace {
+
+constexpr const char* kOptionsKey = "m3vs_options";
+constexpr const char* kModulePrefix = "module.";
+
+std::string ShapeString(at::IntArrayRef s) {
+  std::ostringstream os;
+  os << s;
+  return os.str();
+}
+
+std::string JoinFirst(const std::vector<std::string>& names, size_t limit = 8) {
+  std::string out;
+  for (size_t i = 0; i < names.size() && i < limit; ++i) out += (i ? ", " : "") + names[i];
+  if (names.size() > limit) out += ", ... (" + std::to_string(names.size()) + " in all)";
+  return out;
+}
+
+bool IsZip(const std::string& bytes) { return bytes.size() >= 4 && bytes.compare(0, 4, "PK\x03\x04") == 0; }
+
+}  // namespace
+
+StateDict GetStateDict(const torch::nn::Module& module) {
+  StateDict out;
+  for (const auto& item : module.named_parameters(/*recurse=*/true)) {
+    out.emplace_back(item.key(), item.value());
+  }
+  for (const auto& item : module.named_buffers(/*recurse=*/true)) {
+    out.emplace_back(item.key(), item.value());
+  }
+  return out;
+}
+
+StateDict ReadStateDict(const std::filesystem::path& path) {
+  const std::string bytes = ReadFileToString(path);
+  c10::IValue value;
+  try {
+    value = torch::pickle_load(std::vector<char>(bytes.begin(), bytes.end()));
+  } catch (const c10::Error& e) {
+    throw CheckpointError(path.string() + ": not a readable pickled state dict (" +
+                          e.what_without_backtrace() + ")");
+  }
+  if (!value.isGenericDict()) {
+    throw CheckpointError(path.string() + ": expected a dict of tensors, got " +
+                          value.tagKind() +
+                          " (export a .ckpt with tools/export_release_state_dict.py)");
+  }
+  StateDict out;
+  for (const auto& entry : value.toGenericDict()) {
+    if (!entry.key().isString()) throw CheckpointError(path.string() + ": non-string key");
+    const std::string name = entry.key().toStringRef();
+    if (!entry.value().isTensor()) {
+      throw CheckpointError(path.string() + ": value of '" + name + "' is not a tensor (" +
+                            entry.value().tagKind() + ")");
+    }
+    out.emplace_back(name, entry.value().toTensor());
+  }
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  return out;
+}
+
+void WriteStateDict(const std::filesystem::path& path, const StateDict& state_dict) {
+  c10::Dict<std::string, at::Tensor> dict;
+  for (const auto& [name, tensor] : state_dict) dict.insert(name, tensor.detach().cpu());
+  const std::vector<char> bytes = torch::pickle_save(c10::IValue(dict));
+  WriteStreamAtomically(path, [&](std::ostream& out) { out.write(bytes.data(), bytes.size()); });
+}
+
+void LoadStateDict(torch::nn::Module& module, const StateDict& state_dict) {
+  const bool all_prefixed =
+      !state_dict.empty() &&
+      std::all_of(state_dict.begin(), state_dict.end(),
+                  [](const auto& kv) { return kv.first.rfind(kModulePrefix, 0) == 0; });
+  std::map<std::string, at::Tensor> given;
+  for (const auto& [name, tensor] : state_dict) {
+    given[all_prefixed ? name.substr(std::string(kModulePrefix).size()) : name] = tensor;
+  }
+  auto own = GetStateDict(module);
+  std::vector<std::string> missing, mismatched, unexpected;
+  std::map<std::string, bool> known;
+  for (const auto& [name, tensor] : own) {
+    known[name] = true;
+    auto it = given.find(name);
+    if (it == given.end()) {
+      missing.push_back(name);
+    } else if (it->second.sizes() != tensor.sizes()) {
+      mismatched.push_back(name + " (file " + ShapeString(it->second.sizes()) + ", model " +
+                           ShapeString(tensor.sizes()) + ")");
+    }
+  }
+  for (const auto& kv : given) {
+    if (!known.count(kv.first)) unexpected.push_back(kv.first);
+  }
+  if (!missing.empty() || !mismatched.empty() || !unexpected.empty()) {
+    std::string msg = "state dict does not match the model:";
+    if (!missing.empty()) msg += " missing keys: " + JoinFirst(missing) + ";";
+    if (!unexpected.empty()) msg += " unexpected keys: " + JoinFirst(unexpected) + ";";
+    if (!mismatched.empty()) msg += " shape mismatches: " + JoinFirst(mismatched) + ";";
+    msg += " (a pyramid/plain feature_net mismatch shows up as conv7..conv14 or 'feature' keys)";
+    throw CheckpointError(msg);
+  }
+  torch::NoGradGuard no_grad;
+  for (auto& [name, tensor] : own) tensor.copy_(given[name].to(tensor.device(), tensor.dtype()));
+}
+
+void SaveCheckpoint(const std::filesystem::path& path, M3vsNet& model) {
+  torch::serialize::OutputArchive archive;
+  archive.write(kOptionsKey, c10::IValue(model->options().ToString()));
+  model->save(archive);
+  WriteAtomically(path, [&](const std::filesystem::path& tmp) { archive.save_to(tmp.string()); });
+}
+
+M3vsNet LoadCheckpoint(const std::filesystem::path& path) {
+  RequireFile(path);
+  torch::serialize::InputArchive archive;
+  try {
+    archive.load_from(path.string());
+  } catch (const c10::Error& e) {
+    throw CheckpointError(path.string() + ": not an m3vs checkpoint (" +
+                          e.what_without_backtrace() + ")");
+  }
+  c10::IValue options_value;
+  if (!archive.try_read(kOptionsKey, options_value) || !options_value.isString()) {
+    throw CheckpointError(path.string() + ": no '" + std::string(kOptionsKey) +
+                          "' entry (not written by m3vs::model::SaveCheckpoint)");
+  }
+  M3vsNetOptions options;
+  try {
+    options = M3vsNetOptions::Parse(options_value.toStringRef());
+  } catch (const InvalidArgument& e) {
+    throw CheckpointError(path.string() + ": bad stored options: " + e.what());
+  }
+  M3vsNet model(options);
+  try {
+    model->load(archive);
+  } catch (const c10::Error& e) {
+    throw CheckpointError(path.string() + ": weights do not match the stored options (" +
+                          e.what_without_backtrace() + ")");
+  }
+  return model;
+}
+
+M3vsNet LoadModel(const std::filesystem::path& path,
+                  const M3vsNetOptions& options_for_state_dict) {
+  const std::string bytes = ReadFileToString(path);
+  if (!IsZip(bytes)) throw CheckpointError(path.string() + ": not a zip-format checkpoint");
+  // Native archives contain the options record; pickled dicts do not load as archives.
+  torch::serialize::InputArchive archive;
+  bool native = false;
+  try {
+    archive.load_from(path.string());
+    c10::IValue v;
+    native = archive.try_read(kOptionsKey, v);
+  } catch (const c10::Error&) {
+    native = false;
+  }
+  if (native) return LoadCheckpoint(path);
+  M3vsNet model(options_for_state_dict);
+  LoadStateDict(*model, ReadStateDict(path));
+  return model;
+}
+
+}  // namespace m3vs::model

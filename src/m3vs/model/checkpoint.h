@@ -1,0 +1,50 @@
+// Model weights on disk.
+//
+// 1. State dicts in the release's naming: a zip-format pickle of a plain dict {name: tensor}
+//    (Python: torch.save(dict(state_dict), path)); tools/export_release_state_dict.py converts a
+//    released .ckpt ({'epoch', 'model', 'optimizer'}) to it. Names may carry DataParallel's
+//    "module." prefix.
+// 2. Native checkpoints (torch::serialize archive): the weights plus the model options as the
+//    string M3vsNetOptions::ToString() under the key "m3vs_options", so a model with the same
+//    options can be rebuilt from the file alone.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+#include <torch/nn/module.h>
+
+#include <filesystem>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "m3vs/model/m3vsnet.h"
+
+namespace m3vs::model {
+
+using StateDict = std::vector<std::pair<std::string, at::Tensor>>;
+
+// Parameters and buffers of `module` with their dotted names, in registration order (CPU copies
+// are NOT made; tensors share storage with the module).
+StateDict GetStateDict(const torch::nn::Module& module);
+
+// Reads a pickled dict of tensors. Throws IoError (unreadable) or CheckpointError (not a dict of
+// string -> tensor).
+StateDict ReadStateDict(const std::filesystem::path& path);
+// Writes a state dict as a zip-format pickle that Python's torch.load reads as a dict (atomic).
+void WriteStateDict(const std::filesystem::path& path, const StateDict& state_dict);
+
+// Copies `state_dict` into `module` (strict): every key must exist with the same shape, and every
+// parameter/buffer of the module must be given. A common "module." prefix is stripped. Throws
+// CheckpointError listing missing, unexpected and mismatched keys. Tensors are converted to the
+// module's dtype and device.
+void LoadStateDict(torch::nn::Module& module, const StateDict& state_dict);
+
+// Native checkpoints with options (atomic write).
+void SaveCheckpoint(const std::filesystem::path& path, M3vsNet& model);
+// Rebuilds a model with the stored options and weights, on CPU. Throws IoError / CheckpointError.
+M3vsNet LoadCheckpoint(const std::filesystem::path& path);
+// Loads either format: a native checkpoint (options from the file) or a release-style state dict
+// (options = `options_for_state_dict`).
+M3vsNet LoadModel(const std::filesystem::path& path, const M3vsNetOptions& options_for_state_dict);
+
+}  // namespace m3vs::model

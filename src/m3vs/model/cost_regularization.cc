@@ -1,0 +1,73 @@
+#include "m3vs/model/cost_regularization.h"
+
+#include <ATen/ATen.h>
+#include <torch/csrc/autograd/grad_mode.h>
+
+#include "m3vs/util/errors.h"
+#include "m3vs/util/tensor_checks.h"
+
+namespace m3vs::model {
+
+namespace nn = torch::nn;
+
+CostRegNetImpl::CostRegNetImpl() {
+  conv0 = register_module("conv0", ConvBnReLU3d(32, 8, 1));
+  conv1 = register_module("conv1", ConvBnReLU3d(8, 16, 2));
+  conv2 = register_module("conv2", ConvBnReLU3d(16, 16, 1));
+  conv3 = register_module("conv3", ConvBnReLU3d(16, 32, 2));
+  conv4 = register_module("conv4", ConvBnReLU3d(32, 32, 1));
+  conv5 = register_module("conv5", ConvBnReLU3d(32, 64, 2));
+  conv6 = register_module("conv6", ConvBnReLU3d(64, 64, 1));
+  conv7 = register_module("conv7", DeconvBnReLU3d(64, 32));
+  conv9 = register_module("conv9", DeconvBnReLU3d(32, 16));
+  conv11 = register_module("conv11", DeconvBnReLU3d(16, 8));
+  prob = register_module("prob", nn::Conv3d(nn::Conv3dOptions(8, 1, 3).padding(1).bias(true)));
+}
+
+at::Tensor CostRegNetImpl::forward(const at::Tensor& volume) {
+  CheckShape(volume, {kAnyDim, 32, kAnyDim, kAnyDim, kAnyDim}, "cost volume");
+  CheckArg(volume.size(2) % 8 == 0 && volume.size(3) % 8 == 0 && volume.size(4) % 8 == 0,
+           "CostRegNet: D, H/4 and W/4 must be multiples of 8 (got D " +
+               std::to_string(volume.size(2)) + ", " + std::to_string(volume.size(3)) + "x" +
+               std::to_string(volume.size(4)) + ")");
+  auto x0 = conv0(volume);
+  auto x2 = conv2(conv1(x0));
+  auto x4 = conv4(conv3(x2));
+  auto x = conv6(conv5(x4));
+  x = x4 + conv7(x);
+  x4 = at::Tensor();
+  x = x2 + conv9(x);
+  x2 = at::Tensor();
+  x = x0 + conv11(x);
+  x0 = at::Tensor();
+  if (x.scalar_type() == prob->weight.scalar_type()) {
+    x = prob(x);
+  } else {
+    x = at::conv3d(x, prob->weight.to(x.scalar_type()), prob->bias.to(x.scalar_type()),
+                   /*stride=*/1, /*padding=*/1);
+  }
+  return x.squeeze(1);
+}
+
+at::Tensor SoftArgminDepth(const at::Tensor& prob, const at::Tensor& depth_values) {
+  CheckShape(prob, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "prob");
+  CheckShape(depth_values, {prob.size(0), prob.size(1)}, "depth_values");
+  return (prob * depth_values.to(prob.scalar_type()).unsqueeze(-1).unsqueeze(-1)).sum(1);
+}
+
+at::Tensor PhotometricConfidence(const at::Tensor& prob) {
+  CheckShape(prob, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "prob");
+  torch::NoGradGuard no_grad;
+  const int64_t d = prob.size(1);
+  auto p = prob.detach();
+  // sum4[i] = p[i-1] + p[i] + p[i+1] + p[i+2] (zero outside [0, D-1]).
+  auto padded = at::constant_pad_nd(p, {0, 0, 0, 0, 1, 2});  // (B, D+3, H, W)
+  auto sum4 = padded.narrow(1, 0, d) + padded.narrow(1, 1, d) + padded.narrow(1, 2, d) +
+              padded.narrow(1, 3, d);
+  auto index = at::arange(d, p.options()).view({1, d, 1, 1});
+  auto expected = (p * index).sum(1, /*keepdim=*/true);
+  auto idx = expected.to(at::kLong).clamp(0, d - 1);  // truncation, as the release's .long()
+  return sum4.gather(1, idx).squeeze(1);
+}
+
+}  // namespace m3vs::model

@@ -1,0 +1,42 @@
+// 3-D U-Net cost regularisation (MVSNet's CostRegNet, released-code-notes §3) and the depth
+// regression that follows it.
+#pragma once
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/conv.h>
+#include <torch/nn/pimpl.h>
+
+#include "m3vs/model/layers.h"
+
+namespace m3vs::model {
+
+// Parameter names are the release's (cost_regularization.conv0.conv.weight, conv7.0.weight...).
+class CostRegNetImpl : public torch::nn::Module {
+ public:
+  CostRegNetImpl();
+  // volume (B, 32, D, H, W), D, H, W multiples of 8 -> logits (B, D, H, W) (probability =
+  // softmax over D of +logits). The output has the input's dtype.
+  at::Tensor forward(const at::Tensor& volume);
+
+  // Half-width, in voxels, of the U-Net's receptive field: an output voxel depends only on the
+  // input voxels within this distance along each axis (3^3 convs at 4 scales plus the decoder).
+  static constexpr int64_t kReceptiveRadius = 37;
+
+ private:
+  ConvBnReLU3d conv0{nullptr}, conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr},
+      conv5{nullptr}, conv6{nullptr};
+  DeconvBnReLU3d conv7{nullptr}, conv9{nullptr}, conv11{nullptr};
+  torch::nn::Conv3d prob{nullptr};
+};
+TORCH_MODULE(CostRegNet);
+
+// Soft-argmin depth: sum_d softmax_prob[b, d] * depth_values[b, d].
+//   prob (B, D, H, W), depth_values (B, D) -> (B, H, W).
+at::Tensor SoftArgminDepth(const at::Tensor& prob, const at::Tensor& depth_values);
+
+// Photometric confidence (MVSNet): the probability mass in the 4 depth bins [i-1, i+2] around
+// i = trunc(expected index), clamped to [0, D-1]. Computed without gradient.
+//   prob (B, D, H, W) -> (B, H, W) in [0, 1].
+at::Tensor PhotometricConfidence(const at::Tensor& prob);
+
+}  // namespace m3vs::model

@@ -1,0 +1,60 @@
+// Conv + BatchNorm (+ ReLU) blocks with the parameter names of the release's models/module.py
+// (submodules "conv" and "bn"), 2-D and 3-D.
+//
+// forward() accepts inputs of a different floating dtype than the parameters (bf16 inference with
+// float32 weights): the parameters are then cast to the input's dtype for the call.
+#pragma once
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/batchnorm.h>
+#include <torch/nn/modules/conv.h>
+#include <torch/nn/pimpl.h>
+
+namespace m3vs::model {
+
+// Conv2d(bias=false) -> BatchNorm2d -> ReLU (or no ReLU when relu = false).
+class ConvBnReLU2dImpl : public torch::nn::Module {
+ public:
+  ConvBnReLU2dImpl(int64_t in_channels, int64_t out_channels, int64_t kernel, int64_t stride,
+                   int64_t padding, bool relu = true);
+  // x (B, Cin, H, W) -> (B, Cout, H', W')
+  at::Tensor forward(const at::Tensor& x);
+
+  torch::nn::Conv2d conv{nullptr};
+  torch::nn::BatchNorm2d bn{nullptr};
+
+ private:
+  int64_t stride_, padding_;
+  bool relu_;
+};
+TORCH_MODULE(ConvBnReLU2d);
+
+// Conv3d(k3, bias=false) -> BatchNorm3d -> ReLU.
+class ConvBnReLU3dImpl : public torch::nn::Module {
+ public:
+  ConvBnReLU3dImpl(int64_t in_channels, int64_t out_channels, int64_t stride);
+  // x (B, Cin, D, H, W) -> (B, Cout, D', H', W')
+  at::Tensor forward(const at::Tensor& x);
+
+  torch::nn::Conv3d conv{nullptr};
+  torch::nn::BatchNorm3d bn{nullptr};
+
+ private:
+  int64_t stride_;
+};
+TORCH_MODULE(ConvBnReLU3d);
+
+// ConvTranspose3d(k3, s2, p1, output_padding 1, bias=false) -> BatchNorm3d -> ReLU, registered as
+// "0" and "1" (the release's nn.Sequential) so the keys are conv7.0.weight, conv7.1.bias...
+class DeconvBnReLU3dImpl : public torch::nn::Module {
+ public:
+  DeconvBnReLU3dImpl(int64_t in_channels, int64_t out_channels);
+  // x (B, Cin, D, H, W) -> (B, Cout, 2D, 2H, 2W)
+  at::Tensor forward(const at::Tensor& x);
+
+  torch::nn::ConvTranspose3d deconv{nullptr};
+  torch::nn::BatchNorm3d bn{nullptr};
+};
+TORCH_MODULE(DeconvBnReLU3d);
+
+}  // namespace m3vs::model

@@ -1,0 +1,214 @@
+#include "m3vs/model/m3vsnet.h"
+
+#include <ATen/ATen.h>
+#include <c10/core/GradMode.h>
+
+#include <algorithm>
+#include <sstream>
+
+#include "m3vs/geometry/camera.h"
+#include "m3vs/model/cost_volume.h"
+#include "m3vs/model/normal_depth.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/tensor_checks.h"
+
+namespace m3vs::model {
+
+std::string ToString(Precision precision) {
+  return precision == Precision::kFloat32 ? "fp32" : "bf16";
+}
+
+Precision ParsePrecision(const std::string& name) {
+  if (name == "fp32") return Precision::kFloat32;
+  if (name == "bf16") return Precision::kBFloat16;
+  throw InvalidArgument("unknown precision '" + name + "' (expected fp32 or bf16)");
+}
+
+void M3vsNetOptions::Check() const {
+  CheckArg(alpha1 >= 0, "M3vsNetOptions.alpha1 must be >= 0");
+  CheckArg(depth_chunk >= 0, "M3vsNetOptions.depth_chunk must be >= 0");
+  CheckArg(tile_size >= 0 && tile_size % 8 == 0,
+           "M3vsNetOptions.tile_size must be 0 or a positive multiple of 8");
+  CheckArg(tile_margin % 8 == 0 && tile_margin >= CostRegNetImpl::kReceptiveRadius,
+           "M3vsNetOptions.tile_margin must be a multiple of 8 and >= " +
+               std::to_string(CostRegNetImpl::kReceptiveRadius));
+}
+
+std::string M3vsNetOptions::ToString() const {
+  std::ostringstream os;
+  os.precision(17);
+  os << "feature_net=" << model::ToString(feature_net) << " normal_depth=" << normal_depth
+     << " alpha1=" << alpha1 << " return_prob_volume=" << return_prob_volume
+     << " precision=" << model::ToString(precision) << " depth_chunk=" << depth_chunk
+     << " tile_size=" << tile_size << " tile_margin=" << tile_margin;
+  return os.str();
+}
+
+M3vsNetOptions M3vsNetOptions::Parse(const std::string& text) {
+  M3vsNetOptions o;
+  std::istringstream is(text);
+  std::string item;
+  auto to_bool = [](const std::string& key, const std::string& v) {
+    CheckArg(v == "0" || v == "1", "M3vsNetOptions: " + key + " must be 0 or 1, got " + v);
+    return v == "1";
+  };
+  auto to_int = [](const std::string& key, const std::string& v) -> int64_t {
+    try {
+      size_t used = 0;
+      const long long x = std::stoll(v, &used);
+      if (used == v.size()) return x;
+    } catch (const std::exception&) {
+    }
+    throw InvalidArgument("M3vsNetOptions: " + key + " must be an integer, got '" + v + "'");
+  };
+  while (is >> item) {
+    const auto eq = item.find('=');
+    CheckArg(eq != std::string::npos, "M3vsNetOptions: expected key=value, got '" + item + "'");
+    const std::string key = item.substr(0, eq), value = item.substr(eq + 1);
+    if (key == "feature_net") {
+      o.feature_net = ParseFeatureNetKind(value);
+    } else if (key == "normal_depth") {
+      o.normal_depth = to_bool(key, value);
+    } else if (key == "alpha1") {
+      try {
+        o.alpha1 = std::stod(value);
+      } catch (const std::exception&) {
+        throw InvalidArgument("M3vsNetOptions: alpha1 must be a number, got '" + value + "'");
+      }
+    } else if (key == "return_prob_volume") {
+      o.return_prob_volume = to_bool(key, value);
+    } else if (key == "precision") {
+      o.precision = ParsePrecision(value);
+    } else if (key == "depth_chunk") {
+      o.depth_chunk = to_int(key, value);
+    } else if (key == "tile_size") {
+      o.tile_size = to_int(key, value);
+    } else if (key == "tile_margin") {
+      o.tile_margin = to_int(key, value);
+    } else {
+      throw InvalidArgument("M3vsNetOptions: unknown key '" + key + "'");
+    }
+  }
+  o.Check();
+  return o;
+}
+
+M3vsNetImpl::M3vsNetImpl(const M3vsNetOptions& options) : options_(options) {
+  options_.Check();
+  if (options_.feature_net == FeatureNetKind::kPyramid) {
+    pyramid_ = register_module("feature", PyramidFeatureNet());
+  } else {
+    plain_ = register_module("feature", PlainFeatureNet());
+  }
+  cost_regularization = register_module("cost_regularization", CostRegNet());
+}
+
+void M3vsNetImpl::SetOptions(const M3vsNetOptions& options) {
+  options.Check();
+  CheckArg(options.feature_net == options_.feature_net,
+           "M3vsNet::SetOptions: feature_net cannot change after construction");
+  options_ = options;
+}
+
+at::Tensor M3vsNetImpl::ExtractFeatures(const at::Tensor& image) {
+  return pyramid_ ? pyramid_(image) : plain_(image);
+}
+
+at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
+                                   const at::Tensor& intrinsics_quarter,
+                                   const at::Tensor& extrinsics, const at::Tensor& depth_values,
+                                   const geometry::PixelWindow& window, bool inference) {
+  CostVolumeOptions cv;
+  cv.window = window;
+  cv.depth_chunk = inference ? options_.depth_chunk : 0;
+  auto volume = VarianceCostVolume(features, intrinsics_quarter, extrinsics, depth_values, cv);
+  if (options_.precision == Precision::kBFloat16) volume = volume.to(at::kBFloat16);
+  return cost_regularization(volume).to(at::kFloat);  // (B, D, h, w)
+}
+
+at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
+                                          const at::Tensor& intrinsics_quarter,
+                                          const at::Tensor& extrinsics,
+                                          const at::Tensor& depth_values) {
+  const bool inference = !c10::GradMode::is_enabled() && !is_training();
+  const int64_t hf = features.size(3), wf = features.size(4);
+  const int64_t tile = options_.tile_size, margin = options_.tile_margin;
+  if (!inference || tile == 0 || (tile >= hf && tile >= wf)) {
+    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {}, inference);
+  }
+  // Tiles start on multiples of 8 and have sizes that are multiples of 8, so the U-Net's
+  // stride-2 grids coincide with the untiled ones; the margin covers the receptive field.
+  auto logits = at::empty({features.size(0), depth_values.size(1), hf, wf},
+                          features.options().dtype(at::kFloat));
+  for (int64_t y = 0; y < hf; y += tile) {
+    for (int64_t x = 0; x < wf; x += tile) {
+      const int64_t th = std::min(tile, hf - y), tw = std::min(tile, wf - x);
+      const int64_t y0 = std::max<int64_t>(0, y - margin), x0 = std::max<int64_t>(0, x - margin);
+      const int64_t y1 = std::min(hf, y + th + margin), x1 = std::min(wf, x + tw + margin);
+      auto part = Regularize(features, intrinsics_quarter, extrinsics, depth_values,
+                             {x0, y0, x1 - x0, y1 - y0}, inference);
+      logits.narrow(2, y, th).narrow(3, x, tw).copy_(part.narrow(2, y - y0, th).narrow(3, x - x0, tw));
+    }
+  }
+  return logits;
+}
+
+M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images, const at::Tensor& intrinsics,
+                                   const at::Tensor& extrinsics,
+                                   const at::Tensor& depth_values) {
+  CheckShape(images, {kAnyDim, kAnyDim, 3, kAnyDim, kAnyDim}, "images");
+  CheckFloating(images, "images");
+  const int64_t b = images.size(0), v = images.size(1), h = images.size(3), w = images.size(4);
+  CheckArg(v >= 2, "M3vsNet: need at least 2 views (reference + sources), got " +
+                       std::to_string(v));
+  CheckArg(h % 32 == 0 && w % 32 == 0 && h > 0 && w > 0,
+           "M3vsNet: image height and width must be multiples of 32, got " + std::to_string(w) +
+               "x" + std::to_string(h) + " (crop or resize, e.g. 1600x1200 -> 1600x1184)");
+  CheckShape(intrinsics, {b, v, 3, 3}, "intrinsics");
+  CheckShape(extrinsics, {b, v, 4, 4}, "extrinsics");
+  CheckShape(depth_values, {b, kAnyDim}, "depth_values");
+  CheckArg(depth_values.size(1) % 8 == 0 && depth_values.size(1) > 0,
+           "M3vsNet: the number of depth hypotheses must be a positive multiple of 8, got " +
+               std::to_string(depth_values.size(1)));
+  CheckSameDevice(images, intrinsics, "intrinsics");
+  CheckSameDevice(images, extrinsics, "extrinsics");
+  CheckSameDevice(images, depth_values, "depth_values");
+  CheckArg(options_.precision == Precision::kFloat32 || !c10::GradMode::is_enabled(),
+           "M3vsNet: bf16 precision is for inference (run under NoGrad/InferenceMode)");
+
+  auto k = intrinsics.to(at::kFloat), e = extrinsics.to(at::kFloat);
+  auto dv = depth_values.to(at::kFloat);
+  auto k4 = geometry::ScaleIntrinsics(k, 0.25);  // (B, V, 3, 3) for the 1/4 grid
+  // One view at a time, as the release (BatchNorm statistics per view in training).
+  std::vector<at::Tensor> per_view;
+  per_view.reserve(v);
+  for (int64_t i = 0; i < v; ++i) per_view.push_back(ExtractFeatures(images.select(1, i)));
+  auto features = at::stack(per_view, 1);  // (B, V, 32, H/4, W/4)
+  per_view.clear();
+
+  auto logits = RegularizedLogits(features, k4, e, dv);  // (B, D, H/4, W/4)
+  features = at::Tensor();
+  M3vsNetOutput out;
+  auto prob = at::softmax(logits, 1);
+  logits = at::Tensor();
+  out.depth = SoftArgminDepth(prob, dv);
+  out.confidence = PhotometricConfidence(prob);
+  if (options_.return_prob_volume) out.prob_volume = prob;
+  prob = at::Tensor();
+  if (options_.normal_depth) {
+    auto k_ref = k4.select(1, 0);
+    out.normals = DepthToNormals(out.depth, k_ref);
+    // Colours at 1/4 resolution as in the release's loss: pixels 1, 5, 9... (offset 1).
+    auto ref_color = images.select(1, 0).slice(2, 1, h, 4).slice(3, 1, w, 4).to(at::kFloat);
+    out.refined_depth = NormalsToDepth(out.depth, out.normals, k_ref, ref_color, options_.alpha1);
+  }
+  return out;
+}
+
+int64_t CountParameters(const torch::nn::Module& module) {
+  int64_t n = 0;
+  for (const auto& p : module.parameters()) n += p.numel();
+  return n;
+}
+
+}  // namespace m3vs::model

@@ -1,0 +1,97 @@
+// M3VSNet: pyramid features -> variance cost volume -> 3-D U-Net -> soft-argmin depth and
+// photometric confidence -> normal-depth consistency (normals and refined depth).
+#pragma once
+
+#include <ATen/core/Tensor.h>
+#include <torch/nn/module.h>
+#include <torch/nn/pimpl.h>
+
+#include <string>
+
+#include "m3vs/model/cost_regularization.h"
+#include "m3vs/model/feature_net.h"
+
+namespace m3vs::model {
+
+enum class Precision {
+  kFloat32,   // everything in float32
+  kBFloat16,  // inference only: cost volume and 3-D U-Net in bfloat16 (geometry, features,
+              // softmax, depth and normal-depth stay float32)
+};
+std::string ToString(Precision precision);
+Precision ParsePrecision(const std::string& name);  // "fp32" / "bf16"
+
+struct M3vsNetOptions {
+  // Feature extractor; kPlain is the "without pyramid" ablation. Changes the parameters.
+  FeatureNetKind feature_net = FeatureNetKind::kPyramid;
+  // Compute normals and the normal-refined depth (paper §3.2).
+  bool normal_depth = true;
+  // Edge-aware weight exp(-alpha1 |grad I|) of the depth refinement (paper: 0.1).
+  double alpha1 = 0.1;
+  // Also return the probability volume (B, D, H/4, W/4).
+  bool return_prob_volume = false;
+  // Precision of the cost volume and 3-D U-Net; kBFloat16 requires no autograd (inference).
+  Precision precision = Precision::kFloat32;
+  // Inference only (ignored while autograd records or the module trains):
+  // depth planes warped per step while accumulating the cost volume; 0 = all at once.
+  int64_t depth_chunk = 0;
+  // Side, in 1/4-resolution pixels (multiple of 8), of the square tiles in which the cost volume
+  // is built and regularised; 0 = the whole image at once. Tiles overlap by tile_margin
+  // (multiple of 8, >= CostRegNet::kReceptiveRadius), so the result equals the untiled one.
+  int64_t tile_size = 0;
+  int64_t tile_margin = 40;
+
+  void Check() const;
+  // One line "key=value key=value ..." that Parse() reads back (stored in native checkpoints).
+  std::string ToString() const;
+  static M3vsNetOptions Parse(const std::string& text);
+};
+
+struct M3vsNetOutput {
+  at::Tensor depth;          // (B, H/4, W/4) float32: initial (soft-argmin) depth
+  at::Tensor refined_depth;  // (B, H/4, W/4) float32: normal-refined depth (normal_depth only)
+  at::Tensor confidence;     // (B, H/4, W/4) float32 in [0, 1]: photometric confidence
+  at::Tensor normals;        // (B, 3, H/4, W/4) float32 camera-frame unit normals (normal_depth)
+  at::Tensor prob_volume;    // (B, D, H/4, W/4) float32 (return_prob_volume only)
+};
+
+class M3vsNetImpl : public torch::nn::Module {
+ public:
+  explicit M3vsNetImpl(const M3vsNetOptions& options = {});
+
+  // images       (B, V, 3, H, W) float in [0, 1], view 0 = reference, V >= 2,
+  //              H and W multiples of 32
+  // intrinsics   (B, V, 3, 3) at the IMAGE resolution (divided by 4 inside)
+  // extrinsics   (B, V, 4, 4) cam_from_world
+  // depth_values (B, D) reference depth hypotheses, D a multiple of 8
+  M3vsNetOutput forward(const at::Tensor& images, const at::Tensor& intrinsics,
+                        const at::Tensor& extrinsics, const at::Tensor& depth_values);
+
+  // Features of one view: (B, 3, H, W) -> (B, 32, H/4, W/4).
+  at::Tensor ExtractFeatures(const at::Tensor& image);
+  // logits (B, D, H/4, W/4) from features (B, V, 32, H/4, W/4) and 1/4-resolution intrinsics.
+  at::Tensor RegularizedLogits(const at::Tensor& features, const at::Tensor& intrinsics_quarter,
+                               const at::Tensor& extrinsics, const at::Tensor& depth_values);
+
+  const M3vsNetOptions& options() const { return options_; }
+  // Runtime options (everything but feature_net) may change after construction.
+  void SetOptions(const M3vsNetOptions& options);
+
+  CostRegNet cost_regularization{nullptr};
+
+ private:
+  at::Tensor Regularize(const at::Tensor& features, const at::Tensor& intrinsics_quarter,
+                        const at::Tensor& extrinsics, const at::Tensor& depth_values,
+                        const geometry::PixelWindow& window, bool inference);
+
+  M3vsNetOptions options_;
+  // Exactly one is set and registered as "feature".
+  PyramidFeatureNet pyramid_{nullptr};
+  PlainFeatureNet plain_{nullptr};
+};
+TORCH_MODULE(M3vsNet);
+
+// Number of trainable parameters (the release's M3VSNet: 679,409).
+int64_t CountParameters(const torch::nn::Module& module);
+
+}  // namespace m3vs::model

@@ -1,0 +1,337 @@
+#include "m3vs/train/trainer.h"
+
+#include <ATen/ATen.h>
+#include <torch/optim/adam.h>
+#include <torch/utils.h>
+
+#include <atomic>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <sstream>
+
+#include "m3vs/train/lr_schedule.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/logging.h"
+#include "m3vs/util/progress.h"
+#include "m3vs/util/system.h"
+
+namespace m3vs::train {
+namespace {
+
+std::atomic<bool> g_stop_requested{false};
+
+extern "C" void HandleStopSignal(int) { g_stop_requested.store(true); }
+
+// The options that change the parameters or what they mean; runtime knobs (tiling, precision)
+// may differ between training and a resumed run.
+std::string ModelIdentity(const model::M3vsNetOptions& o) {
+  std::ostringstream os;
+  os << "feature_net=" << model::ToString(o.feature_net) << " normal_depth=" << o.normal_depth
+     << " alpha1=" << o.alpha1;
+  return os.str();
+}
+
+loss::LossOptions EffectiveLossOptions(const TrainConfig& c) {
+  loss::LossOptions o = c.loss;
+  if (c.train.mode == TrainMode::kSupervised) {
+    o.photo.enabled = o.ssim.enabled = o.smooth.enabled = o.feature.enabled = false;
+    o.supervised.enabled = true;
+  }
+  return o;
+}
+
+std::string JsonNumber(double v) {
+  if (!std::isfinite(v)) return "null";
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.9g", v);
+  return buf;
+}
+
+void AppendLine(const std::filesystem::path& path, const std::string& line) {
+  std::ofstream out(path, std::ios::app);
+  if (!out) throw IoError(path, "cannot open for appending");
+  out << line << '\n';
+}
+
+std::vector<at::Tensor> Gradients(torch::nn::Module& m) {
+  std::vector<at::Tensor> grads;
+  for (auto& p : m.parameters()) {
+    if (!p.grad().defined()) p.mutable_grad() = at::zeros_like(p);
+    grads.push_back(p.grad());
+  }
+  return grads;
+}
+
+}  // namespace
+
+void Trainer::RequestStop() { g_stop_requested.store(true); }
+void Trainer::ClearStopRequest() { g_stop_requested.store(false); }
+void Trainer::InstallSignalHandlers() {
+  std::signal(SIGINT, HandleStopSignal);
+  std::signal(SIGTERM, HandleStopSignal);
+}
+
+Trainer::Trainer(TrainConfig config, Distributed* distributed)
+    : config_(std::move(config)), distributed_(distributed), device_(config_.train.device) {
+  config_.Check();
+  SetNumThreads(static_cast<int>(config_.train.threads));
+  torch::manual_seed(config_.train.seed);
+  model_ = model::M3vsNet(config_.model);
+  model_->to(device_);
+  const loss::LossOptions loss_options = EffectiveLossOptions(config_);
+  loss_ = std::make_unique<loss::MultiMetricLoss>(loss_options);
+  if (!loss_options.RequiredVggLayers().empty()) {
+    std::optional<std::filesystem::path> weights;
+    if (!config_.train.vgg_weights.empty()) weights = config_.train.vgg_weights;
+    vgg_ = loss::MakeVgg16(weights, config_.train.seed);
+    vgg_->to(device_);
+    vgg_->eval();
+    for (auto& p : vgg_->parameters()) p.set_requires_grad(false);
+    state_.vgg_source = vgg_->source();
+  }
+  optimizer_ = std::make_unique<torch::optim::Adam>(
+      model_->parameters(),
+      torch::optim::AdamOptions(config_.train.lr.base_lr)
+          .betas({config_.train.adam_beta1, config_.train.adam_beta2})
+          .eps(config_.train.adam_eps)
+          .weight_decay(config_.train.weight_decay));
+  state_.config = config_.ToString();
+  state_.model_options = ModelIdentity(config_.model);
+  if (distributed_) {
+    // Every rank starts from rank 0's weights (and BatchNorm statistics).
+    std::vector<at::Tensor> tensors = model_->parameters();
+    for (auto& b : model_->buffers()) tensors.push_back(b);
+    torch::NoGradGuard no_grad;
+    distributed_->Broadcast(tensors);
+  }
+}
+
+void Trainer::Resume(const std::filesystem::path& checkpoint_or_dir) {
+  std::filesystem::path path = checkpoint_or_dir;
+  if (std::filesystem::is_directory(path)) {
+    path = LatestCheckpoint(path);
+    if (path.empty()) throw CheckpointError(checkpoint_or_dir.string() + ": no checkpoint found");
+  }
+  state_ = LoadCheckpoint(path, *model_, *optimizer_, ModelIdentity(config_.model));
+  RestoreRngState(state_.rng_state);
+  state_.config = config_.ToString();
+  if (vgg_) state_.vgg_source = vgg_->source();
+  LogInfo("resumed from " + path.string() + " at epoch " + std::to_string(state_.epoch) +
+          ", step " + std::to_string(state_.global_step));
+}
+
+void Trainer::WriteCheckpoint(const std::string& name) {
+  if (!IsMain()) return;
+  state_.rng_state = CaptureRngState();
+  last_checkpoint_ = std::filesystem::path(config_.train.out_dir) / "checkpoints" / (name + ".ckpt");
+  SaveCheckpoint(last_checkpoint_, *model_, *optimizer_, state_);
+}
+
+void Trainer::LogStep(const StepRecord& r) {
+  if (!IsMain() || (r.step % config_.train.log_every != 0 && !r.skipped)) return;
+  const std::filesystem::path dir = config_.train.out_dir;
+  std::ostringstream json;
+  json << "{\"step\":" << r.step << ",\"epoch\":" << r.epoch << ",\"batch\":" << r.batch
+       << ",\"lr\":" << JsonNumber(r.lr) << ",\"seconds\":" << JsonNumber(r.seconds)
+       << ",\"skipped\":" << (r.skipped ? "true" : "false");
+  for (const auto& [k, v] : r.scalars) json << ",\"" << k << "\":" << JsonNumber(v);
+  json << "}";
+  AppendLine(dir / "metrics.jsonl", json.str());
+  const std::filesystem::path csv = dir / "metrics.csv";
+  if (csv_columns_.empty()) {
+    for (const auto& kv : r.scalars) csv_columns_.push_back(kv.first);
+    if (!std::filesystem::exists(csv)) {
+      std::string header = "step,epoch,batch,lr,seconds,skipped";
+      for (const auto& c : csv_columns_) header += "," + c;
+      AppendLine(csv, header);
+    }
+  }
+  std::ostringstream row;
+  row << r.step << "," << r.epoch << "," << r.batch << "," << JsonNumber(r.lr) << ","
+      << JsonNumber(r.seconds) << "," << (r.skipped ? 1 : 0);
+  for (const auto& c : csv_columns_) {
+    double v = NAN;
+    for (const auto& kv : r.scalars) {
+      if (kv.first == c) v = kv.second;
+    }
+    row << "," << (std::isfinite(v) ? JsonNumber(v) : "");
+  }
+  AppendLine(csv, row.str());
+}
+
+StepRecord Trainer::Step(const TrainBatch& b, int64_t epoch, int64_t index) {
+  Timer timer;
+  StepRecord rec;
+  rec.epoch = epoch;
+  rec.batch = index;
+  rec.lr = LearningRateAt(config_.train.lr, static_cast<int>(epoch));
+  const at::Tensor images = b.images.to(device_), intrinsics = b.intrinsics.to(device_),
+                   extrinsics = b.extrinsics.to(device_), depth_values = b.depth_values.to(device_);
+  model_->train();
+  optimizer_->zero_grad();
+  const model::M3vsNetOutput out = model_->forward(images, intrinsics, extrinsics, depth_values);
+  const bool supervised = config_.train.mode == TrainMode::kSupervised;
+  const bool use_refined = !supervised && config_.train.loss_depth == LossDepth::kRefined &&
+                           out.refined_depth.defined();
+  loss::VggFeatures features;
+  loss::LossInputs in;
+  in.images = images;
+  in.intrinsics = intrinsics;
+  in.extrinsics = extrinsics;
+  in.depth = use_refined ? out.refined_depth : out.depth;
+  if (vgg_) {
+    torch::NoGradGuard no_grad;
+    features = loss::ComputeVggFeatures(vgg_, images, loss_->options().RequiredVggLayers());
+    in.features = &features;
+  }
+  if (b.depth_gt.defined()) {
+    in.depth_gt = b.depth_gt.to(device_);
+    in.depth_gt_mask = b.mask.defined() ? b.mask.to(device_) : at::Tensor();
+  }
+  const loss::LossResult result = loss_->Compute(in);
+  bool finite = std::isfinite(result.total.item<double>());
+  if (finite) {
+    result.total.backward();
+    for (auto& g : Gradients(*model_)) finite = finite && at::isfinite(g).all().item<bool>();
+  }
+  if (distributed_) {
+    // Every rank must take (or skip) the same step.
+    std::vector<at::Tensor> flag = {at::full({1}, finite ? 1.0f : 0.0f)};
+    distributed_->AllReduceMean(flag);
+    finite = flag[0].item<float>() == 1.0f;
+  }
+  if (!finite) {
+    rec.skipped = true;
+    ++state_.nonfinite_skipped;
+    if (++consecutive_nonfinite_ >= config_.train.max_consecutive_nonfinite) {
+      throw Error("training stopped: " + std::to_string(consecutive_nonfinite_) +
+                  " consecutive steps had a NaN/Inf loss or gradient (epoch " +
+                  std::to_string(epoch) + ", batch " + std::to_string(index) +
+                  "); lower train.lr or check the data");
+    }
+    LogWarning("non-finite loss or gradient at epoch " + std::to_string(epoch) + " batch " +
+               std::to_string(index) + ": step skipped");
+  } else {
+    consecutive_nonfinite_ = 0;
+    if (distributed_) {
+      std::vector<at::Tensor> grads = Gradients(*model_);
+      distributed_->AllReduceMean(grads);
+    }
+    optimizer_->step();
+    ++state_.global_step;
+  }
+  rec.step = state_.global_step;
+  rec.scalars = result.Scalars();
+  rec.seconds = timer.Seconds();
+  return rec;
+}
+
+TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
+  TrainSummary summary;
+  if (IsMain()) std::filesystem::create_directories(config_.train.out_dir);
+  for (int64_t epoch = state_.epoch; epoch < config_.train.epochs; ++epoch) {
+    const double lr = LearningRateAt(config_.train.lr, static_cast<int>(epoch));
+    for (auto& group : optimizer_->param_groups()) {
+      static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+    }
+    const int64_t first = state_.step_in_epoch;
+    train.StartEpoch(epoch, first);
+    ProgressBar bar("epoch " + std::to_string(epoch + 1) + "/" +
+                        std::to_string(config_.train.epochs),
+                    train.BatchesPerEpoch() - first, "it", IsMain());
+    int64_t index = first;
+    while (auto batch = train.Next()) {
+      StepRecord rec = Step(*batch, epoch, index++);
+      state_.epoch = epoch;
+      state_.step_in_epoch = index;
+      ++summary.steps_taken;
+      LogStep(rec);
+      if (on_step) on_step(rec);
+      char status[96];
+      std::snprintf(status, sizeof(status), "loss %.4f lr %.2e", rec.scalars.empty() ? NAN
+                    : rec.scalars.front().second, rec.lr);
+      bar.Tick(1, status);
+      summary.steps.push_back(std::move(rec));
+      const int64_t step = state_.global_step;
+      const bool at_max = config_.train.max_steps > 0 && step >= config_.train.max_steps;
+      if (g_stop_requested.load() || at_max) {
+        char name[32];
+        std::snprintf(name, sizeof(name), "step_%08lld", static_cast<long long>(step));
+        WriteCheckpoint(name);
+        summary.interrupted = g_stop_requested.load();
+        if (summary.interrupted) LogWarning("stop requested: checkpoint " + last_checkpoint_.string());
+        summary.global_step = step;
+        summary.nonfinite_skipped = state_.nonfinite_skipped;
+        summary.last_checkpoint = last_checkpoint_;
+        return summary;
+      }
+      if (config_.train.checkpoint_every > 0 && !summary.steps.back().skipped &&
+          step % config_.train.checkpoint_every == 0) {
+        char name[32];
+        std::snprintf(name, sizeof(name), "step_%08lld", static_cast<long long>(step));
+        WriteCheckpoint(name);
+      }
+    }
+    bar.Finish();
+    state_.epoch = epoch + 1;
+    state_.step_in_epoch = 0;
+    char name[32];
+    std::snprintf(name, sizeof(name), "epoch_%04lld", static_cast<long long>(epoch));
+    WriteCheckpoint(name);
+    if (val) {
+      ValidationRecord v = Validate(*val, epoch);
+      if (IsMain()) {
+        std::ostringstream json;
+        json << "{\"epoch\":" << v.epoch << ",\"samples\":" << v.samples
+             << ",\"mae\":" << JsonNumber(v.mae) << ",\"within_2\":" << JsonNumber(v.within_2)
+             << ",\"within_4\":" << JsonNumber(v.within_4)
+             << ",\"within_8\":" << JsonNumber(v.within_8) << "}";
+        AppendLine(std::filesystem::path(config_.train.out_dir) / "validation.jsonl", json.str());
+        LogInfo("validation epoch " + std::to_string(epoch) + ": " + json.str());
+      }
+      summary.validations.push_back(v);
+    }
+  }
+  summary.global_step = state_.global_step;
+  summary.nonfinite_skipped = state_.nonfinite_skipped;
+  summary.last_checkpoint = last_checkpoint_;
+  return summary;
+}
+
+ValidationRecord Trainer::Validate(BatchSource& val, int64_t epoch) {
+  ValidationRecord v;
+  v.epoch = epoch;
+  torch::NoGradGuard no_grad;
+  model_->eval();
+  val.StartEpoch(0, 0);
+  while (auto b = val.Next()) {
+    if (!b->depth_gt.defined()) throw DataError("validation batches need GT depth");
+    const auto out = model_->forward(b->images.to(device_), b->intrinsics.to(device_),
+                                     b->extrinsics.to(device_), b->depth_values.to(device_));
+    const at::Tensor depth = (out.refined_depth.defined() ? out.refined_depth : out.depth).cpu();
+    const at::Tensor gt = b->depth_gt.cpu();
+    const at::Tensor mask = (b->mask.defined() ? b->mask.cpu() > 0.5 : gt > 0) & (gt > 0);
+    for (int64_t i = 0; i < depth.size(0); ++i) {
+      const at::Tensor m = mask[i];
+      if (m.sum().item<int64_t>() == 0) continue;
+      const at::Tensor err = (depth[i] - gt[i]).abs().masked_select(m);
+      v.mae += err.mean().item<double>();
+      v.within_2 += (err < 2).to(at::kDouble).mean().item<double>() * 100;
+      v.within_4 += (err < 4).to(at::kDouble).mean().item<double>() * 100;
+      v.within_8 += (err < 8).to(at::kDouble).mean().item<double>() * 100;
+      ++v.samples;
+    }
+  }
+  if (v.samples > 0) {
+    v.mae /= v.samples;
+    v.within_2 /= v.samples;
+    v.within_4 /= v.samples;
+    v.within_8 /= v.samples;
+  }
+  model_->train();
+  return v;
+}
+
+}  // namespace m3vs::train

@@ -1,0 +1,122 @@
+// The training loop of the paper (section 4.1.1): Adam, the halving schedule, the multi-metric
+// loss on the normal-refined depth (or MVSNet's supervised L1), validation with depth metrics,
+// atomic checkpoints, exact resume, NaN/Inf step skipping, SIGINT/SIGTERM checkpointing and
+// optional data parallelism (m3vs::train::Distributed).
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "m3vs/loss/multi_metric_loss.h"
+#include "m3vs/loss/vgg16.h"
+#include "m3vs/model/m3vsnet.h"
+#include "m3vs/train/checkpoint.h"
+#include "m3vs/train/distributed.h"
+#include "m3vs/train/train_config.h"
+
+namespace m3vs::train {
+
+// One batch as the trainer needs it (data::MvsBatch carries the same tensors).
+struct TrainBatch {
+  at::Tensor images;        // (B, V, 3, H, W) float32 in [0, 1], view 0 = reference
+  at::Tensor intrinsics;    // (B, V, 3, 3) float32, K at the image resolution
+  at::Tensor extrinsics;    // (B, V, 4, 4) float32, world -> camera
+  at::Tensor depth_values;  // (B, D) float32
+  at::Tensor depth_gt;      // (B, H/4, W/4) float32, optional (supervised mode, validation)
+  at::Tensor mask;          // (B, H/4, W/4) float32 {0, 1}, defined iff depth_gt is
+};
+
+// A deterministic stream of batches: the order of an epoch depends only on the seed given to
+// the source and `epoch`, so a resumed run sees exactly the batches it would have seen.
+class BatchSource {
+ public:
+  virtual ~BatchSource() = default;
+  virtual int64_t BatchesPerEpoch() const = 0;
+  // Positions the stream at batch `first_batch` of `epoch`.
+  virtual void StartEpoch(int64_t epoch, int64_t first_batch) = 0;
+  // The next batch of the epoch, or nullopt at its end.
+  virtual std::optional<TrainBatch> Next() = 0;
+};
+
+struct StepRecord {
+  int64_t step = 0;      // optimiser steps taken after this one (1-based)
+  int64_t epoch = 0;
+  int64_t batch = 0;     // index within the epoch
+  double lr = 0;
+  double seconds = 0;    // wall time of the step
+  bool skipped = false;  // non-finite loss: no update
+  std::vector<std::pair<std::string, double>> scalars;  // "total", "photo", ...
+};
+
+// Depth metrics on the validation set (formats-and-evaluation section 9): means of per-image
+// values over pixels with GT; errors in scene units (mm for DTU).
+struct ValidationRecord {
+  int64_t epoch = 0;
+  int64_t samples = 0;
+  double mae = 0;
+  double within_2 = 0, within_4 = 0, within_8 = 0;  // % of pixels with |error| < 2, 4, 8 units
+};
+
+struct TrainSummary {
+  int64_t steps_taken = 0;         // in this run (not counting a resumed checkpoint's)
+  int64_t global_step = 0;         // total after this run
+  int64_t nonfinite_skipped = 0;   // total
+  bool interrupted = false;        // stopped by SIGINT/SIGTERM (a checkpoint was written)
+  std::filesystem::path last_checkpoint;
+  std::vector<StepRecord> steps;
+  std::vector<ValidationRecord> validations;
+};
+
+class Trainer {
+ public:
+  // Builds the model, the VGG16 (from train.vgg_weights, or seeded random with a loud warning),
+  // the loss and Adam. `distributed` may be null (one process); it must outlive the trainer.
+  explicit Trainer(TrainConfig config, Distributed* distributed = nullptr);
+
+  // Continues from a checkpoint file, or from the newest one in a directory.
+  void Resume(const std::filesystem::path& checkpoint_or_dir);
+
+  // Trains until the schedule ends, train.max_steps is reached or a stop is requested.
+  TrainSummary Run(BatchSource& train, BatchSource* val = nullptr);
+
+  // Depth metrics of the current model over `val` (every batch must carry depth_gt).
+  ValidationRecord Validate(BatchSource& val, int64_t epoch);
+
+  model::M3vsNet& model() { return model_; }
+  const TrainConfig& config() const { return config_; }
+  const TrainState& state() const { return state_; }
+  // Called after every step (tests, custom logging).
+  std::function<void(const StepRecord&)> on_step;
+
+  // Signal-safe stop request (installed for SIGINT and SIGTERM by InstallSignalHandlers).
+  static void RequestStop();
+  static void ClearStopRequest();
+  static void InstallSignalHandlers();
+
+ private:
+  StepRecord Step(const TrainBatch& batch, int64_t epoch, int64_t index);
+  void WriteCheckpoint(const std::string& name);
+  void LogStep(const StepRecord& record);
+  bool IsMain() const { return !distributed_ || distributed_->is_main(); }
+
+  TrainConfig config_;
+  Distributed* distributed_;
+  c10::Device device_;
+  model::M3vsNet model_{nullptr};
+  loss::Vgg16 vgg_{nullptr};
+  std::unique_ptr<loss::MultiMetricLoss> loss_;
+  std::unique_ptr<torch::optim::Optimizer> optimizer_;
+  TrainState state_;
+  int64_t consecutive_nonfinite_ = 0;
+  std::filesystem::path last_checkpoint_;
+  std::vector<std::string> csv_columns_;
+};
+
+}  // namespace m3vs::train

@@ -1,0 +1,176 @@
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+
+#include "m3vs/train/train_config.h"
+#include "m3vs/train/trainer.h"
+#include "m3vs/util/errors.h"
+#include "tests/testing.h"
+
+namespace m3vs::train {
+namespace {
+
+// A textured plane at z = 600 seen by V cameras translated along x: images rendered
+// analytically (ray-plane intersection, texture by bilinear lookup), so every batch is exact.
+class PlaneSource : public BatchSource {
+ public:
+  PlaneSource(int64_t batches, int64_t size, bool poison = false)
+      : batches_(batches), size_(size), poison_(poison) {}
+  int64_t BatchesPerEpoch() const override { return batches_; }
+  void StartEpoch(int64_t epoch, int64_t first) override {
+    epoch_ = epoch;
+    next_ = first;
+  }
+  std::optional<TrainBatch> Next() override {
+    if (next_ >= batches_) return std::nullopt;
+    return Make(epoch_ * 1000 + next_++);
+  }
+
+ private:
+  TrainBatch Make(int64_t id) const {
+    const int64_t V = 3, H = size_, W = size_, D = 8;
+    auto gen = at::make_generator<at::CPUGeneratorImpl>(static_cast<uint64_t>(id));
+    const at::Tensor texture = at::rand({1, 3, 32, 32}, gen);
+    const double f = 0.9 * W, cx = (W - 1) / 2.0, cy = (H - 1) / 2.0, z0 = 600;
+    at::Tensor K = at::tensor({f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0}, at::kFloat).view({3, 3});
+    std::vector<at::Tensor> imgs, Es;
+    for (int64_t v = 0; v < V; ++v) {
+      const double tx = -20.0 * v;  // camera centre at x = 20 v (world -> camera t = -C)
+      at::Tensor E = at::eye(4, at::kFloat);
+      E[0][3] = tx;
+      Es.push_back(E);
+      // Pixel (u, r) sees world x = (u - cx) z0 / f - tx on the plane.
+      const at::Tensor u = at::arange(W, at::kFloat), r = at::arange(H, at::kFloat);
+      const at::Tensor xw = (u - cx) * z0 / f - tx, yw = (r - cy) * z0 / f;
+      const double half = 0.8 * z0;  // texture spans [-half, half] mm
+      auto gx = (xw / half).view({1, W}).expand({H, W});
+      auto gy = (yw / half).view({H, 1}).expand({H, W});
+      auto grid = at::stack({gx, gy}, -1).unsqueeze(0);
+      imgs.push_back(at::grid_sampler(texture, grid, 0, 1, true)[0]);
+    }
+    TrainBatch b;
+    b.images = at::stack(imgs).unsqueeze(0);
+    if (poison_) b.images.fill_(NAN);
+    b.intrinsics = K.unsqueeze(0).expand({V, 3, 3}).unsqueeze(0).contiguous();
+    b.extrinsics = at::stack(Es).unsqueeze(0);
+    b.depth_values = (at::arange(D, at::kFloat) * 20 + 530).unsqueeze(0);
+    b.depth_gt = at::full({1, H / 4, W / 4}, z0);
+    b.mask = at::ones({1, H / 4, W / 4});
+    return b;
+  }
+
+  int64_t batches_, size_;
+  bool poison_;
+  int64_t epoch_ = 0, next_ = 0;
+};
+
+TrainConfig SmallConfig(const std::filesystem::path& out) {
+  TrainConfig c;
+  ApplyTrainConfig({{"data.root", "unused"},
+                    {"data.num_depth", "8"},
+                    {"train.out_dir", out.string()},
+                    {"train.epochs", "2"},
+                    {"train.checkpoint_every", "0"},
+                    {"train.threads", "2"}},
+                   &c);
+  return c;
+}
+
+std::vector<double> Totals(const TrainSummary& s) {
+  std::vector<double> t;
+  for (const auto& r : s.steps) t.push_back(r.scalars.at(0).second);
+  return t;
+}
+
+TEST(TrainConfig, AppliesKeysAndRejectsUnknownOnes) {
+  TrainConfig c;
+  ApplyTrainConfig({{"data.root", "/d"},
+                    {"train.lr_milestones", "2,4"},
+                    {"train.mode", "supervised"},
+                    {"model.feature_net", "plain"},
+                    {"loss.ssim.enabled", "false"}},
+                   &c);
+  EXPECT_EQ(c.train.lr.milestones, (std::vector<int>{2, 4}));
+  EXPECT_EQ(c.train.mode, TrainMode::kSupervised);
+  EXPECT_EQ(c.model.feature_net, model::FeatureNetKind::kPlain);
+  EXPECT_FALSE(c.loss.ssim.enabled);
+  EXPECT_THROW(ApplyTrainConfig({{"data.root", "/d"}, {"train.lrr", "1"}}, &c), InvalidArgument);
+  EXPECT_THROW(ApplyTrainConfig({{"data.root", "/d"}, {"model.depth", "1"}}, &c), InvalidArgument);
+  EXPECT_THROW(ApplyTrainConfig({{"data.root", "/d"}, {"data.num_depth", "12"}}, &c),
+               InvalidArgument);
+}
+
+// Stopping after 2 steps and resuming gives the same losses as never stopping.
+TEST(Trainer, ResumeMatchesAnUninterruptedRun) {
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(/*batches=*/3, /*size=*/64);
+  TrainConfig a_config = SmallConfig(dir / "a");
+  a_config.train.max_steps = 5;
+  Trainer a(a_config);
+  const std::vector<double> full = Totals(a.Run(source));
+  ASSERT_EQ(full.size(), 5u);
+
+  TrainConfig b_config = SmallConfig(dir / "b");
+  b_config.train.max_steps = 2;
+  const TrainSummary first = Trainer(b_config).Run(source);
+  ASSERT_EQ(first.steps.size(), 2u);
+  ASSERT_TRUE(std::filesystem::exists(first.last_checkpoint));
+  b_config.train.max_steps = 5;
+  Trainer resumed(b_config);
+  resumed.Resume(dir / "b" / "checkpoints");
+  const std::vector<double> rest = Totals(resumed.Run(source));
+  ASSERT_EQ(rest.size(), 3u);  // steps 3..5, crossing the epoch boundary
+  for (size_t i = 0; i < rest.size(); ++i) EXPECT_NEAR(rest[i], full[2 + i], 1e-5) << i;
+  EXPECT_NE(full[0], full[4]);  // it trained
+  // Metrics were written for every step, the resumed run appending.
+  std::ifstream csv(dir / "b" / "metrics.csv");
+  int lines = 0;
+  for (std::string l; std::getline(csv, l);) ++lines;
+  EXPECT_EQ(lines, 1 + 5);
+}
+
+TEST(Trainer, IncompatibleCheckpointIsRejected) {
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(1, 64);
+  TrainConfig c = SmallConfig(dir);
+  c.train.max_steps = 1;
+  Trainer(c).Run(source);
+  c.model.feature_net = model::FeatureNetKind::kPlain;
+  Trainer other(c);
+  EXPECT_THROW(other.Resume(dir / "checkpoints"), CheckpointError);
+}
+
+TEST(Trainer, NonFiniteLossesAreSkippedThenStopTraining) {
+  const auto dir = testing::CreateTestDir();
+  PlaneSource poisoned(5, 64, /*poison=*/true);
+  TrainConfig c = SmallConfig(dir);
+  c.train.max_consecutive_nonfinite = 3;
+  Trainer t(c);
+  int skipped = 0;
+  t.on_step = [&](const StepRecord& r) { skipped += r.skipped; };
+  EXPECT_THROW(t.Run(poisoned), Error);
+  EXPECT_EQ(skipped, 2);  // the third one throws
+  EXPECT_EQ(t.state().global_step, 0);
+}
+
+TEST(Trainer, StopRequestWritesACheckpoint) {
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(4, 64);
+  Trainer t(SmallConfig(dir));
+  t.on_step = [](const StepRecord& r) {
+    if (r.step == 2) Trainer::RequestStop();
+  };
+  const TrainSummary s = t.Run(source);
+  Trainer::ClearStopRequest();
+  EXPECT_TRUE(s.interrupted);
+  EXPECT_EQ(s.global_step, 2);
+  const TrainState state = ReadTrainState(s.last_checkpoint);
+  EXPECT_EQ(state.global_step, 2);
+  EXPECT_EQ(state.step_in_epoch, 2);
+  EXPECT_NE(state.vgg_source.find("random"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace m3vs::train
