@@ -27,3 +27,6 @@ add_subdirectory(src/m3vs)
 if(M3VS_BUILD_BENCH AND NOT M3VS_TORCH_ONLY)
   add_subdirectory(bench)
 endif()
+
+# The layer rules of docs/architecture.md, checked on every test run.
+add_test(NAME check_layers COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-layers.sh)

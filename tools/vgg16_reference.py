@@ -3,7 +3,6 @@
 
   raw_features.pt  model.features.state_dict() of a seeded random torchvision VGG16 (an OrderedDict
                    with keys "0.weight", ...: the unprefixed form; convert with export_vgg16.py)
-  plain.pt         dict(...) of the same tensors without the "features." prefix
   reference.pt     {"input": (2, 3, 64, 96) in [0, 1], "out8", "out15", "out22", "out29"}: the
                    outputs of features[:i + 1] on the ImageNet-normalised input (torchvision's
                    own modules, no m3vs code)
@@ -30,7 +29,6 @@ def main(out_dir, seed):
     os.makedirs(out_dir, exist_ok=True)
     state = features.state_dict()
     torch.save(state, os.path.join(out_dir, "raw_features.pt"))
-    torch.save(dict(state), os.path.join(out_dir, "plain.pt"))
     x = torch.rand(2, 3, 64, 96)
     mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
     std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)

@@ -1,7 +1,16 @@
 # The `m3vs` executable: main.cc (the command table) plus one <name>_command.cc per command.
 add_executable(m3vs_cli
   main.cc
+  eval_cloud_command.cc
+  eval_depth_command.cc
+  eval_dtu_command.cc
+  eval_tnt_command.cc
+  fuse_command.cc
   import_colmap_command.cc
+  infer_command.cc
+  inspect_command.cc
+  synth_command.cc
+  train_command.cc
 )
 set_target_properties(m3vs_cli PROPERTIES OUTPUT_NAME m3vs RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
 target_compile_definitions(m3vs_cli PRIVATE M3VS_VERSION="${PROJECT_VERSION}")

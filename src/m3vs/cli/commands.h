@@ -5,6 +5,15 @@
 namespace m3vs::cli {
 
 int RunImportColmapCommand(int argc, char** argv);
+int RunInferCommand(int argc, char** argv);
+int RunEvalCloudCommand(int argc, char** argv);
+int RunEvalDepthCommand(int argc, char** argv);
+int RunEvalDtuCommand(int argc, char** argv);
+int RunEvalTntCommand(int argc, char** argv);
+int RunFuseCommand(int argc, char** argv);
+int RunInspectCommand(int argc, char** argv);
+int RunSynthCommand(int argc, char** argv);
+int RunTrainCommand(int argc, char** argv);
 
 
 }  // namespace m3vs::cli

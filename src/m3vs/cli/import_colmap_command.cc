@@ -11,22 +11,26 @@
 namespace m3vs::cli {
 
 int RunImportColmapCommand(int argc, char** argv) {
-  CLI::App app("Convert a COLMAP model (undistorted: run `colmap image_undistorter` first) and its "
-               "images into an m3vs scan folder: images/, cams/, pair.txt, image_ids.txt",
-               "m3vs import-colmap");
+  CLI::App app(
+      "Convert a COLMAP model (undistorted: run `colmap image_undistorter` first) and its "
+      "images into an m3vs scan folder: images/, cams/, pair.txt, image_ids.txt",
+      "m3vs import-colmap");
   std::string model_dir, images_dir, out_dir;
   io::ColmapImportOptions options;
   app.add_option("MODEL", model_dir, "COLMAP model folder (cameras/images/points3D .bin or .txt)")
       ->required();
   app.add_option("IMAGES", images_dir, "undistorted image folder (e.g. DENSE/images)")->required();
   app.add_option("OUT", out_dir, "output scan folder")->required();
-  app.add_option("--depth-quantile-low", options.depth_quantile_low,
+  app.add_option("--depth-quantile-low",
+                 options.depth_quantile_low,
                  "depth_min quantile of the observed point depths")
       ->capture_default_str();
-  app.add_option("--depth-quantile-high", options.depth_quantile_high,
+  app.add_option("--depth-quantile-high",
+                 options.depth_quantile_high,
                  "depth_max quantile of the observed point depths")
       ->capture_default_str();
-  app.add_option("--depth-num", options.depth_num,
+  app.add_option("--depth-num",
+                 options.depth_num,
                  "number of depth hypotheses; 0 = inverse-depth rule per image")
       ->capture_default_str();
   app.add_option("--interval-scale", options.interval_scale, "divides the depth interval")

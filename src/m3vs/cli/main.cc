@@ -26,7 +26,16 @@ const std::vector<Command>& Commands() {
   using namespace m3vs::cli;
   static const std::vector<Command> commands = {
       // name, function, one-line help. Keep in pipeline order.
+      {"synth", RunSynthCommand, "render synthetic scenes with exact GT (DTU layouts)"},
       {"import-colmap", RunImportColmapCommand, "COLMAP model + undistorted images -> scan folder"},
+      {"inspect", RunInspectCommand, "check a data folder's layout; summary and every problem"},
+      {"train", RunTrainCommand, "train M3VSNet (unsupervised multi-metric loss, or supervised)"},
+      {"infer", RunInferCommand, "depth, confidence and normal maps of scans with a checkpoint"},
+      {"fuse", RunFuseCommand, "filter and fuse depth maps into a point cloud (mvsnet, dypcd)"},
+      {"eval-depth", RunEvalDepthCommand, "depth-map metrics against GT depths (JSON, error maps)"},
+      {"eval-dtu", RunEvalDtuCommand, "DTU accuracy / completeness / overall (one scan or a batch)"},
+      {"eval-tnt", RunEvalTntCommand, "Tanks and Temples precision / recall / F-score at tau"},
+      {"eval-cloud", RunEvalCloudCommand, "cloud vs GT cloud without masks (synthetic scenes)"},
   };
   return commands;
 }

@@ -57,15 +57,15 @@ fs::path BlendedMvsDataset::DepthPath(const std::string& scene, int view) const 
 BlendedMvsDataset::BlendedMvsDataset(BlendedMvsOptions options) : options_(std::move(options)) {
   options_.Check();
   RequireDirectory(options_.root);
-  scenes_ = options_.scenes.empty() ? ReadScanList(options_.root / options_.list_file)
-                                    : options_.scenes;
+  scenes_ =
+      options_.scenes.empty() ? ReadScanList(options_.root / options_.list_file) : options_.scenes;
   for (int s = 0; s < static_cast<int>(scenes_.size()); ++s) {
-    const io::PairFile pairs =
-        io::ReadPairFile(options_.root / scenes_[s] / "cams" / "pair.txt");
+    const io::PairFile pairs = io::ReadPairFile(options_.root / scenes_[s] / "cams" / "pair.txt");
     std::map<int, io::MvsCamera> cams;
     const auto cam = [&](int v) -> const io::MvsCamera& {
       auto it = cams.find(v);
-      if (it == cams.end()) it = cams.emplace(v, io::ReadMvsCamera(CameraPath(scenes_[s], v))).first;
+      if (it == cams.end())
+        it = cams.emplace(v, io::ReadMvsCamera(CameraPath(scenes_[s], v))).first;
       return it->second;
     };
     for (const io::ViewPair& view : pairs.views) {

@@ -17,11 +17,11 @@
 namespace m3vs::data {
 
 struct BlendedMvsOptions {
-  std::filesystem::path root;                       // dataset_low_res (or the high-res set)
+  std::filesystem::path root;                         // dataset_low_res (or the high-res set)
   std::string list_file = "BlendedMVS_training.txt";  // or validation_list.txt, BlendedMVS.txt
-  std::vector<std::string> scenes;                  // if non-empty, used instead of the list
-  bool masked_images = false;                       // read %08d_masked.jpg instead
-  MaskRule mask_rule = MaskRule::kPositive;         // kPositive or kDepthRange
+  std::vector<std::string> scenes;                    // if non-empty, used instead of the list
+  bool masked_images = false;                         // read %08d_masked.jpg instead
+  MaskRule mask_rule = MaskRule::kPositive;           // kPositive or kDepthRange
   ViewOptions views = {3, 128, 1.0, DepthSampling::kFitRange};  // V, D, interval_scale, sampling
 
   void Check() const;

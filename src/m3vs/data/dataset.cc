@@ -57,7 +57,8 @@ at::Tensor DepthValuesFor(const io::MvsCamera& cam, const ViewOptions& options) 
   return MakeDepthValues(cam.depth_min, interval * options.interval_scale, options.num_depths);
 }
 
-LoadedView LoadView(const std::filesystem::path& image_path, const Eigen::Matrix3d& K_image,
+LoadedView LoadView(const std::filesystem::path& image_path,
+                    const Eigen::Matrix3d& K_image,
                     const ResolutionOptions& resolution) {
   const cv::Mat image = io::ReadImage(image_path, io::ImageColor::kRgb);
   LoadedView view;
@@ -69,11 +70,12 @@ LoadedView LoadView(const std::filesystem::path& image_path, const Eigen::Matrix
 
 MvsSample AssembleSample(const std::vector<std::filesystem::path>& image_paths,
                          const std::vector<io::MvsCamera>& cams,
-                         const std::vector<Eigen::Matrix3d>& image_K, const ViewOptions& options,
+                         const std::vector<Eigen::Matrix3d>& image_K,
+                         const ViewOptions& options,
                          ViewTransform* ref_transform) {
-  CheckArg(!image_paths.empty() && image_paths.size() == cams.size() &&
-               cams.size() == image_K.size(),
-           "AssembleSample: need one image, cam and K per view");
+  CheckArg(
+      !image_paths.empty() && image_paths.size() == cams.size() && cams.size() == image_K.size(),
+      "AssembleSample: need one image, cam and K per view");
   std::vector<at::Tensor> images, intrinsics, extrinsics;
   for (size_t v = 0; v < image_paths.size(); ++v) {
     LoadedView view = LoadView(image_paths[v], image_K[v], options.resolution);
@@ -98,8 +100,11 @@ MvsSample AssembleSample(const std::vector<std::filesystem::path>& image_paths,
   return sample;
 }
 
-void AttachDepthGt(const cv::Mat& depth, const ViewTransform& ref_transform, MaskRule rule,
-                   MvsSample* sample, const cv::Mat& visual) {
+void AttachDepthGt(const cv::Mat& depth,
+                   const ViewTransform& ref_transform,
+                   MaskRule rule,
+                   MvsSample* sample,
+                   const cv::Mat& visual) {
   const cv::Mat d = TransformDepth(depth, ref_transform, 4);
   sample->depth_gt = DepthToTensor(d);  // (H/4, W/4)
   switch (rule) {
@@ -115,8 +120,8 @@ void AttachDepthGt(const cv::Mat& depth, const ViewTransform& ref_transform, Mas
     }
     case MaskRule::kDepthVisual: {
       CheckArg(visual.type() == CV_32FC1, "MaskRule::kDepthVisual needs a CV_32FC1 mask image");
-      sample->mask = (DepthToTensor(TransformDepth(visual, ref_transform, 4)) > 0.5f)
-                         .to(at::kFloat);
+      sample->mask =
+          (DepthToTensor(TransformDepth(visual, ref_transform, 4)) > 0.5f).to(at::kFloat);
       break;
     }
   }

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <cstdint>
 #include <filesystem>
 #include <optional>
@@ -50,8 +49,8 @@ enum class MaskRule {
 
 // Options every dataset has.
 struct ViewOptions {
-  int num_views = 3;        // V: the reference plus V - 1 sources
-  int num_depths = 192;     // D
+  int num_views = 3;     // V: the reference plus V - 1 sources
+  int num_depths = 192;  // D
   double interval_scale = 1.06;
   DepthSampling depth_sampling = DepthSampling::kFileInterval;
   ResolutionOptions resolution;
@@ -76,7 +75,8 @@ struct LoadedView {
   Eigen::Matrix3d K;        // for (H, W)
   ViewTransform transform;  // stored image -> (H, W)
 };
-LoadedView LoadView(const std::filesystem::path& image_path, const Eigen::Matrix3d& K_image,
+LoadedView LoadView(const std::filesystem::path& image_path,
+                    const Eigen::Matrix3d& K_image,
                     const ResolutionOptions& resolution);
 
 // Assembles a sample from the reference (index 0) and source views: loads and transforms each
@@ -85,14 +85,18 @@ LoadedView LoadView(const std::filesystem::path& image_path, const Eigen::Matrix
 // receives the reference view's ViewTransform (for AttachDepthGt).
 MvsSample AssembleSample(const std::vector<std::filesystem::path>& image_paths,
                          const std::vector<io::MvsCamera>& cams,
-                         const std::vector<Eigen::Matrix3d>& image_K, const ViewOptions& options,
+                         const std::vector<Eigen::Matrix3d>& image_K,
+                         const ViewOptions& options,
                          ViewTransform* ref_transform = nullptr);
 
 // GT depth (CV_32FC1 covering the stored reference image) resampled to (H/4, W/4) of the
 // sample's images by TransformDepth; sets depth_gt and mask by `rule` (kPositive: d > 0;
 // kDepthRange: depth_values[1] < d < depth_values[D-2]). kDepthVisual needs the mask image:
 // pass it as `visual` (CV_32FC1 at any resolution, > 0.5 = valid), resampled the same way.
-void AttachDepthGt(const cv::Mat& depth, const ViewTransform& ref_transform, MaskRule rule,
-                   MvsSample* sample, const cv::Mat& visual = cv::Mat());
+void AttachDepthGt(const cv::Mat& depth,
+                   const ViewTransform& ref_transform,
+                   MaskRule rule,
+                   MvsSample* sample,
+                   const cv::Mat& visual = cv::Mat());
 
 }  // namespace m3vs::data

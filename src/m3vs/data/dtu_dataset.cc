@@ -13,9 +13,9 @@ namespace fs = std::filesystem;
 
 void DtuTrainingOptions::Check() const {
   CheckArg(!root.empty(), "DtuTrainingOptions: root is empty");
-  CheckArg(!scans.empty() || split == "train" || split == "val" || split == "test" ||
-               split == "all",
-           "DtuTrainingOptions: split must be train, val, test or all");
+  CheckArg(
+      !scans.empty() || split == "train" || split == "val" || split == "test" || split == "all",
+      "DtuTrainingOptions: split must be train, val, test or all");
   CheckArg(!lights.empty(), "DtuTrainingOptions: no lights");
   for (int l : lights) CheckArg(l >= 0 && l <= 6, "DtuTrainingOptions: lights are 0..6");
   views.Check();
@@ -99,7 +99,8 @@ MvsSample DtuTrainingDataset::Get(int64_t index) const {
     }
     cv::Mat visual;
     if (options_.mask_rule == MaskRule::kDepthVisual) {
-      const cv::Mat png = io::ReadImage(layout_.DepthMaskPath(scan, item.ref), io::ImageColor::kGray);
+      const cv::Mat png =
+          io::ReadImage(layout_.DepthMaskPath(scan, item.ref), io::ImageColor::kGray);
       png.convertTo(visual, CV_32FC1, png.depth() == CV_16U ? 1.0 / 65535.0 : 1.0 / 255.0);
     }
     AttachDepthGt(depth, ref_transform, options_.mask_rule, &sample, visual);

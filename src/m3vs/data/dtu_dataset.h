@@ -17,9 +17,9 @@
 namespace m3vs::data {
 
 struct DtuTrainingOptions {
-  std::filesystem::path root;     // the dtu_training folder (Cameras/, Rectified/, Depths/)
-  std::string split = "train";    // list file root/<split>.txt (train, val, test); "all" = every
-                                  // Rectified/<scan>_train folder
+  std::filesystem::path root;      // the dtu_training folder (Cameras/, Rectified/, Depths/)
+  std::string split = "train";     // list file root/<split>.txt (train, val, test); "all" = every
+                                   // Rectified/<scan>_train folder
   std::vector<std::string> scans;  // if non-empty, used instead of the list file
   std::vector<int> lights = {0, 1, 2, 3, 4, 5, 6};  // all 7 lighting conditions
   MaskRule mask_rule = MaskRule::kDepthRange;       // M3VSNet's range mask

@@ -20,7 +20,8 @@ void CheckFloat32(const at::Tensor& t, const std::string& name) {
   CheckArg(t.scalar_type() == at::kFloat, name + " must be float32");
 }
 
-at::Tensor StackField(const std::vector<MvsSample>& samples, at::Tensor MvsSample::*field,
+at::Tensor StackField(const std::vector<MvsSample>& samples,
+                      at::Tensor MvsSample::*field,
                       const char* name) {
   std::vector<at::Tensor> parts;
   parts.reserve(samples.size());
@@ -64,8 +65,12 @@ void CheckSample(const MvsSample& sample) {
 
 MvsBatch MvsBatch::To(const c10::Device& device) const {
   MvsBatch out = *this;
-  for (at::Tensor* t : {&out.images, &out.intrinsics, &out.extrinsics, &out.depth_values,
-                        &out.depth_gt, &out.mask}) {
+  for (at::Tensor* t : {&out.images,
+                        &out.intrinsics,
+                        &out.extrinsics,
+                        &out.depth_values,
+                        &out.depth_gt,
+                        &out.mask}) {
     if (t->defined()) *t = t->to(device, /*non_blocking=*/t->is_pinned());
   }
   return out;

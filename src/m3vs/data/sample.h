@@ -22,10 +22,10 @@ struct MvsSample {
   at::Tensor depth_values;  // (D) float32, depth_min + k * interval * interval_scale, k = 0..D-1
   at::Tensor depth_gt;      // (H/4, W/4) float32 reference depth, 0 = invalid; undefined if no GT
   at::Tensor mask;          // (H/4, W/4) float32 in {0, 1}; defined iff depth_gt is
-  std::string scan;              // "scan1", a scene name or a scan folder name
-  int ref_view = 0;              // view id of the reference (as in pair.txt / cam file names)
-  std::vector<int> src_views;    // view ids of views 1..V-1
-  int light = -1;                // DTU light index 0..6; -1 where not applicable
+  std::string scan;         // "scan1", a scene name or a scan folder name
+  int ref_view = 0;         // view id of the reference (as in pair.txt / cam file names)
+  std::vector<int> src_views;  // view ids of views 1..V-1
+  int light = -1;              // DTU light index 0..6; -1 where not applicable
 
   bool has_depth_gt() const { return depth_gt.defined(); }
   int64_t num_views() const { return images.size(0); }
@@ -34,14 +34,14 @@ struct MvsSample {
 };
 
 struct MvsBatch {
-  at::Tensor images;        // (B, V, 3, H, W) float32 in [0, 1]
-  at::Tensor intrinsics;    // (B, V, 3, 3) float32, K for (H, W)
-  at::Tensor extrinsics;    // (B, V, 4, 4) float32, world->camera
-  at::Tensor depth_values;  // (B, D) float32
-  at::Tensor depth_gt;      // (B, H/4, W/4) float32; undefined unless every sample has GT
-  at::Tensor mask;          // (B, H/4, W/4) float32; defined iff depth_gt is
-  std::vector<std::string> scans;           // (B)
-  std::vector<int> ref_views;               // (B)
+  at::Tensor images;               // (B, V, 3, H, W) float32 in [0, 1]
+  at::Tensor intrinsics;           // (B, V, 3, 3) float32, K for (H, W)
+  at::Tensor extrinsics;           // (B, V, 4, 4) float32, world->camera
+  at::Tensor depth_values;         // (B, D) float32
+  at::Tensor depth_gt;             // (B, H/4, W/4) float32; undefined unless every sample has GT
+  at::Tensor mask;                 // (B, H/4, W/4) float32; defined iff depth_gt is
+  std::vector<std::string> scans;  // (B)
+  std::vector<int> ref_views;      // (B)
   std::vector<std::vector<int>> src_views;  // (B, V-1)
   std::vector<int> lights;                  // (B)
 

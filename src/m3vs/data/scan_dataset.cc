@@ -35,8 +35,9 @@ ScanDataset::ScanDataset(ScanDatasetOptions options) : options_(std::move(option
       for (const fs::path& s : io::ListScanFolders(p)) scan_dirs_.push_back(s);
     } else {
       RequireDirectory(p);
-      throw DataError(p.string() + ": not a scan folder (expected cams/ and pair.txt) nor a folder "
-                                   "of scan folders");
+      throw DataError(p.string() +
+                      ": not a scan folder (expected cams/ and pair.txt) nor a folder "
+                      "of scan folders");
     }
   }
   for (int s = 0; s < static_cast<int>(scan_dirs_.size()); ++s) {

@@ -47,8 +47,9 @@ ViewTransform PlanViewTransform(int width, int height, const ResolutionOptions& 
   t.src_height = height;
   t.bottom_crop = options.bottom_crop;
   const int h = height - options.bottom_crop;
-  CheckArg(h > 0, "PlanViewTransform: bottom_crop " + std::to_string(options.bottom_crop) +
-                      " removes the whole " + std::to_string(height) + "-row image");
+  CheckArg(h > 0,
+           "PlanViewTransform: bottom_crop " + std::to_string(options.bottom_crop) +
+               " removes the whole " + std::to_string(height) + "-row image");
   double s = 1.0;
   if (options.max_width > 0) s = std::min(s, static_cast<double>(options.max_width) / width);
   if (options.max_height > 0) s = std::min(s, static_cast<double>(options.max_height) / h);
@@ -119,7 +120,8 @@ at::Tensor ImageToTensor(const cv::Mat& image) {
   CheckArg(image.channels() == 3 || image.channels() == 1,
            "ImageToTensor: expected 1 or 3 channels");
   cv::Mat f;
-  image.convertTo(f, CV_MAKETYPE(CV_32F, image.channels()),
+  image.convertTo(f,
+                  CV_MAKETYPE(CV_32F, image.channels()),
                   image.depth() == CV_8U ? 1.0 / 255.0 : 1.0 / 65535.0);
   if (f.channels() == 1) cv::cvtColor(f, f, cv::COLOR_GRAY2RGB);
   if (!f.isContinuous()) f = f.clone();

@@ -7,9 +7,9 @@
 #pragma once
 
 #include <ATen/ATen.h>
-#include <Eigen/Core>
 #include <opencv2/core/mat.hpp>
 
+#include <Eigen/Core>
 #include <string>
 
 namespace m3vs::data {
@@ -35,9 +35,9 @@ struct ViewTransform {
   int src_width = 0, src_height = 0;  // the input image
   int bottom_crop = 0;                // rows removed from the bottom of the input
   int resized_width = 0, resized_height = 0;
-  double sx = 1.0, sy = 1.0;          // resized / (bottom-cropped) input, per axis
-  int x0 = 0, y0 = 0;                 // crop offset in the resized image
-  int width = 0, height = 0;          // the output image
+  double sx = 1.0, sy = 1.0;  // resized / (bottom-cropped) input, per axis
+  int x0 = 0, y0 = 0;         // crop offset in the resized image
+  int width = 0, height = 0;  // the output image
 
   bool IsIdentity() const;
   std::string ToString() const;

@@ -7,6 +7,9 @@
 #include <opencv2/core/mat.hpp>
 
 #include <cmath>
+#if defined(__SSE2__)
+#include <xmmintrin.h>
+#endif
 #include <cstdint>
 #include <string>
 
@@ -39,6 +42,26 @@ DepthScale ComputeDepthScale(const cv::Size& image_size, const cv::Size& depth_s
 // `camera` with K rows 0 and 1 scaled by (sx, sy).
 io::MvsCamera ScaleCamera(const io::MvsCamera& camera, const DepthScale& scale);
 
+// A borrowed CV_32FC1 image: pointer, size and row stride in floats.
+struct FloatImageView {
+  const float* data = nullptr;
+  int width = 0, height = 0;
+  size_t step = 0;  // floats per row
+
+  FloatImageView() = default;
+  explicit FloatImageView(const cv::Mat& m)
+      : data(m.ptr<float>()), width(m.cols), height(m.rows), step(m.step1()) {}
+};
+
+// Round to nearest, ties to even (cvRound / saturate_cast<int>(float)).
+inline int RoundToInt(float x) {
+#if defined(__SSE2__)
+  return _mm_cvt_ss2si(_mm_set_ss(x));
+#else
+  return static_cast<int>(std::nearbyint(x));
+#endif
+}
+
 // Bilinear sample of a CV_32FC1 image at (x, y) with exactly the arithmetic of
 // cv::remap(src, map_x, map_y, INTER_LINEAR, BORDER_CONSTANT, 0) for float maps: the coordinates
 // are rounded to 1/32 pixel (round half to even), the weights come from the same float table, the
@@ -48,17 +71,20 @@ io::MvsCamera ScaleCamera(const io::MvsCamera& camera, const DepthScale& scale);
 class RemapSampler {
  public:
   RemapSampler();
-  // `image` must be CV_32FC1 and stay alive while the sampler is used.
+  // `image` must be CV_32FC1.
   float Sample(const cv::Mat& image, float x, float y) const {
+    return Sample(FloatImageView(image), x, y);
+  }
+  float Sample(const FloatImageView& image, float x, float y) const {
     if (!(std::fabs(x) < 1e6f) || !(std::fabs(y) < 1e6f)) return 0.f;
-    const int qx = static_cast<int>(std::lrint(x * 32.f));
-    const int qy = static_cast<int>(std::lrint(y * 32.f));
+    const int qx = RoundToInt(x * 32.f);
+    const int qy = RoundToInt(y * 32.f);
     const int x0 = qx >> 5, y0 = qy >> 5;  // arithmetic shift = floor for negatives
-    const int w = image.cols, h = image.rows;
+    const int w = image.width, h = image.height;
     if (x0 >= w || x0 + 1 < 0 || y0 >= h || y0 + 1 < 0) return 0.f;
     const float* tab = table_ + 4 * ((qy & 31) * 32 + (qx & 31));
-    const size_t step = image.step1();
-    const float* base = image.ptr<float>();
+    const size_t step = image.step;
+    const float* base = image.data;
     if (x0 >= 0 && y0 >= 0 && x0 + 1 < w && y0 + 1 < h) {
       const float* p = base + static_cast<size_t>(y0) * step + x0;
       return p[0] * tab[0] + p[1] * tab[1] + p[step] * tab[2] + p[step + 1] * tab[3];

@@ -74,9 +74,9 @@ TEST(DepthScale, ExactRatiosAndCrops) {
   EXPECT_DOUBLE_EQ(s.sx, 0.25);
   EXPECT_DOUBLE_EQ(s.sy, 0.25);
   // A resize to unrelated sizes: exact per axis.
-  s = ComputeDepthScale({1000, 750}, {333, 250});
-  EXPECT_DOUBLE_EQ(s.sx, 333.0 / 1000.0);
-  EXPECT_DOUBLE_EQ(s.sy, 250.0 / 750.0);
+  s = ComputeDepthScale({1000, 750}, {336, 256});
+  EXPECT_DOUBLE_EQ(s.sx, 336.0 / 1000.0);
+  EXPECT_DOUBLE_EQ(s.sy, 256.0 / 750.0);
   EXPECT_FALSE(s.cropped);
   s = ComputeDepthScale({1600, 1200}, {400, 296}, 0.25);
   EXPECT_DOUBLE_EQ(s.sy, 0.25);

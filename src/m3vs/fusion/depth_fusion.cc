@@ -84,8 +84,10 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
   const int num_src = static_cast<int>(task.sources.size());
   const int max_level = opt.dynamic_max_level;
   const int top_level = std::min(num_src, max_level);
-  const double reproj2 = opt.max_reproj_error * opt.max_reproj_error;
-  const double rel_thr = opt.max_relative_depth_diff;
+  const float reproj2 = static_cast<float>(opt.max_reproj_error * opt.max_reproj_error);
+  const float rel_thr = static_cast<float>(opt.max_relative_depth_diff);
+  // float32 comparison, like numpy's `confidence > 0.8` on a float32 array.
+  const float conf_thr = static_cast<float>(opt.confidence_threshold);
   double level_reproj2[64], level_rel[64];
   for (int n = 0; n <= max_level; ++n) {
     level_reproj2[n] = (n * opt.dynamic_reproj_base) * (n * opt.dynamic_reproj_base);
@@ -108,7 +110,7 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
     float* fused_row = task.fused.ptr<float>(v);
     for (int u = 0; u < width; ++u) {
       const float d = d_row[u];
-      const bool photo = c_row == nullptr || c_row[u] > opt.confidence_threshold;
+      const bool photo = c_row == nullptr || c_row[u] > conf_thr;
       const bool has_depth = std::isfinite(d) && d > 0.f;
       photo_row[u] = photo ? 255 : 0;
       active[u] = has_depth && (photo || all_geo);
@@ -117,40 +119,47 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
     }
     if (dynamic) std::fill(level_hist.begin(), level_hist.end(), 0);
     for (const SourceLink& link : task.sources) {
-      const cv::Mat& src_depth = views[link.view].view->depth;
-      const Eigen::Matrix3d& a = link.geometry.src_from_ref_pixel;
-      const Eigen::Vector3d& b = link.geometry.src_from_ref_offset;
-      const Eigen::Matrix3d& c = link.geometry.ref_from_src_pixel;
-      const Eigen::Vector3d& e = link.geometry.ref_from_src_offset;
-      // a * [u v 1] = row_base + u * a.col(0)
-      const Eigen::Vector3d row_base = a.col(1) * v + a.col(2);
-      const Eigen::Vector3d du_step = a.col(0);
+      const FloatImageView src_depth(views[link.view].view->depth);
+      const PairGeometry& g = link.geometry;
+      // a * [u v 1] = row_base + u * a.col(0), in float: the errors (~1e-4 px) are far below
+      // the thresholds.
+      const Eigen::Vector3f row_base =
+          (g.src_from_ref_pixel.col(1) * v + g.src_from_ref_pixel.col(2)).cast<float>();
+      const Eigen::Vector3f du = g.src_from_ref_pixel.col(0).cast<float>();
+      const Eigen::Vector3f b = g.src_from_ref_offset.cast<float>();
+      const Eigen::Matrix3f c = g.ref_from_src_pixel.cast<float>();
+      const Eigen::Vector3f e = g.ref_from_src_offset.cast<float>();
+      const float fv = static_cast<float>(v);
       for (int u = 0; u < width; ++u) {
         if (!active[u]) continue;
-        const double d = d_row[u];
-        const double qx = d * (row_base.x() + u * du_step.x()) + b.x();
-        const double qy = d * (row_base.y() + u * du_step.y()) + b.y();
-        const double qz = d * (row_base.z() + u * du_step.z()) + b.z();
-        if (!(qz > 0.0)) continue;
-        const double xs = qx / qz, ys = qy / qz;
-        const double ds = sampler.Sample(src_depth, static_cast<float>(xs), static_cast<float>(ys));
+        const float d = d_row[u];
+        const float fu = static_cast<float>(u);
+        const float qz = d * (row_base.z() + fu * du.z()) + b.z();
+        if (!(qz > 0.f)) continue;  // behind the source camera
+        const float inv_qz = 1.f / qz;
+        const float xs = (d * (row_base.x() + fu * du.x()) + b.x()) * inv_qz;
+        const float ys = (d * (row_base.y() + fu * du.y()) + b.y()) * inv_qz;
+        const float ds = sampler.Sample(src_depth, xs, ys);
         // Outside the source or no depth there: never consistent (the release would reproject
         // the source camera centre instead, which can only pass by accident).
-        if (ds == 0.0) continue;
-        const double px = ds * (c(0, 0) * xs + c(0, 1) * ys + c(0, 2)) + e.x();
-        const double py = ds * (c(1, 0) * xs + c(1, 1) * ys + c(1, 2)) + e.y();
-        const double pz = ds * (c(2, 0) * xs + c(2, 1) * ys + c(2, 2)) + e.z();
-        const double ex = px / pz - u, ey = py / pz - v;
-        const double dist2 = ex * ex + ey * ey;
-        const double rel = std::fabs(pz - d) / d;
+        if (ds == 0.f) continue;
+        const float pz = ds * (c(2, 0) * xs + c(2, 1) * ys + c(2, 2)) + e.z();
+        if (!(pz > 0.f)) continue;  // |pz - d| / d >= 1 anyway
+        const float px = ds * (c(0, 0) * xs + c(0, 1) * ys + c(0, 2)) + e.x();
+        const float py = ds * (c(1, 0) * xs + c(1, 1) * ys + c(1, 2)) + e.y();
+        // Reprojection error and relative depth difference, without divisions:
+        //   |(px, py) / pz - (u, v)|^2 = |(px - u pz, py - v pz)|^2 / pz^2.
+        const float ex = px - fu * pz, ey = py - fv * pz;
+        const float err2 = ex * ex + ey * ey, pz2 = pz * pz;
+        const float diff = std::fabs(pz - d);
         if (!dynamic) {
-          if (dist2 < reproj2 && rel < rel_thr) {
+          if (err2 < reproj2 * pz2 && diff < rel_thr * d) {
             ++count[u];
             sum[u] += pz;
           }
           continue;
         }
-        const int level = MinimalPassingLevel(dist2, rel, level_reproj2, level_rel,
+        const int level = MinimalPassingLevel(err2 / pz2, diff / d, level_reproj2, level_rel,
                                               opt.dynamic_min_level, max_level);
         if (level > 0) {
           ++level_hist[static_cast<size_t>(u) * (max_level + 1) + level];

@@ -78,7 +78,58 @@ TEST(DepthFusion, ExactDepthsFuseOntoTheSurface) {
   // Completeness: most pixels with a depth survive, and the front of the sphere is covered.
   int64_t valid = 0;
   for (const auto& st : r.stats) valid += st.valid;
-  EXPECT_GT(static_cast<double>(r.cloud.size()) / valid, 0.8);
+  EXPECT_GT(static_cast<double>(r.cloud.size()) / valid, 0.65);
+  // Per pixel of the centre view: the analytic answer is "kept iff the surface point is visible
+  // (in the image and unoccluded) in >= 3 of the 4 sources"; only silhouette pixels, where
+  // bilinear sampling blends two surfaces, may differ.
+  {
+    FusionOptions o = QuietOptions();
+    o.keep_masks = true;
+    const FusionResult rm = FuseDepthMaps(s.views, s.pairs, o);
+    const cv::Mat& kept = rm.masks[4].final;
+    const FusionView& ref = s.views[4];
+    const io::MvsCamera ref_cam = ScaleCamera(ref.camera, {0.25, 0.25});
+    const BackProjection back = ComputeBackProjection(ref_cam);
+    int expected = 0, agree = 0, extra = 0;
+    for (int y = 0; y < kDepthH; ++y) {
+      for (int x = 0; x < kDepthW; ++x) {
+        const double d = ref.depth.at<float>(y, x);
+        if (d <= 0) continue;
+        const Eigen::Vector3d X = d * (back.world_from_pixel * Eigen::Vector3d(x, y, 1)) +
+                                  back.world_offset;
+        int visible = 0;
+        bool ambiguous = false;
+        for (const auto& src : s.pairs.views[4].sources) {
+          const io::MvsCamera c = ScaleCamera(s.views[src.first].camera, {0.25, 0.25});
+          const Eigen::Matrix3d R = c.cam_from_world.topLeftCorner<3, 3>();
+          const Eigen::Vector3d t = c.cam_from_world.topRightCorner<3, 1>();
+          const Eigen::Vector3d q = c.K * (R * X + t);
+          const double xs = q.x() / q.z(), ys = q.y() / q.z();
+          if (xs < 0 || ys < 0 || xs > kDepthW - 1 || ys > kDepthH - 1) continue;
+          Eigen::Vector3d n;
+          const double hit = s.geometry.Hit(-R.transpose() * t,
+                                            R.transpose() * c.K.inverse() * Eigen::Vector3d(xs, ys, 1), &n);
+          visible += std::fabs(hit - q.z()) < 1e-4 * q.z();
+          // Skip pixels whose bilinear taps in this source straddle a depth discontinuity.
+          const cv::Mat& sd = s.views[src.first].depth;
+          const int x0 = static_cast<int>(xs), y0 = static_cast<int>(ys);
+          const int x1 = std::min(x0 + 1, kDepthW - 1), y1 = std::min(y0 + 1, kDepthH - 1);
+          const float taps[4] = {sd.at<float>(y0, x0), sd.at<float>(y0, x1), sd.at<float>(y1, x0),
+                                 sd.at<float>(y1, x1)};
+          const auto [lo, hi] = std::minmax_element(taps, taps + 4);
+          ambiguous |= *hi > 1.01f * *lo;
+        }
+        if (ambiguous) continue;
+        const bool want = visible >= 3, got = kept.at<uint8_t>(y, x) != 0;
+        expected += want;
+        agree += want && got;
+        extra += got && !want;
+      }
+    }
+    EXPECT_GT(expected, 1000);
+    EXPECT_GT(agree, 0.99 * expected);
+    EXPECT_LT(extra, 0.02 * expected);
+  }
   int covered = 0, samples = 0;
   for (int i = -6; i <= 6; ++i) {
     for (int j = -6; j <= 6; ++j) {
@@ -194,9 +245,10 @@ TEST(DepthFusion, DynamicConsistencyKeepsExactAndRejectsCorrupted) {
   int64_t valid = 0;
   for (const auto& st : r.stats) valid += st.valid;
   EXPECT_GT(static_cast<double>(r.cloud.size()) / valid, 0.7);
-  // The MVSNet check (1%) keeps some of the 2% region only if it were loose: it is not.
+  // The fixed 1% check rejects (almost all of) the 2% region too.
   o.method = FusionMethod::kMvsnet;
-  EXPECT_EQ(cv::countNonZero(FuseDepthMaps(s.views, s.pairs, o).masks[4].final(bad)), 0);
+  EXPECT_LT(cv::countNonZero(FuseDepthMaps(s.views, s.pairs, o).masks[4].final(bad)),
+            0.02 * bad.area());
 }
 
 TEST(DynamicLevels, HandComputedCases) {

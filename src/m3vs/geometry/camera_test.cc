@@ -5,6 +5,7 @@
 #include "m3vs/geometry/homography_warp.h"
 #include "m3vs/geometry/projection.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::geometry {
@@ -77,9 +78,9 @@ TEST(ProjectionTest, BackProjectThenProjectIsIdentity) {
   EXPECT_ALLCLOSE(back, cam, 1e-5, 1e-5);
   // A window shifts the pixel coordinates.
   auto shifted = DepthToCameraPoints(depth, k, {2, 1, 0, 0});
-  auto expected = DepthToCameraPoints(at::ones({1, 1 + h, 2 + w}), k)
-                      .narrow(2, 1, h)
-                      .narrow(3, 2, w) * depth.unsqueeze(1);
+  auto expected =
+      DepthToCameraPoints(at::ones({1, 1 + h, 2 + w}), k).narrow(2, 1, h).narrow(3, 2, w) *
+      depth.unsqueeze(1);
   EXPECT_ALLCLOSE(shifted, expected, 1e-5, 1e-6);
 }
 

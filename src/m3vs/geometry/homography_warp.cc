@@ -14,8 +14,8 @@ namespace {
 constexpr double kOutside = -2.0;
 constexpr double kEdgeTolerance = 1e-3;
 
-void CheckCameras(int64_t b, const at::Tensor& k, const at::Tensor& e, const char* k_name,
-                  const char* e_name) {
+void CheckCameras(
+    int64_t b, const at::Tensor& k, const at::Tensor& e, const char* k_name, const char* e_name) {
   CheckShape(k, {b, 3, 3}, k_name);
   CheckShape(e, {b, 4, 4}, e_name);
 }
@@ -33,13 +33,19 @@ at::Tensor SampleBilinear(const at::Tensor& src, const at::Tensor& grid) {
   CheckShape(src, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "src");
   CheckShape(grid, {src.size(0), kAnyDim, kAnyDim, 2}, "grid");
   // interpolation_mode 0 = bilinear, padding_mode 0 = zeros; align_corners passed explicitly.
-  return at::grid_sampler(src, grid.to(src.dtype()), /*interpolation_mode=*/0,
-                          /*padding_mode=*/0, /*align_corners=*/true);
+  return at::grid_sampler(src,
+                          grid.to(src.dtype()),
+                          /*interpolation_mode=*/0,
+                          /*padding_mode=*/0,
+                          /*align_corners=*/true);
 }
 
-at::Tensor HomographyWarp(const at::Tensor& src_feature, const at::Tensor& src_intrinsics,
-                          const at::Tensor& src_cam_from_world, const at::Tensor& ref_intrinsics,
-                          const at::Tensor& ref_cam_from_world, const at::Tensor& depth_values,
+at::Tensor HomographyWarp(const at::Tensor& src_feature,
+                          const at::Tensor& src_intrinsics,
+                          const at::Tensor& src_cam_from_world,
+                          const at::Tensor& ref_intrinsics,
+                          const at::Tensor& ref_cam_from_world,
+                          const at::Tensor& depth_values,
                           const PixelWindow& ref_window) {
   CheckShape(src_feature, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "src_feature");
   CheckFloating(src_feature, "src_feature");
@@ -62,16 +68,17 @@ at::Tensor HomographyWarp(const at::Tensor& src_feature, const at::Tensor& src_i
     auto src_k = src_intrinsics.to(opts), ref_k = ref_intrinsics.to(opts);
     // src_from_ref, acting on camera points; then the pixel transform K_s R K_r^-1, K_s t.
     auto src_from_ref = RelativeTransform(src_cam_from_world.to(opts), ref_cam_from_world.to(opts));
-    auto rot = at::matmul(src_k, at::matmul(src_from_ref.narrow(1, 0, 3).narrow(2, 0, 3),
-                                            at::inverse(ref_k)));               // (B, 3, 3)
+    auto rot = at::matmul(src_k,
+                          at::matmul(src_from_ref.narrow(1, 0, 3).narrow(2, 0, 3),
+                                     at::inverse(ref_k)));                         // (B, 3, 3)
     auto trans = at::matmul(src_k, src_from_ref.narrow(1, 0, 3).narrow(2, 3, 1));  // (B, 3, 1)
-    auto rays = at::matmul(rot, PixelGrid(win, opts));                           // (B, 3, hw)
+    auto rays = at::matmul(rot, PixelGrid(win, opts));                             // (B, 3, hw)
     auto depths = depth_values.to(opts).view({b, 1, d, 1});
-    auto p = rays.unsqueeze(2) * depths + trans.unsqueeze(2);                     // (B, 3, D, hw)
-    auto z = p.select(1, 2);                                                      // (B, D, hw)
+    auto p = rays.unsqueeze(2) * depths + trans.unsqueeze(2);  // (B, 3, D, hw)
+    auto z = p.select(1, 2);                                   // (B, D, hw)
     auto front = z > kMinDepth;
-    auto xy = p.narrow(1, 0, 2) / at::clamp_min(z, kMinDepth).unsqueeze(1);       // (B, 2, D, hw)
-    grid = NormalizePixels(xy.permute({0, 2, 3, 1}), hs, ws);                    // (B, D, hw, 2)
+    auto xy = p.narrow(1, 0, 2) / at::clamp_min(z, kMinDepth).unsqueeze(1);  // (B, 2, D, hw)
+    grid = NormalizePixels(xy.permute({0, 2, 3, 1}), hs, ws);                // (B, D, hw, 2)
     grid = at::where(front.unsqueeze(-1), grid, at::full({}, kOutside, opts));
     grid = grid.view({b, d * h, w, 2});
   }
@@ -79,9 +86,12 @@ at::Tensor HomographyWarp(const at::Tensor& src_feature, const at::Tensor& src_i
   return warped.view({b, c, d, h, w});
 }
 
-DepthWarp WarpByDepth(const at::Tensor& depth, const at::Tensor& ref_intrinsics,
-                      const at::Tensor& ref_cam_from_world, const at::Tensor& src_intrinsics,
-                      const at::Tensor& src_cam_from_world, int64_t src_height,
+DepthWarp WarpByDepth(const at::Tensor& depth,
+                      const at::Tensor& ref_intrinsics,
+                      const at::Tensor& ref_cam_from_world,
+                      const at::Tensor& src_intrinsics,
+                      const at::Tensor& src_cam_from_world,
+                      int64_t src_height,
                       int64_t src_width) {
   CheckShape(depth, {kAnyDim, kAnyDim, kAnyDim}, "depth");
   CheckFloating(depth, "depth");

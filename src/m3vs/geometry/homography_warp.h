@@ -24,25 +24,32 @@ namespace m3vs::geometry {
 // feature sampled where reference pixel (x0 + x, y0 + y) at depth depth_values[b, d] projects.
 // Samples outside the source, or behind its camera, are 0. The sampling grid is computed without
 // gradient (as in the release); gradients flow to src_feature only.
-at::Tensor HomographyWarp(const at::Tensor& src_feature, const at::Tensor& src_intrinsics,
-                          const at::Tensor& src_cam_from_world, const at::Tensor& ref_intrinsics,
-                          const at::Tensor& ref_cam_from_world, const at::Tensor& depth_values,
+at::Tensor HomographyWarp(const at::Tensor& src_feature,
+                          const at::Tensor& src_intrinsics,
+                          const at::Tensor& src_cam_from_world,
+                          const at::Tensor& ref_intrinsics,
+                          const at::Tensor& ref_cam_from_world,
+                          const at::Tensor& depth_values,
                           const PixelWindow& ref_window = {});
 
 // The source pixels that a reference depth map sees, for inverse warping in the losses.
 struct DepthWarp {
   at::Tensor pixels;  // (B, H, W, 2) float: source pixel coordinates (x, y)
   at::Tensor grid;    // (B, H, W, 2) float: the same, normalised for grid_sample (align_corners)
-  at::Tensor valid;   // (B, H, W) bool: in front of the source camera and inside [0, Ws-1]x[0, Hs-1]
+  at::Tensor valid;  // (B, H, W) bool: in front of the source camera and inside [0, Ws-1]x[0, Hs-1]
 };
 
 // Projects every reference pixel with its depth into the source camera.
 //   depth (B, H, W) reference depth (> 0 where valid); intrinsics at the depth map's resolution;
 //   src_height/src_width: the source map's size (for `grid` and `valid`).
 // Differentiable in depth (pixels and grid).
-DepthWarp WarpByDepth(const at::Tensor& depth, const at::Tensor& ref_intrinsics,
-                      const at::Tensor& ref_cam_from_world, const at::Tensor& src_intrinsics,
-                      const at::Tensor& src_cam_from_world, int64_t src_height, int64_t src_width);
+DepthWarp WarpByDepth(const at::Tensor& depth,
+                      const at::Tensor& ref_intrinsics,
+                      const at::Tensor& ref_cam_from_world,
+                      const at::Tensor& src_intrinsics,
+                      const at::Tensor& src_cam_from_world,
+                      int64_t src_height,
+                      int64_t src_width);
 
 // Normalises pixel coordinates (..., 2) of a (height, width) map for grid_sample with
 // align_corners = true.

@@ -6,6 +6,7 @@
 
 #include "m3vs/geometry/camera.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::geometry {
@@ -14,12 +15,15 @@ namespace {
 // A smooth texture on the plane z = kPlaneDepth of the world (= reference camera) frame.
 constexpr double kPlaneDepth = 5.0;
 at::Tensor Texture(const at::Tensor& x, const at::Tensor& y) {
-  return at::stack({at::sin(x * 3.0) * at::cos(y * 2.0), at::cos(x * 2.0 + y),
-                    at::sin(x + y * 3.0)}, 0);  // (3, ...)
+  return at::stack(
+      {at::sin(x * 3.0) * at::cos(y * 2.0), at::cos(x * 2.0 + y), at::sin(x + y * 3.0)},
+      0);  // (3, ...)
 }
 
 // Renders the textured plane in a camera (K (3,3), cam_from_world (4,4), double) -> (1, 3, h, w).
-at::Tensor RenderPlane(const at::Tensor& k, const at::Tensor& cam_from_world, int64_t h,
+at::Tensor RenderPlane(const at::Tensor& k,
+                       const at::Tensor& cam_from_world,
+                       int64_t h,
                        int64_t w) {
   auto world_from_cam = InvertRigid(cam_from_world);
   auto rays = at::matmul(world_from_cam.narrow(0, 0, 3).narrow(1, 0, 3),
@@ -81,8 +85,8 @@ TEST(HomographyWarpTest, GeneralPoseTrueDepthReproducesReferenceAndMinimisesCost
   // bilinear interpolation error of the smooth texture.
   // Reference pixels whose true-depth projection has full bilinear support 3 pixels inside the
   // source (the other hypotheses move them by at most ~1.5 px).
-  auto true_warp = WarpByDepth(at::full({1, s.h, s.w}, kPlaneDepth), B(s.k), B(s.ref_e), B(s.k),
-                               B(s.src_e), s.h, s.w);
+  auto true_warp = WarpByDepth(
+      at::full({1, s.h, s.w}, kPlaneDepth), B(s.k), B(s.ref_e), B(s.k), B(s.src_e), s.h, s.w);
   auto px = true_warp.pixels.select(-1, 0), py = true_warp.pixels.select(-1, 1);
   auto valid = (px >= 3) & (px <= s.w - 4) & (py >= 3) & (py <= s.h - 4);  // (1, H, W)
   auto diff = (warped.select(2, 10) - s.ref_image).abs().amax(1);
@@ -101,8 +105,8 @@ TEST(HomographyWarpTest, WindowMatchesCropOfFullWarp) {
   auto s = MakeScene(e);
   auto depths = at::tensor({4.5f, 5.0f, 5.5f}).view({1, 3});
   auto full = HomographyWarp(s.src_image, B(s.k), B(s.src_e), B(s.k), B(s.ref_e), depths);
-  auto part = HomographyWarp(s.src_image, B(s.k), B(s.src_e), B(s.k), B(s.ref_e), depths,
-                             {8, 16, 24, 16});
+  auto part =
+      HomographyWarp(s.src_image, B(s.k), B(s.src_e), B(s.k), B(s.ref_e), depths, {8, 16, 24, 16});
   ASSERT_EQ(part.sizes(), (at::IntArrayRef{1, 3, 3, 16, 24}));
   EXPECT_ALLCLOSE(part, full.narrow(3, 16, 16).narrow(4, 8, 24), 1e-6, 1e-6);
 }
@@ -124,8 +128,7 @@ TEST(HomographyWarpTest, RejectsBadShapes) {
   EXPECT_THROW(HomographyWarp(f, k, e, k, e, at::ones({1})), InvalidArgument);
   EXPECT_THROW(HomographyWarp(f, k, e, k, e, at::ones({2, 3})), InvalidArgument);
   EXPECT_THROW(HomographyWarp(f, at::eye(3), e, k, e, at::ones({1, 3})), InvalidArgument);
-  EXPECT_THROW(HomographyWarp(at::rand({2, 8, 8}), k, e, k, e, at::ones({1, 3})),
-               InvalidArgument);
+  EXPECT_THROW(HomographyWarp(at::rand({2, 8, 8}), k, e, k, e, at::ones({1, 3})), InvalidArgument);
 }
 
 }  // namespace

@@ -14,8 +14,8 @@ PixelWindow PixelWindow::Resolve(int64_t grid_height, int64_t grid_width) const 
   PixelWindow w = *this;
   if (w.width <= 0) w.width = grid_width - w.x0;
   if (w.height <= 0) w.height = grid_height - w.y0;
-  CheckArg(w.x0 >= 0 && w.y0 >= 0 && w.width > 0 && w.height > 0 &&
-               w.x0 + w.width <= grid_width && w.y0 + w.height <= grid_height,
+  CheckArg(w.x0 >= 0 && w.y0 >= 0 && w.width > 0 && w.height > 0 && w.x0 + w.width <= grid_width &&
+               w.y0 + w.height <= grid_height,
            "PixelWindow (x0 " + std::to_string(x0) + ", y0 " + std::to_string(y0) + ", " +
                std::to_string(width) + "x" + std::to_string(height) + ") does not fit a " +
                std::to_string(grid_width) + "x" + std::to_string(grid_height) + " grid");
@@ -31,7 +31,8 @@ at::Tensor PixelGrid(const PixelWindow& window, const at::TensorOptions& options
   return at::stack({x, y, at::ones_like(x)}, 0);  // (3, H*W)
 }
 
-at::Tensor DepthToCameraPoints(const at::Tensor& depth, const at::Tensor& intrinsics,
+at::Tensor DepthToCameraPoints(const at::Tensor& depth,
+                               const at::Tensor& intrinsics,
                                const PixelWindow& window) {
   CheckShape(depth, {kAnyDim, kAnyDim, kAnyDim}, "depth");
   CheckFloating(depth, "depth");
@@ -41,12 +42,13 @@ at::Tensor DepthToCameraPoints(const at::Tensor& depth, const at::Tensor& intrin
   PixelWindow win = window;
   win.width = w;
   win.height = h;
-  auto grid = PixelGrid(win, depth.options());                     // (3, HW)
+  auto grid = PixelGrid(win, depth.options());                              // (3, HW)
   auto rays = at::matmul(at::inverse(intrinsics.to(depth.dtype())), grid);  // (B, 3, HW)
   return (rays * depth.reshape({b, 1, h * w})).view({b, 3, h, w});
 }
 
-at::Tensor DepthToWorldPoints(const at::Tensor& depth, const at::Tensor& intrinsics,
+at::Tensor DepthToWorldPoints(const at::Tensor& depth,
+                              const at::Tensor& intrinsics,
                               const at::Tensor& cam_from_world) {
   auto points = DepthToCameraPoints(depth, intrinsics);  // (B, 3, H, W)
   const int64_t b = depth.size(0), h = depth.size(1), w = depth.size(2);

@@ -26,11 +26,13 @@ at::Tensor PixelGrid(const PixelWindow& window, const at::TensorOptions& options
 //   depth (B, H, W), intrinsics (B, 3, 3) at the depth map's resolution -> (B, 3, H, W).
 // Differentiable in depth and K. `window` places the depth map inside a larger pixel grid
 // (its x0, y0 are added to the pixel coordinates); sizes are taken from depth.
-at::Tensor DepthToCameraPoints(const at::Tensor& depth, const at::Tensor& intrinsics,
+at::Tensor DepthToCameraPoints(const at::Tensor& depth,
+                               const at::Tensor& intrinsics,
                                const PixelWindow& window = {});
 
 // World-frame points: world_from_cam * P.  cam_from_world (B, 4, 4) -> (B, 3, H, W).
-at::Tensor DepthToWorldPoints(const at::Tensor& depth, const at::Tensor& intrinsics,
+at::Tensor DepthToWorldPoints(const at::Tensor& depth,
+                              const at::Tensor& intrinsics,
                               const at::Tensor& cam_from_world);
 
 // Applies a rigid/projective 4x4 transform (B, 4, 4) to points (B, 3, N) -> (B, 3, N).

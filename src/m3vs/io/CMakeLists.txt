@@ -2,6 +2,7 @@
 m3vs_add_module(io SRCS
   colmap_import.cc
   colmap_model.cc
+  colmap_model_binary.cc
   config_file.cc
   image.cc
   layout.cc
@@ -19,6 +20,7 @@ m3vs_add_test(io_test TORCH SRCS
   colmap_model_test.cc
   config_file_test.cc
   io_test.cc
+  io_failure_test.cc
   io_malformed_test.cc
   layout_check_test.cc
   visualize_test.cc

@@ -40,8 +40,10 @@ std::string ColmapImportOptions::ToString() const {
   return ss.str();
 }
 
-double ViewSelectionScore(const Eigen::Vector3d& point, const Eigen::Vector3d& ci,
-                          const Eigen::Vector3d& cj, const ColmapImportOptions& options) {
+double ViewSelectionScore(const Eigen::Vector3d& point,
+                          const Eigen::Vector3d& ci,
+                          const Eigen::Vector3d& cj,
+                          const ColmapImportOptions& options) {
   const Eigen::Vector3d a = ci - point, b = cj - point;
   const double denom = a.norm() * b.norm();
   if (denom <= 0.0) return 0.0;
@@ -131,15 +133,16 @@ ColmapConversion ConvertColmapModel(const ColmapModel& model, const ColmapImport
     std::vector<double> z;
     for (uint64_t id : observed[i]) {
       const Eigen::Vector3d& X = model.points3d.at(id).xyz;
-      const double depth = (mvs.cam_from_world.topLeftCorner<3, 3>() * X +
-                            mvs.cam_from_world.topRightCorner<3, 1>())
-                               .z();
+      const double depth =
+          (mvs.cam_from_world.topLeftCorner<3, 3>() * X + mvs.cam_from_world.topRightCorner<3, 1>())
+              .z();
       if (depth > 0.0) z.push_back(depth);
     }
     out.num_points.push_back(static_cast<int>(z.size()));
-    const std::string what = "COLMAP image " + std::to_string(images[i]->image_id) + " (" +
-                             images[i]->name + "): ";
-    if (z.empty()) throw DataError(what + "no observed 3D point in front of the camera, so no depth range");
+    const std::string what =
+        "COLMAP image " + std::to_string(images[i]->image_id) + " (" + images[i]->name + "): ";
+    if (z.empty())
+      throw DataError(what + "no observed 3D point in front of the camera, so no depth range");
     std::sort(z.begin(), z.end());
     const size_t count = z.size();
     const auto at = [&](double q) {
@@ -187,8 +190,9 @@ ColmapConversion ConvertColmapModel(const ColmapModel& model, const ColmapImport
     for (int j = 0; j < n; ++j) {
       if (j != i) order.push_back(j);
     }
-    std::stable_sort(order.begin(), order.end(),
-                     [&](int a, int b) { return score[i * n + a] > score[i * n + b]; });
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+      return score[i * n + a] > score[i * n + b];
+    });
     order.resize(std::min<size_t>(order.size(), options.num_sources));
     ViewPair view;
     view.ref_id = i;
@@ -198,8 +202,10 @@ ColmapConversion ConvertColmapModel(const ColmapModel& model, const ColmapImport
   return out;
 }
 
-ColmapImportResult ImportColmap(const fs::path& model_dir, const fs::path& images_dir,
-                                const fs::path& out_dir, const ColmapImportOptions& options) {
+ColmapImportResult ImportColmap(const fs::path& model_dir,
+                                const fs::path& images_dir,
+                                const fs::path& out_dir,
+                                const ColmapImportOptions& options) {
   options.Check();
   const ColmapModel model = ReadColmapModel(model_dir);
   ColmapImportResult result;

@@ -78,8 +78,10 @@ struct ColmapConversion {
 ColmapConversion ConvertColmapModel(const ColmapModel& model, const ColmapImportOptions& options);
 
 // Score of one 3D point for the view pair with centres ci, cj (degrees-based, see above).
-double ViewSelectionScore(const Eigen::Vector3d& point, const Eigen::Vector3d& ci,
-                          const Eigen::Vector3d& cj, const ColmapImportOptions& options);
+double ViewSelectionScore(const Eigen::Vector3d& point,
+                          const Eigen::Vector3d& ci,
+                          const Eigen::Vector3d& cj,
+                          const ColmapImportOptions& options);
 
 struct ColmapImportResult {
   ColmapConversion conversion;

@@ -1,11 +1,9 @@
 #include "m3vs/io/colmap_import.h"
 
 #include <gtest/gtest.h>
-
 #include <opencv2/core.hpp>
 
 #include <Eigen/Geometry>
-
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -15,6 +13,7 @@
 #include "m3vs/io/layout.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::io {
@@ -48,8 +47,8 @@ TEST(ColmapImport, DepthRangeBracketsTheObservedDepths) {
     const double dmin = z[2], dmax = z[198], f = scene.fx;
     const double num = (1 / dmin - 1 / dmax) / (1 / dmin - 1 / (dmin + dmin / f));
     EXPECT_NEAR(*robust.cameras[i].depth_num, num, 1e-9 * num);
-    EXPECT_NEAR(robust.cameras[i].depth_min + robust.cameras[i].depth_interval * (num - 1), dmax,
-                1e-9);
+    EXPECT_NEAR(
+        robust.cameras[i].depth_min + robust.cameras[i].depth_interval * (num - 1), dmax, 1e-9);
     EXPECT_EQ(robust.num_points[i], 200);
     // E and K carried over exactly (no half-pixel shift).
     EXPECT_EQ(full.cameras[i].cam_from_world, im.CamFromWorld());
@@ -82,8 +81,8 @@ TEST(ColmapImport, FixedDepthCountAndIntervalScale) {
 TEST(ColmapImport, PairScoresMatchHandComputedCase) {
   ColmapModel model;
   const double angles[4] = {0.0, 5.0, 15.0, -3.0};
-  model.cameras[1] = {1, static_cast<int>(ColmapCameraModel::kSimplePinhole), 100, 80,
-                      {90.0, 50.0, 40.0}};
+  model.cameras[1] = {
+      1, static_cast<int>(ColmapCameraModel::kSimplePinhole), 100, 80, {90.0, 50.0, 40.0}};
   for (int k = 0; k < 4; ++k) {
     const double a = angles[k] * M_PI / 180.0;
     const Eigen::Vector3d c(10 * std::sin(a), -10 * std::cos(a), 0.0);
@@ -105,8 +104,8 @@ TEST(ColmapImport, PairScoresMatchHandComputedCase) {
     own.track = {{im.image_id, 1}};
     model.points3d[own.point3d_id] = own;
   }
-  model.points3d[1] = {1, Eigen::Vector3d::Zero(), {0, 0, 0}, 0.0,
-                       {{10, 0}, {11, 0}, {12, 0}, {13, 0}}};
+  model.points3d[1] = {
+      1, Eigen::Vector3d::Zero(), {0, 0, 0}, 0.0, {{10, 0}, {11, 0}, {12, 0}, {13, 0}}};
   model.points3d[2] = {2, Eigen::Vector3d::Zero(), {0, 0, 0}, 0.0, {{11, 2}, {12, 2}}};
   const ColmapConversion conv = ConvertColmapModel(model, {});
   const double s01 = 1, s02 = std::exp(-0.5), s03 = std::exp(-2.0), s12 = 2 * std::exp(-0.125),

@@ -12,7 +12,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <array>
 #include <cstdint>
 #include <filesystem>
@@ -130,7 +129,14 @@ std::map<uint64_t, ColmapPoint3D> ReadColmapPoints3DBinary(const std::filesystem
 
 // Writes the three files into `dir` (created if needed), each atomically. Text numbers are the
 // shortest that parse back exactly, so text and binary round-trip to identical doubles.
-void WriteColmapModel(const std::filesystem::path& dir, const ColmapModel& model,
+// Throws InvalidArgument (before writing anything) if a camera's parameter count does not match
+// its model.
+void WriteColmapModel(const std::filesystem::path& dir,
+                      const ColmapModel& model,
                       ColmapFormat format);
+void WriteColmapModelText(const std::filesystem::path& dir, const ColmapModel& model);
+void WriteColmapModelBinary(const std::filesystem::path& dir, const ColmapModel& model);
+// Throws InvalidArgument unless every camera has ColmapNumParams(model_id) parameters.
+void CheckColmapParamCounts(const ColmapModel& model);
 
 }  // namespace m3vs::io

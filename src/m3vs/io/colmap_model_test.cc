@@ -3,17 +3,17 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
-
 #include <cmath>
 #include <cstring>
-#include <functional>
 #include <fstream>
+#include <functional>
 #include <random>
 #include <string>
 
 #include "m3vs/io/colmap_test_scene.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::io {
@@ -78,9 +78,9 @@ TEST(ColmapModel, BinaryLayoutIsLittleEndianAsDocumented) {
   WriteColmapModel(dir, model, ColmapFormat::kBinary);
   const std::string bytes = ReadFileToString(dir / "cameras.bin");
   ASSERT_EQ(bytes.size(), 8u + 4 + 4 + 8 + 8 + 4 * 8);
-  EXPECT_EQ(bytes[0], 1);                // u64 num = 1
-  EXPECT_EQ(bytes[8], 7);                // u32 camera_id = 7
-  EXPECT_EQ(bytes[12], 1);               // i32 model_id = PINHOLE
+  EXPECT_EQ(bytes[0], 1);   // u64 num = 1
+  EXPECT_EQ(bytes[8], 7);   // u32 camera_id = 7
+  EXPECT_EQ(bytes[12], 1);  // i32 model_id = PINHOLE
   EXPECT_EQ(static_cast<unsigned char>(bytes[16]), 640 & 0xff);
   EXPECT_EQ(static_cast<unsigned char>(bytes[17]), 640 >> 8);
   double fx;

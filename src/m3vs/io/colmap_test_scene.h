@@ -4,7 +4,6 @@
 #pragma once
 
 #include <Eigen/Geometry>
-
 #include <cmath>
 #include <random>
 #include <vector>
@@ -35,7 +34,8 @@ inline Eigen::Matrix3d LookAt(const Eigen::Vector3d& center, const Eigen::Vector
 
 // `num_images` images with ids 3, 7, 11, ... (non-contiguous, in reverse ring order); one
 // PINHOLE camera per image; `num_points` points; every image also has one untriangulated point.
-inline SyntheticColmapScene MakeSyntheticColmapScene(int num_images, int num_points,
+inline SyntheticColmapScene MakeSyntheticColmapScene(int num_images,
+                                                     int num_points,
                                                      unsigned seed = 1) {
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
@@ -75,8 +75,8 @@ inline SyntheticColmapScene MakeSyntheticColmapScene(int num_images, int num_poi
     pt.rgb = {static_cast<uint8_t>(j), 128, static_cast<uint8_t>(255 - j)};
     pt.error = 0.5 + 0.01 * j;
     for (auto& [image_id, im] : scene.model.images) {
-      const Eigen::Vector3d X = im.Rotation() * points[j] +
-                                Eigen::Vector3d(im.tvec[0], im.tvec[1], im.tvec[2]);
+      const Eigen::Vector3d X =
+          im.Rotation() * points[j] + Eigen::Vector3d(im.tvec[0], im.tvec[1], im.tvec[2]);
       const double u = scene.fx * X.x() / X.z() + scene.cx;
       const double v = scene.fy * X.y() / X.z() + scene.cy;
       pt.track.push_back({image_id, static_cast<uint32_t>(im.points2d.size())});

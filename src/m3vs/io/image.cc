@@ -21,8 +21,9 @@ namespace {
 
 std::string LowerExtension(const fs::path& path) {
   std::string ext = path.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(),
-                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) {
+    return static_cast<char>(std::tolower(c));
+  });
   return ext;
 }
 
@@ -78,8 +79,8 @@ bool JpegSize(std::ifstream& in, cv::Size* size) {
     if (!in.read(reinterpret_cast<char*>(len_bytes), 2)) return false;
     const int length = (len_bytes[0] << 8) | len_bytes[1];
     if (length < 2) return false;
-    const bool sof = marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 &&
-                     marker != 0xCC;
+    const bool sof =
+        marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC;
     if (sof) {
       unsigned char s[5];
       if (length < 7 || !in.read(reinterpret_cast<char*>(s), 5)) return false;
@@ -111,9 +112,10 @@ cv::Mat ReadImage(const fs::path& path, ImageColor color) {
     throw FormatError(path, 0, "cannot decode the image (corrupt or unsupported format)");
   }
   if (image.depth() != CV_8U && image.depth() != CV_16U) {
-    throw FormatError(path, 0,
-                      "unsupported pixel type " + cv::typeToString(image.type()) +
-                          " (expected 8-bit or 16-bit)");
+    throw FormatError(
+        path,
+        0,
+        "unsupported pixel type " + cv::typeToString(image.type()) + " (expected 8-bit or 16-bit)");
   }
   return color == ImageColor::kGray ? image : SwapRedBlue(image);
 }

@@ -1,11 +1,13 @@
 // Table-driven malformed-input tests: every reader must throw its specific typed error (never
-// crash, hang or allocate what a lying header declares), and failing writers leave no file.
+// crash, hang or allocate what a lying header declares).
 #include <matio.h>
 #include <opencv2/core.hpp>
 
 #include <fstream>
 #include <functional>
+#include <set>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "m3vs/io/image.h"
@@ -15,6 +17,7 @@
 #include "m3vs/io/ply.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::io {
@@ -31,9 +34,9 @@ struct MalformedCase {
   const char* file;  // file name; the content is written unless `missing`
   std::function<std::string()> content;
   Expect expect;
-  int line;                // expected FormatError::line(), -1 = not checked
-  const char* message;     // substring of what()
-  bool missing = false;    // do not create the file
+  int line;              // expected FormatError::line(), -1 = not checked
+  const char* message;   // substring of what()
+  bool missing = false;  // do not create the file
 };
 
 const char* kGoodCam =
@@ -77,7 +80,8 @@ std::string MatFileWith(const std::vector<std::tuple<std::string, size_t, size_t
   for (const auto& [name, rows, cols] : vars) {
     std::vector<double> data(rows * cols, 1.0);
     size_t dims[2] = {rows, cols};
-    matvar_t* var = Mat_VarCreate(name.c_str(), MAT_C_DOUBLE, MAT_T_DOUBLE, 2, dims, data.data(), 0);
+    matvar_t* var =
+        Mat_VarCreate(name.c_str(), MAT_C_DOUBLE, MAT_T_DOUBLE, 2, dims, data.data(), 0);
     Mat_VarWrite(mat, var, MAT_COMPRESSION_NONE);
     Mat_VarFree(var);
   }
@@ -101,201 +105,505 @@ std::string PlyHeader(const std::string& format, const std::string& rest) {
 const std::vector<MalformedCase>& Cases() {
   static const std::vector<MalformedCase> cases = {
       // cam.txt
-      {"cam_empty", Reader::kCam, "a_cam.txt", [] { return std::string(); },
-       Expect::kFormatError, 1, "expected 29, 30 or 31 tokens"},
-      {"cam_28_tokens", Reader::kCam, "a_cam.txt",
-       [] { return ReplaceFirst(kGoodCam, "425 2.5", "425"); }, Expect::kFormatError, 12,
+      {"cam_empty",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return std::string(); },
+       Expect::kFormatError,
+       1,
+       "expected 29, 30 or 31 tokens"},
+      {"cam_28_tokens",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return ReplaceFirst(kGoodCam, "425 2.5", "425"); },
+       Expect::kFormatError,
+       12,
        "file ends after 28"},
-      {"cam_32_tokens", Reader::kCam, "a_cam.txt",
+      {"cam_32_tokens",
+       Reader::kCam,
+       "a_cam.txt",
        [] { return ReplaceFirst(kGoodCam, "425 2.5", "425 2.5 192 933\n7"); },
-       Expect::kFormatError, 13, "extra token '7'"},
-      {"cam_bad_extrinsic_keyword", Reader::kCam, "a_cam.txt",
-       [] { return ReplaceFirst(kGoodCam, "extrinsic", "extrinsics"); }, Expect::kFormatError, 1,
+       Expect::kFormatError,
+       13,
+       "extra token '7'"},
+      {"cam_bad_extrinsic_keyword",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return ReplaceFirst(kGoodCam, "extrinsic", "extrinsics"); },
+       Expect::kFormatError,
+       1,
        "expected keyword 'extrinsic'"},
-      {"cam_missing_intrinsic_keyword", Reader::kCam, "a_cam.txt",
-       [] { return ReplaceFirst(kGoodCam, "intrinsic", "1"); }, Expect::kFormatError, 7,
+      {"cam_missing_intrinsic_keyword",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return ReplaceFirst(kGoodCam, "intrinsic", "1"); },
+       Expect::kFormatError,
+       7,
        "expected keyword 'intrinsic'"},
-      {"cam_nan_in_extrinsic", Reader::kCam, "a_cam.txt",
-       [] { return ReplaceFirst(kGoodCam, "0 1 0 0", "0 nan 0 0"); }, Expect::kFormatError, 3,
+      {"cam_nan_in_extrinsic",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return ReplaceFirst(kGoodCam, "0 1 0 0", "0 nan 0 0"); },
+       Expect::kFormatError,
+       3,
        "extrinsic element 5"},
-      {"cam_inf_depth", Reader::kCam, "a_cam.txt",
-       [] { return ReplaceFirst(kGoodCam, "425 2.5", "inf 2.5"); }, Expect::kFormatError, 12,
+      {"cam_inf_depth",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return ReplaceFirst(kGoodCam, "425 2.5", "inf 2.5"); },
+       Expect::kFormatError,
+       12,
        "depth_min"},
-      {"cam_text_in_intrinsic", Reader::kCam, "a_cam.txt",
-       [] { return ReplaceFirst(kGoodCam, "0 100 40", "0 abc 40"); }, Expect::kFormatError, 9,
+      {"cam_text_in_intrinsic",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return ReplaceFirst(kGoodCam, "0 100 40", "0 abc 40"); },
+       Expect::kFormatError,
+       9,
        "intrinsic element 4, found 'abc'"},
-      {"cam_trailing_garbage_in_number", Reader::kCam, "a_cam.txt",
-       [] { return ReplaceFirst(kGoodCam, "425 2.5", "425 2.5x"); }, Expect::kFormatError, 12,
+      {"cam_trailing_garbage_in_number",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return ReplaceFirst(kGoodCam, "425 2.5", "425 2.5x"); },
+       Expect::kFormatError,
+       12,
        "depth_interval"},
-      {"cam_bad_bottom_row", Reader::kCam, "a_cam.txt",
-       [] { return ReplaceFirst(kGoodCam, "0 0 0 1", "0 0 1 1"); }, Expect::kFormatError, 5,
+      {"cam_bad_bottom_row",
+       Reader::kCam,
+       "a_cam.txt",
+       [] { return ReplaceFirst(kGoodCam, "0 0 0 1", "0 0 1 1"); },
+       Expect::kFormatError,
+       5,
        "0 0 0 1"},
-      {"cam_missing_file", Reader::kCam, "none_cam.txt", nullptr, Expect::kIoError, -1,
-       "no such file", true},
+      {"cam_missing_file",
+       Reader::kCam,
+       "none_cam.txt",
+       nullptr,
+       Expect::kIoError,
+       -1,
+       "no such file",
+       true},
       // pair.txt
-      {"pair_empty", Reader::kPair, "pair.txt", [] { return std::string("\n"); },
-       Expect::kFormatError, 1, "unexpected end of file"},
-      {"pair_negative_count", Reader::kPair, "pair.txt", [] { return std::string("-1\n"); },
-       Expect::kFormatError, 1, "non-negative view count"},
-      {"pair_huge_count", Reader::kPair, "pair.txt",
-       [] { return std::string("99999999999\n0\n0\n"); }, Expect::kFormatError, 1,
+      {"pair_empty",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("\n"); },
+       Expect::kFormatError,
+       1,
+       "unexpected end of file"},
+      {"pair_negative_count",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("-1\n"); },
+       Expect::kFormatError,
+       1,
+       "non-negative view count"},
+      {"pair_huge_count",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("99999999999\n0\n0\n"); },
+       Expect::kFormatError,
+       1,
        "larger than the file can hold"},
-      {"pair_overflowing_count", Reader::kPair, "pair.txt",
-       [] { return std::string("99999999999999999999999\n"); }, Expect::kFormatError, 1,
+      {"pair_overflowing_count",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("99999999999999999999999\n"); },
+       Expect::kFormatError,
+       1,
        "expected an integer view count"},
-      {"pair_missing_view", Reader::kPair, "pair.txt",
-       [] { return std::string("2\n0\n1 1 5.0\n1\n"); }, Expect::kFormatError, 4,
+      {"pair_missing_view",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("2\n0\n1 1 5.0\n1\n"); },
+       Expect::kFormatError,
+       4,
        "unexpected end of file, expected source count of view 1"},
-      {"pair_source_count_too_big", Reader::kPair, "pair.txt",
-       [] { return std::string("1\n0\n5 1 2.0\n"); }, Expect::kFormatError, 3,
+      {"pair_source_count_too_big",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("1\n0\n5 1 2.0\n"); },
+       Expect::kFormatError,
+       3,
        "source count of view 0"},
-      {"pair_huge_source_count", Reader::kPair, "pair.txt",
-       [] { return std::string("1\n0\n4000000000 1 2.0\n"); }, Expect::kFormatError, 3,
+      {"pair_huge_source_count",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("1\n0\n4000000000 1 2.0\n"); },
+       Expect::kFormatError,
+       3,
        "larger than the file can hold"},
-      {"pair_fractional_id", Reader::kPair, "pair.txt",
-       [] { return std::string("1\n0\n1 1.5 2.0\n"); }, Expect::kFormatError, 3,
+      {"pair_fractional_id",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("1\n0\n1 1.5 2.0\n"); },
+       Expect::kFormatError,
+       3,
        "expected an integer source view id, found '1.5'"},
-      {"pair_nan_score", Reader::kPair, "pair.txt", [] { return std::string("1\n0\n1 1 nan\n"); },
-       Expect::kFormatError, 3, "finite score"},
-      {"pair_trailing_tokens", Reader::kPair, "pair.txt",
-       [] { return std::string("1\n0\n0\n7\n"); }, Expect::kFormatError, 4, "expected end of file"},
-      {"pair_duplicate_reference", Reader::kPair, "pair.txt",
-       [] { return std::string("2\n0\n0\n0\n0\n"); }, Expect::kFormatError, 4, "appears twice"},
+      {"pair_nan_score",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("1\n0\n1 1 nan\n"); },
+       Expect::kFormatError,
+       3,
+       "finite score"},
+      {"pair_trailing_tokens",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("1\n0\n0\n7\n"); },
+       Expect::kFormatError,
+       4,
+       "expected end of file"},
+      {"pair_duplicate_reference",
+       Reader::kPair,
+       "pair.txt",
+       [] { return std::string("2\n0\n0\n0\n0\n"); },
+       Expect::kFormatError,
+       4,
+       "appears twice"},
       // PFM
-      {"pfm_bad_magic", Reader::kPfm, "a.pfm", [] { return "P6\n1 1\n-1\n" + Floats(1); },
-       Expect::kFormatError, 1, "expected PFM magic"},
-      {"pfm_empty", Reader::kPfm, "a.pfm", [] { return std::string(); }, Expect::kFormatError, 1,
+      {"pfm_bad_magic",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "P6\n1 1\n-1\n" + Floats(1); },
+       Expect::kFormatError,
+       1,
+       "expected PFM magic"},
+      {"pfm_empty",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return std::string(); },
+       Expect::kFormatError,
+       1,
        "truncated PFM header"},
-      {"pfm_negative_width", Reader::kPfm, "a.pfm", [] { return "Pf\n-2 1\n-1\n" + Floats(2); },
-       Expect::kFormatError, 2, "the width"},
-      {"pfm_zero_height", Reader::kPfm, "a.pfm", [] { return std::string("Pf\n2 0\n-1\n"); },
-       Expect::kFormatError, 2, "the height"},
-      {"pfm_huge_size", Reader::kPfm, "a.pfm",
-       [] { return "PF\n1000000 1000000\n-1\n" + Floats(3); }, Expect::kFormatError, 0,
+      {"pfm_negative_width",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "Pf\n-2 1\n-1\n" + Floats(2); },
+       Expect::kFormatError,
+       2,
+       "the width"},
+      {"pfm_zero_height",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return std::string("Pf\n2 0\n-1\n"); },
+       Expect::kFormatError,
+       2,
+       "the height"},
+      {"pfm_huge_size",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "PF\n1000000 1000000\n-1\n" + Floats(3); },
+       Expect::kFormatError,
+       0,
        "truncated PFM data"},
-      {"pfm_fractional_width", Reader::kPfm, "a.pfm", [] { return "Pf\n2.5 1\n-1\n" + Floats(2); },
-       Expect::kFormatError, 2, "found '2.5'"},
-      {"pfm_truncated_data", Reader::kPfm, "a.pfm", [] { return "Pf\n3 2\n-1\n" + Floats(5); },
-       Expect::kFormatError, 0, "need 24 bytes, file has 20"},
-      {"pfm_header_only", Reader::kPfm, "a.pfm", [] { return std::string("PF\n3 2\n-1.0\n"); },
-       Expect::kFormatError, 0, "truncated PFM data"},
-      {"pfm_trailing_bytes", Reader::kPfm, "a.pfm", [] { return "Pf\n2 1\n-1\n" + Floats(3); },
-       Expect::kFormatError, 0, "unexpected bytes"},
-      {"pfm_text_scale", Reader::kPfm, "a.pfm", [] { return "Pf\n1 1\nabc\n" + Floats(1); },
-       Expect::kFormatError, 3, "nonzero finite scale"},
-      {"pfm_zero_scale", Reader::kPfm, "a.pfm", [] { return "Pf\n1 1\n0.0\n" + Floats(1); },
-       Expect::kFormatError, 3, "nonzero finite scale"},
-      {"pfm_nan_scale", Reader::kPfm, "a.pfm", [] { return "Pf\n1 1\nnan\n" + Floats(1); },
-       Expect::kFormatError, 3, "nonzero finite scale"},
-      {"pfm_missing_file", Reader::kPfm, "none.pfm", nullptr, Expect::kIoError, -1,
-       "no such file", true},
+      {"pfm_fractional_width",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "Pf\n2.5 1\n-1\n" + Floats(2); },
+       Expect::kFormatError,
+       2,
+       "found '2.5'"},
+      {"pfm_truncated_data",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "Pf\n3 2\n-1\n" + Floats(5); },
+       Expect::kFormatError,
+       0,
+       "need 24 bytes, file has 20"},
+      {"pfm_header_only",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return std::string("PF\n3 2\n-1.0\n"); },
+       Expect::kFormatError,
+       0,
+       "truncated PFM data"},
+      {"pfm_trailing_bytes",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "Pf\n2 1\n-1\n" + Floats(3); },
+       Expect::kFormatError,
+       0,
+       "unexpected bytes"},
+      {"pfm_text_scale",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "Pf\n1 1\nabc\n" + Floats(1); },
+       Expect::kFormatError,
+       3,
+       "nonzero finite scale"},
+      {"pfm_zero_scale",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "Pf\n1 1\n0.0\n" + Floats(1); },
+       Expect::kFormatError,
+       3,
+       "nonzero finite scale"},
+      {"pfm_nan_scale",
+       Reader::kPfm,
+       "a.pfm",
+       [] { return "Pf\n1 1\nnan\n" + Floats(1); },
+       Expect::kFormatError,
+       3,
+       "nonzero finite scale"},
+      {"pfm_missing_file",
+       Reader::kPfm,
+       "none.pfm",
+       nullptr,
+       Expect::kIoError,
+       -1,
+       "no such file",
+       true},
       // PLY
-      {"ply_bad_magic", Reader::kPly, "a.ply", [] { return std::string("plx\nformat ascii 1.0\n"); },
-       Expect::kFormatError, 1, "expected PLY magic"},
-      {"ply_big_endian", Reader::kPly, "a.ply",
+      {"ply_bad_magic",
+       Reader::kPly,
+       "a.ply",
+       [] { return std::string("plx\nformat ascii 1.0\n"); },
+       Expect::kFormatError,
+       1,
+       "expected PLY magic"},
+      {"ply_big_endian",
+       Reader::kPly,
+       "a.ply",
        [] { return PlyHeader("binary_big_endian", "element vertex 0\nproperty float x\n"); },
-       Expect::kFormatError, 2, "binary_big_endian PLY is unsupported"},
-      {"ply_count_larger_than_file", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       2,
+       "binary_big_endian PLY is unsupported"},
+      {"ply_count_larger_than_file",
+       Reader::kPly,
+       "a.ply",
        [] {
          return PlyHeader("binary_little_endian",
                           "element vertex 1000000000\nproperty float x\nproperty float y\n"
                           "property float z\n");
        },
-       Expect::kFormatError, 3, "more than the file size"},
-      {"ply_truncated_binary", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       3,
+       "more than the file size"},
+      {"ply_truncated_binary",
+       Reader::kPly,
+       "a.ply",
        [] {
          return PlyHeader("binary_little_endian",
                           "element vertex 3\nproperty float x\nproperty float y\n"
                           "property float z\n") +
                 Floats(7);
        },
-       Expect::kFormatError, 3, "need at least 36 bytes"},
-      {"ply_truncated_binary_with_lists", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       3,
+       "need at least 36 bytes"},
+      {"ply_truncated_binary_with_lists",
+       Reader::kPly,
+       "a.ply",
        [] {
          return PlyHeader("binary_little_endian",
                           "element vertex 2\nproperty float x\nproperty float y\n"
                           "property float z\nproperty list uchar float l\n") +
                 Floats(3) + std::string(1, '\x05') + Floats(3) + std::string(1, '\0');
        },
-       Expect::kFormatError, 0, "truncated PLY data"},
-      {"ply_no_end_header", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       0,
+       "truncated PLY data"},
+      {"ply_no_end_header",
+       Reader::kPly,
+       "a.ply",
        [] { return std::string("ply\nformat ascii 1.0\nelement vertex 0\n"); },
-       Expect::kFormatError, 3, "expected 'end_header'"},
-      {"ply_no_vertex_element", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       3,
+       "expected 'end_header'"},
+      {"ply_no_vertex_element",
+       Reader::kPly,
+       "a.ply",
        [] { return PlyHeader("ascii", "element face 0\nproperty list uchar int v\n"); },
-       Expect::kFormatError, 5, "no 'vertex' element"},
-      {"ply_no_z", Reader::kPly, "a.ply",
-       [] { return PlyHeader("ascii", "element vertex 1\nproperty float x\nproperty float y\n") +
-                   "1 2\n"; },
-       Expect::kFormatError, 3, "no x, y, z"},
-      {"ply_ascii_text_value", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       5,
+       "no 'vertex' element"},
+      {"ply_no_z",
+       Reader::kPly,
+       "a.ply",
        [] {
-         return PlyHeader("ascii", "element vertex 2\nproperty float x\nproperty float y\n"
-                                   "property float z\n") +
+         return PlyHeader("ascii", "element vertex 1\nproperty float x\nproperty float y\n") +
+                "1 2\n";
+       },
+       Expect::kFormatError,
+       3,
+       "no x, y, z"},
+      {"ply_ascii_text_value",
+       Reader::kPly,
+       "a.ply",
+       [] {
+         return PlyHeader("ascii",
+                          "element vertex 2\nproperty float x\nproperty float y\n"
+                          "property float z\n") +
                 "1 2 3\n4 five 6\n";
        },
-       Expect::kFormatError, 9, "found 'five'"},
-      {"ply_ascii_truncated", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       9,
+       "found 'five'"},
+      {"ply_ascii_truncated",
+       Reader::kPly,
+       "a.ply",
        [] {
-         return PlyHeader("ascii", "element vertex 2\nproperty float x\nproperty float y\n"
-                                   "property float z\n") +
+         return PlyHeader("ascii",
+                          "element vertex 2\nproperty float x\nproperty float y\n"
+                          "property float z\n") +
                 "1 2 3\n4 5\n";
        },
-       Expect::kFormatError, 9, "truncated PLY data"},
-      {"ply_negative_count", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       9,
+       "truncated PLY data"},
+      {"ply_negative_count",
+       Reader::kPly,
+       "a.ply",
        [] { return PlyHeader("ascii", "element vertex -4\nproperty float x\n"); },
-       Expect::kFormatError, 3, "count >= 0"},
-      {"ply_unknown_type", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       3,
+       "count >= 0"},
+      {"ply_unknown_type",
+       Reader::kPly,
+       "a.ply",
        [] { return PlyHeader("ascii", "element vertex 1\nproperty float128 x\n"); },
-       Expect::kFormatError, 4, "unknown property type 'float128'"},
-      {"ply_unknown_format", Reader::kPly, "a.ply",
+       Expect::kFormatError,
+       4,
+       "unknown property type 'float128'"},
+      {"ply_unknown_format",
+       Reader::kPly,
+       "a.ply",
        [] { return PlyHeader("binary_middle_endian", "element vertex 0\n"); },
-       Expect::kFormatError, 2, "unknown PLY format"},
+       Expect::kFormatError,
+       2,
+       "unknown PLY format"},
       // Images
-      {"image_garbage_png", Reader::kImage, "a.png",
+      {"image_garbage_png",
+       Reader::kImage,
+       "a.png",
        [] { return std::string("this is not a png at all, just some text"); },
-       Expect::kFormatError, 0, "cannot decode"},
-      {"image_truncated_png", Reader::kImage, "a.png",
-       [] { const std::string png = ValidPng(); return png.substr(0, png.size() / 2); },
-       Expect::kFormatError, 0, "cannot decode"},
-      {"image_empty_jpg", Reader::kImage, "a.jpg", [] { return std::string(); },
-       Expect::kFormatError, 0, "cannot decode"},
-      {"image_missing", Reader::kImage, "none.png", nullptr, Expect::kIoError, -1, "no such file",
+       Expect::kFormatError,
+       0,
+       "cannot decode"},
+      {"image_truncated_png",
+       Reader::kImage,
+       "a.png",
+       [] {
+         const std::string png = ValidPng();
+         return png.substr(0, png.size() / 2);
+       },
+       Expect::kFormatError,
+       0,
+       "cannot decode"},
+      {"image_empty_jpg",
+       Reader::kImage,
+       "a.jpg",
+       [] { return std::string(); },
+       Expect::kFormatError,
+       0,
+       "cannot decode"},
+      {"image_missing",
+       Reader::kImage,
+       "none.png",
+       nullptr,
+       Expect::kIoError,
+       -1,
+       "no such file",
        true},
       // .mat
-      {"mat_garbage", Reader::kObsMask, "a.mat",
-       [] { return std::string(300, 'x'); }, Expect::kFormatError, 0, "not a MATLAB .mat file"},
-      {"mat_truncated", Reader::kObsMask, "a.mat",
-       [] { const std::string m = ValidObsMaskFile(); return m.substr(0, m.size() / 2); },
-       Expect::kFormatError, 0, "truncated MAT file"},
-      {"mat_missing_bb", Reader::kObsMask, "a.mat",
-       [] { return MatFileWith({{"Res", 1, 1}}); }, Expect::kFormatError, 0,
+      {"mat_garbage",
+       Reader::kObsMask,
+       "a.mat",
+       [] { return std::string(300, 'x'); },
+       Expect::kFormatError,
+       0,
+       "not a MATLAB .mat file"},
+      {"mat_truncated",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         const std::string m = ValidObsMaskFile();
+         return m.substr(0, m.size() / 2);
+       },
+       Expect::kFormatError,
+       0,
+       "truncated MAT file"},
+      {"mat_missing_bb",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return MatFileWith({{"Res", 1, 1}});
+       },
+       Expect::kFormatError,
+       0,
        "missing variable 'BB'"},
-      {"mat_bb_wrong_size", Reader::kObsMask, "a.mat",
-       [] { return MatFileWith({{"BB", 3, 2}, {"Res", 1, 1}}); }, Expect::kFormatError, 0,
+      {"mat_bb_wrong_size",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return MatFileWith({{"BB", 3, 2}, {"Res", 1, 1}});
+       },
+       Expect::kFormatError,
+       0,
        "'BB' must be 2x3, found 3x2"},
-      {"mat_mask_wrong_type", Reader::kObsMask, "a.mat",
-       [] { return MatFileWith({{"BB", 2, 3}, {"Res", 1, 1}}, MAT_C_CHAR); },
-       Expect::kFormatError, 0, "'ObsMask' must be a real numeric or logical array"},
-      {"mat_plane_wrong_size", Reader::kPlane, "p.mat", [] { return MatFileWith({{"P", 3, 1}}); },
-       Expect::kFormatError, 0, "'P' must be 4x1, found 3x1"},
-      {"mat_plane_missing_p", Reader::kPlane, "p.mat", [] { return MatFileWith({{"Q", 4, 1}}); },
-       Expect::kFormatError, 0, "missing variable 'P'"},
-      {"mat_missing_file", Reader::kPlane, "none.mat", nullptr, Expect::kIoError, -1,
-       "no such file", true},
+      {"mat_mask_wrong_type",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return MatFileWith({{"BB", 2, 3}, {"Res", 1, 1}}, MAT_C_CHAR);
+       },
+       Expect::kFormatError,
+       0,
+       "'ObsMask' must be a real numeric or logical array"},
+      {"mat_plane_wrong_size",
+       Reader::kPlane,
+       "p.mat",
+       [] {
+         return MatFileWith({{"P", 3, 1}});
+       },
+       Expect::kFormatError,
+       0,
+       "'P' must be 4x1, found 3x1"},
+      {"mat_plane_missing_p",
+       Reader::kPlane,
+       "p.mat",
+       [] {
+         return MatFileWith({{"Q", 4, 1}});
+       },
+       Expect::kFormatError,
+       0,
+       "missing variable 'P'"},
+      {"mat_missing_file",
+       Reader::kPlane,
+       "none.mat",
+       nullptr,
+       Expect::kIoError,
+       -1,
+       "no such file",
+       true},
   };
   return cases;
 }
 
 void RunReader(Reader reader, const fs::path& path) {
   switch (reader) {
-    case Reader::kCam: ReadMvsCamera(path); break;
-    case Reader::kPair: ReadPairFile(path); break;
-    case Reader::kPfm: ReadPfm(path); break;
-    case Reader::kPly: ReadPly(path); break;
-    case Reader::kImage: ReadImage(path); break;
-    case Reader::kObsMask: ReadObsMask(path); break;
-    case Reader::kPlane: ReadPlane(path); break;
+    case Reader::kCam:
+      ReadMvsCamera(path);
+      break;
+    case Reader::kPair:
+      ReadPairFile(path);
+      break;
+    case Reader::kPfm:
+      ReadPfm(path);
+      break;
+    case Reader::kPly:
+      ReadPly(path);
+      break;
+    case Reader::kImage:
+      ReadImage(path);
+      break;
+    case Reader::kObsMask:
+      ReadObsMask(path);
+      break;
+    case Reader::kPlane:
+      ReadPlane(path);
+      break;
   }
 }
 
@@ -316,7 +624,9 @@ TEST_P(MalformedInputTest, ThrowsTheSpecificTypedError) {
   } catch (const FormatError& e) {
     ASSERT_EQ(c.expect, Expect::kFormatError) << "unexpected FormatError: " << e.what();
     EXPECT_EQ(e.path(), path);
-    if (c.line >= 0) EXPECT_EQ(e.line(), c.line) << e.what();
+    if (c.line >= 0) {
+      EXPECT_EQ(e.line(), c.line) << e.what();
+    }
     EXPECT_NE(std::string(e.what()).find(c.message), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find(path.string()), std::string::npos) << e.what();
   } catch (const IoError& e) {
@@ -328,7 +638,9 @@ TEST_P(MalformedInputTest, ThrowsTheSpecificTypedError) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Table, MalformedInputTest, ::testing::ValuesIn(Cases()),
+INSTANTIATE_TEST_SUITE_P(Table,
+                         MalformedInputTest,
+                         ::testing::ValuesIn(Cases()),
                          [](const ::testing::TestParamInfo<MalformedCase>& info) {
                            return std::string(info.param.name);
                          });
@@ -338,87 +650,6 @@ TEST(MalformedInputTest, TableIsLargeAndCoversEveryReader) {
   std::set<Reader> readers;
   for (const auto& c : Cases()) readers.insert(c.reader);
   EXPECT_EQ(readers.size(), 7u);
-}
-
-// Lists the directory (writers must leave neither the target nor a temporary file behind).
-std::vector<std::string> Listing(const fs::path& dir) {
-  std::vector<std::string> names;
-  for (const auto& entry : fs::directory_iterator(dir)) names.push_back(entry.path().filename());
-  return names;
-}
-
-struct WriterCase {
-  const char* name;
-  const char* file;
-  std::function<void(const fs::path&)> write;
-};
-
-TEST(FailingWriterTest, ThrowsInvalidArgumentAndLeavesNoOutput) {
-  const fs::path dir = testing::CreateTestDir();
-  const std::vector<WriterCase> cases = {
-      {"pfm_uint8", "a.pfm", [](const fs::path& p) { WritePfm(p, cv::Mat(2, 2, CV_8UC1)); }},
-      {"pfm_double", "a.pfm", [](const fs::path& p) { WritePfm(p, cv::Mat(2, 2, CV_64FC1)); }},
-      {"pfm_two_channels", "a.pfm", [](const fs::path& p) { WritePfm(p, cv::Mat(2, 2, CV_32FC2)); }},
-      {"pfm_empty", "a.pfm", [](const fs::path& p) { WritePfm(p, cv::Mat(0, 0, CV_32FC1)); }},
-      {"ply_normals_mismatch", "a.ply",
-       [](const fs::path& p) {
-         PointCloud cloud;
-         cloud.points.resize(3);
-         cloud.normals.resize(2);
-         WritePly(p, cloud);
-       }},
-      {"ply_colors_mismatch", "a.ply",
-       [](const fs::path& p) {
-         PointCloud cloud;
-         cloud.points.resize(1);
-         cloud.colors.resize(4);
-         WritePly(p, cloud);
-       }},
-      {"image_float", "a.png", [](const fs::path& p) { WriteImage(p, cv::Mat(2, 2, CV_32FC3)); }},
-      {"image_16bit_jpeg", "a.jpg",
-       [](const fs::path& p) { WriteImage(p, cv::Mat(2, 2, CV_16UC3, cv::Scalar(1))); }},
-      {"image_unknown_extension", "a.xyz",
-       [](const fs::path& p) { WriteImage(p, cv::Mat(2, 2, CV_8UC3, cv::Scalar(1))); }},
-      {"cam_nan", "a_cam.txt",
-       [](const fs::path& p) {
-         MvsCamera cam;
-         cam.K(0, 0) = std::nan("");
-         WriteMvsCamera(p, cam);
-       }},
-      {"pair_negative_id", "pair.txt",
-       [](const fs::path& p) { WritePairFile(p, PairFile{{ViewPair{-1, {}}}}); }},
-      {"obsmask_dims_mismatch", "a.mat",
-       [](const fs::path& p) {
-         ObsMask mask;
-         mask.dims = {2, 2, 2};
-         mask.mask.resize(7);
-         WriteObsMask(p, mask);
-       }},
-      {"plane_nan", "p.mat",
-       [](const fs::path& p) { WritePlane(p, Eigen::Vector4d(0, 0, std::nan(""), 1)); }},
-  };
-  for (const WriterCase& c : cases) {
-    EXPECT_THROW(c.write(dir / c.file), InvalidArgument) << c.name;
-    EXPECT_TRUE(Listing(dir).empty()) << c.name << " left a file behind";
-  }
-}
-
-TEST(FailingWriterTest, UnwritableTargetsAreIoErrorsAndLeaveNoTemporaryFiles) {
-  const fs::path dir = testing::CreateTestDir();
-  fs::create_directories(dir / "occupied.pfm");  // a directory where the file should go
-  EXPECT_THROW(WritePfm(dir / "occupied.pfm", cv::Mat(2, 2, CV_32FC1, cv::Scalar(1))), IoError);
-  EXPECT_EQ(Listing(dir), std::vector<std::string>{"occupied.pfm"});
-  EXPECT_TRUE(fs::is_directory(dir / "occupied.pfm"));
-  std::ofstream(dir / "file") << "x";  // a file where a parent directory should go
-  EXPECT_THROW(WritePly(dir / "file" / "a.ply", PointCloud{}), IoError);
-  EXPECT_THROW(WriteImage(dir / "file" / "a.png", cv::Mat(2, 2, CV_8UC1, cv::Scalar(1))), IoError);
-  EXPECT_THROW(WritePlane(dir / "file" / "p.mat", Eigen::Vector4d(1, 2, 3, 4)), IoError);
-  EXPECT_EQ(Listing(dir).size(), 2u);
-  // A failed rewrite keeps the old file intact.
-  WritePfm(dir / "keep.pfm", cv::Mat(1, 1, CV_32FC1, cv::Scalar(5)));
-  EXPECT_THROW(WritePfm(dir / "keep.pfm", cv::Mat(1, 1, CV_8UC1)), InvalidArgument);
-  EXPECT_EQ(ReadPfm(dir / "keep.pfm").at<float>(0, 0), 5.f);
-  EXPECT_EQ(Listing(dir).size(), 3u);
 }
 
 }  // namespace

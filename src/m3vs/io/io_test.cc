@@ -15,6 +15,7 @@
 #include "m3vs/io/ply.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::io {
@@ -81,7 +82,8 @@ TEST(MvsCameraTest, RoundTripsAllThreeTokenCountsBitExactly) {
 TEST(MvsCameraTest, ParsesMvsnetFileWithOddWhitespace) {
   const std::string text =
       "extrinsic\n0.970263 0.00747983 0.241939 -191.02\n-0.0147429 0.999493 0.0282234 3.28832\n"
-      "-0.241605 -0.0309471 0.969881 22.5401\n0.0 0.0 0.0 1.0\n\r\n\n\nintrinsic\t2892.33 0 823.205\n"
+      "-0.241605 -0.0309471 0.969881 22.5401\n0.0 0.0 0.0 1.0\n\r\n\n\nintrinsic\t2892.33 0 "
+      "823.205\n"
       "0 2883.18 619.071\n0 0 1\n\n425.0 2.5\n\n";
   const MvsCamera cam = ParseMvsCamera(text, "x_cam.txt");
   EXPECT_DOUBLE_EQ(cam.cam_from_world(0, 3), -191.02);
@@ -347,8 +349,10 @@ TEST(LayoutTest, BuildsTheDtuPaths) {
   const TrainingLayout training{"/d"};
   EXPECT_EQ(training.PairPath(), fs::path("/d/Cameras/pair.txt"));
   EXPECT_EQ(training.CameraPath(7), fs::path("/d/Cameras/train/00000007_cam.txt"));
-  EXPECT_EQ(training.ImagePath("scan3", 0, 6), fs::path("/d/Rectified/scan3_train/rect_001_6_r5000.png"));
-  EXPECT_EQ(training.ImagePath("scan3", 48, 0), fs::path("/d/Rectified/scan3_train/rect_049_0_r5000.png"));
+  EXPECT_EQ(training.ImagePath("scan3", 0, 6),
+            fs::path("/d/Rectified/scan3_train/rect_001_6_r5000.png"));
+  EXPECT_EQ(training.ImagePath("scan3", 48, 0),
+            fs::path("/d/Rectified/scan3_train/rect_049_0_r5000.png"));
   EXPECT_EQ(training.DepthPath("scan3", 12), fs::path("/d/Depths/scan3_train/depth_map_0012.pfm"));
   EXPECT_EQ(training.DepthMaskPath("scan3", 12),
             fs::path("/d/Depths/scan3_train/depth_visual_0012.png"));

@@ -125,10 +125,14 @@ LayoutKind DetectLayout(const fs::path& path) {
 
 std::string ToString(LayoutKind kind) {
   switch (kind) {
-    case LayoutKind::kTraining: return "training";
-    case LayoutKind::kScan: return "scan";
-    case LayoutKind::kScanCollection: return "scan collection";
-    case LayoutKind::kUnknown: return "unknown";
+    case LayoutKind::kTraining:
+      return "training";
+    case LayoutKind::kScan:
+      return "scan";
+    case LayoutKind::kScanCollection:
+      return "scan collection";
+    case LayoutKind::kUnknown:
+      return "unknown";
   }
   return "unknown";
 }

@@ -28,8 +28,8 @@ struct InspectProblem {
 
 // Statistics over the reference views of the pair file(s).
 struct PairStats {
-  int64_t views = 0;         // reference views
-  int64_t min_sources = 0;   // over views (0 when there are none)
+  int64_t views = 0;        // reference views
+  int64_t min_sources = 0;  // over views (0 when there are none)
   double mean_sources = 0.0;
   int64_t max_sources = 0;
   int64_t views_without_sources = 0;
@@ -37,20 +37,20 @@ struct PairStats {
 
 // Depth ranges over every camera that parsed.
 struct DepthRangeStats {
-  int64_t cameras = 0;            // cameras that parsed
-  double min_depth_min = 0.0;     // smallest / largest depth_min
+  int64_t cameras = 0;         // cameras that parsed
+  double min_depth_min = 0.0;  // smallest / largest depth_min
   double max_depth_min = 0.0;
-  double min_interval = 0.0;      // smallest / largest depth_interval
+  double min_interval = 0.0;  // smallest / largest depth_interval
   double max_interval = 0.0;
-  int64_t with_depth_max = 0;     // cameras with an explicit depth_max (31 tokens)
-  double max_depth_max = 0.0;     // largest explicit depth_max
+  int64_t with_depth_max = 0;  // cameras with an explicit depth_max (31 tokens)
+  double max_depth_max = 0.0;  // largest explicit depth_max
 };
 
 struct InspectOptions {
   // Read every image's header for its size (false: only the first image of each scan).
   bool check_all_image_sizes = true;  // default true
   // Parse the ground truth files (gt/points.ply, ObsMask, Plane, depth_gt) when present.
-  bool check_ground_truth = true;     // default true
+  bool check_ground_truth = true;  // default true
 
   void Check() const {}
   std::string ToString() const;
@@ -65,11 +65,11 @@ struct InspectReport {
   int64_t lights = 0;              // training layout: lights per view (0 otherwise)
   int image_width = 0;             // the common image size (0 when unknown)
   int image_height = 0;
-  bool mixed_resolution = false;   // scans (of a collection) with different sizes
+  bool mixed_resolution = false;  // scans (of a collection) with different sizes
   DepthRangeStats depth;
   PairStats pairs;
   std::vector<InspectProblem> problems;
-  bool usable = false;             // layout recognised and no kError problem
+  bool usable = false;  // layout recognised and no kError problem
 
   int64_t Count(Severity severity) const;
   // The summary, then every problem, one per line.

@@ -69,12 +69,14 @@ void CheckV5Elements(const fs::path& path) {
     if ((type >> 16) != 0) {
       length = 0;  // small data element: the data lives in the tag
     } else if (type != 14 && type != 15) {
-      throw FormatError::AtOffset(path, static_cast<long long>(offset),
+      throw FormatError::AtOffset(path,
+                                  static_cast<long long>(offset),
                                   "expected a matrix or compressed element at the top level");
     }
     const uint64_t padded = type == 15 ? length : (length + 7) / 8 * 8;
     if (padded > bytes.size() - offset - 8) {
-      throw FormatError::AtOffset(path, static_cast<long long>(offset),
+      throw FormatError::AtOffset(path,
+                                  static_cast<long long>(offset),
                                   "truncated MAT file: an element declares " +
                                       std::to_string(length) + " bytes, only " +
                                       std::to_string(bytes.size() - offset - 8) + " remain");
@@ -118,35 +120,88 @@ size_t NumElements(const matvar_t& var) {
 
 size_t ElementBytes(matio_classes c) {
   switch (c) {
-    case MAT_C_DOUBLE: case MAT_C_INT64: case MAT_C_UINT64: return 8;
-    case MAT_C_SINGLE: case MAT_C_INT32: case MAT_C_UINT32: return 4;
-    case MAT_C_INT16: case MAT_C_UINT16: return 2;
-    case MAT_C_INT8: case MAT_C_UINT8: return 1;
-    default: return 0;
+    case MAT_C_DOUBLE:
+    case MAT_C_INT64:
+    case MAT_C_UINT64:
+      return 8;
+    case MAT_C_SINGLE:
+    case MAT_C_INT32:
+    case MAT_C_UINT32:
+      return 4;
+    case MAT_C_INT16:
+    case MAT_C_UINT16:
+      return 2;
+    case MAT_C_INT8:
+    case MAT_C_UINT8:
+      return 1;
+    default:
+      return 0;
   }
 }
 
 double ElementAt(const matvar_t& var, size_t i) {
   const char* p = static_cast<const char*>(var.data) + i * ElementBytes(var.class_type);
   switch (var.class_type) {
-    case MAT_C_DOUBLE: { double v; std::memcpy(&v, p, 8); return v; }
-    case MAT_C_SINGLE: { float v; std::memcpy(&v, p, 4); return v; }
-    case MAT_C_INT64: { int64_t v; std::memcpy(&v, p, 8); return static_cast<double>(v); }
-    case MAT_C_UINT64: { uint64_t v; std::memcpy(&v, p, 8); return static_cast<double>(v); }
-    case MAT_C_INT32: { int32_t v; std::memcpy(&v, p, 4); return v; }
-    case MAT_C_UINT32: { uint32_t v; std::memcpy(&v, p, 4); return v; }
-    case MAT_C_INT16: { int16_t v; std::memcpy(&v, p, 2); return v; }
-    case MAT_C_UINT16: { uint16_t v; std::memcpy(&v, p, 2); return v; }
-    case MAT_C_INT8: { int8_t v; std::memcpy(&v, p, 1); return v; }
-    case MAT_C_UINT8: { uint8_t v; std::memcpy(&v, p, 1); return v; }
-    default: return 0.0;
+    case MAT_C_DOUBLE: {
+      double v;
+      std::memcpy(&v, p, 8);
+      return v;
+    }
+    case MAT_C_SINGLE: {
+      float v;
+      std::memcpy(&v, p, 4);
+      return v;
+    }
+    case MAT_C_INT64: {
+      int64_t v;
+      std::memcpy(&v, p, 8);
+      return static_cast<double>(v);
+    }
+    case MAT_C_UINT64: {
+      uint64_t v;
+      std::memcpy(&v, p, 8);
+      return static_cast<double>(v);
+    }
+    case MAT_C_INT32: {
+      int32_t v;
+      std::memcpy(&v, p, 4);
+      return v;
+    }
+    case MAT_C_UINT32: {
+      uint32_t v;
+      std::memcpy(&v, p, 4);
+      return v;
+    }
+    case MAT_C_INT16: {
+      int16_t v;
+      std::memcpy(&v, p, 2);
+      return v;
+    }
+    case MAT_C_UINT16: {
+      uint16_t v;
+      std::memcpy(&v, p, 2);
+      return v;
+    }
+    case MAT_C_INT8: {
+      int8_t v;
+      std::memcpy(&v, p, 1);
+      return v;
+    }
+    case MAT_C_UINT8: {
+      uint8_t v;
+      std::memcpy(&v, p, 1);
+      return v;
+    }
+    default:
+      return 0.0;
   }
 }
 
 // Checks that `var` is a real numeric array with the data to back its dims.
 void RequireNumeric(const matvar_t& var, const char* name, const fs::path& path) {
   if (ElementBytes(var.class_type) == 0 || var.isComplex) {
-    throw FormatError(path, 0,
+    throw FormatError(path,
+                      0,
                       std::string("variable '") + name +
                           "' must be a real numeric or logical array (found class " +
                           std::to_string(static_cast<int>(var.class_type)) + ")");
@@ -157,17 +212,22 @@ void RequireNumeric(const matvar_t& var, const char* name, const fs::path& path)
 }
 
 // Reads a numeric variable of exactly rows x cols (column-major) into doubles.
-std::vector<double> ReadMatrix(mat_t* mat, const char* name, size_t rows, size_t cols,
-                               const fs::path& path, bool allow_transposed = false) {
+std::vector<double> ReadMatrix(mat_t* mat,
+                               const char* name,
+                               size_t rows,
+                               size_t cols,
+                               const fs::path& path,
+                               bool allow_transposed = false) {
   VarPtr var = ReadVariable(mat, name, path);
   RequireNumeric(*var, name, path);
   const bool exact = var->rank == 2 && var->dims[0] == rows && var->dims[1] == cols;
   const bool transposed = allow_transposed && var->rank == 2 && var->dims[0] == cols &&
                           var->dims[1] == rows && (rows == 1 || cols == 1);
   if (!exact && !transposed) {
-    throw FormatError(path, 0,
-                      std::string("variable '") + name + "' must be " + std::to_string(rows) +
-                          "x" + std::to_string(cols) + ", found " + DimsString(*var));
+    throw FormatError(path,
+                      0,
+                      std::string("variable '") + name + "' must be " + std::to_string(rows) + "x" +
+                          std::to_string(cols) + ", found " + DimsString(*var));
   }
   std::vector<double> values(rows * cols);
   for (size_t i = 0; i < values.size(); ++i) {
@@ -187,11 +247,22 @@ MatPtr CreateForWriting(const fs::path& tmp) {
   return mat;
 }
 
-void WriteVariable(mat_t* mat, const char* name, matio_classes class_type, matio_types data_type,
-                   std::vector<size_t> dims, const void* data, int flags, MatVersion version,
+void WriteVariable(mat_t* mat,
+                   const char* name,
+                   matio_classes class_type,
+                   matio_types data_type,
+                   std::vector<size_t> dims,
+                   const void* data,
+                   int flags,
+                   MatVersion version,
                    const fs::path& path) {
-  VarPtr var(Mat_VarCreate(name, class_type, data_type, static_cast<int>(dims.size()),
-                           dims.data(), const_cast<void*>(data), flags | MAT_F_DONT_COPY_DATA));
+  VarPtr var(Mat_VarCreate(name,
+                           class_type,
+                           data_type,
+                           static_cast<int>(dims.size()),
+                           dims.data(),
+                           const_cast<void*>(data),
+                           flags | MAT_F_DONT_COPY_DATA));
   if (!var) throw IoError(path, std::string("cannot create variable ") + name + MatioDetail());
   const matio_compression compression =
       version == MatVersion::kV7Compressed ? MAT_COMPRESSION_ZLIB : MAT_COMPRESSION_NONE;
@@ -225,10 +296,11 @@ ObsMask ReadObsMask(const fs::path& path) {
   VarPtr var = ReadVariable(mat.get(), "ObsMask", path);
   RequireNumeric(*var, "ObsMask", path);
   if (var->rank != 2 && var->rank != 3) {
-    throw FormatError(path, 0, "variable 'ObsMask' must be a 3-D array X*Y*Z, found " +
-                                   DimsString(*var));
+    throw FormatError(
+        path, 0, "variable 'ObsMask' must be a 3-D array X*Y*Z, found " + DimsString(*var));
   }
-  out.dims = {static_cast<int64_t>(var->dims[0]), static_cast<int64_t>(var->dims[1]),
+  out.dims = {static_cast<int64_t>(var->dims[0]),
+              static_cast<int64_t>(var->dims[1]),
               var->rank == 3 ? static_cast<int64_t>(var->dims[2]) : 1};
   const size_t n = NumElements(*var);
   out.mask.resize(n);
@@ -267,10 +339,17 @@ void WriteObsMask(const fs::path& path, const ObsMask& mask, MatVersion version)
     MatPtr mat = CreateForWriting(tmp);
     WriteVariable(mat.get(), "BB", MAT_C_DOUBLE, MAT_T_DOUBLE, {2, 3}, bb, 0, version, path);
     WriteVariable(mat.get(), "Res", MAT_C_DOUBLE, MAT_T_DOUBLE, {1, 1}, &res, 0, version, path);
-    WriteVariable(mat.get(), "ObsMask", MAT_C_UINT8, MAT_T_UINT8,
-                  {static_cast<size_t>(mask.dims[0]), static_cast<size_t>(mask.dims[1]),
+    WriteVariable(mat.get(),
+                  "ObsMask",
+                  MAT_C_UINT8,
+                  MAT_T_UINT8,
+                  {static_cast<size_t>(mask.dims[0]),
+                   static_cast<size_t>(mask.dims[1]),
                    static_cast<size_t>(mask.dims[2])},
-                  logical.data(), MAT_F_LOGICAL, version, path);
+                  logical.data(),
+                  MAT_F_LOGICAL,
+                  version,
+                  path);
   });
 }
 

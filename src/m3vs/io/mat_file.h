@@ -4,7 +4,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <array>
 #include <cstdint>
 #include <filesystem>
@@ -15,9 +14,9 @@ namespace m3vs::io {
 struct ObsMask {
   Eigen::Vector3d bb_min = Eigen::Vector3d::Zero();
   Eigen::Vector3d bb_max = Eigen::Vector3d::Zero();
-  double resolution = 1.0;                 // Res
+  double resolution = 1.0;                  // Res
   std::array<int64_t, 3> dims = {0, 0, 0};  // X, Y, Z voxels
-  std::vector<uint8_t> mask;               // column-major: x + X * (y + Y * z), as MATLAB
+  std::vector<uint8_t> mask;                // column-major: x + X * (y + Y * z), as MATLAB
 
   // Voxel (0-based) lookup; false outside the grid.
   bool At(int64_t x, int64_t y, int64_t z) const;
@@ -32,9 +31,11 @@ Eigen::Vector4d ReadPlane(const std::filesystem::path& path);
 
 enum class MatVersion { kV5, kV7Compressed };
 // Writes atomically. ObsMask is stored as a logical array, BB and Res as double.
-void WriteObsMask(const std::filesystem::path& path, const ObsMask& mask,
+void WriteObsMask(const std::filesystem::path& path,
+                  const ObsMask& mask,
                   MatVersion version = MatVersion::kV7Compressed);
-void WritePlane(const std::filesystem::path& path, const Eigen::Vector4d& plane,
+void WritePlane(const std::filesystem::path& path,
+                const Eigen::Vector4d& plane,
                 MatVersion version = MatVersion::kV7Compressed);
 
 }  // namespace m3vs::io

@@ -1,7 +1,6 @@
 #include "m3vs/io/mvsnet_cam.h"
 
 #include <Eigen/Core>
-
 #include <cmath>
 #include <ostream>
 #include <set>
@@ -23,11 +22,14 @@ std::string Quote(std::string_view token) {
   return "'" + std::string(token) + "'";
 }
 
-double NumberAt(const std::vector<TextToken>& tokens, size_t i, const fs::path& path,
+double NumberAt(const std::vector<TextToken>& tokens,
+                size_t i,
+                const fs::path& path,
                 const std::string& what) {
   double value = 0.0;
   if (!ParseFiniteDouble(tokens[i].text, &value)) {
-    throw FormatError(path, tokens[i].line,
+    throw FormatError(path,
+                      tokens[i].line,
                       "expected a finite number for " + what + ", found " + Quote(tokens[i].text));
   }
   return value;
@@ -70,22 +72,26 @@ MvsCamera ParseMvsCamera(const std::string& text, const fs::path& path) {
   const std::vector<TextToken> tokens = Tokenize(text);
   if (tokens.size() < 29) {
     const int line = tokens.empty() ? LastLine(text) : tokens.back().line;
-    throw FormatError(path, line,
-                      "expected 29, 30 or 31 tokens ('extrinsic', 16 numbers, 'intrinsic', 9 "
-                      "numbers, depth_min depth_interval [depth_num [depth_max]]), file ends after " +
-                          std::to_string(tokens.size()));
+    throw FormatError(
+        path,
+        line,
+        "expected 29, 30 or 31 tokens ('extrinsic', 16 numbers, 'intrinsic', 9 "
+        "numbers, depth_min depth_interval [depth_num [depth_max]]), file ends after " +
+            std::to_string(tokens.size()));
   }
   if (tokens.size() > 31) {
-    throw FormatError(path, tokens[31].line,
+    throw FormatError(path,
+                      tokens[31].line,
                       "expected at most 31 tokens, found extra token " + Quote(tokens[31].text) +
                           " (" + std::to_string(tokens.size()) + " tokens in total)");
   }
   if (tokens[0].text != "extrinsic") {
-    throw FormatError(path, tokens[0].line,
-                      "expected keyword 'extrinsic', found " + Quote(tokens[0].text));
+    throw FormatError(
+        path, tokens[0].line, "expected keyword 'extrinsic', found " + Quote(tokens[0].text));
   }
   if (tokens[17].text != "intrinsic") {
-    throw FormatError(path, tokens[17].line,
+    throw FormatError(path,
+                      tokens[17].line,
                       "expected keyword 'intrinsic' after the 16 extrinsic numbers, found " +
                           Quote(tokens[17].text));
   }
@@ -95,11 +101,13 @@ MvsCamera ParseMvsCamera(const std::string& text, const fs::path& path) {
         NumberAt(tokens, 1 + i, path, "extrinsic element " + std::to_string(i));
   }
   for (int i = 0; i < 9; ++i) {
-    camera.K(i / 3, i % 3) = NumberAt(tokens, 18 + i, path, "intrinsic element " + std::to_string(i));
+    camera.K(i / 3, i % 3) =
+        NumberAt(tokens, 18 + i, path, "intrinsic element " + std::to_string(i));
   }
   const Eigen::RowVector4d bottom = camera.cam_from_world.row(3);
   if ((bottom - Eigen::RowVector4d(0, 0, 0, 1)).cwiseAbs().maxCoeff() > 1e-6) {
-    throw FormatError(path, tokens[13].line,
+    throw FormatError(path,
+                      tokens[13].line,
                       "expected the last extrinsic row to be '0 0 0 1' (world->camera [R|t])");
   }
   camera.depth_min = NumberAt(tokens, 27, path, "depth_min");
@@ -157,10 +165,12 @@ PairFile ParsePairFile(const std::string& text, const fs::path& path) {
       throw FormatError(path, t.line, "expected an integer " + what + ", found " + Quote(t.text));
     }
     if (value < 0) {
-      throw FormatError(path, t.line, "expected a non-negative " + what + ", found " + Quote(t.text));
+      throw FormatError(
+          path, t.line, "expected a non-negative " + what + ", found " + Quote(t.text));
     }
     if (value > max_value) {
-      throw FormatError(path, t.line,
+      throw FormatError(path,
+                        t.line,
                         what + " " + std::to_string(value) + " is larger than the file can hold (" +
                             std::to_string(max_value) + " at most)");
     }
@@ -178,10 +188,13 @@ PairFile ParsePairFile(const std::string& text, const fs::path& path) {
     const int line = pos < tokens.size() ? tokens[pos].line : LastLine(text);
     view.ref_id = static_cast<int>(next_count("reference view id", kMaxId));
     if (!seen.insert(view.ref_id).second) {
-      throw FormatError(path, line, "reference view " + std::to_string(view.ref_id) +
-                                        " appears twice (expected each view once)");
+      throw FormatError(path,
+                        line,
+                        "reference view " + std::to_string(view.ref_id) +
+                            " appears twice (expected each view once)");
     }
-    const int64_t available = static_cast<int64_t>(tokens.size() - std::min(pos + 1, tokens.size()));
+    const int64_t available =
+        static_cast<int64_t>(tokens.size() - std::min(pos + 1, tokens.size()));
     const int64_t n = next_count("source count of view " + std::to_string(view.ref_id),
                                  std::max<int64_t>(0, available / 2));
     view.sources.reserve(n);
@@ -197,9 +210,10 @@ PairFile ParsePairFile(const std::string& text, const fs::path& path) {
     pairs.views.push_back(std::move(view));
   }
   if (pos < tokens.size()) {
-    throw FormatError(path, tokens[pos].line,
-                      "expected end of file after " + std::to_string(num_views) +
-                          " views, found " + Quote(tokens[pos].text));
+    throw FormatError(path,
+                      tokens[pos].line,
+                      "expected end of file after " + std::to_string(num_views) + " views, found " +
+                          Quote(tokens[pos].text));
   }
   return pairs;
 }

@@ -9,7 +9,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -21,10 +20,10 @@ namespace m3vs::io {
 struct MvsCamera {
   Eigen::Matrix4d cam_from_world = Eigen::Matrix4d::Identity();  // E: X_cam = E * [X_world; 1]
   Eigen::Matrix3d K = Eigen::Matrix3d::Identity();               // intrinsics, pixels
-  double depth_min = 0.0;                                         // first hypothesis (scene units)
-  double depth_interval = 0.0;                                    // hypothesis step
-  std::optional<double> depth_num;                                // 30/31-token files
-  std::optional<double> depth_max;                                // 31-token files
+  double depth_min = 0.0;                                        // first hypothesis (scene units)
+  double depth_interval = 0.0;                                   // hypothesis step
+  std::optional<double> depth_num;                               // 30/31-token files
+  std::optional<double> depth_max;                               // 31-token files
 
   // The camera centre in world coordinates, C = -R^T t.
   Eigen::Vector3d Center() const;

@@ -59,15 +59,16 @@ Header ParseHeader(const std::string& head, const fs::path& path) {
   } else if (magic == "PF") {
     header.info.channels = 3;
   } else {
-    throw FormatError(path, line,
-                      "expected PFM magic 'PF' or 'Pf', found '" + magic.substr(0, 8) + "'");
+    throw FormatError(
+        path, line, "expected PFM magic 'PF' or 'Pf', found '" + magic.substr(0, 8) + "'");
   }
   for (int* side : {&header.info.width, &header.info.height}) {
     const char* what = side == &header.info.width ? "the width" : "the height";
     const std::string t = token(what);
     int64_t value = 0;
     if (!ParseInt64(t, &value) || value <= 0 || value > kMaxSide) {
-      throw FormatError(path, line,
+      throw FormatError(path,
+                        line,
                         std::string("expected ") + what + " as an integer in [1, " +
                             std::to_string(kMaxSide) + "], found '" + t + "'");
     }
@@ -76,9 +77,10 @@ Header ParseHeader(const std::string& head, const fs::path& path) {
   const std::string t = token("the scale");
   double scale = 0.0;
   if (!ParseFiniteDouble(t, &scale) || scale == 0.0) {
-    throw FormatError(path, line,
-                      "expected a nonzero finite scale (negative = little-endian), found '" + t +
-                          "'");
+    throw FormatError(
+        path,
+        line,
+        "expected a nonzero finite scale (negative = little-endian), found '" + t + "'");
   }
   header.info.little_endian = scale < 0;
   header.data_offset = pos + 1;  // exactly one whitespace character ends the header
@@ -110,7 +112,8 @@ void CheckDataSize(const Header& header, uint64_t file_size, const fs::path& pat
                             header.info.channels * sizeof(float);
   const uint64_t available = file_size - std::min<uint64_t>(file_size, header.data_offset);
   if (available < expected) {
-    throw FormatError::AtOffset(path, static_cast<long long>(header.data_offset),
+    throw FormatError::AtOffset(path,
+                                static_cast<long long>(header.data_offset),
                                 "truncated PFM data: " + std::to_string(header.info.width) + "x" +
                                     std::to_string(header.info.height) + "x" +
                                     std::to_string(header.info.channels) + " floats need " +
@@ -118,7 +121,8 @@ void CheckDataSize(const Header& header, uint64_t file_size, const fs::path& pat
                                     std::to_string(available));
   }
   if (available > expected) {
-    throw FormatError::AtOffset(path, static_cast<long long>(header.data_offset + expected),
+    throw FormatError::AtOffset(path,
+                                static_cast<long long>(header.data_offset + expected),
                                 std::to_string(available - expected) +
                                     " unexpected bytes after the PFM data (wrong size?)");
   }
@@ -146,8 +150,8 @@ cv::Mat ReadPfm(const fs::path& path) {
   for (int r = info.height - 1; r >= 0; --r) {
     in.read(reinterpret_cast<char*>(image.ptr<float>(r)), static_cast<std::streamsize>(row_bytes));
     if (static_cast<size_t>(in.gcount()) != row_bytes) {
-      throw FormatError::AtOffset(path, static_cast<long long>(header.data_offset),
-                                  "truncated PFM data");
+      throw FormatError::AtOffset(
+          path, static_cast<long long>(header.data_offset), "truncated PFM data");
     }
   }
   if (info.little_endian != HostIsLittleEndian()) {

@@ -17,8 +17,8 @@ void WritePfm(const std::filesystem::path& path, const cv::Mat& image, bool litt
 struct PfmInfo {
   int width = 0;
   int height = 0;
-  int channels = 0;            // 1 (Pf) or 3 (PF)
-  bool little_endian = true;   // negative scale
+  int channels = 0;           // 1 (Pf) or 3 (PF)
+  bool little_endian = true;  // negative scale
 };
 PfmInfo ReadPfmInfo(const std::filesystem::path& path);
 

@@ -2,8 +2,8 @@
 
 #include <algorithm>
 #include <cctype>
-#include <cstdlib>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <optional>
@@ -43,13 +43,17 @@ std::optional<PlyType> ParseType(const std::string& name) {
 int TypeSize(PlyType type) {
   switch (type) {
     case PlyType::kInt8:
-    case PlyType::kUInt8: return 1;
+    case PlyType::kUInt8:
+      return 1;
     case PlyType::kInt16:
-    case PlyType::kUInt16: return 2;
+    case PlyType::kUInt16:
+      return 2;
     case PlyType::kInt32:
     case PlyType::kUInt32:
-    case PlyType::kFloat32: return 4;
-    case PlyType::kFloat64: return 8;
+    case PlyType::kFloat32:
+      return 4;
+    case PlyType::kFloat64:
+      return 8;
   }
   return 0;
 }
@@ -70,8 +74,8 @@ struct Element {
   int header_line = 0;
 
   bool HasLists() const {
-    return std::any_of(properties.begin(), properties.end(),
-                       [](const Property& p) { return p.is_list; });
+    return std::any_of(
+        properties.begin(), properties.end(), [](const Property& p) { return p.is_list; });
   }
   int64_t FixedRecordBytes() const {
     int64_t bytes = 0;
@@ -125,8 +129,10 @@ Header ParseHeader(std::istream& in, const fs::path& path, uint64_t file_size) {
       } else if (w[1] == "binary_little_endian") {
         header.format = PlyFormat::kBinaryLittleEndian;
       } else if (w[1] == "binary_big_endian") {
-        throw FormatError(path, n, "binary_big_endian PLY is unsupported (expected ascii or "
-                                   "binary_little_endian)");
+        throw FormatError(path,
+                          n,
+                          "binary_big_endian PLY is unsupported (expected ascii or "
+                          "binary_little_endian)");
       } else {
         throw FormatError(path, n, "unknown PLY format '" + w[1] + "'");
       }
@@ -138,7 +144,8 @@ Header ParseHeader(std::istream& in, const fs::path& path, uint64_t file_size) {
       }
       // Every record takes at least one byte, so a count above the file size is a lie.
       if (static_cast<uint64_t>(count) > file_size) {
-        throw FormatError(path, n,
+        throw FormatError(path,
+                          n,
                           "element '" + w[1] + "' declares " + w[2] +
                               " records, more than the file size (" + std::to_string(file_size) +
                               " bytes)");
@@ -196,14 +203,40 @@ class BinaryReader {
     unsigned char b[8];
     Read(b, TypeSize(type));
     switch (type) {
-      case PlyType::kInt8: return static_cast<int8_t>(b[0]);
-      case PlyType::kUInt8: return b[0];
-      case PlyType::kInt16: { int16_t v; std::memcpy(&v, b, 2); return v; }
-      case PlyType::kUInt16: { uint16_t v; std::memcpy(&v, b, 2); return v; }
-      case PlyType::kInt32: { int32_t v; std::memcpy(&v, b, 4); return v; }
-      case PlyType::kUInt32: { uint32_t v; std::memcpy(&v, b, 4); return v; }
-      case PlyType::kFloat32: { float v; std::memcpy(&v, b, 4); return v; }
-      case PlyType::kFloat64: { double v; std::memcpy(&v, b, 8); return v; }
+      case PlyType::kInt8:
+        return static_cast<int8_t>(b[0]);
+      case PlyType::kUInt8:
+        return b[0];
+      case PlyType::kInt16: {
+        int16_t v;
+        std::memcpy(&v, b, 2);
+        return v;
+      }
+      case PlyType::kUInt16: {
+        uint16_t v;
+        std::memcpy(&v, b, 2);
+        return v;
+      }
+      case PlyType::kInt32: {
+        int32_t v;
+        std::memcpy(&v, b, 4);
+        return v;
+      }
+      case PlyType::kUInt32: {
+        uint32_t v;
+        std::memcpy(&v, b, 4);
+        return v;
+      }
+      case PlyType::kFloat32: {
+        float v;
+        std::memcpy(&v, b, 4);
+        return v;
+      }
+      case PlyType::kFloat64: {
+        double v;
+        std::memcpy(&v, b, 8);
+        return v;
+      }
     }
     return 0.0;
   }
@@ -217,7 +250,8 @@ class BinaryReader {
     size_ = static_cast<size_t>(in_.gcount());
     pos_ = 0;
     if (size_ == 0) {
-      throw FormatError::AtOffset(path_, static_cast<long long>(offset_),
+      throw FormatError::AtOffset(path_,
+                                  static_cast<long long>(offset_),
                                   "truncated PLY data (fewer records than declared)");
     }
   }
@@ -240,8 +274,8 @@ class AsciiReader {
     int c;
     while ((c = in_.get()) != EOF && std::isspace(c)) line_ += (c == '\n');
     if (c == EOF) {
-      throw FormatError(path_, last_token_line_,
-                        "truncated PLY data (fewer records than declared)");
+      throw FormatError(
+          path_, last_token_line_, "truncated PLY data (fewer records than declared)");
     }
     last_token_line_ = line_;
     token.push_back(static_cast<char>(c));
@@ -292,8 +326,11 @@ uint8_t ToColor(double v, PlyType type) {
 }
 
 template <typename Reader>
-void ReadVertices(Reader& reader, const Element& element, const fs::path& path,
-                  uint64_t bytes_left, PointCloud* cloud) {
+void ReadVertices(Reader& reader,
+                  const Element& element,
+                  const fs::path& path,
+                  uint64_t bytes_left,
+                  PointCloud* cloud) {
   auto find = [&](std::initializer_list<const char*> names) -> int {
     for (size_t i = 0; i < element.properties.size(); ++i) {
       for (const char* n : names) {
@@ -332,7 +369,8 @@ void ReadVertices(Reader& reader, const Element& element, const fs::path& path,
     if (normals) cloud->normals.emplace_back(values[inx], values[iny], values[inz]);
     if (colors) {
       const auto& ps = element.properties;
-      cloud->colors.push_back({ToColor(values[ir], ps[ir].type), ToColor(values[ig], ps[ig].type),
+      cloud->colors.push_back({ToColor(values[ir], ps[ir].type),
+                               ToColor(values[ig], ps[ig].type),
                                ToColor(values[ib], ps[ib].type)});
     }
   }
@@ -349,8 +387,9 @@ PointCloud ReadPly(const fs::path& path) {
   const Header header = ParseHeader(in, path, file_size);
   const uint64_t bytes_left = file_size - std::min(file_size, header.data_offset);
 
-  auto vertex = std::find_if(header.elements.begin(), header.elements.end(),
-                             [](const Element& e) { return e.name == "vertex"; });
+  auto vertex = std::find_if(header.elements.begin(), header.elements.end(), [](const Element& e) {
+    return e.name == "vertex";
+  });
   if (vertex == header.elements.end()) {
     throw FormatError(path, header.lines, "no 'vertex' element in the PLY header");
   }
@@ -362,7 +401,8 @@ PointCloud ReadPly(const fs::path& path) {
       needed += static_cast<uint64_t>(e->count) * static_cast<uint64_t>(e->FixedRecordBytes());
     }
     if (needed > bytes_left) {
-      throw FormatError(path, vertex->header_line,
+      throw FormatError(path,
+                        vertex->header_line,
                         "declared element counts need at least " + std::to_string(needed) +
                             " bytes but the file has " + std::to_string(bytes_left) +
                             " after the header (truncated?)");
@@ -387,8 +427,8 @@ void WritePly(const fs::path& path, const PointCloud& cloud) {
            "WritePly(" + path.string() + "): colors must be empty or one per point");
   const bool normals = !cloud.normals.empty();
   const bool colors = !cloud.colors.empty();
-  std::string header = "ply\nformat binary_little_endian 1.0\nelement vertex " +
-                       std::to_string(n) + "\nproperty float x\nproperty float y\nproperty float z\n";
+  std::string header = "ply\nformat binary_little_endian 1.0\nelement vertex " + std::to_string(n) +
+                       "\nproperty float x\nproperty float y\nproperty float z\n";
   if (normals) header += "property float nx\nproperty float ny\nproperty float nz\n";
   if (colors) header += "property uchar red\nproperty uchar green\nproperty uchar blue\n";
   header += "end_header\n";

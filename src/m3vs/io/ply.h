@@ -4,7 +4,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <array>
 #include <cstdint>
 #include <filesystem>
@@ -14,8 +13,8 @@ namespace m3vs::io {
 
 struct PointCloud {
   std::vector<Eigen::Vector3f> points;
-  std::vector<Eigen::Vector3f> normals;             // empty or points.size()
-  std::vector<std::array<uint8_t, 3>> colors;       // empty or points.size(), RGB
+  std::vector<Eigen::Vector3f> normals;        // empty or points.size()
+  std::vector<std::array<uint8_t, 3>> colors;  // empty or points.size(), RGB
 
   size_t size() const { return points.size(); }
   bool empty() const { return points.empty(); }

@@ -119,8 +119,8 @@ void LossOptions::Check() const {
              "loss.feature.layers: layer " + std::to_string(l.index) + " listed twice");
     CheckArg(IsFiniteNonNegative(l.weight), "loss.feature.weights must be finite and >= 0");
   }
-  const bool any = photo.enabled || ssim.enabled || smooth.enabled || feature.enabled ||
-                   supervised.enabled;
+  const bool any =
+      photo.enabled || ssim.enabled || smooth.enabled || feature.enabled || supervised.enabled;
   CheckArg(any, "loss: every term is disabled");
 }
 

@@ -47,28 +47,28 @@ enum class SsimWindow {
 // Photometric term L_photo = mean|I_ref - I'_src| + (gradient) mean|dI_ref - dI'_src| ("B" + "G").
 struct PhotoOptions {
   bool enabled = true;
-  double weight = 0.8;                // lambda_1
-  Penalty penalty = Penalty::kL1;     // colour difference; release: kSmoothL1
-  bool gradient_enabled = true;       // the "G" term (image-gradient consistency)
-  double gradient_weight = 1.0;       // weight of the G term inside L_photo (release: 1, L1)
+  double weight = 0.8;             // lambda_1
+  Penalty penalty = Penalty::kL1;  // colour difference; release: kSmoothL1
+  bool gradient_enabled = true;    // the "G" term (image-gradient consistency)
+  double gradient_weight = 1.0;    // weight of the G term inside L_photo (release: 1, L1)
 };
 
 struct SsimOptions {
   bool enabled = true;
-  double weight = 0.2;                         // lambda_2
+  double weight = 0.2;  // lambda_2
   SsimMode mode = SsimMode::kWindowed;
   SsimWindow window = SsimWindow::kGaussian11;
-  double c1 = 0.01 * 0.01;                     // (0.01 L)^2 with L = 1
-  double c2 = 0.03 * 0.03;                     // (0.03 L)^2
+  double c1 = 0.01 * 0.01;  // (0.01 L)^2 with L = 1
+  double c2 = 0.03 * 0.03;  // (0.03 L)^2
 };
 
 // Edge-aware smoothness of the refined depth, computed once on the reference view.
 struct SmoothOptions {
   bool enabled = true;
-  double weight = 0.067;             // lambda_3 (paper); the release's total uses 0.0067
-  double alpha_first = 0.5;          // alpha_2 in exp(-alpha_2 |grad I|) |grad Z| (release: 1)
-  double alpha_second = 0.5;         // alpha_3 in exp(-alpha_3 |grad^2 I|) |grad^2 Z| (release: 1)
-  double first_order_weight = 1.0;   // relative weights of the two orders (paper and release: 1)
+  double weight = 0.067;            // lambda_3 (paper); the release's total uses 0.0067
+  double alpha_first = 0.5;         // alpha_2 in exp(-alpha_2 |grad I|) |grad Z| (release: 1)
+  double alpha_second = 0.5;        // alpha_3 in exp(-alpha_3 |grad^2 I|) |grad^2 Z| (release: 1)
+  double first_order_weight = 1.0;  // relative weights of the two orders (paper and release: 1)
   double second_order_weight = 1.0;
 };
 
@@ -108,7 +108,7 @@ struct LossOptions {
   FeatureOptions feature;
   SupervisedOptions supervised;
   ColourGrid colour_grid = ColourGrid::kOffset0;
-  double min_depth = 1e-6;     // depth (reference and projected source z) must exceed this
+  double min_depth = 1e-6;  // depth (reference and projected source z) must exceed this
 
   // The options that reproduce the released code's loss (SmoothL1 photo and features, 0.0067
   // smoothness with alpha 1, strip SSIM, offset-1 colour, layer-22 intrinsics bug).
@@ -121,10 +121,10 @@ struct LossOptions {
   std::string ToString() const;
 };
 
-std::string ToString(Penalty p);  // "l1", "smooth_l1"
-std::string ToString(ColourGrid g);  // "offset0", "release_offset1"
+std::string ToString(Penalty p);          // "l1", "smooth_l1"
+std::string ToString(ColourGrid g);       // "offset0", "release_offset1"
 std::string ToString(DepthResampling r);  // "aligned", "release"
-std::string ToString(SsimMode m);  // "windowed", "release_strip"
-std::string ToString(SsimWindow w);  // "gaussian11", "box3"
+std::string ToString(SsimMode m);         // "windowed", "release_strip"
+std::string ToString(SsimWindow w);       // "gaussian11", "box3"
 
 }  // namespace m3vs::loss

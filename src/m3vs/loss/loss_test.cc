@@ -8,6 +8,7 @@
 #include "m3vs/loss/pixel_loss.h"
 #include "m3vs/loss/reproject.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::loss {
@@ -19,12 +20,11 @@ constexpr double kPi = 3.14159265358979323846;
 // cameras. Images are rendered analytically, so every resolution (image, 1/4 grid, VGG layer grid)
 // is exact under the integer-pixel-centre convention.
 constexpr double kPlaneZ = 1.0;
-constexpr int64_t kH = 96;   // image size; the 1/4 grid is 24 x 32
+constexpr int64_t kH = 96;  // image size; the 1/4 grid is 24 x 32
 constexpr int64_t kW = 128;
 
 at::Tensor Intrinsics(double scale = 1.0) {
-  return at::tensor({90.0, 0.0, 64.0, 0.0, 90.0, 48.0, 0.0, 0.0, 1.0}, at::kDouble)
-      .view({3, 3}) *
+  return at::tensor({90.0, 0.0, 64.0, 0.0, 90.0, 48.0, 0.0, 0.0, 1.0}, at::kDouble).view({3, 3}) *
          at::tensor({scale, scale, scale, scale, scale, scale, 0.0, 0.0, 1.0}, at::kDouble)
              .view({3, 3});
 }
@@ -41,8 +41,10 @@ at::Tensor Extrinsics(double yaw, double cx, double cy, double cz) {
   return e;
 }
 
-// (3, h, w) colours of the plane seen by (K, E) at pixel centres (u, v).
-at::Tensor Render(const at::Tensor& k, const at::Tensor& e, int64_t h, int64_t w) {
+// (3, h, w) colours of the plane seen by (K, E) at pixel centres (u, v). `period` scales the
+// texture's wavelengths (0.23 .. 0.4 world units at 1).
+at::Tensor Render(
+    const at::Tensor& k, const at::Tensor& e, int64_t h, int64_t w, double period = 1.0) {
   const auto r = e.narrow(0, 0, 3).narrow(1, 0, 3);
   const auto t = e.narrow(0, 0, 3).narrow(1, 3, 1);
   const auto centre = -at::matmul(r.t(), t);  // (3, 1)
@@ -51,8 +53,8 @@ at::Tensor Render(const at::Tensor& k, const at::Tensor& e, int64_t h, int64_t w
   const auto pix = at::stack({xs, ys, at::ones({h, w}, at::kDouble)}, 0).view({3, h * w});
   const auto dir = at::matmul(r.t(), at::matmul(at::inverse(k), pix));  // world rays
   const auto s = (kPlaneZ - centre[2]) / dir[2];
-  const auto X = centre[0] + s * dir[0];
-  const auto Y = centre[1] + s * dir[1];
+  const auto X = (centre[0] + s * dir[0]) / period;
+  const auto Y = (centre[1] + s * dir[1]) / period;
   const auto c0 = 0.5 + 0.2 * at::sin(2 * kPi * X / 0.31) + 0.15 * at::cos(2 * kPi * Y / 0.23);
   const auto c1 = 0.5 + 0.25 * at::sin(2 * kPi * (X + Y) / 0.27);
   const auto c2 = 0.5 + 0.2 * at::cos(2 * kPi * (X - 0.5 * Y) / 0.35) * at::sin(2 * kPi * Y / 0.4);
@@ -85,7 +87,8 @@ Scene MakeScene(const std::vector<at::Tensor>& source_extrinsics) {
   return s;
 }
 
-// "Features" of stride s rendered exactly at the layer's grid (K / s), 4 channels.
+// "Features" of stride s rendered exactly at the layer's grid (K / s), 4 channels, from a texture
+// 3x coarser than the images' (the 1/8 and 1/16 grids would alias the fine one).
 VggFeatures RenderedFeatures(const Scene& s, const std::vector<int>& layers) {
   VggFeatures f;
   f.layers = layers;
@@ -93,7 +96,7 @@ VggFeatures RenderedFeatures(const Scene& s, const std::vector<int>& layers) {
     const int stride = VggLayerStride(l);
     std::vector<at::Tensor> views;
     for (const auto& e : s.cams) {
-      const auto img = Render(Intrinsics(1.0 / stride), e, kH / stride, kW / stride);
+      const auto img = Render(Intrinsics(1.0 / stride), e, kH / stride, kW / stride, 3.0);
       views.push_back(at::cat({img, img.mean(0, true)}, 0));
     }
     f.maps.push_back(at::stack(views, 0).unsqueeze(0));
@@ -180,8 +183,7 @@ TEST(MultiMetricLoss, TotalIsTheDocumentedWeightedSum) {
   const auto r2 = MultiMetricLoss(o).Compute(Inputs(s, depth));
   EXPECT_EQ(r2.ssim.item<double>(), 0.0);
   EXPECT_EQ(r2.feature.item<double>(), 0.0);
-  EXPECT_NEAR(r2.total.item<double>(), 1.3 * (0.8 * photo + 0.067 * r.smooth.item<double>()),
-              1e-5);
+  EXPECT_NEAR(r2.total.item<double>(), 1.3 * (0.8 * photo + 0.067 * r.smooth.item<double>()), 1e-5);
 }
 
 TEST(MultiMetricLoss, PhotometricAndSsimAreMinimisedAtTheTrueDepth) {
@@ -215,8 +217,8 @@ TEST(MultiMetricLoss, FeatureLayersUseTheIntrinsicsOfTheirOwnScale) {
   // The release's K/4 for the 1/8 layer misplaces the samples.
   EXPECT_GT(release.feature_per_layer[2].item<double>(),
             3 * ours.feature_per_layer[2].item<double>());
-  EXPECT_NEAR(release.feature_per_layer[0].item<double>(),
-              ours.feature_per_layer[0].item<double>(), 1e-7);
+  EXPECT_NEAR(
+      release.feature_per_layer[0].item<double>(), ours.feature_per_layer[0].item<double>(), 1e-7);
   // Each feature layer is minimised at the true depth too.
   for (double f : {0.95, 1.05}) {
     o.feature.release_layer22_intrinsics = false;
@@ -233,11 +235,14 @@ TEST(MultiMetricLoss, MasksExcludeOutOfViewPixels) {
   const auto base = loss.Compute(Inputs(s, s.depth));
   // The source camera sits to the right and looks slightly left: reference pixels near the left
   // border project outside it. Changing the reference there must not change the loss.
-  const auto proj = ProjectToSource(s.depth, ScaleIntrinsics(s.intrinsics.select(1, 0), 0.25),
-                                    ScaleIntrinsics(s.intrinsics.select(1, 1), 0.25),
-                                    SourceFromReference(s.extrinsics.select(1, 0),
-                                                        s.extrinsics.select(1, 1)),
-                                    kH / 4, kW / 4, 1e-6);
+  const auto proj =
+      ProjectToSource(s.depth,
+                      ScaleIntrinsics(s.intrinsics.select(1, 0), 0.25),
+                      ScaleIntrinsics(s.intrinsics.select(1, 1), 0.25),
+                      SourceFromReference(s.extrinsics.select(1, 0), s.extrinsics.select(1, 1)),
+                      kH / 4,
+                      kW / 4,
+                      1e-6);
   const auto invalid = proj.valid.logical_not();
   const int64_t n_invalid = invalid.sum().item<int64_t>();
   ASSERT_GT(n_invalid, 10);
@@ -249,8 +254,9 @@ TEST(MultiMetricLoss, MasksExcludeOutOfViewPixels) {
   Scene changed = s;
   changed.images = s.images.clone();
   // Image pixels of invalid grid pixels, 3 grid columns away from any valid one.
-  const auto far = at::max_pool2d(proj.valid.to(at::kFloat).unsqueeze(1), {7, 7}, {1, 1}, {3, 3})
-                       .squeeze(1) < 0.5;  // (1, h, w)
+  const auto far =
+      at::max_pool2d(proj.valid.to(at::kFloat).unsqueeze(1), {7, 7}, {1, 1}, {3, 3}).squeeze(1) <
+      0.5;  // (1, h, w)
   ASSERT_GT(far.sum().item<int64_t>(), 0);
   const auto far_full = far.repeat_interleave(4, 1).repeat_interleave(4, 2);  // (1, H, W)
   changed.images.select(1, 0).masked_fill_(far_full.unsqueeze(1).expand({1, 3, kH, kW}), 0.9);
@@ -271,11 +277,14 @@ TEST(MultiMetricLoss, NonPositiveDepthIsMasked) {
   const Scene& s = StereoScene();
   auto depth = s.depth.clone();
   depth.narrow(2, 10, 5).fill_(-1.0);
-  const auto proj = ProjectToSource(depth, ScaleIntrinsics(s.intrinsics.select(1, 0), 0.25),
-                                    ScaleIntrinsics(s.intrinsics.select(1, 1), 0.25),
-                                    SourceFromReference(s.extrinsics.select(1, 0),
-                                                        s.extrinsics.select(1, 1)),
-                                    kH / 4, kW / 4, 1e-6);
+  const auto proj =
+      ProjectToSource(depth,
+                      ScaleIntrinsics(s.intrinsics.select(1, 0), 0.25),
+                      ScaleIntrinsics(s.intrinsics.select(1, 1), 0.25),
+                      SourceFromReference(s.extrinsics.select(1, 0), s.extrinsics.select(1, 1)),
+                      kH / 4,
+                      kW / 4,
+                      1e-6);
   EXPECT_FALSE(proj.valid.narrow(2, 10, 5).any().item<bool>());
   const auto r = MultiMetricLoss(PixelOnly()).Compute(Inputs(s, depth));
   EXPECT_TRUE(std::isfinite(r.total.item<double>()));
@@ -296,7 +305,8 @@ TEST(MultiMetricLoss, GradientsFlowToDepthAndMatchFiniteDifferences) {
   const double analytic = (grad * s.depth).sum().item<double>();
   torch::NoGradGuard no_grad;
   const double eps = 1e-3;
-  const double plus = loss.Compute(Inputs(s, s.depth * (1.03 + eps), &features)).total.item<double>();
+  const double plus =
+      loss.Compute(Inputs(s, s.depth * (1.03 + eps), &features)).total.item<double>();
   const double minus =
       loss.Compute(Inputs(s, s.depth * (1.03 - eps), &features)).total.item<double>();
   const double numeric = (plus - minus) / (2 * eps);
@@ -316,6 +326,27 @@ TEST(MultiMetricLoss, RejectsInconsistentInputs) {
   LossOptions sup = PixelOnly();
   sup.supervised.enabled = true;
   EXPECT_THROW(MultiMetricLoss(sup).Compute(Inputs(s, s.depth)), InvalidArgument);
+}
+
+TEST(MultiMetricLoss, CudaMatchesCpu) {
+  if (!testing::CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const Scene& s = StereoScene();
+  const auto features = RenderedFeatures(s, {8, 15, 22});
+  VggFeatures cuda_features = features;
+  for (auto& m : cuda_features.maps) m = m.to(at::kCUDA);
+  LossInputs cuda_in;
+  cuda_in.images = s.images.to(at::kCUDA);
+  cuda_in.intrinsics = s.intrinsics.to(at::kCUDA);
+  cuda_in.extrinsics = s.extrinsics.to(at::kCUDA);
+  cuda_in.depth = (s.depth * 1.02).to(at::kCUDA);
+  cuda_in.features = &cuda_features;
+  const MultiMetricLoss loss{LossOptions()};
+  const auto cpu = loss.Compute(Inputs(s, s.depth * 1.02, &features)).Scalars();
+  const auto gpu = loss.Compute(cuda_in).Scalars();
+  ASSERT_EQ(cpu.size(), gpu.size());
+  for (size_t i = 0; i < cpu.size(); ++i) {
+    EXPECT_NEAR(cpu[i].second, gpu[i].second, 1e-4 * (1 + std::abs(cpu[i].second))) << cpu[i].first;
+  }
 }
 
 TEST(SupervisedDepthLoss, IsTheMeanAbsoluteErrorOverTheMask) {
@@ -380,8 +411,8 @@ TEST(Ssim, MatchesADirectPerWindowComputation) {
           }
           const double mx = sx / sw, my = sy / sw;
           const double vx = sxx / sw - mx * mx, vy = syy / sw - my * my, cxy = sxy / sw - mx * my;
-          const double expected = ((2 * mx * my + c1) * (2 * cxy + c2)) /
-                                  ((mx * mx + my * my + c1) * (vx + vy + c2));
+          const double expected =
+              ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx * mx + my * my + c1) * (vx + vy + c2));
           EXPECT_NEAR(s[0][c][i][j].item<double>(), expected, 1e-9) << c << " " << i << " " << j;
         }
       }

@@ -15,8 +15,8 @@ constexpr int kGridStride = 4;  // the depth map is at 1/4 of the image resoluti
 at::Tensor Zero(const at::Tensor& like) { return at::zeros({}, like.options()); }
 
 // Depth (B, h, w) on the 1/4 grid -> (B, out_h, out_w) on the grid of a VGG layer of `stride`.
-at::Tensor DepthAtLayer(const at::Tensor& depth, int stride, int64_t out_h, int64_t out_w,
-                        DepthResampling mode) {
+at::Tensor DepthAtLayer(
+    const at::Tensor& depth, int stride, int64_t out_h, int64_t out_w, DepthResampling mode) {
   if (stride == kGridStride) return depth;
   const auto d = depth.unsqueeze(1);
   at::Tensor r;
@@ -24,8 +24,8 @@ at::Tensor DepthAtLayer(const at::Tensor& depth, int stride, int64_t out_h, int6
     r = ResampleAligned(d, out_h, out_w, static_cast<double>(stride) / kGridStride);
   } else {
     const std::vector<int64_t> size = {out_h, out_w};
-    r = at::upsample_bilinear2d(d, at::IntArrayRef(size), /*align_corners=*/false, c10::nullopt,
-                                c10::nullopt);
+    r = at::upsample_bilinear2d(
+        d, at::IntArrayRef(size), /*align_corners=*/false, c10::nullopt, c10::nullopt);
   }
   return r.squeeze(1);
 }
@@ -68,8 +68,10 @@ at::Tensor ColourAtGrid(const at::Tensor& images, ColourGrid grid) {
   return images.slice(3, o, h, kGridStride).slice(4, o, w, kGridStride);
 }
 
-at::Tensor SupervisedDepthLoss(const at::Tensor& depth, const at::Tensor& depth_gt,
-                               const at::Tensor& mask, Penalty penalty) {
+at::Tensor SupervisedDepthLoss(const at::Tensor& depth,
+                               const at::Tensor& depth_gt,
+                               const at::Tensor& mask,
+                               Penalty penalty) {
   CheckShape(depth, {kAnyDim, kAnyDim, kAnyDim}, "depth");
   CheckShape(depth_gt, {depth.size(0), depth.size(1), depth.size(2)}, "depth_gt");
   CheckShape(mask, {depth.size(0), depth.size(1), depth.size(2)}, "depth_gt_mask");
@@ -89,6 +91,8 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
   CheckShape(in.extrinsics, {b, v, 4, 4}, "extrinsics");
   CheckShape(in.depth, {b, img_h / kGridStride, img_w / kGridStride}, "depth");
   CheckSameDevice(in.images, in.depth, "depth");
+  CheckSameDevice(in.images, in.intrinsics, "intrinsics");
+  CheckSameDevice(in.images, in.extrinsics, "extrinsics");
   const bool multi_view = o.photo.enabled || o.ssim.enabled || o.feature.enabled;
   CheckArg(!multi_view || v >= 2, "loss: the photo, SSIM and feature terms need V >= 2 views");
 
@@ -112,8 +116,10 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
                "loss: image size must be a multiple of " + std::to_string(stride) +
                    " for VGG layer " + std::to_string(layer.index));
       const auto& f = in.features->Get(layer.index);
-      CheckShape(f, {b, v, kAnyDim, img_h / stride, img_w / stride},
+      CheckShape(f,
+                 {b, v, kAnyDim, img_h / stride, img_w / stride},
                  "VGG features of layer " + std::to_string(layer.index));
+      CheckSameDevice(in.images, f, "VGG features of layer " + std::to_string(layer.index));
       r.feature_layers.push_back(layer.index);
       r.feature_per_layer.push_back(zero);
     }
@@ -123,8 +129,8 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
     const auto src_from_ref =
         SourceFromReference(in.extrinsics.select(1, 0), in.extrinsics.select(1, src));
     if (o.photo.enabled || o.ssim.enabled) {
-      const auto proj = ProjectToSource(in.depth, k_grid.select(1, 0), k_grid.select(1, src),
-                                        src_from_ref, h, w, o.min_depth);
+      const auto proj = ProjectToSource(
+          in.depth, k_grid.select(1, 0), k_grid.select(1, src), src_from_ref, h, w, o.min_depth);
       const auto valid = proj.valid.unsqueeze(1).to(in.depth.dtype());  // (B, 1, h, w)
       const auto warped = SampleAtPixels(colours.select(1, src), proj.x, proj.y);
       r.valid_fraction = r.valid_fraction + valid.mean() / static_cast<double>(v - 1);
@@ -150,13 +156,17 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
                                  : 1.0 / stride;
         const auto k_layer = ScaleIntrinsics(in.intrinsics, scale);
         const auto depth_l = DepthAtLayer(in.depth, stride, fh, fw, o.feature.depth_resampling);
-        const auto proj = ProjectToSource(depth_l, k_layer.select(1, 0), k_layer.select(1, src),
-                                          src_from_ref, fh, fw, o.min_depth);
+        const auto proj = ProjectToSource(depth_l,
+                                          k_layer.select(1, 0),
+                                          k_layer.select(1, src),
+                                          src_from_ref,
+                                          fh,
+                                          fw,
+                                          o.min_depth);
         const auto valid = proj.valid.unsqueeze(1).to(in.depth.dtype());
         const auto warped = SampleAtPixels(src_f, proj.x, proj.y);
-        r.feature_per_layer[l] =
-            r.feature_per_layer[l] + MaskedMean(ApplyPenalty(ref_f - warped, o.feature.penalty),
-                                                valid);
+        r.feature_per_layer[l] = r.feature_per_layer[l] +
+                                 MaskedMean(ApplyPenalty(ref_f - warped, o.feature.penalty), valid);
       }
     }
   }
@@ -174,8 +184,8 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
   if (o.supervised.enabled) {
     CheckArg(in.depth_gt.defined(), "loss: the supervised term is on but no depth_gt given");
     const auto mask = in.depth_gt_mask.defined() ? in.depth_gt_mask : (in.depth_gt > 0);
-    r.supervised = SupervisedDepthLoss(in.depth, in.depth_gt.to(in.depth.dtype()), mask,
-                                       o.supervised.penalty);
+    r.supervised =
+        SupervisedDepthLoss(in.depth, in.depth_gt.to(in.depth.dtype()), mask, o.supervised.penalty);
   }
   r.pixel = zero;
   if (o.photo.enabled) r.pixel = r.pixel + o.photo.weight * r.photo;

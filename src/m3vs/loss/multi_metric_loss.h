@@ -43,7 +43,7 @@ struct LossResult {
   at::Tensor photo_colour;    // the "B" term
   at::Tensor photo_gradient;  // the "G" term (unweighted)
   at::Tensor ssim;
-  at::Tensor smooth;          // first_order_weight * smooth_first + second_order_weight * ...
+  at::Tensor smooth;  // first_order_weight * smooth_first + second_order_weight * ...
   at::Tensor smooth_first;
   at::Tensor smooth_second;
   at::Tensor feature;                         // sum_l beta_l * feature_per_layer[l]
@@ -51,6 +51,7 @@ struct LossResult {
   std::vector<at::Tensor> feature_per_layer;  // unweighted L_F of each layer
   at::Tensor supervised;
   at::Tensor valid_fraction;  // mean over sources of the fraction of valid 1/4-grid pixels
+                              // (computed with the photo/SSIM terms; 0 if both are off)
 
   // ("total", value), ("pixel", ...), ..., ("feature_8", ...) for logging (synchronises).
   std::vector<std::pair<std::string, double>> Scalars() const;
@@ -76,7 +77,9 @@ at::Tensor ColourAtGrid(const at::Tensor& images, ColourGrid grid);
 
 // Mean over the mask of penalty(depth - depth_gt). depth, depth_gt (B, h, w); mask (B, h, w)
 // bool or {0, 1} float. 0 when the mask is empty.
-at::Tensor SupervisedDepthLoss(const at::Tensor& depth, const at::Tensor& depth_gt,
-                               const at::Tensor& mask, Penalty penalty);
+at::Tensor SupervisedDepthLoss(const at::Tensor& depth,
+                               const at::Tensor& depth_gt,
+                               const at::Tensor& mask,
+                               Penalty penalty);
 
 }  // namespace m3vs::loss

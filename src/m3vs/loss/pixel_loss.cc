@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 
 #include <cmath>
+#include <vector>
 
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
@@ -36,13 +37,37 @@ void CheckPair(const at::Tensor& ref, const at::Tensor& warped, const at::Tensor
   CheckArg(ref.size(2) >= 3 && ref.size(3) >= 3, "loss: maps must be at least 3 x 3 pixels");
 }
 
-// Depthwise 2-D convolution of every channel with the (k, k) window, zero padding k / 2.
-at::Tensor WindowConv(const at::Tensor& t, const at::Tensor& kernel) {
+// The 1-D factor g of the separable window (g g^T = SsimWindowKernel): (k,) summing to 1.
+at::Tensor WindowFactor(SsimWindow window, const at::TensorOptions& options) {
+  if (window == SsimWindow::kBox3) return at::full({3}, 1.0 / 3.0, options);
+  constexpr int kSize = 11;
+  constexpr double kSigma = 1.5;
+  std::vector<double> g(kSize);
+  double sum = 0;
+  for (int i = 0; i < kSize; ++i) {
+    const double d = i - kSize / 2;
+    g[i] = std::exp(-d * d / (2 * kSigma * kSigma));
+    sum += g[i];
+  }
+  for (double& v : g) v /= sum;
+  return at::tensor(g, at::kDouble).to(options);
+}
+
+// Depthwise 2-D convolution of every channel with the separable window g g^T, zero padding
+// k / 2 (two 1-D passes: exact, since the zeros outside factor out too).
+at::Tensor WindowConv(const at::Tensor& t, const at::Tensor& factor) {
   const int64_t c = t.size(1);
-  const int64_t k = kernel.size(0);
-  const auto weight = kernel.view({1, 1, k, k}).expand({c, 1, k, k}).contiguous();
-  return at::conv2d(t, weight, /*bias=*/{}, /*stride=*/1, /*padding=*/k / 2, /*dilation=*/1,
-                    /*groups=*/c);
+  const int64_t k = factor.size(0);
+  const auto wy = factor.view({1, 1, k, 1}).expand({c, 1, k, 1}).contiguous();
+  const auto wx = factor.view({1, 1, 1, k}).expand({c, 1, 1, k}).contiguous();
+  const std::vector<int64_t> ones = {1, 1};
+  const std::vector<int64_t> pad_y = {k / 2, 0};
+  const std::vector<int64_t> pad_x = {0, k / 2};
+  const at::Tensor no_bias;
+  const auto y = at::conv2d(
+      t, wy, no_bias, at::IntArrayRef(ones), at::IntArrayRef(pad_y), at::IntArrayRef(ones), c);
+  return at::conv2d(
+      y, wx, no_bias, at::IntArrayRef(ones), at::IntArrayRef(pad_x), at::IntArrayRef(ones), c);
 }
 
 }  // namespace
@@ -58,8 +83,10 @@ at::Tensor MaskedMean(const at::Tensor& values, const at::Tensor& mask) {
   return (values * mask).sum() / count.clamp_min(1.0);
 }
 
-PhotoTerms PhotometricLoss(const at::Tensor& ref, const at::Tensor& warped,
-                           const at::Tensor& valid, Penalty penalty) {
+PhotoTerms PhotometricLoss(const at::Tensor& ref,
+                           const at::Tensor& warped,
+                           const at::Tensor& valid,
+                           Penalty penalty) {
   CheckPair(ref, warped, valid);
   PhotoTerms terms;
   terms.colour = MaskedMean(ApplyPenalty(ref - warped, penalty), valid);
@@ -69,38 +96,39 @@ PhotoTerms PhotometricLoss(const at::Tensor& ref, const at::Tensor& warped,
 }
 
 at::Tensor SsimWindowKernel(SsimWindow window, const at::TensorOptions& options) {
-  if (window == SsimWindow::kBox3) return at::full({3, 3}, 1.0 / 9.0, options);
-  constexpr int kSize = 11;
-  constexpr double kSigma = 1.5;
-  auto g = at::empty({kSize}, options.dtype(at::kDouble).device(at::kCPU));
-  auto acc = g.accessor<double, 1>();
-  double sum = 0;
-  for (int i = 0; i < kSize; ++i) {
-    const double d = i - kSize / 2;
-    acc[i] = std::exp(-d * d / (2 * kSigma * kSigma));
-    sum += acc[i];
-  }
-  g /= sum;
-  return at::outer(g, g).to(options);  // separable, sums to 1
+  const auto g = WindowFactor(window, options);
+  return at::outer(g, g);  // separable, sums to 1
 }
 
-at::Tensor MaskedSsimMap(const at::Tensor& x, const at::Tensor& y, const at::Tensor& mask,
-                         SsimWindow window, double c1, double c2) {
+at::Tensor MaskedSsimMap(const at::Tensor& x,
+                         const at::Tensor& y,
+                         const at::Tensor& mask,
+                         SsimWindow window,
+                         double c1,
+                         double c2) {
   CheckPair(x, y, mask);
-  const auto kernel = SsimWindowKernel(window, x.options().requires_grad(false));
+  const auto factor = WindowFactor(window, x.options().requires_grad(false));
   const auto m = mask.to(x.dtype());
-  const auto weight = WindowConv(m, kernel).clamp_min(1e-8);  // (B, 1, h, w)
-  const auto mean = [&](const at::Tensor& t) { return WindowConv(t * m, kernel) / weight; };
-  const auto mu_x = mean(x);
-  const auto mu_y = mean(y);
-  const auto var_x = mean(x * x) - mu_x * mu_x;
-  const auto var_y = mean(y * y) - mu_y * mu_y;
-  const auto cov = mean(x * y) - mu_x * mu_y;
+  const int64_t c = x.size(1);
+  // One depthwise pass over [M, Mx, My, Mx^2, My^2, Mxy] (6 groups of C channels, M repeated).
+  const auto mx = m * x;
+  const auto my = m * y;
+  const auto sums =
+      WindowConv(at::cat({m.expand_as(x), mx, my, mx * x, my * y, mx * y}, 1), factor);
+  const auto stat = sums.split(c, 1);
+  const auto weight = stat[0].clamp_min(1e-8);
+  const auto mu_x = stat[1] / weight;
+  const auto mu_y = stat[2] / weight;
+  const auto var_x = stat[3] / weight - mu_x * mu_x;
+  const auto var_y = stat[4] / weight - mu_y * mu_y;
+  const auto cov = stat[5] / weight - mu_x * mu_y;
   return ((2 * mu_x * mu_y + c1) * (2 * cov + c2)) /
          ((mu_x * mu_x + mu_y * mu_y + c1) * (var_x + var_y + c2));
 }
 
-at::Tensor SsimLoss(const at::Tensor& ref, const at::Tensor& warped, const at::Tensor& valid,
+at::Tensor SsimLoss(const at::Tensor& ref,
+                    const at::Tensor& warped,
+                    const at::Tensor& valid,
                     const SsimOptions& options) {
   CheckPair(ref, warped, valid);
   const auto m = valid.to(ref.dtype());
@@ -113,9 +141,9 @@ at::Tensor SsimLoss(const at::Tensor& ref, const at::Tensor& warped, const at::T
   const auto a = ref.masked_select(sel);
   if (a.numel() == 0) return (warped * 0).sum();
   const auto b = warped.masked_select(sel);
-  const auto kernel = SsimWindowKernel(options.window, ref.options().requires_grad(false));
+  const auto factor = WindowFactor(options.window, ref.options().requires_grad(false));
   const auto strip = [](const at::Tensor& t) { return t.view({1, 1, 1, -1}); };
-  const auto conv = [&](const at::Tensor& t) { return WindowConv(t, kernel); };
+  const auto conv = [&](const at::Tensor& t) { return WindowConv(t, factor); };
   const auto sa = strip(a);
   const auto sb = strip(b);
   const auto mu_a = conv(sa);
@@ -128,7 +156,9 @@ at::Tensor SsimLoss(const at::Tensor& ref, const at::Tensor& warped, const at::T
   return 1.0 - s.mean();
 }
 
-SmoothTerms SmoothnessLoss(const at::Tensor& depth, const at::Tensor& image, double alpha_first,
+SmoothTerms SmoothnessLoss(const at::Tensor& depth,
+                           const at::Tensor& image,
+                           double alpha_first,
                            double alpha_second) {
   CheckShape(depth, {kAnyDim, kAnyDim, kAnyDim}, "depth");
   CheckShape(image, {depth.size(0), kAnyDim, depth.size(1), depth.size(2)}, "image");

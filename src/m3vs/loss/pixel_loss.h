@@ -24,7 +24,9 @@ struct PhotoTerms {
 };
 
 // ref, warped (B, C, h, w) float; valid (B, 1, h, w) float {0, 1}.
-PhotoTerms PhotometricLoss(const at::Tensor& ref, const at::Tensor& warped, const at::Tensor& valid,
+PhotoTerms PhotometricLoss(const at::Tensor& ref,
+                           const at::Tensor& warped,
+                           const at::Tensor& valid,
                            Penalty penalty);
 
 // The normalised 2-D window: (k, k) float32 summing to 1 (k = 11 or 3).
@@ -34,12 +36,18 @@ at::Tensor SsimWindowKernel(SsimWindow window, const at::TensorOptions& options)
 // conv(M x) / conv(M), sigma^2 = conv(M x^2) / conv(M) - mu^2, ...). Outside the image the window
 // is truncated the same way. x, y (B, C, h, w); mask (B, 1, h, w) float {0, 1} -> S (B, C, h, w);
 // S is only meaningful where mask = 1.
-at::Tensor MaskedSsimMap(const at::Tensor& x, const at::Tensor& y, const at::Tensor& mask,
-                         SsimWindow window, double c1, double c2);
+at::Tensor MaskedSsimMap(const at::Tensor& x,
+                         const at::Tensor& y,
+                         const at::Tensor& mask,
+                         SsimWindow window,
+                         double c1,
+                         double c2);
 
 // kWindowed: mean over valid elements of (1 - S) / 2 (paper). kReleaseStrip: 1 - mean(S) of the
 // release's flattened 1 x N strip of valid values. ref, warped (B, C, h, w); valid (B, 1, h, w).
-at::Tensor SsimLoss(const at::Tensor& ref, const at::Tensor& warped, const at::Tensor& valid,
+at::Tensor SsimLoss(const at::Tensor& ref,
+                    const at::Tensor& warped,
+                    const at::Tensor& valid,
                     const SsimOptions& options);
 
 struct SmoothTerms {
@@ -49,7 +57,9 @@ struct SmoothTerms {
 
 // Edge-aware smoothness over all pixels (no mask). |dI| is the channel mean of |dI|.
 // depth (B, h, w); image (B, C, h, w) in [0, 1] (the reference colours at the 1/4 grid).
-SmoothTerms SmoothnessLoss(const at::Tensor& depth, const at::Tensor& image, double alpha_first,
+SmoothTerms SmoothnessLoss(const at::Tensor& depth,
+                           const at::Tensor& image,
+                           double alpha_first,
                            double alpha_second);
 
 }  // namespace m3vs::loss

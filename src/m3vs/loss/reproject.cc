@@ -18,8 +18,7 @@ constexpr int64_t kBorderPadding = 1;
 constexpr double kBorderTolerance = 1e-3;
 
 // (B, h, w, 2) normalised grid for grid_sampler(align_corners=true) from pixel positions.
-at::Tensor NormalisedGrid(const at::Tensor& x, const at::Tensor& y, int64_t height,
-                          int64_t width) {
+at::Tensor NormalisedGrid(const at::Tensor& x, const at::Tensor& y, int64_t height, int64_t width) {
   CheckArg(height >= 2 && width >= 2, "loss: maps must be at least 2 x 2 pixels to be sampled");
   return at::stack({x * (2.0 / (width - 1)) - 1.0, y * (2.0 / (height - 1)) - 1.0}, -1);
 }
@@ -38,16 +37,19 @@ at::Tensor ShiftIntrinsics(const at::Tensor& intrinsics, double offset) {
   return intrinsics - shift;  // cx, cy -= offset
 }
 
-at::Tensor SourceFromReference(const at::Tensor& ref_extrinsics,
-                               const at::Tensor& src_extrinsics) {
+at::Tensor SourceFromReference(const at::Tensor& ref_extrinsics, const at::Tensor& src_extrinsics) {
   const auto e_ref = ref_extrinsics.to(at::kDouble);
   const auto e_src = src_extrinsics.to(at::kDouble);
   return at::matmul(e_src, at::inverse(e_ref)).to(ref_extrinsics.scalar_type());
 }
 
-Reprojection ProjectToSource(const at::Tensor& depth, const at::Tensor& ref_intrinsics,
-                             const at::Tensor& src_intrinsics, const at::Tensor& src_from_ref,
-                             int64_t src_height, int64_t src_width, double min_depth) {
+Reprojection ProjectToSource(const at::Tensor& depth,
+                             const at::Tensor& ref_intrinsics,
+                             const at::Tensor& src_intrinsics,
+                             const at::Tensor& src_from_ref,
+                             int64_t src_height,
+                             int64_t src_width,
+                             double min_depth) {
   CheckShape(depth, {kAnyDim, kAnyDim, kAnyDim}, "depth");
   const int64_t b = depth.size(0);
   const int64_t h = depth.size(1);
@@ -88,8 +90,8 @@ Reprojection ProjectToSource(const at::Tensor& depth, const at::Tensor& ref_intr
 
 at::Tensor SampleAtPixels(const at::Tensor& source, const at::Tensor& x, const at::Tensor& y) {
   CheckShape(source, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "source");
-  const auto grid = NormalisedGrid(x.to(source.dtype()), y.to(source.dtype()), source.size(2),
-                                   source.size(3));
+  const auto grid =
+      NormalisedGrid(x.to(source.dtype()), y.to(source.dtype()), source.size(2), source.size(3));
   return at::grid_sampler(source, grid, kBilinear, kZerosPadding, /*align_corners=*/true);
 }
 

@@ -31,9 +31,13 @@ struct Reprojection {
 //   p_src ~ K_src * (src_from_ref * [depth * K_ref^-1 (u, v, 1); 1])[0:3].
 //   depth (B, h, w); ref_intrinsics, src_intrinsics (B, 3, 3) at the grids' resolution;
 //   src_from_ref (B, 4, 4). Differentiable in depth (x, y carry gradients; `valid` does not).
-Reprojection ProjectToSource(const at::Tensor& depth, const at::Tensor& ref_intrinsics,
-                             const at::Tensor& src_intrinsics, const at::Tensor& src_from_ref,
-                             int64_t src_height, int64_t src_width, double min_depth);
+Reprojection ProjectToSource(const at::Tensor& depth,
+                             const at::Tensor& ref_intrinsics,
+                             const at::Tensor& src_intrinsics,
+                             const at::Tensor& src_from_ref,
+                             int64_t src_height,
+                             int64_t src_width,
+                             double min_depth);
 
 // Bilinear samples of `source` (B, C, hs, ws) at pixel positions x, y (B, h, w), zeros outside:
 // -> (B, C, h, w). Differentiable in `source` and in x, y.

@@ -22,8 +22,8 @@ namespace m3vs::loss {
 namespace {
 
 // torchvision cfgs["D"]: channel counts, 0 = 2x2 max-pool. Each conv is followed by a ReLU.
-constexpr int kConfigD[] = {64, 64, 0, 128, 128, 0, 256, 256, 256, 0, 512, 512, 512, 0,
-                            512, 512, 512, 0};
+constexpr int kConfigD[] = {
+    64, 64, 0, 128, 128, 0, 256, 256, 256, 0, 512, 512, 512, 0, 512, 512, 512, 0};
 
 enum class Kind { kConv, kRelu, kPool };
 
@@ -99,12 +99,14 @@ void Vgg16Impl::LoadWeights(const std::filesystem::path& path) {
   try {
     value = torch::pickle_load(data);
   } catch (const c10::Error& e) {
-    throw CheckpointError(path.string() + ": not a torch.save file (" +
-                          e.what_without_backtrace() + ")");
+    throw CheckpointError(path.string() + ": not a torch.save file (" + e.what_without_backtrace() +
+                          ")");
   }
   if (!value.isGenericDict()) {
-    throw CheckpointError(path.string() + ": expected a dict of tensors (as written by "
-                          "tools/export_vgg16.py), got " + value.tagKind());
+    throw CheckpointError(path.string() +
+                          ": expected a dict of tensors (as written by "
+                          "tools/export_vgg16.py), got " +
+                          value.tagKind());
   }
   std::map<std::string, at::Tensor> tensors;
   std::vector<std::string> unexpected;
@@ -118,9 +120,10 @@ void Vgg16Impl::LoadWeights(const std::filesystem::path& path) {
     }
     tensors[name] = entry.value().toTensor();
   }
+  // Validate everything first so that a failed load leaves the parameters untouched.
   std::vector<std::string> missing;
+  std::vector<std::pair<at::Tensor*, at::Tensor>> assignments;
   std::set<std::string> used;
-  torch::NoGradGuard no_grad;
   for (size_t i = 0; i < convs_.size(); ++i) {
     const std::string prefix = std::to_string(conv_indices_[i]) + ".";
     for (auto* param : {&convs_[i]->weight, &convs_[i]->bias}) {
@@ -137,7 +140,7 @@ void Vgg16Impl::LoadWeights(const std::filesystem::path& path) {
            << ", VGG16 expects " << param->sizes();
         throw CheckpointError(os.str());
       }
-      param->copy_(it->second);
+      assignments.emplace_back(param, it->second);
     }
   }
   for (const auto& [name, t] : tensors) {
@@ -149,11 +152,13 @@ void Vgg16Impl::LoadWeights(const std::filesystem::path& path) {
       msg += " missing " + std::to_string(missing.size()) + " keys (first: " + missing[0] + ")";
     }
     if (!unexpected.empty()) {
-      msg += " unexpected " + std::to_string(unexpected.size()) + " keys (first: " +
-             unexpected[0] + ")";
+      msg += " unexpected " + std::to_string(unexpected.size()) + " keys (first: " + unexpected[0] +
+             ")";
     }
     throw CheckpointError(msg);
   }
+  torch::NoGradGuard no_grad;
+  for (auto& [param, value] : assignments) param->copy_(value);
   source_ = "torchvision:" + path.string();
   is_random_ = false;
 }
@@ -171,12 +176,10 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
     deepest = std::max(deepest, l);
   }
   const auto opts = images.options().requires_grad(false);
-  const auto mean = at::tensor({0.485, 0.456, 0.406}, opts.dtype(at::kDouble))
-                        .to(opts)
-                        .view({1, 3, 1, 1});
-  const auto stdev = at::tensor({0.229, 0.224, 0.225}, opts.dtype(at::kDouble))
-                         .to(opts)
-                         .view({1, 3, 1, 1});
+  const auto mean =
+      at::tensor({0.485, 0.456, 0.406}, opts.dtype(at::kDouble)).to(opts).view({1, 3, 1, 1});
+  const auto stdev =
+      at::tensor({0.229, 0.224, 0.225}, opts.dtype(at::kDouble)).to(opts).view({1, 3, 1, 1});
   at::Tensor x = (images - mean) / stdev;
   std::map<int, at::Tensor> taps;
   const auto kinds = LayerKinds();
@@ -207,7 +210,9 @@ Vgg16 MakeVgg16(const std::optional<std::filesystem::path>& weights, uint64_t se
   } else {
     LogWarning(
         "**********************************************************************************\n"
-        "VGG16: no weights file given; using RANDOM weights (" + vgg->source() + ").\n"
+        "VGG16: no weights file given; using RANDOM weights (" +
+        vgg->source() +
+        ").\n"
         "The feature-wise loss then compares random features, NOT the paper's ImageNet VGG16.\n"
         "Convert torchvision's weights with tools/export_vgg16.py and pass the file.\n"
         "**********************************************************************************");
@@ -224,7 +229,9 @@ const at::Tensor& VggFeatures::Get(int layer) const {
   throw InvalidArgument("VggFeatures: layer " + std::to_string(layer) + " was not computed");
 }
 
-VggFeatures ComputeVggFeatures(Vgg16& vgg, const at::Tensor& images, std::vector<int> layers,
+VggFeatures ComputeVggFeatures(Vgg16& vgg,
+                               const at::Tensor& images,
+                               std::vector<int> layers,
                                int64_t views_per_chunk) {
   CheckShape(images, {kAnyDim, kAnyDim, 3, kAnyDim, kAnyDim}, "images");
   CheckArg(views_per_chunk > 0, "ComputeVggFeatures: views_per_chunk must be > 0");
@@ -239,8 +246,8 @@ VggFeatures ComputeVggFeatures(Vgg16& vgg, const at::Tensor& images, std::vector
   torch::NoGradGuard no_grad;
   std::vector<std::vector<at::Tensor>> chunks(layers.size());
   for (int64_t start = 0; start < b * v; start += views_per_chunk) {
-    const auto outs = vgg->forward(flat.narrow(0, start, std::min(views_per_chunk, b * v - start)),
-                                   layers);
+    const auto outs =
+        vgg->forward(flat.narrow(0, start, std::min(views_per_chunk, b * v - start)), layers);
     for (size_t i = 0; i < layers.size(); ++i) chunks[i].push_back(outs[i]);
   }
   for (size_t i = 0; i < layers.size(); ++i) {

@@ -49,8 +49,8 @@ class Vgg16Impl : public torch::nn::Module {
 
  private:
   torch::nn::Sequential features_;
-  std::vector<int> conv_indices_;           // indices of the 13 convolutions in features_
-  std::vector<torch::nn::Conv2d> convs_;    // the same modules, typed
+  std::vector<int> conv_indices_;         // indices of the 13 convolutions in features_
+  std::vector<torch::nn::Conv2d> convs_;  // the same modules, typed
   std::string source_;
   bool is_random_ = true;
 };
@@ -71,7 +71,9 @@ struct VggFeatures {
 
 // images (B, V, 3, H, W) float in [0, 1] -> VggFeatures for `layers` (deduplicated, sorted).
 // Views are processed in chunks of `views_per_chunk` images to bound memory.
-VggFeatures ComputeVggFeatures(Vgg16& vgg, const at::Tensor& images, std::vector<int> layers,
+VggFeatures ComputeVggFeatures(Vgg16& vgg,
+                               const at::Tensor& images,
+                               std::vector<int> layers,
                                int64_t views_per_chunk = 4);
 
 }  // namespace m3vs::loss

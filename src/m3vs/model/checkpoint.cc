@@ -31,7 +31,9 @@ std::string JoinFirst(const std::vector<std::string>& names, size_t limit = 8) {
   return out;
 }
 
-bool IsZip(const std::string& bytes) { return bytes.size() >= 4 && bytes.compare(0, 4, "PK\x03\x04") == 0; }
+bool IsZip(const std::string& bytes) {
+  return bytes.size() >= 4 && bytes.compare(0, 4, "PK\x03\x04") == 0;
+}
 
 }  // namespace
 
@@ -56,8 +58,7 @@ StateDict ReadStateDict(const std::filesystem::path& path) {
                           e.what_without_backtrace() + ")");
   }
   if (!value.isGenericDict()) {
-    throw CheckpointError(path.string() + ": expected a dict of tensors, got " +
-                          value.tagKind() +
+    throw CheckpointError(path.string() + ": expected a dict of tensors, got " + value.tagKind() +
                           " (export a .ckpt with tools/export_release_state_dict.py)");
   }
   StateDict out;
@@ -83,9 +84,9 @@ void WriteStateDict(const std::filesystem::path& path, const StateDict& state_di
 
 void LoadStateDict(torch::nn::Module& module, const StateDict& state_dict) {
   const bool all_prefixed =
-      !state_dict.empty() &&
-      std::all_of(state_dict.begin(), state_dict.end(),
-                  [](const auto& kv) { return kv.first.rfind(kModulePrefix, 0) == 0; });
+      !state_dict.empty() && std::all_of(state_dict.begin(), state_dict.end(), [](const auto& kv) {
+        return kv.first.rfind(kModulePrefix, 0) == 0;
+      });
   std::map<std::string, at::Tensor> given;
   for (const auto& [name, tensor] : state_dict) {
     given[all_prefixed ? name.substr(std::string(kModulePrefix).size()) : name] = tensor;
@@ -155,8 +156,7 @@ M3vsNet LoadCheckpoint(const std::filesystem::path& path) {
   return model;
 }
 
-M3vsNet LoadModel(const std::filesystem::path& path,
-                  const M3vsNetOptions& options_for_state_dict) {
+M3vsNet LoadModel(const std::filesystem::path& path, const M3vsNetOptions& options_for_state_dict) {
   const std::string bytes = ReadFileToString(path);
   if (!IsZip(bytes)) throw CheckpointError(path.string() + ": not a zip-format checkpoint");
   // Native archives contain the options record; pickled dicts do not load as archives.

@@ -43,8 +43,11 @@ at::Tensor CostRegNetImpl::forward(const at::Tensor& volume) {
   if (x.scalar_type() == prob->weight.scalar_type()) {
     x = prob(x);
   } else {
-    x = at::conv3d(x, prob->weight.to(x.scalar_type()), prob->bias.to(x.scalar_type()),
-                   /*stride=*/1, /*padding=*/1);
+    x = at::conv3d(x,
+                   prob->weight.to(x.scalar_type()),
+                   prob->bias.to(x.scalar_type()),
+                   /*stride=*/1,
+                   /*padding=*/1);
   }
   return x.squeeze(1);
 }

@@ -19,8 +19,10 @@ class CostRegNetImpl : public torch::nn::Module {
   at::Tensor forward(const at::Tensor& volume);
 
   // Half-width, in voxels, of the U-Net's receptive field: an output voxel depends only on the
-  // input voxels within this distance along each axis (3^3 convs at 4 scales plus the decoder).
-  static constexpr int64_t kReceptiveRadius = 37;
+  // input voxels within this distance along each axis. In level-0 voxels: conv0 1, conv1 +1,
+  // conv2 +2, conv3 +2, conv4 +4, conv5 +4, conv6 +8, then the transposed convs (each output
+  // reads inputs within half a coarse voxel) conv7 +4, conv9 +2, conv11 +1, and prob +1 = 30.
+  static constexpr int64_t kReceptiveRadius = 30;
 
  private:
   ConvBnReLU3d conv0{nullptr}, conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr},

@@ -11,8 +11,10 @@
 
 namespace m3vs::model {
 
-at::Tensor VarianceCostVolume(const at::Tensor& features, const at::Tensor& intrinsics,
-                              const at::Tensor& extrinsics, const at::Tensor& depth_values,
+at::Tensor VarianceCostVolume(const at::Tensor& features,
+                              const at::Tensor& intrinsics,
+                              const at::Tensor& extrinsics,
+                              const at::Tensor& depth_values,
                               const CostVolumeOptions& options) {
   CheckShape(features, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "features");
   CheckFloating(features, "features");
@@ -34,8 +36,12 @@ at::Tensor VarianceCostVolume(const at::Tensor& features, const at::Tensor& intr
   if (c10::GradMode::is_enabled()) {
     auto sum = ref_volume, sq_sum = ref_volume.pow(2);
     for (int64_t i = 1; i < v; ++i) {
-      auto warped = geometry::HomographyWarp(features.select(1, i), intrinsics.select(1, i),
-                                             extrinsics.select(1, i), ref_k, ref_e, depth_values,
+      auto warped = geometry::HomographyWarp(features.select(1, i),
+                                             intrinsics.select(1, i),
+                                             extrinsics.select(1, i),
+                                             ref_k,
+                                             ref_e,
+                                             depth_values,
                                              win);
       sum = sum + warped;
       sq_sum = sq_sum + warped.pow(2);
@@ -49,9 +55,13 @@ at::Tensor VarianceCostVolume(const at::Tensor& features, const at::Tensor& intr
   for (int64_t i = 1; i < v; ++i) {
     for (int64_t d0 = 0; d0 < d; d0 += chunk) {
       const int64_t n = std::min(chunk, d - d0);
-      auto warped = geometry::HomographyWarp(features.select(1, i), intrinsics.select(1, i),
-                                             extrinsics.select(1, i), ref_k, ref_e,
-                                             depth_values.narrow(1, d0, n), win);
+      auto warped = geometry::HomographyWarp(features.select(1, i),
+                                             intrinsics.select(1, i),
+                                             extrinsics.select(1, i),
+                                             ref_k,
+                                             ref_e,
+                                             depth_values.narrow(1, d0, n),
+                                             win);
       sum.narrow(2, d0, n).add_(warped);
       sq_sum.narrow(2, d0, n).add_(warped.pow_(2));
     }

@@ -27,8 +27,10 @@ struct CostVolumeOptions {
 // With autograd recording, the sums are out of place (differentiable). Without (NoGrad or
 // InferenceMode) they are accumulated in place: two (B, C, D, h, w) accumulators plus one
 // depth chunk of one warped view are alive at a time; the result reuses an accumulator.
-at::Tensor VarianceCostVolume(const at::Tensor& features, const at::Tensor& intrinsics,
-                              const at::Tensor& extrinsics, const at::Tensor& depth_values,
+at::Tensor VarianceCostVolume(const at::Tensor& features,
+                              const at::Tensor& intrinsics,
+                              const at::Tensor& extrinsics,
+                              const at::Tensor& depth_values,
                               const CostVolumeOptions& options = {});
 
 }  // namespace m3vs::model

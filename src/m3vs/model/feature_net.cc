@@ -17,8 +17,11 @@ nn::Conv2d Conv1x1(int64_t in_channels, int64_t out_channels) {
 // A plain Conv2d that also accepts inputs of another floating dtype (bf16 inference).
 at::Tensor ApplyConv(nn::Conv2d& conv, const at::Tensor& x, int64_t padding = 0) {
   if (x.scalar_type() == conv->weight.scalar_type()) return conv(x);
-  return at::conv2d(x, conv->weight.to(x.scalar_type()), conv->bias.to(x.scalar_type()),
-                    /*stride=*/1, padding);
+  return at::conv2d(x,
+                    conv->weight.to(x.scalar_type()),
+                    conv->bias.to(x.scalar_type()),
+                    /*stride=*/1,
+                    padding);
 }
 
 // Bilinear resize to (height, width), align_corners = false (the release's F.interpolate with
@@ -61,13 +64,13 @@ at::Tensor PyramidFeatureNetImpl::forward(const at::Tensor& x) {
   CheckShape(x, {kAnyDim, 3, kAnyDim, kAnyDim}, "images");
   CheckArg(x.size(2) % 16 == 0 && x.size(3) % 16 == 0,
            "PyramidFeatureNet: H and W must be multiples of 16");
-  auto c2 = conv2(conv1(conv0(x)));      // (B, 16, H/2, W/2)
-  auto c5 = conv5(conv4(conv3(c2)));     // (B, 32, H/4, W/4)
-  auto c8 = conv8(conv7(conv6(c5)));     // (B, 64, H/8, W/8)
-  auto c11 = conv11(conv10(conv9(c8)));  // (B, 128, H/16, W/16)
-  auto u = Resize(ApplyConv(conv12, c11), c8.size(2), c8.size(3));        // (B, 64, H/8, W/8)
-  auto v = Resize(ApplyConv(conv13, u + c8), c5.size(2), c5.size(3));     // (B, 32, H/4, W/4)
-  auto w = Resize(ApplyConv(conv14, c2), c5.size(2), c5.size(3));         // (B, 32, H/4, W/4)
+  auto c2 = conv2(conv1(conv0(x)));                                    // (B, 16, H/2, W/2)
+  auto c5 = conv5(conv4(conv3(c2)));                                   // (B, 32, H/4, W/4)
+  auto c8 = conv8(conv7(conv6(c5)));                                   // (B, 64, H/8, W/8)
+  auto c11 = conv11(conv10(conv9(c8)));                                // (B, 128, H/16, W/16)
+  auto u = Resize(ApplyConv(conv12, c11), c8.size(2), c8.size(3));     // (B, 64, H/8, W/8)
+  auto v = Resize(ApplyConv(conv13, u + c8), c5.size(2), c5.size(3));  // (B, 32, H/4, W/4)
+  auto w = Resize(ApplyConv(conv14, c2), c5.size(2), c5.size(3));      // (B, 32, H/4, W/4)
   return c5 + v + w;
 }
 
@@ -79,8 +82,8 @@ PlainFeatureNetImpl::PlainFeatureNetImpl() {
   conv4 = register_module("conv4", ConvBnReLU2d(16, 16, 3, 1, 1));
   conv5 = register_module("conv5", ConvBnReLU2d(16, 32, 5, 2, 2));
   conv6 = register_module("conv6", ConvBnReLU2d(32, 32, 3, 1, 1));
-  feature = register_module(
-      "feature", nn::Conv2d(nn::Conv2dOptions(32, 32, 3).padding(1).bias(true)));
+  feature =
+      register_module("feature", nn::Conv2d(nn::Conv2dOptions(32, 32, 3).padding(1).bias(true)));
 }
 
 at::Tensor PlainFeatureNetImpl::forward(const at::Tensor& x) {

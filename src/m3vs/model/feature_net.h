@@ -13,7 +13,8 @@
 namespace m3vs::model {
 
 enum class FeatureNetKind {
-  kPyramid,  // M3VSNet: conv0..conv14, output c5 + up(conv13(up(conv12(c11)) + c8)) + down(conv14(c2))
+  kPyramid,  // M3VSNet: conv0..conv14, output c5 + up(conv13(up(conv12(c11)) + c8)) +
+             // down(conv14(c2))
   kPlain,    // MVSNet: conv0..conv6 + a final 3x3 conv "feature" (bias, no BN)
 };
 std::string ToString(FeatureNetKind kind);

@@ -15,8 +15,12 @@ namespace m3vs::model {
 // Conv2d(bias=false) -> BatchNorm2d -> ReLU (or no ReLU when relu = false).
 class ConvBnReLU2dImpl : public torch::nn::Module {
  public:
-  ConvBnReLU2dImpl(int64_t in_channels, int64_t out_channels, int64_t kernel, int64_t stride,
-                   int64_t padding, bool relu = true);
+  ConvBnReLU2dImpl(int64_t in_channels,
+                   int64_t out_channels,
+                   int64_t kernel,
+                   int64_t stride,
+                   int64_t padding,
+                   bool relu = true);
   // x (B, Cin, H, W) -> (B, Cout, H', W')
   at::Tensor forward(const at::Tensor& x);
 

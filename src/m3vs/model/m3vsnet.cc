@@ -116,8 +116,10 @@ at::Tensor M3vsNetImpl::ExtractFeatures(const at::Tensor& image) {
 
 at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
                                    const at::Tensor& intrinsics_quarter,
-                                   const at::Tensor& extrinsics, const at::Tensor& depth_values,
-                                   const geometry::PixelWindow& window, bool inference) {
+                                   const at::Tensor& extrinsics,
+                                   const at::Tensor& depth_values,
+                                   const geometry::PixelWindow& window,
+                                   bool inference) {
   CostVolumeOptions cv;
   cv.window = window;
   cv.depth_chunk = inference ? options_.depth_chunk : 0;
@@ -145,22 +147,28 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
       const int64_t th = std::min(tile, hf - y), tw = std::min(tile, wf - x);
       const int64_t y0 = std::max<int64_t>(0, y - margin), x0 = std::max<int64_t>(0, x - margin);
       const int64_t y1 = std::min(hf, y + th + margin), x1 = std::min(wf, x + tw + margin);
-      auto part = Regularize(features, intrinsics_quarter, extrinsics, depth_values,
-                             {x0, y0, x1 - x0, y1 - y0}, inference);
-      logits.narrow(2, y, th).narrow(3, x, tw).copy_(part.narrow(2, y - y0, th).narrow(3, x - x0, tw));
+      auto part = Regularize(features,
+                             intrinsics_quarter,
+                             extrinsics,
+                             depth_values,
+                             {x0, y0, x1 - x0, y1 - y0},
+                             inference);
+      logits.narrow(2, y, th).narrow(3, x, tw).copy_(
+          part.narrow(2, y - y0, th).narrow(3, x - x0, tw));
     }
   }
   return logits;
 }
 
-M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images, const at::Tensor& intrinsics,
+M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
+                                   const at::Tensor& intrinsics,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values) {
   CheckShape(images, {kAnyDim, kAnyDim, 3, kAnyDim, kAnyDim}, "images");
   CheckFloating(images, "images");
   const int64_t b = images.size(0), v = images.size(1), h = images.size(3), w = images.size(4);
-  CheckArg(v >= 2, "M3vsNet: need at least 2 views (reference + sources), got " +
-                       std::to_string(v));
+  CheckArg(v >= 2,
+           "M3vsNet: need at least 2 views (reference + sources), got " + std::to_string(v));
   CheckArg(h % 32 == 0 && w % 32 == 0 && h > 0 && w > 0,
            "M3vsNet: image height and width must be multiples of 32, got " + std::to_string(w) +
                "x" + std::to_string(h) + " (crop or resize, e.g. 1600x1200 -> 1600x1184)");

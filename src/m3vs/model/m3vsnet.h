@@ -8,6 +8,7 @@
 
 #include <string>
 
+#include "m3vs/geometry/projection.h"
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/feature_net.h"
 
@@ -39,7 +40,7 @@ struct M3vsNetOptions {
   // is built and regularised; 0 = the whole image at once. Tiles overlap by tile_margin
   // (multiple of 8, >= CostRegNet::kReceptiveRadius), so the result equals the untiled one.
   int64_t tile_size = 0;
-  int64_t tile_margin = 40;
+  int64_t tile_margin = 32;
 
   void Check() const;
   // One line "key=value key=value ..." that Parse() reads back (stored in native checkpoints).
@@ -64,14 +65,18 @@ class M3vsNetImpl : public torch::nn::Module {
   // intrinsics   (B, V, 3, 3) at the IMAGE resolution (divided by 4 inside)
   // extrinsics   (B, V, 4, 4) cam_from_world
   // depth_values (B, D) reference depth hypotheses, D a multiple of 8
-  M3vsNetOutput forward(const at::Tensor& images, const at::Tensor& intrinsics,
-                        const at::Tensor& extrinsics, const at::Tensor& depth_values);
+  M3vsNetOutput forward(const at::Tensor& images,
+                        const at::Tensor& intrinsics,
+                        const at::Tensor& extrinsics,
+                        const at::Tensor& depth_values);
 
   // Features of one view: (B, 3, H, W) -> (B, 32, H/4, W/4).
   at::Tensor ExtractFeatures(const at::Tensor& image);
   // logits (B, D, H/4, W/4) from features (B, V, 32, H/4, W/4) and 1/4-resolution intrinsics.
-  at::Tensor RegularizedLogits(const at::Tensor& features, const at::Tensor& intrinsics_quarter,
-                               const at::Tensor& extrinsics, const at::Tensor& depth_values);
+  at::Tensor RegularizedLogits(const at::Tensor& features,
+                               const at::Tensor& intrinsics_quarter,
+                               const at::Tensor& extrinsics,
+                               const at::Tensor& depth_values);
 
   const M3vsNetOptions& options() const { return options_; }
   // Runtime options (everything but feature_net) may change after construction.
@@ -80,9 +85,12 @@ class M3vsNetImpl : public torch::nn::Module {
   CostRegNet cost_regularization{nullptr};
 
  private:
-  at::Tensor Regularize(const at::Tensor& features, const at::Tensor& intrinsics_quarter,
-                        const at::Tensor& extrinsics, const at::Tensor& depth_values,
-                        const geometry::PixelWindow& window, bool inference);
+  at::Tensor Regularize(const at::Tensor& features,
+                        const at::Tensor& intrinsics_quarter,
+                        const at::Tensor& extrinsics,
+                        const at::Tensor& depth_values,
+                        const geometry::PixelWindow& window,
+                        bool inference);
 
   M3vsNetOptions options_;
   // Exactly one is set and registered as "feature".

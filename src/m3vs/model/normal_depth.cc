@@ -17,12 +17,18 @@ struct Offset {
 };
 constexpr Offset kRight{1, 0}, kLeft{-1, 0}, kDown{0, 1}, kUp{0, -1};
 constexpr Offset kDownRight{1, 1}, kDownLeft{-1, 1}, kUpLeft{-1, -1}, kUpRight{1, -1};
-constexpr std::array<Offset, 8> kNeighbours = {kRight, kDownRight, kDown, kDownLeft,
-                                               kLeft, kUpLeft, kUp, kUpRight};
+constexpr std::array<Offset, 8> kNeighbours = {
+    kRight, kDownRight, kDown, kDownLeft, kLeft, kUpLeft, kUp, kUpRight};
 // Pairs (a, b) whose cross product v_a x v_b points toward the camera on a facing surface.
 constexpr std::array<std::pair<Offset, Offset>, 8> kPairs = {{
-    {kDown, kRight}, {kLeft, kDown}, {kUp, kLeft}, {kRight, kUp},
-    {kDownLeft, kDownRight}, {kUpLeft, kDownLeft}, {kUpRight, kUpLeft}, {kDownRight, kUpRight},
+    {kDown, kRight},
+    {kLeft, kDown},
+    {kUp, kLeft},
+    {kRight, kUp},
+    {kDownLeft, kDownRight},
+    {kUpLeft, kDownLeft},
+    {kUpRight, kUpLeft},
+    {kDownRight, kUpRight},
 }};
 
 constexpr double kMinDenominator = 1e-3;
@@ -63,8 +69,11 @@ at::Tensor DepthToNormals(const at::Tensor& depth, const at::Tensor& intrinsics)
   return sum / norm.clamp_min(1e-12);
 }
 
-at::Tensor NormalsToDepth(const at::Tensor& depth, const at::Tensor& normals,
-                          const at::Tensor& intrinsics, const at::Tensor& image, double alpha1) {
+at::Tensor NormalsToDepth(const at::Tensor& depth,
+                          const at::Tensor& normals,
+                          const at::Tensor& intrinsics,
+                          const at::Tensor& image,
+                          double alpha1) {
   CheckDepthAndK(depth, intrinsics);
   const int64_t b = depth.size(0), h = depth.size(1), w = depth.size(2);
   CheckShape(normals, {b, 3, h, w}, "normals");
@@ -94,8 +103,8 @@ at::Tensor NormalsToDepth(const at::Tensor& depth, const at::Tensor& normals,
     weight_sum = weight_sum + weight;
   }
   auto any = weight_sum > 0;
-  return at::where(any, weighted_sum / at::where(any, weight_sum, at::ones_like(weight_sum)),
-                   depth);
+  return at::where(
+      any, weighted_sum / at::where(any, weight_sum, at::ones_like(weight_sum)), depth);
 }
 
 }  // namespace m3vs::model

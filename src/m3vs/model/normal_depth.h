@@ -35,8 +35,10 @@ at::Tensor DepthToNormals(const at::Tensor& depth, const at::Tensor& intrinsics)
 // sum_c w_c z_c(q) / sum_c w_c with w_c = exp(-alpha1 * mean_rgb |I(q) - I(c)|). Neighbours
 // outside the image, with a zero normal, |n(c) . K^-1 q| < 1e-3 or z_c(q) <= 0 get weight 0;
 // a pixel with no usable neighbour keeps its input depth.
-at::Tensor NormalsToDepth(const at::Tensor& depth, const at::Tensor& normals,
-                          const at::Tensor& intrinsics, const at::Tensor& image,
+at::Tensor NormalsToDepth(const at::Tensor& depth,
+                          const at::Tensor& normals,
+                          const at::Tensor& intrinsics,
+                          const at::Tensor& image,
                           double alpha1 = 0.1);
 
 }  // namespace m3vs::model

@@ -6,6 +6,7 @@
 
 #include "m3vs/geometry/projection.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::model {
@@ -45,9 +46,11 @@ TEST(DepthToNormalsTest, FrontoParallelPlaneFacesTheCamera) {
 }
 
 TEST(DepthToNormalsTest, SphereGivesRadialNormals) {
-  // Sphere of radius 4 centred on the optical axis at depth 10; the image sees its near cap.
-  const double radius = 4.0, cz = 10.0;
-  auto k = at::tensor({40.0, 0.0, 20.0, 0.0, 40.0, 16.0, 0.0, 0.0, 1.0}, at::kDouble).view({1, 3, 3});
+  // Sphere of radius 5 centred on the optical axis at depth 10 (half-angle 30 degrees); the image
+  // (half-diagonal 23 degrees) sees only its near cap.
+  const double radius = 5.0, cz = 10.0;
+  auto k =
+      at::tensor({60.0, 0.0, 20.0, 0.0, 60.0, 16.0, 0.0, 0.0, 1.0}, at::kDouble).view({1, 3, 3});
   auto rays = geometry::DepthToCameraPoints(at::ones({1, kH, kW}, at::kDouble), k);
   // |s r - c|^2 = R^2, c = (0, 0, cz): s^2 |r|^2 - 2 s cz r_z + cz^2 - R^2 = 0 (near root).
   auto a = rays.pow(2).sum(1), bq = -2 * cz * rays.select(1, 2);
@@ -89,8 +92,11 @@ TEST(NormalsToDepthTest, PlaneIsReproducedForAnyImage) {
 }
 
 // Straightforward per-pixel version of paper Eqs. 4-7, for cross-checking.
-at::Tensor NaiveNormalsToDepth(const at::Tensor& depth, const at::Tensor& normals,
-                               const at::Tensor& k, const at::Tensor& image, double alpha1) {
+at::Tensor NaiveNormalsToDepth(const at::Tensor& depth,
+                               const at::Tensor& normals,
+                               const at::Tensor& k,
+                               const at::Tensor& image,
+                               double alpha1) {
   auto kinv = at::inverse(k[0]);
   auto d = depth[0], n = normals[0], img = image[0];
   auto out = depth.clone();
@@ -112,7 +118,9 @@ at::Tensor NaiveNormalsToDepth(const at::Tensor& depth, const at::Tensor& normal
           const double z = (nc * pc).sum().item<double>() / denom;
           if (z <= 0) continue;
           const double grad = (img.select(1, cy).select(1, cx) - img.select(1, y).select(1, x))
-                                  .abs().mean().item<double>();
+                                  .abs()
+                                  .mean()
+                                  .item<double>();
           const double wgt = std::exp(-alpha1 * grad);
           num += wgt * z;
           den += wgt;
@@ -133,8 +141,8 @@ TEST(NormalsToDepthTest, MatchesNaiveEightNeighbourWeightedSum) {
   auto image = at::rand({1, 3, kH, kW}, at::kDouble);
   for (double alpha1 : {0.1, 8.0}) {
     auto refined = NormalsToDepth(depth, normals, TestK(), image, alpha1);
-    EXPECT_ALLCLOSE(refined, NaiveNormalsToDepth(depth, normals, TestK(), image, alpha1), 1e-10,
-                    1e-10);
+    EXPECT_ALLCLOSE(
+        refined, NaiveNormalsToDepth(depth, normals, TestK(), image, alpha1), 1e-10, 1e-10);
   }
   // With strong edge weights the result depends on the image (unlike the release's aliasing).
   auto a = NormalsToDepth(depth, normals, TestK(), image, 8.0);

@@ -31,7 +31,7 @@ void SampleSphere(const Primitive& p, int index, double s, std::vector<SurfaceSa
 }
 
 void SampleBox(const Primitive& p, int index, double s, std::vector<SurfaceSample>* out) {
-  const double cs = std::cos(p.yaw), sn = std::sin(p.yaw);
+  const double cs = p.cos_yaw(), sn = p.sin_yaw();
   auto to_world = [&](const Eigen::Vector3d& l) {
     return Eigen::Vector3d(cs * l.x() - sn * l.y(), sn * l.x() + cs * l.y(), l.z());
   };

@@ -70,7 +70,7 @@ Primitive RandomShape(Rng& rng, PrimitiveType type, double shrink) {
       p.half_size = Eigen::Vector3d(rng.Uniform(20, 50), rng.Uniform(20, 50), rng.Uniform(20, 60)) *
                     shrink;
       p.center.z() = p.half_size.z();
-      p.yaw = rng.Uniform(0, kPi);
+      p.set_yaw(rng.Uniform(0, kPi));
       break;
     default:
       p.radius = rng.Uniform(18, 40) * shrink;

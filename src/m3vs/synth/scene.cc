@@ -72,7 +72,7 @@ Hit IntersectSphere(const Eigen::Vector3d& c, double r, bool inside, const Eigen
 Hit IntersectBox(const Primitive& p, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
                  double t_min, double t_max) {
   Hit hit;
-  const double cs = std::cos(p.yaw), sn = std::sin(p.yaw);
+  const double cs = p.cos_yaw(), sn = p.sin_yaw();
   const Eigen::Vector3d w = o - p.center;
   // Local = Rz(-yaw) * world.
   const Eigen::Vector3d lo(cs * w.x() + sn * w.y(), -sn * w.x() + cs * w.y(), w.z());
@@ -188,25 +188,42 @@ Hit IntersectGround(const Primitive& p, const Eigen::Vector3d& o, const Eigen::V
 
 double Fade(double t) { return t * t * t * (t * (t * 6 - 15) + 10); }
 
-double LatticeValue(int64_t x, int64_t y, int64_t z, uint64_t seed) {
-  const uint64_t h = Mix64(seed ^ Mix64(static_cast<uint64_t>(x) * 0x9E3779B97F4A7C15ULL ^
-                                        static_cast<uint64_t>(y) * 0xC2B2AE3D27D4EB4FULL ^
-                                        static_cast<uint64_t>(z) * 0x165667B19E3779F9ULL));
-  return static_cast<double>(h >> 11) * (1.0 / 9007199254740992.0);
+// floor() without a libm call (x86-64's baseline has no SSE4.1 round instruction).
+inline int64_t FastFloor(double x) {
+  const int64_t i = static_cast<int64_t>(x);
+  return i - (x < static_cast<double>(i));
 }
 
-double ValueNoiseOctave(const Eigen::Vector3d& p, uint64_t seed) {
-  const double fx = std::floor(p.x()), fy = std::floor(p.y()), fz = std::floor(p.z());
-  const int64_t ix = static_cast<int64_t>(fx), iy = static_cast<int64_t>(fy),
-                iz = static_cast<int64_t>(fz);
-  const double u = Fade(p.x() - fx), v = Fade(p.y() - fy), w = Fade(p.z() - fz);
-  double c[2][2][2];
-  for (int dz = 0; dz < 2; ++dz)
-    for (int dy = 0; dy < 2; ++dy)
-      for (int dx = 0; dx < 2; ++dx) c[dz][dy][dx] = LatticeValue(ix + dx, iy + dy, iz + dz, seed);
+// Value noise on the integer lattice with a cheap 32-bit hash (the renderer evaluates 24 lattice
+// values per noise sample): h = finalise(x * P1 ^ y * P2 ^ z * P3 ^ seed).
+inline uint32_t Finalize32(uint32_t h) {
+  h ^= h >> 16;
+  h *= 0x7feb352du;
+  h ^= h >> 15;
+  h *= 0x846ca68bu;
+  h ^= h >> 16;
+  return h;
+}
+
+double ValueNoiseOctave(const Eigen::Vector3d& p, uint64_t seed64) {
+  const uint32_t seed = static_cast<uint32_t>(seed64 ^ (seed64 >> 32));
+  const int64_t ix = FastFloor(p.x()), iy = FastFloor(p.y()), iz = FastFloor(p.z());
+  const double u = Fade(p.x() - ix), v = Fade(p.y() - iy), w = Fade(p.z() - iz);
+  const uint32_t hx[2] = {static_cast<uint32_t>(ix) * 73856093u,
+                          static_cast<uint32_t>(ix + 1) * 73856093u};
+  const uint32_t hy[2] = {static_cast<uint32_t>(iy) * 19349663u,
+                          static_cast<uint32_t>(iy + 1) * 19349663u};
+  const uint32_t hz[2] = {static_cast<uint32_t>(iz) * 83492791u ^ seed,
+                          static_cast<uint32_t>(iz + 1) * 83492791u ^ seed};
+  constexpr double kScale = 1.0 / 4294967296.0;
+  auto value = [&](int dx, int dy, int dz) {
+    return static_cast<double>(Finalize32(hx[dx] ^ hy[dy] ^ hz[dz])) * kScale;
+  };
   auto lerp = [](double a, double b, double t) { return a + (b - a) * t; };
-  const double y0 = lerp(lerp(c[0][0][0], c[0][0][1], u), lerp(c[0][1][0], c[0][1][1], u), v);
-  const double y1 = lerp(lerp(c[1][0][0], c[1][0][1], u), lerp(c[1][1][0], c[1][1][1], u), v);
+  const double y0 = lerp(lerp(value(0, 0, 0), value(1, 0, 0), u),
+                         lerp(value(0, 1, 0), value(1, 1, 0), u), v);
+  const double y1 = lerp(lerp(value(0, 0, 1), value(1, 0, 1), u),
+                         lerp(value(0, 1, 1), value(1, 1, 1), u), v);
   return lerp(y0, y1, w);
 }
 
@@ -220,6 +237,12 @@ double Rng::Uniform() { return static_cast<double>(Next() >> 11) * (1.0 / 900719
 double Rng::Uniform(double lo, double hi) { return lo + (hi - lo) * Uniform(); }
 int Rng::UniformInt(int lo, int hi) {
   return lo + static_cast<int>(Next() % static_cast<uint64_t>(hi - lo + 1));
+}
+
+void Primitive::set_yaw(double yaw) {
+  yaw_ = yaw;
+  cos_yaw_ = std::cos(yaw);
+  sin_yaw_ = std::sin(yaw);
 }
 
 bool Primitive::IsObject() const {
@@ -243,7 +266,7 @@ double Primitive::SignedDistance(const Eigen::Vector3d& p) const {
   switch (type) {
     case PrimitiveType::kSphere: return (p - center).norm() - radius;
     case PrimitiveType::kBox: {
-      const double cs = std::cos(yaw), sn = std::sin(yaw);
+      const double cs = cos_yaw_, sn = sin_yaw_;
       const Eigen::Vector3d w = p - center;
       const Eigen::Vector3d l(cs * w.x() + sn * w.y(), -sn * w.x() + cs * w.y(), w.z());
       const Eigen::Vector3d q = l.cwiseAbs() - half_size;
@@ -266,7 +289,7 @@ std::string Primitive::ToString() const {
     << ")";
   if (type == PrimitiveType::kBox) {
     s << " half_size=(" << half_size.x() << ", " << half_size.y() << ", " << half_size.z()
-      << ") yaw=" << yaw;
+      << ") yaw=" << yaw_;
   } else {
     s << " radius=" << radius;
   }
@@ -364,9 +387,9 @@ Eigen::Vector3d Albedo(const Material& m, const Eigen::Vector3d& p) {
       return mix(std::clamp(0.5 + 2.0 * s, 0.0, 1.0));
     }
     case TextureType::kCheckers: {
-      const int64_t ix = static_cast<int64_t>(std::floor(p.x() / m.scale + 0.25));
-      const int64_t iy = static_cast<int64_t>(std::floor(p.y() / m.scale + 0.25));
-      const int64_t iz = static_cast<int64_t>(std::floor(p.z() / m.scale + 0.25));
+      const int64_t ix = FastFloor(p.x() / m.scale + 0.25);
+      const int64_t iy = FastFloor(p.y() / m.scale + 0.25);
+      const int64_t iz = FastFloor(p.z() / m.scale + 0.25);
       return ((ix + iy + iz) & 1) ? m.color_b : m.color_a;
     }
     case TextureType::kNoisePatches: {

@@ -36,7 +36,7 @@ struct Material {
 
 // One primitive. Which fields matter depends on `type`:
 //   kSphere:   center, radius
-//   kBox:      center, half_size (local x, y, z), yaw (rotation about +z, radians)
+//   kBox:      center, half_size (local x, y, z), yaw() (rotation about +z, radians)
 //   kCylinder: center (centre of the BOTTOM cap), radius, height; axis +z
 //   kGround:   plane z = center.z, disc of `radius` around (center.x, center.y)
 //   kBackdrop: sphere of `radius` around center, seen from inside
@@ -46,7 +46,6 @@ struct Primitive {
   Eigen::Vector3d half_size = Eigen::Vector3d::Ones();
   double radius = 1.0;
   double height = 1.0;
-  double yaw = 0.0;
   Material material;
 
   // Objects of interest: spheres, boxes and cylinders (they make the GT point cloud).
@@ -57,6 +56,14 @@ struct Primitive {
   // for the ground the distance to the plane z = center.z, for the backdrop radius - |p - c|.
   double SignedDistance(const Eigen::Vector3d& p) const;
   std::string ToString() const;
+  // The box yaw (radians) with its cosine and sine, kept together (every ray needs them).
+  double yaw() const { return yaw_; }
+  double cos_yaw() const { return cos_yaw_; }
+  double sin_yaw() const { return sin_yaw_; }
+  void set_yaw(double yaw);
+
+ private:
+  double yaw_ = 0.0, cos_yaw_ = 1.0, sin_yaw_ = 0.0;
 };
 
 // Number of face ids per primitive: surface id = primitive index * kFacesPerPrimitive + face.

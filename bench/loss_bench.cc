@@ -1,0 +1,114 @@
+// Loss speed at the paper's training size: 640x512 images, B = 1, V = 3 (1 reference + 2
+// sources), depth at 160x128, DTU-like cameras. Each term is timed alone (forward only, and the
+// total also forward + backward), plus the VGG16 forward of all three views (layers 8/15/22,
+// random weights: the speed does not depend on them). See BENCHMARKS.md "Loss".
+#include <ATen/ATen.h>
+#include <benchmark/benchmark.h>
+#include <torch/autograd.h>
+
+#include "m3vs/loss/multi_metric_loss.h"
+#include "m3vs/util/logging.h"
+#include "m3vs/util/system.h"
+
+namespace {
+
+using namespace m3vs::loss;
+
+constexpr int64_t kH = 512;
+constexpr int64_t kW = 640;
+constexpr int64_t kViews = 3;
+
+struct BenchData {
+  at::Tensor images, intrinsics, extrinsics, depth;
+  VggFeatures features;
+};
+
+m3vs::loss::Vgg16& Vgg() {
+  static Vgg16 vgg = [] {
+    m3vs::SetLogLevel(m3vs::LogLevel::kError);  // the random-weights warning is expected here
+    return MakeVgg16(std::nullopt, 0);
+  }();
+  return vgg;
+}
+
+const BenchData& Data() {
+  static const BenchData data = [] {
+    at::manual_seed(0);
+    BenchData d;
+    d.images = at::rand({1, kViews, 3, kH, kW});
+    // DTU training K (1/4 grid) scaled to the image resolution.
+    const auto k =
+        at::tensor(
+            {361.54125 * 4, 0.0, 82.900625 * 4, 0.0, 360.3975 * 4, 66.383875 * 4, 0.0, 0.0, 1.0})
+            .view({1, 1, 3, 3});
+    d.intrinsics = k.expand({1, kViews, 3, 3}).contiguous();
+    auto e = at::eye(4).view({1, 1, 4, 4}).repeat({1, kViews, 1, 1});
+    e[0][1][0][3] = -60.0;  // 60 mm baselines
+    e[0][2][0][3] = 60.0;
+    d.extrinsics = e;
+    d.depth = 700.0 + 20.0 * at::rand({1, kH / 4, kW / 4});
+    d.features = ComputeVggFeatures(Vgg(), d.images, {8, 15, 22});
+    return d;
+  }();
+  return data;
+}
+
+LossInputs Inputs(const at::Tensor& depth) {
+  const auto& d = Data();
+  LossInputs in;
+  in.images = d.images;
+  in.intrinsics = d.intrinsics;
+  in.extrinsics = d.extrinsics;
+  in.depth = depth;
+  in.features = &d.features;
+  return in;
+}
+
+enum Term { kPhoto, kSsim, kSmooth, kFeature, kAll };
+
+LossOptions Only(Term t) {
+  LossOptions o;
+  if (t == kAll) return o;
+  o.photo.enabled = t == kPhoto;
+  o.ssim.enabled = t == kSsim;
+  o.smooth.enabled = t == kSmooth;
+  o.feature.enabled = t == kFeature;
+  return o;
+}
+
+void BM_Term(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const MultiMetricLoss loss(Only(static_cast<Term>(state.range(0))));
+  const auto in = Inputs(Data().depth);
+  torch::NoGradGuard no_grad;
+  for (auto _ : state) benchmark::DoNotOptimize(loss.Compute(in).total.item<double>());
+}
+BENCHMARK(BM_Term)
+    ->ArgName("term(0=photo,1=ssim,2=smooth,3=feature,4=all)")
+    ->DenseRange(0, 4)
+    ->Unit(benchmark::kMillisecond);
+
+void BM_TotalForwardBackward(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const MultiMetricLoss loss{LossOptions()};
+  for (auto _ : state) {
+    auto depth = Data().depth.clone().requires_grad_(true);
+    loss.Compute(Inputs(depth)).total.backward();
+    benchmark::DoNotOptimize(depth.grad().data_ptr());
+  }
+}
+BENCHMARK(BM_TotalForwardBackward)->Unit(benchmark::kMillisecond);
+
+void BM_VggForwardThreeViews(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const auto& images = Data().images;
+  for (auto _ : state) {
+    const auto f = ComputeVggFeatures(Vgg(), images, {8, 15, 22});
+    benchmark::DoNotOptimize(f.maps[2].data_ptr());
+  }
+}
+BENCHMARK(BM_VggForwardThreeViews)->Unit(benchmark::kMillisecond)->Iterations(2);
+
+}  // namespace
+
+BENCHMARK_MAIN();

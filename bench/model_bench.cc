@@ -1,0 +1,103 @@
+// Model speed: the 3-D U-Net (GFLOP/s), the variance cost volume, and a small full forward pass
+// (fp32 and bf16). Results and the commands are in BENCHMARKS.md ("Model").
+#include <ATen/ATen.h>
+#include <benchmark/benchmark.h>
+#include <torch/csrc/autograd/grad_mode.h>
+
+#include <string>
+
+#include "m3vs/model/cost_regularization.h"
+#include "m3vs/model/cost_volume.h"
+#include "m3vs/model/m3vsnet.h"
+#include "m3vs/util/system.h"
+
+namespace {
+
+using m3vs::model::CostRegNet;
+using m3vs::model::M3vsNet;
+using m3vs::model::M3vsNetOptions;
+using m3vs::model::Precision;
+
+// Multiply-adds x 2 of CostRegNet on a (1, 32, D, H, W) volume.
+double CostRegNetFlops(int64_t d, int64_t h, int64_t w) {
+  const double n0 = double(d) * h * w, n1 = n0 / 8, n2 = n0 / 64, n3 = n0 / 512;
+  const double macs =
+      27 * (32 * 8 * n0 + 8 * 16 * n1 + 16 * 16 * n1 + 16 * 32 * n2 + 32 * 32 * n2 + 32 * 64 * n3 +
+            64 * 64 * n3 + 64 * 32 * n3 + 32 * 16 * n2 + 16 * 8 * n1 + 8 * 1 * n0);
+  return 2 * macs;
+}
+
+void BM_CostRegNet(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t d = state.range(0), h = state.range(1), w = state.range(2);
+  const bool bf16 = state.range(3) != 0;
+  CostRegNet net;
+  net->eval();
+  torch::InferenceMode guard;
+  auto volume = at::rand({1, 32, d, h, w});
+  if (bf16) volume = volume.to(at::kBFloat16);
+  for (auto _ : state) benchmark::DoNotOptimize(net->forward(volume).data_ptr());
+  const double flops = CostRegNetFlops(d, h, w);
+  state.counters["GFLOP"] = flops / 1e9;
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.SetLabel(std::string(bf16 ? "bf16 " : "fp32 ") + std::to_string(d) + "x" +
+                 std::to_string(h) + "x" + std::to_string(w));
+}
+BENCHMARK(BM_CostRegNet)
+    ->Args({48, 32, 40, 0})
+    ->Args({48, 32, 40, 1})
+    ->Args({192, 32, 40, 0})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void BM_VarianceCostVolume(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t v = state.range(0), d = state.range(1), h = 32, w = 40;
+  torch::InferenceMode guard;
+  auto features = at::rand({1, v, 32, h, w});
+  auto k = at::tensor({36.0f, 0.0f, 20.0f, 0.0f, 36.0f, 16.0f, 0.0f, 0.0f, 1.0f})
+               .view({1, 1, 3, 3})
+               .expand({1, v, 3, 3});
+  auto e = at::eye(4).view({1, 1, 4, 4}).repeat({1, v, 1, 1});
+  for (int64_t i = 0; i < v; ++i) e.select(1, i)[0][0][3] = -10.0f * i;
+  auto depth_values = at::linspace(425.0, 935.0, d).view({1, d});
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(
+        m3vs::model::VarianceCostVolume(features, k, e, depth_values).data_ptr());
+  }
+  state.SetLabel("V=" + std::to_string(v) + " D=" + std::to_string(d) + " 32x40 grid");
+}
+BENCHMARK(BM_VarianceCostVolume)
+    ->Args({3, 48})
+    ->Args({5, 48})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+void BM_Forward(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t h = 128, w = 160, v = 3, d = state.range(0);
+  M3vsNetOptions options;
+  options.precision = state.range(1) ? Precision::kBFloat16 : Precision::kFloat32;
+  M3vsNet net(options);
+  net->eval();
+  torch::InferenceMode guard;
+  auto images = at::rand({1, v, 3, h, w});
+  auto k = at::tensor({144.0f, 0.0f, 80.0f, 0.0f, 144.0f, 64.0f, 0.0f, 0.0f, 1.0f})
+               .view({1, 1, 3, 3})
+               .expand({1, v, 3, 3});
+  auto e = at::eye(4).view({1, 1, 4, 4}).repeat({1, v, 1, 1});
+  for (int64_t i = 0; i < v; ++i) e.select(1, i)[0][0][3] = -10.0f * i;
+  auto depth_values = at::linspace(425.0, 935.0, d).view({1, d});
+  for (auto _ : state) {
+    auto out = net->forward(images, k, e, depth_values);
+    benchmark::DoNotOptimize(out.refined_depth.data_ptr());
+  }
+  state.SetLabel(std::string(options.precision == Precision::kBFloat16 ? "bf16" : "fp32") +
+                 " 160x128 V=3 D=" + std::to_string(d) + " with normal-depth");
+}
+BENCHMARK(BM_Forward)->Args({48, 0})->Args({48, 1})->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();

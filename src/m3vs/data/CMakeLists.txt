@@ -1,0 +1,19 @@
+# data: MVS samples and batches, the DTU training / scan / BlendedMVS datasets, resolution
+# transforms and the threaded batch loader.
+m3vs_add_module(data TORCH SRCS
+  blendedmvs_dataset.cc
+  dataset.cc
+  dtu_dataset.cc
+  loader.cc
+  sample.cc
+  scan_dataset.cc
+  transforms.cc
+  DEPS m3vs_io m3vs_util Eigen3::Eigen ${OpenCV_LIBS}
+)
+m3vs_add_test(data_test TORCH SRCS
+  dataset_test.cc
+  loader_test.cc
+  sample_test.cc
+  transforms_test.cc
+  DEPS m3vs_data
+)

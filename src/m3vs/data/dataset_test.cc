@@ -1,0 +1,294 @@
+#include <ATen/Functions.h>
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+#include "m3vs/data/blendedmvs_dataset.h"
+#include "m3vs/data/dtu_dataset.h"
+#include "m3vs/data/scan_dataset.h"
+#include "m3vs/io/image.h"
+#include "m3vs/io/layout.h"
+#include "m3vs/io/mvsnet_cam.h"
+#include "m3vs/io/pfm.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+
+#include "tests/testing.h"
+
+namespace m3vs::data {
+namespace {
+namespace fs = std::filesystem;
+
+constexpr int kViews = 5;
+
+io::MvsCamera MakeCam(int view, double f, double cx, double cy) {
+  io::MvsCamera cam;
+  cam.cam_from_world(0, 3) = 10.0 * view;  // distinguishable extrinsics
+  cam.cam_from_world(1, 3) = -1.0;
+  cam.K << f, 0, cx, 0, f * 1.01, cy, 0, 0, 1;
+  cam.depth_min = 425.0;
+  cam.depth_interval = 2.5;
+  return cam;
+}
+
+io::PairFile MakePairs(int n) {
+  io::PairFile pairs;
+  for (int i = 0; i < n; ++i) {
+    io::ViewPair p{i, {}};
+    for (int k = 1; k < n; ++k) p.sources.emplace_back((i + k) % n, 100.0 - k);
+    pairs.views.push_back(p);
+  }
+  return pairs;
+}
+
+// A DTU training layout: scans "scan1", "scan4"; 5 views; 7 lights; 128x96 images whose red
+// channel encodes (view, light) and green the scan; 32x24 GT depths; depth_visual masks.
+fs::path WriteDtuTraining(const fs::path& root) {
+  const io::TrainingLayout layout{root};
+  io::WritePairFile(layout.PairPath(), MakePairs(kViews));
+  for (int v = 0; v < kViews; ++v)
+    io::WriteMvsCamera(layout.CameraPath(v), MakeCam(v, 40.0, 16.5, 12.25));
+  const std::vector<std::string> scans = {"scan1", "scan4"};
+  WriteStreamAtomically(layout.ListPath("train"),
+                        [&](std::ostream& out) { out << "scan1\nscan4\n"; });
+  for (int s = 0; s < 2; ++s) {
+    for (int v = 0; v < kViews; ++v) {
+      for (int light = 0; light < 7; ++light) {
+        const cv::Mat image(96, 128, CV_8UC3, cv::Scalar(20 * v + light, 50 * s + 1, 7));
+        io::WriteImage(layout.ImagePath(scans[s], v, light), image);
+      }
+      cv::Mat depth(24, 32, CV_32FC1);
+      cv::randu(depth, 420.0f, 560.0f);
+      depth.at<float>(0, 0) = 0.0f;
+      io::WritePfm(layout.DepthPath(scans[s], v), depth);
+      cv::Mat visual(24, 32, CV_8UC1);
+      cv::randu(visual, 0, 2);
+      visual *= 255;
+      io::WriteImage(layout.DepthMaskPath(scans[s], v), visual);
+    }
+  }
+  return root;
+}
+
+TEST(DtuTrainingDataset, SamplesShapesSourcesLightsAndScaledK) {
+  const fs::path root = WriteDtuTraining(m3vs::testing::CreateTestDir());
+  DtuTrainingOptions options;
+  options.root = root;
+  options.views.num_depths = 48;
+  const DtuTrainingDataset dataset(options);
+  ASSERT_EQ(dataset.size(), 2 * kViews * 7);  // every light
+  // Order: scan, then reference (pair.txt order), then light.
+  const int64_t index = (1 * kViews + 3) * 7 + 4;
+  EXPECT_EQ(dataset.Describe(index), "scan4 ref 3 light 4");
+  const MvsSample s = dataset.Get(index);
+  CheckSample(s);
+  EXPECT_EQ(s.scan, "scan4");
+  EXPECT_EQ(s.ref_view, 3);
+  EXPECT_EQ(s.light, 4);
+  EXPECT_EQ(s.src_views, (std::vector<int>{4, 0}));  // the first V - 1 = 2 of pair.txt
+  ASSERT_EQ(s.images.sizes(), (at::IntArrayRef{3, 3, 96, 128}));
+  const int views[3] = {3, 4, 0};
+  for (int v = 0; v < 3; ++v) {
+    EXPECT_FLOAT_EQ(s.images[v][0][10][20].item<float>(), (20 * views[v] + 4) / 255.0f);
+    EXPECT_FLOAT_EQ(s.images[v][1][10][20].item<float>(), 51 / 255.0f);
+    EXPECT_FLOAT_EQ(s.extrinsics[v][0][3].item<float>(), 10.0f * views[v]);
+  }
+  // K for the images = 4 x the stored 1/4-grid K.
+  EXPECT_FLOAT_EQ(s.intrinsics[1][0][0].item<float>(), 160.0f);
+  EXPECT_FLOAT_EQ(s.intrinsics[1][1][1].item<float>(), static_cast<float>(4 * 40.0 * 1.01));
+  EXPECT_FLOAT_EQ(s.intrinsics[1][0][2].item<float>(), 66.0f);
+  EXPECT_FLOAT_EQ(s.intrinsics[1][1][2].item<float>(), 49.0f);
+  EXPECT_FLOAT_EQ(s.intrinsics[1][2][2].item<float>(), 1.0f);
+  // Depth hypotheses: 425 + k * 2.5 * 1.06.
+  ASSERT_EQ(s.depth_values.size(0), 48);
+  EXPECT_FLOAT_EQ(s.depth_values[47].item<float>(), static_cast<float>(425 + 47 * 2.65));
+  // GT depth at 1/4, equal to the file; mask = the range rule.
+  const cv::Mat depth = io::ReadPfm(io::TrainingLayout{root}.DepthPath("scan4", 3));
+  const at::Tensor expected = DepthToTensor(depth);
+  EXPECT_TRUE(s.depth_gt.equal(expected));
+  const float lo = s.depth_values[1].item<float>(), hi = s.depth_values[46].item<float>();
+  EXPECT_TRUE(s.mask.equal(((expected > lo) & (expected < hi)).to(at::kFloat)));
+  EXPECT_GT(s.mask.sum().item<float>(), 0.0f);
+  EXPECT_LT(s.mask.sum().item<float>(), 24 * 32);
+}
+
+TEST(DtuTrainingDataset, ResizeCropAndDepthVisualMask) {
+  const fs::path root = WriteDtuTraining(m3vs::testing::CreateTestDir());
+  DtuTrainingOptions options;
+  options.root = root;
+  options.scans = {"scan1"};
+  options.lights = {3};
+  options.views.num_views = 4;
+  options.mask_rule = MaskRule::kDepthVisual;
+  options.views.resolution.max_width = 64;  // 128x96 -> 64x48 -> crop 64x32 at y0 = 8
+  const DtuTrainingDataset dataset(options);
+  ASSERT_EQ(dataset.size(), kViews);
+  const MvsSample s = dataset.Get(2);
+  EXPECT_EQ(s.src_views, (std::vector<int>{3, 4, 0}));
+  ASSERT_EQ(s.images.sizes(), (at::IntArrayRef{4, 3, 32, 64}));
+  EXPECT_FLOAT_EQ(s.intrinsics[0][0][0].item<float>(), 80.0f);         // 40 * 4 * 0.5
+  EXPECT_FLOAT_EQ(s.intrinsics[0][0][2].item<float>(), 33.0f);         // 16.5 * 2
+  EXPECT_FLOAT_EQ(s.intrinsics[0][1][2].item<float>(), 24.5f - 8.0f);  // 12.25 * 2 - 8
+  ASSERT_EQ(s.depth_gt.sizes(), (at::IntArrayRef{8, 16}));
+  const io::TrainingLayout layout{root};
+  const cv::Mat depth = io::ReadPfm(layout.DepthPath("scan1", 2));
+  const cv::Mat visual = io::ReadImage(layout.DepthMaskPath("scan1", 2), io::ImageColor::kGray);
+  for (int v = 0; v < 8; ++v) {
+    for (int u = 0; u < 16; ++u) {
+      // depth pixel = 0.25 * (4 u + x0) / 0.5, 0.25 * (4 v + 8) / 0.5
+      ASSERT_EQ(s.depth_gt[v][u].item<float>(), depth.at<float>(2 * v + 4, 2 * u));
+      ASSERT_EQ(s.mask[v][u].item<float>(), visual.at<uchar>(2 * v + 4, 2 * u) > 127 ? 1.0f : 0.0f);
+    }
+  }
+}
+
+TEST(DtuTrainingDataset, MissingFilesNameTheFile) {
+  const fs::path root = WriteDtuTraining(m3vs::testing::CreateTestDir());
+  const io::TrainingLayout layout{root};
+  fs::remove(layout.ImagePath("scan1", 2, 0));
+  DtuTrainingOptions options;
+  options.root = root;
+  const DtuTrainingDataset dataset(options);
+  try {
+    dataset.Get((0 * kViews + 2) * 7 + 0);
+    FAIL() << "expected IoError";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("rect_003_0_r5000.png"), std::string::npos) << e.what();
+  }
+  fs::remove(layout.CameraPath(4));
+  EXPECT_THROW(DtuTrainingDataset{options}, IoError);
+  options.split = "val";  // no val.txt
+  EXPECT_THROW(DtuTrainingDataset{options}, IoError);
+  options.split = "bogus";
+  EXPECT_THROW(DtuTrainingDataset{options}, InvalidArgument);
+}
+
+// A scan folder: 4 views of 100x70 PNG, full-resolution K, GT depth for views 0..2 only.
+void WriteScan(const fs::path& dir) {
+  const io::ScanLayout layout{dir};
+  io::WritePairFile(layout.PairPath(), MakePairs(4));
+  for (int v = 0; v < 4; ++v) {
+    io::MvsCamera cam = MakeCam(v, 120.0, 50.0, 35.0);
+    cam.depth_num = 100;
+    cam.depth_max = 500.0;
+    io::WriteMvsCamera(layout.CameraPath(v), cam);
+    cv::Mat image(70, 100, CV_8UC3);
+    cv::randu(image, 0, 255);
+    char name[32];
+    std::snprintf(name, sizeof(name), "%08d.png", v);
+    io::WriteImage(dir / "images" / name, image);
+    if (v < 3) {
+      cv::Mat depth(70, 100, CV_32FC1);
+      cv::randu(depth, 0.0f, 600.0f);
+      io::WritePfm(layout.GtDepthPath(v), depth);
+    }
+  }
+}
+
+TEST(ScanDataset, EveryViewIsAReferenceWithCropAndOptionalGt) {
+  const fs::path root = m3vs::testing::CreateTestDir();
+  WriteScan(root / "scan10");
+  WriteScan(root / "scan7");
+  ScanDatasetOptions options;
+  options.scans = {root};  // a collection: scan7 before scan10
+  options.views.num_views = 3;
+  const ScanDataset dataset(options);
+  ASSERT_EQ(dataset.size(), 8);
+  EXPECT_EQ(dataset.Describe(0), "scan7 ref 0");
+  EXPECT_EQ(dataset.Describe(7), "scan10 ref 3");
+  const MvsSample s = dataset.Get(1);
+  CheckSample(s);
+  EXPECT_EQ(s.scan, "scan7");
+  EXPECT_EQ(s.ref_view, 1);
+  EXPECT_EQ(s.light, -1);
+  EXPECT_EQ(s.src_views, (std::vector<int>{2, 3}));
+  ASSERT_EQ(s.images.sizes(), (at::IntArrayRef{3, 3, 64, 96}));  // 100x70 -> 96x64 at (2, 3)
+  const io::ScanLayout layout{root / "scan7"};
+  const cv::Mat image = io::ReadImage(layout.ImagePath(2));
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_FLOAT_EQ(s.images[1][c][10][20].item<float>(), image.at<cv::Vec3b>(13, 22)[c] / 255.0f);
+  }
+  EXPECT_FLOAT_EQ(s.intrinsics[0][0][2].item<float>(), 48.0f);  // 50 - 2
+  EXPECT_FLOAT_EQ(s.intrinsics[0][1][2].item<float>(), 32.0f);  // 35 - 3
+  EXPECT_FLOAT_EQ(s.intrinsics[0][0][0].item<float>(), 120.0f);
+  ASSERT_TRUE(s.has_depth_gt());
+  const cv::Mat depth = io::ReadPfm(layout.GtDepthPath(1));
+  ASSERT_EQ(s.depth_gt.sizes(), (at::IntArrayRef{16, 24}));
+  EXPECT_EQ(s.depth_gt[5][7].item<float>(), depth.at<float>(4 * 5 + 3, 4 * 7 + 2));
+  EXPECT_TRUE(s.mask.equal((s.depth_gt > 0).to(at::kFloat)));
+  EXPECT_FALSE(dataset.Get(3).has_depth_gt());  // view 3 has no GT file
+  // Fit-range sampling uses the 4-number depth line.
+  options.views.depth_sampling = DepthSampling::kFitRange;
+  options.views.interval_scale = 1.0;
+  options.views.num_depths = 16;
+  const MvsSample fit = ScanDataset(options).Get(0);
+  EXPECT_FLOAT_EQ(fit.depth_values[15].item<float>(), 500.0f);
+}
+
+TEST(ScanDataset, DtuTestBottomCropAndErrors) {
+  const fs::path root = m3vs::testing::CreateTestDir();
+  WriteScan(root / "scan1");
+  ScanDatasetOptions options;
+  options.scans = {root / "scan1"};
+  options.views.resolution.bottom_crop = 6;  // 70 -> 64 rows, K unchanged
+  options.views.resolution.multiple = 4;
+  const MvsSample s = ScanDataset(options).Get(0);
+  ASSERT_EQ(s.images.sizes(), (at::IntArrayRef{3, 3, 64, 100}));
+  EXPECT_FLOAT_EQ(s.intrinsics[0][1][2].item<float>(), 35.0f);
+  fs::create_directories(root / "empty");
+  options.scans = {root / "empty"};
+  EXPECT_THROW(ScanDataset{options}, DataError);
+  fs::remove(io::ScanLayout{root / "scan1"}.CameraPath(2));
+  options.scans = {root / "scan1"};
+  try {
+    ScanDataset{options};
+    FAIL() << "expected IoError";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("00000002_cam.txt"), std::string::npos) << e.what();
+  }
+}
+
+TEST(BlendedMvsDataset, SkipsInvalidRangesAndFitsTheRange) {
+  const fs::path root = m3vs::testing::CreateTestDir();
+  const fs::path scene = root / "5a3ca9cb270f0e3f14d0eddb";
+  io::WritePairFile(scene / "cams" / "pair.txt", MakePairs(3));
+  for (int v = 0; v < 3; ++v) {
+    io::MvsCamera cam = MakeCam(v, 80.0, 32.0, 32.0);
+    cam.depth_min = v == 1 ? 0.0 : 2.0;  // view 1: invalid range, skipped as a reference
+    cam.depth_interval = 0.01;
+    cam.depth_num = 128;
+    cam.depth_max = 6.0;
+    char stem[16];
+    std::snprintf(stem, sizeof(stem), "%08d", v);
+    io::WriteMvsCamera(scene / "cams" / (std::string(stem) + "_cam.txt"), cam);
+    io::WriteImage(scene / "blended_images" / (std::string(stem) + ".jpg"),
+                   cv::Mat(64, 64, CV_8UC3, cv::Scalar(100, 100, 100)));
+    io::WritePfm(scene / "rendered_depth_maps" / (std::string(stem) + ".pfm"),
+                 cv::Mat(64, 64, CV_32FC1, cv::Scalar(3.0f)));
+  }
+  WriteStreamAtomically(root / "BlendedMVS_training.txt",
+                        [&](std::ostream& out) { out << scene.filename().string() << "\n"; });
+  BlendedMvsOptions options;
+  options.root = root;
+  const BlendedMvsDataset dataset(options);
+  EXPECT_EQ(dataset.size(), 2);
+  EXPECT_EQ(dataset.num_skipped(), 1);
+  const MvsSample s = dataset.Get(1);
+  EXPECT_EQ(s.ref_view, 2);
+  EXPECT_EQ(s.src_views, (std::vector<int>{0, 1}));
+  ASSERT_EQ(s.images.sizes(), (at::IntArrayRef{3, 3, 64, 64}));
+  ASSERT_EQ(s.depth_values.size(0), 128);
+  EXPECT_FLOAT_EQ(s.depth_values[0].item<float>(), 2.0f);
+  EXPECT_FLOAT_EQ(s.depth_values[127].item<float>(), 6.0f);
+  ASSERT_EQ(s.depth_gt.sizes(), (at::IntArrayRef{16, 16}));
+  EXPECT_FLOAT_EQ(s.depth_gt.mean().item<float>(), 3.0f);
+  EXPECT_NEAR(s.images.mean().item<float>(), 100.0f / 255.0f, 2.0f / 255.0f);  // JPEG
+  options.masked_images = true;                                                // no *_masked.jpg
+  EXPECT_THROW(BlendedMvsDataset(options).Get(0), IoError);
+}
+
+}  // namespace
+}  // namespace m3vs::data

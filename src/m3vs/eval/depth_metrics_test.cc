@@ -1,0 +1,128 @@
+#include "m3vs/eval/depth_metrics.h"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include <fstream>
+
+#include "m3vs/io/image.h"
+#include "m3vs/io/pfm.h"
+#include "m3vs/util/errors.h"
+#include "tests/testing.h"
+
+namespace m3vs::eval {
+namespace {
+
+// gt = 500 everywhere; the estimate's errors on the first row: 0, 1, 2, 3, 5, 9, -4, 8.5.
+void MakePair(cv::Mat* est, cv::Mat* gt) {
+  *gt = cv::Mat(2, 8, CV_32FC1, cv::Scalar(500.f));
+  *est = gt->clone();
+  const float errors[8] = {0, 1, 2, 3, 5, 9, -4, 8.5f};
+  for (int u = 0; u < 8; ++u) est->at<float>(0, u) += errors[u];
+  gt->row(1).setTo(0.f);  // no GT on the second row
+}
+
+TEST(DepthMetrics, HandComputedView) {
+  cv::Mat est, gt;
+  MakePair(&est, &gt);
+  DepthMetricsOptions o;
+  cv::Mat err;
+  const DepthViewMetrics m = ComputeDepthViewMetrics(est, gt, {}, 2.5, 425, 192, o, &err);
+  EXPECT_EQ(m.pixels, 8);
+  EXPECT_DOUBLE_EQ(m.mae, (0 + 1 + 2 + 3 + 5 + 9 + 4 + 8.5) / 8.0);
+  ASSERT_EQ(m.within.size(), 3u);
+  EXPECT_DOUBLE_EQ(m.within[0], 3 / 8.0);  // <= 2: 0, 1, 2
+  EXPECT_DOUBLE_EQ(m.within[1], 5 / 8.0);  // <= 4: + 3, -4
+  EXPECT_DOUBLE_EQ(m.within[2], 6 / 8.0);  // <= 8: + 5
+  ASSERT_EQ(m.within_interval.size(), 2u);
+  EXPECT_DOUBLE_EQ(m.within_interval[0], 3 / 8.0);  // <= 2.5
+  EXPECT_DOUBLE_EQ(m.within_interval[1], 6 / 8.0);  // <= 7.5
+  EXPECT_TRUE(std::isnan(err.at<float>(1, 0)));
+  EXPECT_FLOAT_EQ(err.at<float>(0, 5), 9.f);
+  // Without an interval there are no interval metrics.
+  EXPECT_TRUE(ComputeDepthViewMetrics(est, gt, {}, 0, 0, 192, o).within_interval.empty());
+  // Confidence mask (strict) and M3VSNet range mask.
+  cv::Mat conf(2, 8, CV_32FC1, cv::Scalar(0.9f));
+  conf.at<float>(0, 5) = 0.5f;
+  o.confidence_threshold = 0.5;
+  const DepthViewMetrics c = ComputeDepthViewMetrics(est, gt, conf, 2.5, 425, 192, o);
+  EXPECT_EQ(c.pixels, 7);
+  o.confidence_threshold = -1;
+  o.range_mask = true;
+  cv::Mat gt2 = gt.clone();
+  gt2.at<float>(0, 0) = 426.f;   // below depth_min + interval = 427.5
+  gt2.at<float>(0, 1) = 900.5f;  // above 425 + 190 * 2.5 = 900
+  EXPECT_EQ(ComputeDepthViewMetrics(est, gt2, {}, 2.5, 425, 192, o).pixels, 6);
+}
+
+TEST(DepthMetrics, HigherResolutionGtIsSampledAtTheScaledPixel) {
+  cv::Mat est, gt;
+  MakePair(&est, &gt);
+  // GT at 2x (plus one extra cropped row): pixel (u, v) of the estimate is GT pixel (2u, 2v).
+  cv::Mat big(5, 16, CV_32FC1, cv::Scalar(-1.f));
+  for (int v = 0; v < 2; ++v)
+    for (int u = 0; u < 8; ++u) big.at<float>(2 * v, 2 * u) = gt.at<float>(v, u);
+  DepthMetricsOptions o;
+  const DepthViewMetrics a = ComputeDepthViewMetrics(est, gt, {}, 0, 0, 192, o);
+  const DepthViewMetrics b = ComputeDepthViewMetrics(est, big, {}, 0, 0, 192, o);
+  EXPECT_EQ(a.pixels, b.pixels);
+  EXPECT_DOUBLE_EQ(a.mae, b.mae);
+  EXPECT_THROW(ComputeDepthViewMetrics(est, cv::Mat(3, 7, CV_32FC1, cv::Scalar(1.f)), {}, 0, 0, 192,
+                                       o),
+               DataError);
+  EXPECT_THROW(ComputeDepthViewMetrics(est, gt, cv::Mat(1, 1, CV_32FC1), 0, 0, 192, o), DataError);
+  DepthMetricsOptions bad;
+  bad.thresholds = {-1};
+  EXPECT_THROW(bad.Check(), InvalidArgument);
+}
+
+TEST(DepthMetrics, MeanOfViewsDiffersFromPooled) {
+  DepthViewMetrics a, b;
+  a.pixels = 1;
+  a.mae = 10;
+  a.sum_abs_error = 10;
+  a.within = {0.0};
+  a.within_count = {0};
+  b.pixels = 3;
+  b.mae = 2;
+  b.sum_abs_error = 6;
+  b.within = {1.0};
+  b.within_count = {3};
+  DepthMetricsOptions o;
+  o.thresholds = {4};
+  o.interval_thresholds = {};
+  const DepthMetrics s = SummarizeDepthMetrics({a, b}, o);
+  EXPECT_DOUBLE_EQ(s.mae_mean, 6.0);
+  EXPECT_DOUBLE_EQ(s.mae_pooled, 4.0);
+  EXPECT_DOUBLE_EQ(s.within_mean[0], 0.5);
+  EXPECT_DOUBLE_EQ(s.within_pooled[0], 0.75);
+  EXPECT_EQ(s.pixels, 4);
+}
+
+TEST(DepthMetrics, FolderEvaluationWritesJsonAndErrorMaps) {
+  const auto dir = m3vs::testing::CreateTestDir();
+  cv::Mat est, gt;
+  MakePair(&est, &gt);
+  io::WritePfm(dir / "pred" / "depth_est" / "00000003.pfm", est);
+  io::WritePfm(dir / "gt" / "00000003.pfm", gt);
+  DepthMetricsOptions o;
+  o.interval = 2.5;
+  const DepthMetrics m = EvaluateDepthFolder(dir / "pred", dir / "gt", dir / "out", o);
+  ASSERT_EQ(m.views.size(), 1u);
+  EXPECT_EQ(m.views[0].id, 3);
+  EXPECT_DOUBLE_EQ(m.within_mean[0], 3 / 8.0);
+  std::ifstream in(dir / "out" / "depth_metrics.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_DOUBLE_EQ(j["pooled"]["within"]["<=2"].get<double>(), 3 / 8.0);
+  EXPECT_DOUBLE_EQ(j["mean_of_views"]["within_interval"]["<=1 interval"].get<double>(), 3 / 8.0);
+  const cv::Mat png = io::ReadImage(dir / "out" / "error_maps" / "00000003.png");
+  EXPECT_EQ(png.size(), est.size());
+  EXPECT_EQ(png.at<cv::Vec3b>(1, 0), cv::Vec3b(0, 0, 0));  // not evaluated: black
+  // A view without GT is a DataError.
+  io::WritePfm(dir / "pred" / "depth_est" / "00000004.pfm", est);
+  EXPECT_THROW(EvaluateDepthFolder(dir / "pred", dir / "gt", dir / "out", o), DataError);
+}
+
+}  // namespace
+}  // namespace m3vs::eval

@@ -1,0 +1,45 @@
+// Nearest-neighbour distances between point sets: a nanoflann KD-tree (float, L2) over a borrowed
+// point vector, queried from several threads.
+#pragma once
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <vector>
+
+namespace m3vs::eval {
+
+class PointKdTree {
+ public:
+  // Builds the tree over `points`, which must outlive the tree. An empty set is allowed (every
+  // query then returns +inf).
+  explicit PointKdTree(const std::vector<Eigen::Vector3f>* points, int leaf_size = 16);
+  ~PointKdTree();
+  PointKdTree(const PointKdTree&) = delete;
+  PointKdTree& operator=(const PointKdTree&) = delete;
+
+  // Distance (not squared) to the nearest point, +inf for an empty set; *index (if given) gets
+  // its index or -1.
+  float Nearest(const Eigen::Vector3f& query, int64_t* index = nullptr) const;
+  size_t size() const { return points_->size(); }
+
+ private:
+  struct Impl;
+  const std::vector<Eigen::Vector3f>* points_;
+  std::unique_ptr<Impl> impl_;
+};
+
+// distances[i] = distance from queries[indices[i]] (or queries[i] when `indices` is null) to the
+// nearest point of `tree`. Multi-threaded (threads <= 0: every core).
+std::vector<float> NearestDistances(const PointKdTree& tree,
+                                    const std::vector<Eigen::Vector3f>& queries,
+                                    const std::vector<int64_t>* indices = nullptr,
+                                    int threads = 0);
+
+// Runs body(i) for i in [0, n) on `threads` threads with dynamic scheduling (threads <= 0: every
+// core). Exceptions are rethrown on the caller.
+void ParallelForDynamic(int64_t n, int threads, const std::function<void(int64_t)>& body);
+
+}  // namespace m3vs::eval

@@ -1,0 +1,166 @@
+#include "m3vs/infer/depth_inference.h"
+
+#include <ATen/ATen.h>
+#include <c10/core/Device.h>
+#include <opencv2/core.hpp>
+#include <torch/csrc/autograd/grad_mode.h>
+#include <torch/cuda.h>
+
+#include <cstdio>
+#include <sstream>
+
+#include "m3vs/io/image.h"
+#include "m3vs/io/pfm.h"
+#include "m3vs/io/visualize.h"
+#include "m3vs/model/checkpoint.h"
+#include "m3vs/train/checkpoint.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/logging.h"
+#include "m3vs/util/progress.h"
+#include "m3vs/util/system.h"
+
+namespace m3vs::infer {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string ViewName(int view) {
+  char buf[16];
+  std::snprintf(buf, sizeof(buf), "%08d", view);
+  return buf;
+}
+
+// (H, W) or (C, H, W) float tensor -> CV_32FC1 / CV_32FC3 (H, W) Mat (a copy).
+cv::Mat ToMat(const at::Tensor& t) {
+  auto cpu = t.detach().to(at::kCPU, at::kFloat);
+  if (cpu.dim() == 3) cpu = cpu.permute({1, 2, 0});
+  cpu = cpu.contiguous();
+  const int channels = cpu.dim() == 3 ? static_cast<int>(cpu.size(2)) : 1;
+  cv::Mat m(static_cast<int>(cpu.size(0)),
+            static_cast<int>(cpu.size(1)),
+            CV_32FC(channels),
+            cpu.data_ptr<float>());
+  return m.clone();
+}
+
+c10::Device ParseDevice(const std::string& name) {
+  try {
+    return c10::Device(name);
+  } catch (const c10::Error&) {
+    throw InvalidArgument("InferOptions.device: cannot parse '" + name + "' (cpu, cuda, cuda:N)");
+  }
+}
+
+}  // namespace
+
+void InferOptions::Check() const {
+  const auto device_parsed = ParseDevice(device);
+  CheckArg(device_parsed.is_cpu() || device_parsed.is_cuda(),
+           "InferOptions.device must be cpu or cuda[:N]");
+  CheckArg(!device_parsed.is_cuda() || torch::cuda::is_available(),
+           "InferOptions.device is '" + device + "' but no CUDA device is available");
+  CheckArg(tile_size >= 0 && tile_size % 8 == 0,
+           "InferOptions.tile_size must be 0 or a positive multiple of 8");
+  CheckArg(depth_chunk >= 0, "InferOptions.depth_chunk must be >= 0");
+}
+
+std::string InferOptions::ToString() const {
+  std::ostringstream os;
+  os << "device=" << device << " precision=" << model::ToString(precision)
+     << " tile_size=" << tile_size << " depth_chunk=" << depth_chunk
+     << " depth_output=" << (depth_output == DepthOutput::kInitial ? "initial" : "refined")
+     << " write_normals=" << write_normals << " write_previews=" << write_previews;
+  return os.str();
+}
+
+std::string InferSummary::ToString() const {
+  std::ostringstream os;
+  os.precision(3);
+  os << views << " views in " << seconds << " s (" << (views ? seconds / views : 0.0)
+     << " s/view), peak RSS " << peak_rss / (1 << 20) << " MiB";
+  return os.str();
+}
+
+model::M3vsNet LoadInferenceModel(const fs::path& path, const model::M3vsNetOptions& fallback) {
+  RequireFile(path);
+  // A training checkpoint carries its model options in the train state.
+  bool is_training_checkpoint = false;
+  train::TrainState state;
+  try {
+    state = train::ReadTrainState(path);
+    is_training_checkpoint = true;
+  } catch (const Error&) {
+  } catch (const c10::Error&) {
+  }
+  if (is_training_checkpoint) {
+    model::M3vsNetOptions options = fallback;
+    try {
+      const auto stored = model::M3vsNetOptions::Parse(state.model_options);
+      options.feature_net = stored.feature_net;
+      options.normal_depth = stored.normal_depth;
+      options.alpha1 = stored.alpha1;
+    } catch (const InvalidArgument& e) {
+      throw CheckpointError(path.string() + ": model options '" + state.model_options +
+                            "': " + e.what());
+    }
+    model::M3vsNet net(options);
+    train::LoadCheckpointWeights(path, *net);
+    return net;
+  }
+  return model::LoadModel(path, fallback);
+}
+
+InferSummary InferDataset(model::M3vsNet& net,
+                          const data::MvsDataset& dataset,
+                          const fs::path& out_dir,
+                          const InferOptions& options,
+                          bool per_scan_folders) {
+  options.Check();
+  Timer timer;
+  const c10::Device device = ParseDevice(options.device);
+  auto model_options = net->options();
+  model_options.precision = options.precision;
+  model_options.tile_size = options.tile_size;
+  model_options.depth_chunk = options.depth_chunk;
+  model_options.return_prob_volume = false;
+  if (options.depth_output == DepthOutput::kRefined) model_options.normal_depth = true;
+  net->SetOptions(model_options);
+  net->eval();
+  net->to(device);
+  torch::InferenceMode inference;
+
+  InferSummary summary;
+  ProgressBar progress("infer", dataset.size(), "view", options.show_progress);
+  for (int64_t i = 0; i < dataset.size(); ++i) {
+    const data::MvsSample sample = dataset.Get(i);
+    auto out = net->forward(sample.images.unsqueeze(0).to(device),
+                            sample.intrinsics.unsqueeze(0).to(device),
+                            sample.extrinsics.unsqueeze(0).to(device),
+                            sample.depth_values.unsqueeze(0).to(device));
+    const fs::path dir = per_scan_folders ? out_dir / sample.scan : out_dir;
+    const std::string name = ViewName(sample.ref_view);
+    const auto& depth =
+        options.depth_output == DepthOutput::kRefined ? out.refined_depth : out.depth;
+    const cv::Mat depth_mat = ToMat(depth[0]), confidence_mat = ToMat(out.confidence[0]);
+    io::WritePfm(dir / "depth_est" / (name + ".pfm"), depth_mat);
+    io::WritePfm(dir / "confidence" / (name + ".pfm"), confidence_mat);
+    if (options.write_normals && out.normals.defined()) {
+      io::WritePfm(dir / "normal" / (name + ".pfm"), ToMat(out.normals[0]));
+    }
+    if (options.write_previews) {
+      const double lo = sample.depth_values[0].item<double>();
+      const double hi = sample.depth_values[-1].item<double>();
+      io::WriteImage(dir / "preview" / (name + "_depth.png"), io::ColorizeMap(depth_mat, lo, hi));
+      io::WriteImage(dir / "preview" / (name + "_confidence.png"),
+                     io::ColorizeMap(confidence_mat, 0.0, 1.0, /*zero_is_invalid=*/false));
+    }
+    ++summary.views;
+    progress.Tick(1, dataset.Describe(i));
+  }
+  progress.Finish();
+  summary.seconds = timer.Seconds();
+  summary.peak_rss = PeakRssBytes();
+  return summary;
+}
+
+}  // namespace m3vs::infer

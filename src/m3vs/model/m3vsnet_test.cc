@@ -1,0 +1,269 @@
+#include "m3vs/model/m3vsnet.h"
+
+#include <ATen/ATen.h>
+#include <torch/csrc/autograd/grad_mode.h>
+
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <sstream>
+
+#include "m3vs/model/checkpoint.h"
+#include "m3vs/model/cost_volume.h"
+#include "m3vs/util/errors.h"
+
+#include "tests/testing.h"
+
+namespace m3vs::model {
+namespace {
+
+struct Inputs {
+  at::Tensor images, intrinsics, extrinsics, depth_values;
+};
+
+// A random scene: V views translated along x, intrinsics at image resolution.
+Inputs MakeInputs(int64_t b, int64_t v, int64_t h, int64_t w, int64_t d) {
+  Inputs in;
+  in.images = at::rand({b, v, 3, h, w});
+  auto k = at::tensor({0.8f * w, 0.0f, w / 2.0f, 0.0f, 0.8f * w, h / 2.0f, 0.0f, 0.0f, 1.0f});
+  in.intrinsics = k.view({1, 1, 3, 3}).expand({b, v, 3, 3}).contiguous();
+  in.extrinsics = at::eye(4).view({1, 1, 4, 4}).repeat({b, v, 1, 1});
+  for (int64_t i = 0; i < v; ++i) in.extrinsics.select(1, i)[0][0][3] = -0.1f * i;
+  in.depth_values = at::linspace(2.0, 4.0, d).view({1, d}).expand({b, d}).contiguous();
+  return in;
+}
+
+M3vsNetOutput RunNet(M3vsNet& net, const Inputs& in) {
+  return net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
+}
+
+// Random BatchNorm statistics, so eval-mode BN is not the identity.
+void RandomizeBatchNorm(torch::nn::Module& module) {
+  torch::NoGradGuard no_grad;
+  for (auto& [name, t] : GetStateDict(module)) {
+    if (name.find("running_var") != std::string::npos) t.uniform_(0.5, 1.5);
+    if (name.find("running_mean") != std::string::npos) t.normal_(0, 0.1);
+  }
+}
+
+TEST(M3vsNetTest, ParameterCountsMatchTheRelease) {
+  M3vsNet pyramid;
+  EXPECT_EQ(CountParameters(*pyramid), 679409);
+  M3vsNetOptions plain_options;
+  plain_options.feature_net = FeatureNetKind::kPlain;
+  M3vsNet plain(plain_options);
+  EXPECT_EQ(CountParameters(*plain), 338129);  // MVSNet_pytorch's total
+  EXPECT_EQ(CountParameters(*plain->cost_regularization), 298009);
+}
+
+TEST(M3vsNetTest, StateDictKeysAndShapesMatchTheRelease) {
+  std::ifstream file(testing::SourceDir() / "src/m3vs/model/testdata/released_state_dict_keys.txt");
+  ASSERT_TRUE(file.good());
+  std::map<std::string, std::string> expected;
+  std::string line;
+  while (std::getline(file, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream is(line);
+    std::string key, shape, dtype;
+    is >> key >> shape >> dtype;
+    expected[key] = shape + " " + dtype;
+  }
+  ASSERT_EQ(expected.size(), 140u);
+  M3vsNet net;
+  std::map<std::string, std::string> actual;
+  for (const auto& [name, t] : GetStateDict(*net)) {
+    std::string shape;
+    for (int64_t i = 0; i < t.dim(); ++i) shape += (i ? "x" : "") + std::to_string(t.size(i));
+    if (t.dim() == 0) shape = "scalar";
+    actual[name] = shape + " " + (t.scalar_type() == at::kLong ? "int64" : "float32");
+  }
+  EXPECT_EQ(actual, expected);
+}
+
+TEST(M3vsNetTest, OutputShapesAndDtypes) {
+  M3vsNetOptions options;
+  options.return_prob_volume = true;
+  M3vsNet net(options);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  auto in = MakeInputs(2, 3, 64, 96, 16);
+  auto out = RunNet(net, in);
+  EXPECT_EQ(out.depth.sizes(), (at::IntArrayRef{2, 16, 24}));
+  EXPECT_EQ(out.refined_depth.sizes(), (at::IntArrayRef{2, 16, 24}));
+  EXPECT_EQ(out.confidence.sizes(), (at::IntArrayRef{2, 16, 24}));
+  EXPECT_EQ(out.normals.sizes(), (at::IntArrayRef{2, 3, 16, 24}));
+  EXPECT_EQ(out.prob_volume.sizes(), (at::IntArrayRef{2, 16, 16, 24}));
+  for (const auto& t :
+       {out.depth, out.refined_depth, out.confidence, out.normals, out.prob_volume}) {
+    EXPECT_EQ(t.scalar_type(), at::kFloat);
+    EXPECT_TRUE(at::isfinite(t).all().item<bool>());
+  }
+  EXPECT_ALLCLOSE(out.prob_volume.sum(1), at::ones({2, 16, 24}), 1e-5, 1e-5);
+  EXPECT_GE(out.depth.min().item<float>(), 2.0f);
+  EXPECT_LE(out.depth.max().item<float>(), 4.0f);
+  EXPECT_GE(out.confidence.min().item<float>(), 0.0f);
+  EXPECT_LE(out.confidence.max().item<float>(), 1.0f + 1e-5f);
+  // Feature networks: (B, 32, H/4, W/4).
+  EXPECT_EQ(net->ExtractFeatures(in.images.select(1, 0)).sizes(), (at::IntArrayRef{2, 32, 16, 24}));
+  M3vsNetOptions plain_options;
+  plain_options.feature_net = FeatureNetKind::kPlain;
+  plain_options.normal_depth = false;
+  M3vsNet plain(plain_options);
+  plain->eval();
+  auto plain_out = RunNet(plain, in);
+  EXPECT_EQ(plain_out.depth.sizes(), (at::IntArrayRef{2, 16, 24}));
+  EXPECT_FALSE(plain_out.normals.defined());
+  EXPECT_FALSE(plain_out.refined_depth.defined());
+  EXPECT_FALSE(plain_out.prob_volume.defined());
+}
+
+TEST(M3vsNetTest, RejectsBadInputs) {
+  M3vsNet net;
+  net->eval();
+  torch::NoGradGuard no_grad;
+  auto bad_size = MakeInputs(1, 2, 48, 64, 8);
+  EXPECT_THROW(RunNet(net, bad_size), InvalidArgument);
+  auto bad_depth = MakeInputs(1, 2, 32, 64, 12);
+  EXPECT_THROW(RunNet(net, bad_depth), InvalidArgument);
+  auto one_view = MakeInputs(1, 1, 32, 64, 8);
+  EXPECT_THROW(RunNet(net, one_view), InvalidArgument);
+  auto in = MakeInputs(1, 2, 32, 64, 8);
+  EXPECT_THROW(
+      net->forward(in.images, in.intrinsics.narrow(1, 0, 1), in.extrinsics, in.depth_values),
+      InvalidArgument);
+}
+
+TEST(M3vsNetTest, OptionsRoundTripAndCheck) {
+  M3vsNetOptions o;
+  o.feature_net = FeatureNetKind::kPlain;
+  o.normal_depth = false;
+  o.alpha1 = 0.37;
+  o.precision = Precision::kBFloat16;
+  o.tile_size = 64;
+  o.depth_chunk = 16;
+  const auto parsed = M3vsNetOptions::Parse(o.ToString());
+  EXPECT_EQ(parsed.ToString(), o.ToString());
+  EXPECT_EQ(parsed.feature_net, FeatureNetKind::kPlain);
+  EXPECT_DOUBLE_EQ(parsed.alpha1, 0.37);
+  EXPECT_THROW(M3vsNetOptions::Parse("tile_size=12"), InvalidArgument);
+  EXPECT_THROW(M3vsNetOptions::Parse("bogus=1"), InvalidArgument);
+  EXPECT_THROW(M3vsNetOptions::Parse("normal_depth=yes"), InvalidArgument);
+  EXPECT_THROW(M3vsNetOptions::Parse("feature_net=fpn"), InvalidArgument);
+  M3vsNetOptions bad;
+  bad.tile_margin = 16;
+  EXPECT_THROW(bad.Check(), InvalidArgument);
+}
+
+TEST(M3vsNetTest, ReceptiveRadiusBoundsTheUNet) {
+  CostRegNet net;
+  RandomizeBatchNorm(*net);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const int64_t w = 128, x = 64;
+  auto volume = at::rand({1, 32, 8, 8, w});
+  auto base = net->forward(volume);
+  auto bumped = volume.clone();
+  bumped.select(4, x).add_(10.0);  // perturb one column (all depths and rows)
+  auto changed = (net->forward(bumped) - base).abs().amax({0, 1, 2}) > 0;  // (W,)
+  auto idx = at::nonzero(changed).squeeze(1);
+  ASSERT_GT(idx.numel(), 0);
+  EXPECT_GE(idx.min().item<int64_t>(), x - CostRegNetImpl::kReceptiveRadius);
+  EXPECT_LE(idx.max().item<int64_t>(), x + CostRegNetImpl::kReceptiveRadius);
+  std::cout << "measured receptive extent " << idx.min().item<int64_t>() - x << " .. +"
+            << idx.max().item<int64_t>() - x << "\n";
+  EXPECT_GE(idx.max().item<int64_t>() - x, CostRegNetImpl::kReceptiveRadius - 8);  // tight
+}
+
+TEST(M3vsNetTest, TiledAndDepthChunkedInferenceEqualsWholeImage) {
+  M3vsNet net;
+  RandomizeBatchNorm(*net);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  auto in = MakeInputs(1, 3, 64, 640, 8);  // feature grid 16 x 160
+  auto whole = RunNet(net, in);
+  M3vsNetOptions tiled = net->options();
+  tiled.tile_size = 32;
+  tiled.tile_margin = 32;
+  tiled.depth_chunk = 3;
+  net->SetOptions(tiled);
+  auto parts = RunNet(net, in);
+  EXPECT_ALLCLOSE(parts.depth, whole.depth, 1e-5, 1e-4);
+  EXPECT_ALLCLOSE(parts.confidence, whole.confidence, 1e-4, 1e-5);
+  EXPECT_ALLCLOSE(parts.refined_depth, whole.refined_depth, 1e-5, 1e-4);
+}
+
+TEST(M3vsNetTest, DepthChunkedCostVolumeEqualsWhole) {
+  torch::NoGradGuard no_grad;
+  auto in = MakeInputs(1, 3, 64, 64, 16);
+  auto features = at::rand({1, 3, 32, 16, 16});
+  auto k4 = in.intrinsics / 4;
+  k4.select(-2, 2).fill_(0);
+  k4.select(-1, 2).select(-1, 2).fill_(1);
+  auto whole = VarianceCostVolume(features, k4, in.extrinsics, in.depth_values);
+  CostVolumeOptions chunked;
+  chunked.depth_chunk = 5;
+  EXPECT_ALLCLOSE(
+      VarianceCostVolume(features, k4, in.extrinsics, in.depth_values, chunked), whole, 1e-6, 1e-6);
+  // Differentiable path gives the same values.
+  torch::AutoGradMode grad(true);
+  EXPECT_ALLCLOSE(
+      VarianceCostVolume(features, k4, in.extrinsics, in.depth_values), whole, 1e-5, 1e-6);
+  // Variance of identical views is 0 for the reference-only (identity camera) case.
+  auto same = features.select(1, 0).unsqueeze(1).expand({1, 3, 32, 16, 16});
+  auto id_e = at::eye(4).view({1, 1, 4, 4}).expand({1, 3, 4, 4});
+  auto zero = VarianceCostVolume(same, k4, id_e, in.depth_values);
+  EXPECT_LT(zero.abs().max().item<float>(), 1e-5f);
+}
+
+TEST(M3vsNetTest, TrainingForwardBackwardReachesAllLayers) {
+  M3vsNet net;
+  net->train();
+  auto in = MakeInputs(1, 2, 64, 64, 16);  // the U-Net's 1/8 level must hold > 1 value
+  auto out = RunNet(net, in);
+  (out.depth.mean() + out.refined_depth.mean()).backward();
+  int64_t with_grad = 0, total = 0;
+  for (const auto& p : net->parameters()) {
+    ++total;
+    if (p.grad().defined() && p.grad().abs().sum().item<double>() > 0) ++with_grad;
+  }
+  EXPECT_EQ(with_grad, total);
+}
+
+TEST(M3vsNetTest, BFloat16InferenceIsCloseToFloat32) {
+  M3vsNet net;
+  RandomizeBatchNorm(*net);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  auto in = MakeInputs(1, 3, 64, 64, 8);
+  auto fp32 = RunNet(net, in);
+  auto o = net->options();
+  o.precision = Precision::kBFloat16;
+  net->SetOptions(o);
+  auto bf16 = RunNet(net, in);
+  EXPECT_EQ(bf16.depth.scalar_type(), at::kFloat);
+  // bf16 has 8 mantissa bits: allow 2% of the depth range.
+  EXPECT_LT((bf16.depth - fp32.depth).abs().max().item<float>(), 0.04f);
+  // Under autograd, bf16 is refused.
+  torch::AutoGradMode grad(true);
+  EXPECT_THROW(RunNet(net, in), InvalidArgument);
+}
+
+TEST(M3vsNetTest, CudaMatchesCpu) {
+  if (!testing::CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  M3vsNet net;
+  RandomizeBatchNorm(*net);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  auto in = MakeInputs(1, 3, 64, 96, 16);
+  auto cpu = RunNet(net, in);
+  net->to(at::kCUDA);
+  Inputs gpu_in{
+      in.images.cuda(), in.intrinsics.cuda(), in.extrinsics.cuda(), in.depth_values.cuda()};
+  auto gpu = RunNet(net, gpu_in);
+  EXPECT_ALLCLOSE(gpu.depth.cpu(), cpu.depth, 1e-4, 1e-3);
+  EXPECT_ALLCLOSE(gpu.confidence.cpu(), cpu.confidence, 1e-3, 1e-3);
+  EXPECT_ALLCLOSE(gpu.normals.cpu(), cpu.normals, 1e-3, 1e-3);
+}
+
+}  // namespace
+}  // namespace m3vs::model
