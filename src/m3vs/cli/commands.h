@@ -14,6 +14,8 @@ int RunFuseCommand(int argc, char** argv);
 int RunInspectCommand(int argc, char** argv);
 int RunSynthCommand(int argc, char** argv);
 int RunTrainCommand(int argc, char** argv);
+int RunReconstructCommand(int argc, char** argv);
+int RunDemoCommand(int argc, char** argv);
 
 
 }  // namespace m3vs::cli

@@ -35,6 +35,8 @@ const std::vector<Command>& Commands() {
       {"eval-depth", RunEvalDepthCommand, "depth-map metrics against GT depths (JSON, error maps)"},
       {"eval-dtu", RunEvalDtuCommand, "DTU accuracy / completeness / overall (one scan or a batch)"},
       {"eval-tnt", RunEvalTntCommand, "Tanks and Temples precision / recall / F-score at tau"},
+      {"reconstruct", RunReconstructCommand, "infer + fuse + evaluate a scan, with a summary"},
+      {"demo", RunDemoCommand, "synthetic scan -> default model -> evaluated point cloud"},
       {"eval-cloud", RunEvalCloudCommand, "cloud vs GT cloud without masks (synthetic scenes)"},
   };
   return commands;

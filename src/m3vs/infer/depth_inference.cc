@@ -15,6 +15,7 @@
 #include "m3vs/model/checkpoint.h"
 #include "m3vs/train/checkpoint.h"
 #include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
 #include "m3vs/util/logging.h"
 #include "m3vs/util/progress.h"
 #include "m3vs/util/system.h"

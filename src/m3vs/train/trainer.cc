@@ -11,6 +11,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "m3vs/model/checkpoint.h"
 #include "m3vs/train/lr_schedule.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/logging.h"
@@ -127,6 +128,8 @@ void Trainer::WriteCheckpoint(const std::string& name) {
   state_.rng_state = CaptureRngState();
   last_checkpoint_ = std::filesystem::path(config_.train.out_dir) / "checkpoints" / (name + ".ckpt");
   SaveCheckpoint(last_checkpoint_, *model_, *optimizer_, state_);
+  // The latest weights as a native model checkpoint, for `m3vs infer --checkpoint`.
+  model::SaveCheckpoint(std::filesystem::path(config_.train.out_dir) / "model.ckpt", model_);
 }
 
 void Trainer::LogStep(const StepRecord& r) {

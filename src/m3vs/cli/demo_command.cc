@@ -1,0 +1,71 @@
+// m3vs demo: a synthetic scan, reconstructed with the shipped default model and evaluated against
+// its exact ground truth. No arguments needed.
+#include <CLI/CLI.hpp>
+
+#include <cstdio>
+#include <cstdlib>
+
+#include "m3vs/cli/commands.h"
+#include "m3vs/cli/pipeline.h"
+#include "m3vs/synth/synthesize.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/logging.h"
+#include "m3vs/util/system.h"
+
+namespace m3vs::cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+// The shipped model: $M3VS_MODEL, else models/m3vs-synthetic.ckpt of the source tree.
+fs::path DefaultModel() {
+  if (const char* m = std::getenv("M3VS_MODEL"); m && *m) return m;
+  return fs::path(M3VS_SOURCE_DIR) / "models" / "m3vs-synthetic.ckpt";
+}
+
+}  // namespace
+
+int RunDemoCommand(int argc, char** argv) {
+  CLI::App app{"Generate a synthetic scan, reconstruct it with the default model, evaluate it."};
+  std::string out = "m3vs-demo", checkpoint = DefaultModel().string();
+  synth::SynthOptions so;
+  so.layout = synth::SynthLayout::kScan;
+  so.width = 640;
+  so.height = 512;
+  so.rig.num_views = 16;
+  so.seed = 7;
+  so.max_gt_points = 1500000;
+  ReconstructOptions ro;
+  ro.num_depth = 96;
+  ro.interval_scale = 2.12;  // 96 planes of 5.3 mm over DTU's 425..934 mm
+  ro.infer.depth_output = infer::DepthOutput::kRefined;
+  ro.fusion.num_sources = 6;
+  app.add_option("--out", out, "output folder")->capture_default_str();
+  app.add_option("--checkpoint", checkpoint, "model (default: the shipped synthetic model)")
+      ->capture_default_str();
+  app.add_option("--views", so.rig.num_views, "cameras of the synthetic scan")->capture_default_str();
+  app.add_option("--width", so.width, "image width")->capture_default_str();
+  app.add_option("--height", so.height, "image height")->capture_default_str();
+  app.add_option("--seed", so.seed, "scene seed")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  if (!fs::exists(checkpoint)) {
+    throw IoError(checkpoint, "the demo model is missing (set M3VS_MODEL or --checkpoint)");
+  }
+  Timer timer;
+  LogInfo("1/3 rendering a synthetic scan (" + std::to_string(so.rig.num_views) + " views, " +
+          std::to_string(so.width) + "x" + std::to_string(so.height) + ")");
+  const synth::SynthResult scene = synth::Synthesize(so, fs::path(out) / "data");
+  const fs::path scan = scene.scan_roots.at(0);
+  LogInfo("2/3 reconstructing with " + checkpoint);
+  const ReconstructReport r = Reconstruct(scan, checkpoint, fs::path(out) / "reconstruction", ro);
+  LogInfo("3/3 writing the summary");
+  WriteSummaryPages(r, "m3vs demo",
+                    "A synthetic scan with exact ground truth (m3vs synth, seed " +
+                        std::to_string(so.seed) + "), reconstructed by the default model " +
+                        checkpoint + " and scored with the DTU protocol against its GT surface.");
+  std::printf("%s  total time: %.1f s\n  summary: %s\n", SummaryTable(r).c_str(), timer.Seconds(),
+              (r.out / "summary.html").c_str());
+  return 0;
+}
+
+}  // namespace m3vs::cli

@@ -1,0 +1,227 @@
+#include "m3vs/cli/pipeline.h"
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include <cstdio>
+#include <limits>
+#include <sstream>
+
+#include "m3vs/data/scan_dataset.h"
+#include "m3vs/eval/error_cloud.h"
+#include "m3vs/fusion/fusion_io.h"
+#include "m3vs/io/image.h"
+#include "m3vs/io/mat_file.h"
+#include "m3vs/io/ply.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+#include "m3vs/util/logging.h"
+#include "m3vs/util/system.h"
+
+namespace m3vs::cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string Name8(int v) {
+  char b[16];
+  std::snprintf(b, sizeof(b), "%08d", v);
+  return b;
+}
+
+// The fused cloud seen from a scan camera (nearest point per pixel), so the summary shows it.
+cv::Mat RenderCloud(const io::PointCloud& cloud, const io::MvsCamera& cam, cv::Size size) {
+  cv::Mat img(size, CV_8UC3, cv::Scalar(24, 24, 24));
+  cv::Mat zbuf(size, CV_32FC1, cv::Scalar(std::numeric_limits<float>::infinity()));
+  const Eigen::Matrix3d R = cam.cam_from_world.topLeftCorner<3, 3>();
+  const Eigen::Vector3d t = cam.cam_from_world.topRightCorner<3, 1>();
+  for (size_t i = 0; i < cloud.size(); ++i) {
+    const Eigen::Vector3d x = R * cloud.points[i].cast<double>() + t;
+    if (x.z() <= 0) continue;
+    const Eigen::Vector3d p = cam.K * x;
+    const int u = static_cast<int>(std::lround(p.x() / p.z())),
+              v = static_cast<int>(std::lround(p.y() / p.z()));
+    if (u < 0 || v < 0 || u >= size.width || v >= size.height) continue;
+    if (x.z() >= zbuf.at<float>(v, u)) continue;
+    zbuf.at<float>(v, u) = static_cast<float>(x.z());
+    const auto& c = cloud.colors.empty() ? std::array<uint8_t, 3>{200, 200, 200} : cloud.colors[i];
+    img.at<cv::Vec3b>(v, u) = cv::Vec3b(c[0], c[1], c[2]);
+  }
+  return img;
+}
+
+}  // namespace
+
+void ReconstructOptions::Check() const {
+  CheckArg(views >= 2, "views must be at least 2");
+  CheckArg(num_depth >= 8 && num_depth % 8 == 0, "num_depth must be a positive multiple of 8");
+  CheckArg(interval_scale > 0, "interval_scale must be positive");
+  infer.Check();
+  fusion.Check();
+}
+
+ReconstructReport Reconstruct(const fs::path& scan, const fs::path& checkpoint, const fs::path& out,
+                              const ReconstructOptions& options) {
+  options.Check();
+  RequireDirectory(scan);
+  SetNumThreads(options.threads);
+  ReconstructReport report;
+  report.scan = scan;
+  report.out = out;
+
+  // 1. Depth maps.
+  data::ScanDatasetOptions d;
+  d.scans = {scan};
+  d.views.num_views = options.views;
+  d.views.num_depths = options.num_depth;
+  d.views.interval_scale = options.interval_scale;
+  d.views.resolution.bottom_crop = options.bottom_crop;
+  d.views.resolution.max_width = options.max_width;
+  d.views.resolution.max_height = options.max_height;
+  d.views.load_depth_gt = false;
+  const data::ScanDataset dataset(d);
+  model::M3vsNet net = infer::LoadInferenceModel(checkpoint);
+  LogInfo("model " + net->options().ToString() + "; " + std::to_string(dataset.size()) + " views");
+  const infer::InferSummary inferred = infer::InferDataset(net, dataset, out, options.infer);
+  report.views = inferred.views;
+  report.infer_seconds = inferred.seconds;
+
+  // 2. Fusion.
+  fusion::FusionLoadOptions load;
+  load.num_sources = options.fusion.num_sources;
+  load.threads = options.threads;
+  const fusion::FusionInputs inputs = fusion::LoadFusionInputs(scan, out, load);
+  fusion::FusionOptions fo = options.fusion;
+  fo.keep_masks = true;
+  const fusion::FusionResult fused = fusion::FuseDepthMaps(inputs.views, inputs.pairs, fo);
+  report.cloud = out / "cloud.ply";
+  io::WritePly(report.cloud, fused.cloud);
+  fusion::WriteFusionMasks(out / "masks", fused.masks);
+  report.points = static_cast<int64_t>(fused.cloud.size());
+  report.fusion_seconds = fused.seconds;
+  if (!inputs.views.empty()) {
+    const auto& v0 = inputs.views.front();
+    io::WriteImage(out / "preview" / "cloud.png", RenderCloud(fused.cloud, v0.camera, v0.image_size));
+  }
+
+  // 3. Evaluation against whatever ground truth the scan has.
+  Timer eval_timer;
+  nlohmann::json metrics;
+  const io::ScanLayout layout{scan};
+  if (options.evaluate && fs::exists(layout.GtPointsPath()) && !fused.cloud.empty()) {
+    const io::PointCloud gt = io::ReadPly(layout.GtPointsPath());
+    if (fs::exists(layout.ObsMaskPath()) && fs::exists(layout.PlanePath())) {
+      eval::DtuEvalOptions eo;
+      eo.keep_errors = true;
+      eo.threads = options.threads;
+      report.dtu = eval::EvaluateDtu(fused.cloud.points, gt.points,
+                                     io::ReadObsMask(layout.ObsMaskPath()),
+                                     io::ReadPlane(layout.PlanePath()), eo);
+      metrics["dtu"] = eval::ToJson(*report.dtu);
+    }
+    eval::CloudEvalOptions co;
+    co.reduce_spacing = 0.0;  // keep one distance per fused point (error cloud)
+    co.max_dist = 20.0;
+    co.taus = {0.5, 1.0, 2.0};
+    co.keep_errors = true;
+    co.threads = options.threads;
+    report.cloud_eval = eval::EvaluateClouds(fused.cloud.points, gt.points, co);
+    metrics["cloud"] = eval::ToJson(*report.cloud_eval);
+    if (report.dtu && !report.dtu->accuracy_errors.empty()) {
+      // Where the reconstruction is wrong: every fused point coloured by its distance to the GT.
+      eval::WriteErrorCloud(out / "eval" / "cloud_accuracy.ply", fused.cloud.points,
+                            report.cloud_eval->accuracy_errors, 2.0, 20.0);
+    }
+  }
+  if (options.evaluate && fs::is_directory(scan / "depth_gt")) {
+    eval::DepthMetricsOptions mo;
+    mo.default_depth_num = options.num_depth;
+    report.depth = eval::EvaluateDepthFolder(out, scan, out / "eval", mo);
+    metrics["depth"] = eval::ToJson(*report.depth);
+  }
+  report.eval_seconds = eval_timer.Seconds();
+  report.peak_rss = PeakRssBytes();
+  metrics["views"] = report.views;
+  metrics["points"] = report.points;
+  metrics["seconds"] = {{"infer", report.infer_seconds},
+                        {"fusion", report.fusion_seconds},
+                        {"eval", report.eval_seconds}};
+  metrics["peak_rss_bytes"] = report.peak_rss;
+  WriteStreamAtomically(out / "metrics.json", [&](std::ostream& o) { o << metrics.dump(2) << "\n"; });
+  return report;
+}
+
+std::string SummaryTable(const ReconstructReport& r) {
+  std::ostringstream os;
+  char line[160];
+  auto row = [&](const char* name, const std::string& value) {
+    std::snprintf(line, sizeof(line), "  %-34s %s\n", name, value.c_str());
+    os << line;
+  };
+  auto num = [](double v, const char* unit) {
+    char b[64];
+    std::snprintf(b, sizeof(b), "%.3f%s", v, unit);
+    return std::string(b);
+  };
+  os << "m3vs reconstruct: " << r.scan.string() << "\n";
+  row("views", std::to_string(r.views));
+  row("fused points", std::to_string(r.points));
+  row("time infer / fuse / eval", num(r.infer_seconds, " s / ") + num(r.fusion_seconds, " s / ") +
+                                      num(r.eval_seconds, " s"));
+  row("peak memory", num(r.peak_rss / double(1 << 30), " GiB"));
+  if (r.dtu) {
+    row("DTU accuracy (mean)", num(r.dtu->accuracy.mean, " mm"));
+    row("DTU completeness (mean)", num(r.dtu->completeness.mean, " mm"));
+    row("DTU overall", num(r.dtu->overall, " mm"));
+  }
+  if (r.cloud_eval) {
+    for (const auto& f : r.cloud_eval->fscores) {
+      std::snprintf(line, sizeof(line), "F-score @ %.1f mm (P / R)", f.tau);
+      row(line, num(100 * f.fscore, " %") + " (" + num(100 * f.precision, " / ") +
+                    num(100 * f.recall, ")"));
+    }
+  }
+  if (r.depth && !r.depth->thresholds.empty()) {
+    row("depth MAE (mean of views)", num(r.depth->mae_mean, ""));
+    for (size_t k = 0; k < r.depth->thresholds.size(); ++k) {
+      std::snprintf(line, sizeof(line), "depth within %.0f units", r.depth->thresholds[k]);
+      row(line, num(r.depth->within_mean[k], " %"));
+    }
+  }
+  row("point cloud", r.cloud.string());
+  return os.str();
+}
+
+void WriteSummaryPages(const ReconstructReport& r, const std::string& title,
+                       const std::string& notes) {
+  const std::string table = SummaryTable(r);
+  std::vector<std::string> views;
+  for (const auto& e : fs::directory_iterator(r.out / "depth_est")) {
+    views.push_back(e.path().stem().string());
+  }
+  std::sort(views.begin(), views.end());
+  if (views.size() > 3) views = {views[0], views[views.size() / 2], views.back()};
+  std::ostringstream md, html;
+  md << "# " << title << "\n\n" << notes << "\n\n```\n" << table << "```\n\n";
+  md << "![fused cloud](preview/cloud.png)\n\n| view | depth | confidence | error |\n|---|---|---|---|\n";
+  html << "<!doctype html><html><head><meta charset=\"utf-8\"><title>" << title
+       << "</title><style>body{font-family:sans-serif;margin:2em}img{width:300px;margin:4px}"
+          "pre{background:#f4f4f4;padding:1em}</style></head><body><h1>"
+       << title << "</h1><p>" << notes << "</p><pre>" << table
+       << "</pre><h2>Fused point cloud (seen from the first camera)</h2>"
+          "<img src=\"preview/cloud.png\" style=\"width:640px\"><h2>Depth maps</h2><table>"
+          "<tr><th>view</th><th>depth</th><th>confidence</th><th>error</th></tr>";
+  for (const auto& v : views) {
+    const std::string err = "eval/error_maps/" + v + ".png";
+    md << "| " << v << " | ![](preview/" << v << "_depth.png) | ![](preview/" << v
+       << "_confidence.png) | " << (fs::exists(r.out / err) ? "![](" + err + ")" : "") << " |\n";
+    html << "<tr><td>" << v << "</td><td><img src=\"preview/" << v
+         << "_depth.png\"></td><td><img src=\"preview/" << v << "_confidence.png\"></td><td>"
+         << (fs::exists(r.out / err) ? "<img src=\"" + err + "\">" : "") << "</td></tr>";
+  }
+  html << "</table></body></html>\n";
+  WriteStreamAtomically(r.out / "summary.md", [&](std::ostream& o) { o << md.str(); });
+  WriteStreamAtomically(r.out / "summary.html", [&](std::ostream& o) { o << html.str(); });
+}
+
+}  // namespace m3vs::cli

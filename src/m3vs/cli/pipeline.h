@@ -1,0 +1,55 @@
+// The main job of m3vs in one call: inference, fusion and, where ground truth exists, evaluation
+// (`m3vs reconstruct`), and the built-in demo on a synthetic scan (`m3vs demo`).
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "m3vs/eval/cloud_eval.h"
+#include "m3vs/eval/depth_metrics.h"
+#include "m3vs/eval/dtu_eval.h"
+#include "m3vs/fusion/depth_fusion.h"
+#include "m3vs/infer/depth_inference.h"
+
+namespace m3vs::cli {
+
+struct ReconstructOptions {
+  int views = 3;                 // V at inference (M3VSNet eval: 3)
+  int num_depth = 192;           // D
+  double interval_scale = 1.06;  // the cams' interval times this
+  int bottom_crop = 0;
+  int max_width = 0, max_height = 0;
+  infer::InferOptions infer;     // device, precision, tiles; depth_output refined by default
+  fusion::FusionOptions fusion;  // MVSNet filter: conf > 0.8, < 1 px, < 0.01, >= 3 sources
+  bool evaluate = true;          // when the scan has gt/ (synthetic scans) or depth_gt/
+  int threads = 0;
+
+  void Check() const;
+};
+
+struct ReconstructReport {
+  std::filesystem::path scan, out, cloud;
+  int64_t views = 0, points = 0;
+  double infer_seconds = 0, fusion_seconds = 0, eval_seconds = 0;
+  int64_t peak_rss = 0;
+  std::optional<eval::DtuResult> dtu;            // DTU protocol with the scan's ObsMask/Plane
+  std::optional<eval::CloudEvalResult> cloud_eval;  // plain cloud vs GT cloud
+  std::optional<eval::DepthMetrics> depth;       // depth maps vs depth_gt
+};
+
+// SCAN -> OUT/{depth_est, confidence, normal, preview}/, OUT/cloud.ply, OUT/masks/,
+// OUT/eval/ (error clouds, error maps, metrics.json) and OUT/summary.md, OUT/summary.html.
+ReconstructReport Reconstruct(const std::filesystem::path& scan,
+                              const std::filesystem::path& checkpoint,
+                              const std::filesystem::path& out,
+                              const ReconstructOptions& options);
+
+// The figures as a terminal table.
+std::string SummaryTable(const ReconstructReport& report);
+// Writes OUT/summary.md and OUT/summary.html (with the preview images of a few views).
+void WriteSummaryPages(const ReconstructReport& report, const std::string& title,
+                       const std::string& notes);
+
+}  // namespace m3vs::cli
