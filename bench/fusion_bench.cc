@@ -24,8 +24,8 @@ const BenchScene& Scene() {
     geometry.plane_half = 6.0;  // the background fills every view
     const auto cams = testing::CapCameras(7, 7, 5.0, 0.3, 1400.0, 800.0, 592.0);
     for (size_t i = 0; i < cams.size(); ++i)
-      s.views.push_back(testing::RenderView(geometry, cams[i], static_cast<int>(i), {1600, 1184},
-                                            {400, 296}, false, true));
+      s.views.push_back(testing::RenderView(
+          geometry, cams[i], static_cast<int>(i), {1600, 1184}, {400, 296}, false, true));
     s.pairs = testing::NearestPairs(cams, 10);
     // Like a DTU confidence map: 52% of the pixels pass conf > 0.8, so about 3 M points result.
     std::mt19937 rng(1);

@@ -2,7 +2,6 @@
 // 1600x1200 depth map (PFM), cam.txt / pair.txt parsing and image size probing. Files live in
 // $TMPDIR/m3vs_io_bench. See BENCHMARKS.md "io".
 #include <benchmark/benchmark.h>
-
 #include <opencv2/core.hpp>
 
 #include <cstdlib>

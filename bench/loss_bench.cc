@@ -6,11 +6,19 @@
 #include <benchmark/benchmark.h>
 #include <torch/autograd.h>
 
+#include <cstdlib>
+
 #include "m3vs/loss/multi_metric_loss.h"
 #include "m3vs/util/logging.h"
 #include "m3vs/util/system.h"
 
 namespace {
+
+// Intra-op threads: $M3VS_BENCH_THREADS, else every core.
+void SetThreads() {
+  const char* env = std::getenv("M3VS_BENCH_THREADS");
+  m3vs::SetNumThreads(env ? std::atoi(env) : 0);
+}
 
 using namespace m3vs::loss;
 
@@ -77,7 +85,7 @@ LossOptions Only(Term t) {
 }
 
 void BM_Term(benchmark::State& state) {
-  m3vs::SetNumThreads(0);
+  SetThreads();
   const MultiMetricLoss loss(Only(static_cast<Term>(state.range(0))));
   const auto in = Inputs(Data().depth);
   torch::NoGradGuard no_grad;
@@ -88,19 +96,22 @@ BENCHMARK(BM_Term)
     ->DenseRange(0, 4)
     ->Unit(benchmark::kMillisecond);
 
-void BM_TotalForwardBackward(benchmark::State& state) {
-  m3vs::SetNumThreads(0);
-  const MultiMetricLoss loss{LossOptions()};
+void BM_TermForwardBackward(benchmark::State& state) {
+  SetThreads();
+  const MultiMetricLoss loss(Only(static_cast<Term>(state.range(0))));
   for (auto _ : state) {
     auto depth = Data().depth.clone().requires_grad_(true);
     loss.Compute(Inputs(depth)).total.backward();
     benchmark::DoNotOptimize(depth.grad().data_ptr());
   }
 }
-BENCHMARK(BM_TotalForwardBackward)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_TermForwardBackward)
+    ->ArgName("term(0=photo,1=ssim,2=smooth,3=feature,4=all)")
+    ->DenseRange(0, 4)
+    ->Unit(benchmark::kMillisecond);
 
 void BM_VggForwardThreeViews(benchmark::State& state) {
-  m3vs::SetNumThreads(0);
+  SetThreads();
   const auto& images = Data().images;
   for (auto _ : state) {
     const auto f = ComputeVggFeatures(Vgg(), images, {8, 15, 22});
@@ -111,4 +122,12 @@ BENCHMARK(BM_VggForwardThreeViews)->Unit(benchmark::kMillisecond)->Iterations(2)
 
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  SetThreads();
+  Data();  // build the inputs (and their VGG features) outside the timed loops
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -70,8 +70,8 @@ void BM_SynthesizeScan(benchmark::State& state) {
   }
   std::error_code ec;
   std::filesystem::remove_all(dir, ec);
-  state.SetLabel(std::string("49 views 1600x1200 2x2, ") +
-                 (o.write_depth_gt ? "with" : "without") + " depth_gt");
+  state.SetLabel(std::string("49 views 1600x1200 2x2, ") + (o.write_depth_gt ? "with" : "without") +
+                 " depth_gt");
 }
 BENCHMARK(BM_SynthesizeScan)->Arg(0)->Arg(1)->Unit(benchmark::kSecond)->Iterations(1);
 

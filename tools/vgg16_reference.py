@@ -2,7 +2,9 @@
 """Writes the fixtures of the C++ VGG16 cross-check (loss_test, Vgg16CrossCheck) into OUT_DIR.
 
   raw_features.pt  model.features.state_dict() of a seeded random torchvision VGG16 (an OrderedDict
-                   with keys "0.weight", ...: the unprefixed form; convert with export_vgg16.py)
+                   with keys "0.weight", ...: the unprefixed form)
+  exported.pt      raw_features.pt converted by export_vgg16.main (the CLI's code path, run in
+                   this process to import torch only once)
   reference.pt     {"input": (2, 3, 64, 96) in [0, 1], "out8", "out15", "out22", "out29"}: the
                    outputs of features[:i + 1] on the ImageNet-normalised input (torchvision's
                    own modules, no m3vs code)
@@ -14,6 +16,9 @@ import sys
 
 import torch
 import torchvision
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import export_vgg16  # noqa: E402
 
 
 def main(out_dir, seed):
@@ -40,7 +45,8 @@ def main(out_dir, seed):
             if i in (8, 15, 22, 29):
                 ref[f"out{i}"] = y.clone()
     torch.save(ref, os.path.join(out_dir, "reference.pt"))
-    return 0
+    return export_vgg16.main([os.path.join(out_dir, "raw_features.pt"),
+                              os.path.join(out_dir, "exported.pt")])
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 # Layers, bottom to top. A module may include only modules listed before it (see docs/architecture.md;
 # scripts/check-layers.sh enforces it):
-#   util -> geometry -> io -> synth, data -> model, loss -> train, infer -> fusion, eval -> cli
+#   util -> geometry -> io -> synth, data -> model, loss -> train -> infer -> fusion, eval -> cli
 # geometry, model, loss and train (and util) need LibTorch only; M3VS_TORCH_ONLY builds just those.
 add_library(m3vs_pch OBJECT pch.cc)
 target_link_libraries(m3vs_pch PUBLIC ${TORCH_LIBRARIES})

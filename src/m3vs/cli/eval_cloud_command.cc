@@ -43,20 +43,32 @@ int RunEvalCloudCommand(int argc, char** argv) {
   o.Check();
   const io::PointCloud g = io::ReadPly(gt);
   const eval::CloudEvalResult r = eval::EvaluateClouds(io::ReadPly(pred).points, g.points, o);
-  std::printf("acc %.6g  comp %.6g  overall %.6g  (%lld / %lld points)\n", r.accuracy.mean,
-              r.completeness.mean, r.overall, static_cast<long long>(r.pred_evaluated),
+  std::printf("acc %.6g  comp %.6g  overall %.6g  (%lld / %lld points)\n",
+              r.accuracy.mean,
+              r.completeness.mean,
+              r.overall,
+              static_cast<long long>(r.pred_evaluated),
               static_cast<long long>(r.gt_points));
   for (const auto& f : r.fscores)
-    std::printf("  tau %g: precision %.2f%%  recall %.2f%%  F %.2f\n", f.tau, 100 * f.precision,
-                100 * f.recall, 100 * f.fscore);
+    std::printf("  tau %g: precision %.2f%%  recall %.2f%%  F %.2f\n",
+                f.tau,
+                100 * f.precision,
+                100 * f.recall,
+                100 * f.fscore);
   if (!error_cloud.empty()) {
-    const double vis = !o.taus.empty()         ? o.taus.back()
-                      : r.accuracy.mean > 0 ? 3 * r.accuracy.mean
-                                            : 1.0;
-    eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_acc"), r.pred_evaluated_points,
-                          r.accuracy_errors, vis, o.max_dist);
-    eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_comp"), eval::FinitePoints(g.points),
-                          r.completeness_errors, vis, o.max_dist);
+    const double vis = !o.taus.empty()       ? o.taus.back()
+                       : r.accuracy.mean > 0 ? 3 * r.accuracy.mean
+                                             : 1.0;
+    eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_acc"),
+                          r.pred_evaluated_points,
+                          r.accuracy_errors,
+                          vis,
+                          o.max_dist);
+    eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_comp"),
+                          eval::FinitePoints(g.points),
+                          r.completeness_errors,
+                          vis,
+                          o.max_dist);
   }
   if (!out.empty()) {
     const std::string text = eval::ToJson(r).dump(2) + "\n";

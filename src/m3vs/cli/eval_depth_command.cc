@@ -26,11 +26,11 @@ int RunEvalDepthCommand(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--interval", o.interval, "depth interval (0: from the GT scan's cams)")
       ->capture_default_str();
-  app.add_option("--conf", o.confidence_threshold,
-                 "only pixels with confidence > CONF (< 0: all pixels)")
+  app.add_option(
+         "--conf", o.confidence_threshold, "only pixels with confidence > CONF (< 0: all pixels)")
       ->capture_default_str();
-  app.add_flag("--range-mask", o.range_mask,
-               "M3VSNet mask: min + interval < gt < min + (D - 2) interval");
+  app.add_flag(
+      "--range-mask", o.range_mask, "M3VSNet mask: min + interval < gt < min + (D - 2) interval");
   app.add_option("--error-max", o.error_map_max, "colour scale of the error maps (0: max t)")
       ->capture_default_str();
   app.add_flag("--no-error-maps", no_maps, "do not write error_maps/");
@@ -42,14 +42,21 @@ int RunEvalDepthCommand(int argc, char** argv) {
   o.write_error_maps = !no_maps;
   o.Check();
   const eval::DepthMetrics m = eval::EvaluateDepthFolder(depths, gt, out, o);
-  std::printf("%zu views, %lld pixels: MAE %.4f (mean of views) / %.4f (pooled)\n", m.views.size(),
-              static_cast<long long>(m.pixels), m.mae_mean, m.mae_pooled);
+  std::printf("%zu views, %lld pixels: MAE %.4f (mean of views) / %.4f (pooled)\n",
+              m.views.size(),
+              static_cast<long long>(m.pixels),
+              m.mae_mean,
+              m.mae_pooled);
   for (size_t k = 0; k < m.thresholds.size(); ++k)
-    std::printf("  <= %g: %.2f%% (mean of views) / %.2f%% (pooled)\n", m.thresholds[k],
-                100 * m.within_mean[k], 100 * m.within_pooled[k]);
+    std::printf("  <= %g: %.2f%% (mean of views) / %.2f%% (pooled)\n",
+                m.thresholds[k],
+                100 * m.within_mean[k],
+                100 * m.within_pooled[k]);
   for (size_t k = 0; k < m.within_interval_mean.size(); ++k)
-    std::printf("  <= %g intervals: %.2f%% / %.2f%%\n", m.interval_thresholds[k],
-                100 * m.within_interval_mean[k], 100 * m.within_interval_pooled[k]);
+    std::printf("  <= %g intervals: %.2f%% / %.2f%%\n",
+                m.interval_thresholds[k],
+                100 * m.within_interval_mean[k],
+                100 * m.within_interval_pooled[k]);
   return 0;
 }
 

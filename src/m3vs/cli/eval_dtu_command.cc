@@ -18,17 +18,24 @@
 namespace m3vs::cli {
 namespace {
 
-eval::DtuResult EvaluateOne(const std::string& pred, const std::string& gt,
-                            const std::string& obsmask, const std::string& plane, int scan,
+eval::DtuResult EvaluateOne(const std::string& pred,
+                            const std::string& gt,
+                            const std::string& obsmask,
+                            const std::string& plane,
+                            int scan,
                             const eval::DtuEvalOptions& o) {
   const io::PointCloud p = io::ReadPly(pred);
   const io::PointCloud g = io::ReadPly(gt);
-  eval::DtuResult r = eval::EvaluateDtu(p.points, g.points, io::ReadObsMask(obsmask),
-                                        io::ReadPlane(plane), o);
+  eval::DtuResult r =
+      eval::EvaluateDtu(p.points, g.points, io::ReadObsMask(obsmask), io::ReadPlane(plane), o);
   r.scan = scan;
   std::printf("scan %d: acc %.4f  comp %.4f  overall %.4f mm  (%lld -> %lld points, %.1fs)\n",
-              scan, r.accuracy.mean, r.completeness.mean, r.overall,
-              static_cast<long long>(r.pred_points), static_cast<long long>(r.reduced_points),
+              scan,
+              r.accuracy.mean,
+              r.completeness.mean,
+              r.overall,
+              static_cast<long long>(r.pred_points),
+              static_cast<long long>(r.reduced_points),
               r.seconds);
   return r;
 }
@@ -56,7 +63,8 @@ int RunEvalDtuCommand(int argc, char** argv) {
   app.add_option("--scans", scans, "batch: scan numbers")->delimiter(',');
   app.add_option("--method", method, "batch: file name prefix")->capture_default_str();
   app.add_option("--out", out, "write the results as JSON");
-  app.add_option("--error-cloud", error_cloud,
+  app.add_option("--error-cloud",
+                 error_cloud,
                  "write <stem>_acc.ply and <stem>_comp.ply coloured by distance (single scan)");
   app.add_option("--spacing", o.reduce_spacing, "reduction spacing in mm (<= 0: none)")
       ->capture_default_str();
@@ -83,10 +91,13 @@ int RunEvalDtuCommand(int argc, char** argv) {
     const eval::DtuResult r = EvaluateOne(pred, gt, obsmask, plane, scan, o);
     if (!error_cloud.empty()) {
       const io::PointCloud g = io::ReadPly(gt);
-      eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_acc"), r.reduced, r.accuracy_errors,
-                            10.0, o.max_dist);
-      eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_comp"), eval::FinitePoints(g.points),
-                            r.completeness_errors, 10.0, o.max_dist);
+      eval::WriteErrorCloud(
+          eval::WithSuffix(error_cloud, "_acc"), r.reduced, r.accuracy_errors, 10.0, o.max_dist);
+      eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_comp"),
+                            eval::FinitePoints(g.points),
+                            r.completeness_errors,
+                            10.0,
+                            o.max_dist);
     }
     j = eval::ToJson(r);
   } else {
@@ -97,12 +108,18 @@ int RunEvalDtuCommand(int argc, char** argv) {
     for (const int s : scans) {
       const eval::DtuPaths paths = eval::DtuScanPaths(dtu, s);
       results.push_back(EvaluateOne(eval::DtuReconstructionPath(pred_dir, method, s).string(),
-                                    paths.stl.string(), paths.obs_mask.string(),
-                                    paths.plane.string(), s, o));
+                                    paths.stl.string(),
+                                    paths.obs_mask.string(),
+                                    paths.plane.string(),
+                                    s,
+                                    o));
     }
     const eval::DtuSummary summary = eval::SummarizeDtu(results);
-    std::printf("mean over %d scans: acc %.4f  comp %.4f  overall %.4f mm\n", summary.scans,
-                summary.accuracy, summary.completeness, summary.overall);
+    std::printf("mean over %d scans: acc %.4f  comp %.4f  overall %.4f mm\n",
+                summary.scans,
+                summary.accuracy,
+                summary.completeness,
+                summary.overall);
     j["summary"] = eval::ToJson(summary);
     j["scans"] = nlohmann::json::array();
     for (const auto& r : results) j["scans"].push_back(eval::ToJson(r));

@@ -30,7 +30,8 @@ int RunEvalTntCommand(int argc, char** argv) {
   app.add_option("--tau", o.tau, "distance threshold in scene units")->capture_default_str();
   app.add_flag("--no-downsample", no_downsample, "skip the tau/2 voxel downsampling");
   app.add_option("--out", out, "write the result as JSON");
-  app.add_option("--error-cloud", error_cloud,
+  app.add_option("--error-cloud",
+                 error_cloud,
                  "write <stem>_precision.ply and <stem>_recall.ply coloured by distance");
   app.add_option("--threads", o.threads, "worker threads (0 = every core)")->capture_default_str();
   try {
@@ -41,17 +42,29 @@ int RunEvalTntCommand(int argc, char** argv) {
   o.downsample = !no_downsample;
   o.keep_errors = !error_cloud.empty();
   o.Check();
-  const eval::TntResult r =
-      eval::EvaluateTnt(io::ReadPly(pred).points, io::ReadPly(gt).points,
-                        eval::ReadCropVolume(crop), eval::ReadMatrix4(align), o);
+  const eval::TntResult r = eval::EvaluateTnt(io::ReadPly(pred).points,
+                                              io::ReadPly(gt).points,
+                                              eval::ReadCropVolume(crop),
+                                              eval::ReadMatrix4(align),
+                                              o);
   std::printf("tau %g: precision %.2f%%  recall %.2f%%  F-score %.2f  (%lld / %lld points)\n",
-              o.tau, 100 * r.score.precision, 100 * r.score.recall, 100 * r.score.fscore,
-              static_cast<long long>(r.pred_evaluated), static_cast<long long>(r.gt_evaluated));
+              o.tau,
+              100 * r.score.precision,
+              100 * r.score.recall,
+              100 * r.score.fscore,
+              static_cast<long long>(r.pred_evaluated),
+              static_cast<long long>(r.gt_evaluated));
   if (!error_cloud.empty()) {
-    eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_precision"), r.pred_evaluated_points,
-                          r.precision_errors, o.tau, 3 * o.tau);
-    eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_recall"), r.gt_evaluated_points,
-                          r.recall_errors, o.tau, 3 * o.tau);
+    eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_precision"),
+                          r.pred_evaluated_points,
+                          r.precision_errors,
+                          o.tau,
+                          3 * o.tau);
+    eval::WriteErrorCloud(eval::WithSuffix(error_cloud, "_recall"),
+                          r.gt_evaluated_points,
+                          r.recall_errors,
+                          o.tau,
+                          3 * o.tau);
   }
   if (!out.empty()) {
     const std::string text = eval::ToJson(r).dump(2) + "\n";

@@ -20,25 +20,26 @@ void AddFusionFlags(CLI::App& app, fusion::FusionOptions* o, std::string* method
       ->capture_default_str();
   app.add_option("--conf", o->confidence_threshold, "photometric mask: confidence > CONF")
       ->capture_default_str();
-  app.add_option("--num-sources", o->num_sources,
-                 "pair.txt sources checked per view (<= 0: all)")
+  app.add_option("--num-sources", o->num_sources, "pair.txt sources checked per view (<= 0: all)")
       ->capture_default_str();
   app.add_option("--reproj", o->max_reproj_error, "mvsnet: reprojection error < REPROJ px")
       ->capture_default_str();
-  app.add_option("--rel-depth", o->max_relative_depth_diff,
-                 "mvsnet: relative depth difference < REL")
+  app.add_option(
+         "--rel-depth", o->max_relative_depth_diff, "mvsnet: relative depth difference < REL")
       ->capture_default_str();
   app.add_option("--min-views", o->min_consistent_views, "mvsnet: consistent sources >= N")
       ->capture_default_str();
   app.add_option("--dist-base", o->dynamic_reproj_base, "dypcd: level n allows n * BASE px")
       ->capture_default_str();
-  app.add_option("--rel-base", o->dynamic_relative_base,
+  app.add_option("--rel-base",
+                 o->dynamic_relative_base,
                  "dypcd: level n allows n * BASE relative depth difference")
       ->capture_default_str();
   app.add_option("--min-level", o->dynamic_min_level, "dypcd: first level")->capture_default_str();
   app.add_option("--max-level", o->dynamic_max_level, "dypcd: last (loosest) level")
       ->capture_default_str();
-  app.add_option("--depth-scale", o->depth_scale,
+  app.add_option("--depth-scale",
+                 o->depth_scale,
                  "depth-map / image scale (0 = auto: exact ratio, or 1/f for a cropped grid)")
       ->capture_default_str();
   app.add_option("--threads", o->threads, "worker threads (0 = every core)")->capture_default_str();
@@ -90,9 +91,13 @@ int RunFuseCommand(int argc, char** argv) {
     geo += s.geo;
   }
   std::printf("fused %zu points from %zu views in %.2fs (valid %lld, photo %lld, geo %lld) -> %s\n",
-              result.cloud.size(), result.stats.size(), result.seconds,
-              static_cast<long long>(valid), static_cast<long long>(photo),
-              static_cast<long long>(geo), out.c_str());
+              result.cloud.size(),
+              result.stats.size(),
+              result.seconds,
+              static_cast<long long>(valid),
+              static_cast<long long>(photo),
+              static_cast<long long>(geo),
+              out.c_str());
   return 0;
 }
 

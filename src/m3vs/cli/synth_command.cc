@@ -14,13 +14,15 @@
 namespace m3vs::cli {
 
 int RunSynthCommand(int argc, char** argv) {
-  CLI::App app("Render synthetic multi-view scenes (spheres, boxes, cylinders on a table) with "
-               "exact GT depth, GT point cloud and DTU evaluation masks, in the DTU training "
-               "and/or scan layouts",
-               "m3vs synth");
+  CLI::App app(
+      "Render synthetic multi-view scenes (spheres, boxes, cylinders on a table) with "
+      "exact GT depth, GT point cloud and DTU evaluation masks, in the DTU training "
+      "and/or scan layouts",
+      "m3vs synth");
   std::string out_dir;
   synth::SynthOptions o;
-  app.add_option("--out", out_dir,
+  app.add_option("--out",
+                 out_dir,
                  "output folder (layout both: OUT/dtu_training and OUT/dtu_testing/scanN)")
       ->required();
   const std::map<std::string, synth::SynthLayout> layouts = {
@@ -40,12 +42,12 @@ int RunSynthCommand(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--train-height", o.train_height, "training image height (depth: 1/4)")
       ->capture_default_str();
-  app.add_option("--seed", o.seed, "random seed (scenes, textures, lights)")
+  app.add_option("--seed", o.seed, "random seed (scenes, textures, lights)")->capture_default_str();
+  app.add_option(
+         "--supersampling", o.render.supersampling, "anti-aliasing: s x s samples per pixel")
       ->capture_default_str();
-  app.add_option("--supersampling", o.render.supersampling,
-                 "anti-aliasing: s x s samples per pixel")
-      ->capture_default_str();
-  app.add_option("--specular", o.render.specular,
+  app.add_option("--specular",
+                 o.render.specular,
                  "multiplier of the Blinn-Phong highlights (0 = Lambertian only)")
       ->capture_default_str();
   app.add_option("--scan-light", o.scan_light, "lighting condition (0..6) of the scan images")
@@ -56,8 +58,7 @@ int RunSynthCommand(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--test-scans", o.test_scans, "scans listed in test.txt (-1 = auto)")
       ->capture_default_str();
-  app.add_option("--gt-spacing", o.gt_spacing, "GT point cloud spacing, mm")
-      ->capture_default_str();
+  app.add_option("--gt-spacing", o.gt_spacing, "GT point cloud spacing, mm")->capture_default_str();
   app.add_option("--max-gt-points", o.max_gt_points, "cap on GT points per scan")
       ->capture_default_str();
   app.add_option("--min-objects", o.scene.min_objects, "objects per scan, at least")
@@ -66,11 +67,10 @@ int RunSynthCommand(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--distance", o.rig.distance, "camera distance to the objects, mm")
       ->capture_default_str();
-  app.add_option("--threads", o.threads, "worker threads (<= 0: all cores)")
-      ->capture_default_str();
+  app.add_option("--threads", o.threads, "worker threads (<= 0: all cores)")->capture_default_str();
   bool no_depth_gt = false, no_progress = false;
-  app.add_flag("--no-depth-gt", no_depth_gt,
-               "scan layout: skip the full-resolution depth_gt/*.pfm (large)");
+  app.add_flag(
+      "--no-depth-gt", no_depth_gt, "scan layout: skip the full-resolution depth_gt/*.pfm (large)");
   app.add_flag("--no-progress", no_progress, "no progress bar");
   try {
     app.parse(argc, argv);
@@ -84,10 +84,23 @@ int RunSynthCommand(int argc, char** argv) {
   const synth::SynthResult result = synth::Synthesize(o, out_dir);
   for (const synth::SynthScanSummary& s : result.scans) {
     char line[256];
-    std::snprintf(line, sizeof(line),
-                  "%s: %d objects, %lld GT points at %.2f mm, %.1f%% valid GT depth pixels",
-                  s.name.c_str(), s.num_objects, static_cast<long long>(s.num_gt_points),
-                  s.gt_spacing, 100.0 * s.valid_depth_fraction);
+    if (s.num_gt_points > 0) {
+      std::snprintf(line,
+                    sizeof(line),
+                    "%s: %d objects, %lld GT points at %.2f mm, %.1f%% valid GT depth pixels",
+                    s.name.c_str(),
+                    s.num_objects,
+                    static_cast<long long>(s.num_gt_points),
+                    s.gt_spacing,
+                    100.0 * s.valid_depth_fraction);
+    } else {
+      std::snprintf(line,
+                    sizeof(line),
+                    "%s: %d objects, %.1f%% valid GT depth pixels",
+                    s.name.c_str(),
+                    s.num_objects,
+                    100.0 * s.valid_depth_fraction);
+    }
     LogInfo(line);
   }
   if (!result.training_root.empty()) LogInfo("training layout: " + result.training_root.string());

@@ -9,6 +9,8 @@
 #include "m3vs/data/blendedmvs_dataset.h"
 #include "m3vs/data/dtu_dataset.h"
 #include "m3vs/data/scan_dataset.h"
+#include "m3vs/io/colmap_import.h"
+#include "m3vs/io/colmap_test_scene.h"
 #include "m3vs/io/image.h"
 #include "m3vs/io/layout.h"
 #include "m3vs/io/mvsnet_cam.h"
@@ -249,6 +251,32 @@ TEST(ScanDataset, DtuTestBottomCropAndErrors) {
   } catch (const IoError& e) {
     EXPECT_NE(std::string(e.what()).find("00000002_cam.txt"), std::string::npos) << e.what();
   }
+}
+
+TEST(ScanDataset, ReadsAColmapImport) {
+  const fs::path root = m3vs::testing::CreateTestDir();
+  const io::testing::SyntheticColmapScene scene = io::testing::MakeSyntheticColmapScene(4, 60);
+  io::WriteColmapModel(root / "sparse", scene.model, io::ColmapFormat::kText);
+  for (const auto& [id, im] : scene.model.images) {
+    io::WriteImage(root / "images" / im.name, cv::Mat(240, 320, CV_8UC3, cv::Scalar(9, 9, 9)));
+  }
+  io::ColmapImportOptions import_options;
+  import_options.progress = false;
+  import_options.depth_num = 64;
+  io::ImportColmap(root / "sparse", root / "images", root / "scan1", import_options);
+  ScanDatasetOptions options;
+  options.scans = {root / "scan1"};
+  options.views.num_depths = 64;
+  options.views.interval_scale = 1.0;
+  const ScanDataset dataset(options);
+  ASSERT_EQ(dataset.size(), 4);
+  const MvsSample s = dataset.Get(0);
+  ASSERT_EQ(s.images.sizes(), (at::IntArrayRef{3, 3, 224, 320}));  // 240 -> 224 rows at y0 = 8
+  EXPECT_FLOAT_EQ(s.intrinsics[0][1][2].item<float>(), static_cast<float>(scene.cy - 8));
+  // The hypotheses span the imported [depth_min, depth_max] of the reference.
+  const io::MvsCamera cam = io::ReadMvsCamera(io::ScanLayout{root / "scan1"}.CameraPath(0));
+  EXPECT_FLOAT_EQ(s.depth_values[0].item<float>(), static_cast<float>(cam.depth_min));
+  EXPECT_NEAR(s.depth_values[63].item<float>(), *cam.depth_max, 1e-4 * *cam.depth_max);
 }
 
 TEST(BlendedMvsDataset, SkipsInvalidRangesAndFitsTheRange) {

@@ -41,7 +41,8 @@ DistanceStats ComputeDistanceStats(const std::vector<float>& distances, double m
   return s;
 }
 
-FScore ComputeFScore(const std::vector<float>& pred_to_gt, const std::vector<float>& gt_to_pred,
+FScore ComputeFScore(const std::vector<float>& pred_to_gt,
+                     const std::vector<float>& gt_to_pred,
                      double tau) {
   FScore f;
   f.tau = tau;
@@ -50,9 +51,8 @@ FScore ComputeFScore(const std::vector<float>& pred_to_gt, const std::vector<flo
   for (const float d : gt_to_pred) r += d < tau;
   f.precision = pred_to_gt.empty() ? 0.0 : static_cast<double>(p) / pred_to_gt.size();
   f.recall = gt_to_pred.empty() ? 0.0 : static_cast<double>(r) / gt_to_pred.size();
-  f.fscore = f.precision + f.recall > 0
-                 ? 2.0 * f.precision * f.recall / (f.precision + f.recall)
-                 : 0.0;
+  f.fscore =
+      f.precision + f.recall > 0 ? 2.0 * f.precision * f.recall / (f.precision + f.recall) : 0.0;
   return f;
 }
 
@@ -92,8 +92,8 @@ CloudEvalResult EvaluateClouds(const std::vector<Eigen::Vector3f>& pred,
   if (p.empty()) throw DataError("the reconstruction has no (finite) points");
   if (g.empty()) throw DataError("the ground truth has no (finite) points");
   if (options.reduce_spacing > 0) {
-    const std::vector<int64_t> kept = ReducePoints(p, options.reduce_spacing, options.seed,
-                                                   options.threads);
+    const std::vector<int64_t> kept =
+        ReducePoints(p, options.reduce_spacing, options.seed, options.threads);
     std::vector<Eigen::Vector3f> reduced(kept.size());
     for (size_t i = 0; i < kept.size(); ++i) reduced[i] = p[kept[i]];
     p.swap(reduced);
@@ -121,8 +121,11 @@ CloudEvalResult EvaluateClouds(const std::vector<Eigen::Vector3f>& pred,
 }
 
 nlohmann::json ToJson(const DistanceStats& s) {
-  return {{"mean", s.mean},     {"median", s.median}, {"stddev", s.stddev},
-          {"used", s.used},     {"evaluated", s.evaluated}};
+  return {{"mean", s.mean},
+          {"median", s.median},
+          {"stddev", s.stddev},
+          {"used", s.used},
+          {"evaluated", s.evaluated}};
 }
 
 nlohmann::json ToJson(const FScore& f) {

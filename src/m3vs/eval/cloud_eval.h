@@ -4,9 +4,9 @@
 // statistics of the DTU and Tanks and Temples protocols.
 #pragma once
 
-#include <Eigen/Core>
 #include <nlohmann/json_fwd.hpp>
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <limits>
 #include <string>
@@ -32,7 +32,8 @@ struct FScore {
   double recall = 0.0;     // #(d_gt->pred < tau) / |gt|
   double fscore = 0.0;     // 2PR / (P + R), 0 when P + R = 0
 };
-FScore ComputeFScore(const std::vector<float>& pred_to_gt, const std::vector<float>& gt_to_pred,
+FScore ComputeFScore(const std::vector<float>& pred_to_gt,
+                     const std::vector<float>& gt_to_pred,
                      double tau);
 
 struct CloudEvalOptions {
@@ -50,9 +51,9 @@ struct CloudEvalOptions {
 };
 
 struct CloudEvalResult {
-  DistanceStats accuracy;      // pred -> gt
-  DistanceStats completeness;  // gt -> pred
-  double overall = 0.0;        // (accuracy.mean + completeness.mean) / 2
+  DistanceStats accuracy;       // pred -> gt
+  DistanceStats completeness;   // gt -> pred
+  double overall = 0.0;         // (accuracy.mean + completeness.mean) / 2
   std::vector<FScore> fscores;  // one per tau
   int64_t pred_points = 0, pred_evaluated = 0, gt_points = 0;
   double seconds = 0.0;

@@ -1,11 +1,12 @@
-#include <gtest/gtest.h>
-#include <Eigen/Geometry>
+#include "m3vs/eval/cloud_eval.h"
 
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
 #include <cmath>
 #include <fstream>
 #include <random>
 
-#include "m3vs/eval/cloud_eval.h"
 #include "m3vs/eval/dtu_eval.h"
 #include "m3vs/eval/error_cloud.h"
 #include "m3vs/eval/nearest_neighbor.h"
@@ -13,6 +14,7 @@
 #include "m3vs/eval/tnt_eval.h"
 #include "m3vs/io/ply.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::eval {
@@ -55,7 +57,8 @@ std::vector<int64_t> BruteForceReduce(const Points& pts, double radius, uint64_t
     if (!alive[i]) continue;
     kept.push_back(i);
     for (int64_t j = 0; j < n; ++j)
-      if (j != i && (pts[j].cast<double>() - pts[i].cast<double>()).squaredNorm() <= radius * radius)
+      if (j != i &&
+          (pts[j].cast<double>() - pts[i].cast<double>()).squaredNorm() <= radius * radius)
         alive[j] = 0;
   }
   std::sort(kept.begin(), kept.end());
@@ -104,6 +107,9 @@ TEST(NearestNeighbor, MatchesBruteForce) {
     float best = 1e9f;
     for (const auto& t : target) best = std::min(best, (t - queries[i]).norm());
     ASSERT_NEAR(d[i], best, 1e-6f);
+    int64_t index = -1;
+    tree.Nearest(queries[i], &index);  // the index refers to the input order
+    ASSERT_NEAR((target[index] - queries[i]).norm(), best, 1e-6f);
   }
   const Points empty;
   const PointKdTree none(&empty);
@@ -255,11 +261,13 @@ TEST(TntEval, CropVolumeFollowsOpen3d) {
   EXPECT_TRUE(y.Contains({0.5, 2.9, 0.5}));
   EXPECT_FALSE(y.Contains({0.5, 3.1, 0.5}));
   EXPECT_THROW(ParseCropVolume("{", "c.json"), FormatError);
-  EXPECT_THROW(ParseCropVolume(R"({"orthogonal_axis": "Y", "axis_min": 0, "axis_max": 1})",
+  EXPECT_THROW(
+      ParseCropVolume(R"({"orthogonal_axis": "Y", "axis_min": 0, "axis_max": 1})", "c.json"),
+      FormatError);
+  EXPECT_THROW(ParseCropVolume(R"({"orthogonal_axis": "W", "axis_min": 0, "axis_max": 1,
+      "bounding_polygon": [[0, 0, 0], [1, 0, 0], [1, 0, 1]]})",
                                "c.json"),
                FormatError);
-  EXPECT_THROW(ParseCropVolume(R"({"orthogonal_axis": "W", "axis_min": 0, "axis_max": 1,
-      "bounding_polygon": [[0, 0, 0], [1, 0, 0], [1, 0, 1]]})", "c.json"), FormatError);
 }
 
 TEST(TntEval, PrecisionRecallOnAHalfCoveredPlane) {
@@ -273,8 +281,8 @@ TEST(TntEval, PrecisionRecallOnAHalfCoveredPlane) {
   Points pred;
   for (const auto& p : gt) {
     if (p.x() >= 0.495f) continue;
-    pred.push_back((inv.topLeftCorner<3, 3>() * p.cast<double>() + inv.topRightCorner<3, 1>())
-                       .cast<float>());
+    pred.push_back(
+        (inv.topLeftCorner<3, 3>() * p.cast<double>() + inv.topRightCorner<3, 1>()).cast<float>());
   }
   const size_t half = pred.size();
   for (int i = 0; i < 100; ++i) {
@@ -293,8 +301,7 @@ TEST(TntEval, PrecisionRecallOnAHalfCoveredPlane) {
   int64_t recalled = 0;
   for (const auto& p : gt) recalled += p.x() < 0.49f + 0.015f;  // up to x = 0.50
   EXPECT_NEAR(r.score.recall, static_cast<double>(recalled) / gt.size(), 1e-12);
-  EXPECT_NEAR(r.score.fscore,
-              2 * r.score.recall / (1 + r.score.recall), 1e-12);
+  EXPECT_NEAR(r.score.fscore, 2 * r.score.recall / (1 + r.score.recall), 1e-12);
   EXPECT_THROW(EvaluateTnt({}, gt, Square(), t, o), DataError);
   Points outside = {{50.f, 50.f, 50.f}};
   EXPECT_THROW(EvaluateTnt(outside, gt, Square(), Eigen::Matrix4d::Identity(), o), DataError);
@@ -338,8 +345,8 @@ TEST(CloudEval, PlainModeAndErrorClouds) {
   EXPECT_DOUBLE_EQ(r.fscores[1].fscore, 1.0);
   EXPECT_THROW(EvaluateClouds({}, gt, o), DataError);
   const auto dir = m3vs::testing::CreateTestDir();
-  WriteErrorCloud(WithSuffix(dir / "err.ply", "_acc"), r.pred_evaluated_points, r.accuracy_errors,
-                  0.04, 1.0);
+  WriteErrorCloud(
+      WithSuffix(dir / "err.ply", "_acc"), r.pred_evaluated_points, r.accuracy_errors, 0.04, 1.0);
   const io::PointCloud back = io::ReadPly(dir / "err_acc.ply");
   ASSERT_EQ(back.size(), pred.size());
   ASSERT_EQ(back.colors.size(), pred.size());

@@ -56,10 +56,14 @@ std::string DepthMetricsOptions::ToString() const {
   return s.str();
 }
 
-DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& est, const cv::Mat& gt,
-                                         const cv::Mat& confidence, double interval,
-                                         double depth_min, int depth_num,
-                                         const DepthMetricsOptions& options, cv::Mat* abs_error) {
+DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& est,
+                                         const cv::Mat& gt,
+                                         const cv::Mat& confidence,
+                                         double interval,
+                                         double depth_min,
+                                         int depth_num,
+                                         const DepthMetricsOptions& options,
+                                         cv::Mat* abs_error) {
   options.Check();
   if (est.empty() || est.type() != CV_32FC1 || gt.empty() || gt.type() != CV_32FC1)
     throw DataError("depth metrics need non-empty 1-channel float depth maps");
@@ -83,7 +87,8 @@ DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& est, const cv::Mat& gt,
   m.within_count.assign(options.thresholds.size(), 0);
   if (has_interval) m.within_interval_count.assign(options.interval_thresholds.size(), 0);
   if (abs_error)
-    abs_error->create(est.size(), CV_32FC1), abs_error->setTo(std::numeric_limits<float>::quiet_NaN());
+    abs_error->create(est.size(), CV_32FC1),
+        abs_error->setTo(std::numeric_limits<float>::quiet_NaN());
   for (int v = 0; v < est.rows; ++v) {
     const float* e_row = est.ptr<float>(v);
     const float* g_row = gt.ptr<float>(v * f);
@@ -182,13 +187,15 @@ cv::Mat ColorizeError(const cv::Mat& abs_error, double max_error) {
   return rgb;
 }
 
-DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir, const fs::path& gt,
-                                 const fs::path& out_dir, const DepthMetricsOptions& options) {
+DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir,
+                                 const fs::path& gt,
+                                 const fs::path& out_dir,
+                                 const DepthMetricsOptions& options) {
   options.Check();
   RequireDirectory(depth_dir / "depth_est");
   RequireDirectory(gt);
-  const bool is_scan = io::DetectLayout(gt) == io::LayoutKind::kScan ||
-                       fs::is_directory(gt / "depth_gt");
+  const bool is_scan =
+      io::DetectLayout(gt) == io::LayoutKind::kScan || fs::is_directory(gt / "depth_gt");
   const io::ScanLayout scan{gt};
   std::vector<int> ids;
   const std::regex name(R"((\d{8})\.pfm)");
@@ -199,12 +206,12 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir, const fs::path& gt,
   }
   std::sort(ids.begin(), ids.end());
   if (ids.empty()) throw DataError("no depth_est/%08d.pfm files in " + depth_dir.string());
-  const double max_error = options.error_map_max > 0
-                               ? options.error_map_max
-                               : (options.thresholds.empty()
-                                      ? 1.0
-                                      : *std::max_element(options.thresholds.begin(),
-                                                          options.thresholds.end()));
+  const double max_error =
+      options.error_map_max > 0
+          ? options.error_map_max
+          : (options.thresholds.empty()
+                 ? 1.0
+                 : *std::max_element(options.thresholds.begin(), options.thresholds.end()));
   std::vector<DepthViewMetrics> views;
   for (const int id : ids) {
     const fs::path gt_path = is_scan ? scan.GtDepthPath(id) : gt / (Name8(id) + ".pfm");
@@ -228,8 +235,8 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir, const fs::path& gt,
       if (cam.depth_num) depth_num = static_cast<int>(*cam.depth_num);
     }
     cv::Mat err;
-    DepthViewMetrics m = ComputeDepthViewMetrics(est, gt_depth, conf, interval, depth_min,
-                                                 depth_num, options, &err);
+    DepthViewMetrics m =
+        ComputeDepthViewMetrics(est, gt_depth, conf, interval, depth_min, depth_num, options, &err);
     m.id = id;
     if (options.write_error_maps)
       io::WriteImage(out_dir / "error_maps" / (Name8(id) + ".png"), ColorizeError(err, max_error));
@@ -242,7 +249,8 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir, const fs::path& gt,
 }
 
 nlohmann::json ToJson(const DepthMetrics& m) {
-  auto named = [](const std::vector<double>& keys, const std::vector<double>& values,
+  auto named = [](const std::vector<double>& keys,
+                  const std::vector<double>& values,
                   const std::string& unit) {
     nlohmann::json j = nlohmann::json::object();
     for (size_t k = 0; k < keys.size() && k < values.size(); ++k) {
@@ -254,23 +262,23 @@ nlohmann::json ToJson(const DepthMetrics& m) {
   };
   nlohmann::json j;
   j["pixels"] = m.pixels;
-  j["mean_of_views"] = {{"mae", m.mae_mean},
-                        {"within", named(m.thresholds, m.within_mean, "")},
-                        {"within_interval", named(m.interval_thresholds, m.within_interval_mean,
-                                                  " interval")}};
-  j["pooled"] = {{"mae", m.mae_pooled},
-                 {"within", named(m.thresholds, m.within_pooled, "")},
-                 {"within_interval",
-                  named(m.interval_thresholds, m.within_interval_pooled, " interval")}};
+  j["mean_of_views"] = {
+      {"mae", m.mae_mean},
+      {"within", named(m.thresholds, m.within_mean, "")},
+      {"within_interval", named(m.interval_thresholds, m.within_interval_mean, " interval")}};
+  j["pooled"] = {
+      {"mae", m.mae_pooled},
+      {"within", named(m.thresholds, m.within_pooled, "")},
+      {"within_interval", named(m.interval_thresholds, m.within_interval_pooled, " interval")}};
   j["views"] = nlohmann::json::array();
   for (const DepthViewMetrics& v : m.views) {
-    j["views"].push_back({{"id", v.id},
-                          {"pixels", v.pixels},
-                          {"mae", v.mae},
-                          {"interval", v.interval},
-                          {"within", named(m.thresholds, v.within, "")},
-                          {"within_interval",
-                           named(m.interval_thresholds, v.within_interval, " interval")}});
+    j["views"].push_back(
+        {{"id", v.id},
+         {"pixels", v.pixels},
+         {"mae", v.mae},
+         {"interval", v.interval},
+         {"within", named(m.thresholds, v.within, "")},
+         {"within_interval", named(m.interval_thresholds, v.within_interval, " interval")}});
   }
   return j;
 }

@@ -31,8 +31,8 @@ struct DepthMetricsOptions {
   // (needs the cameras' depth range; depth_num defaults to 192 when cam.txt lacks it).
   bool range_mask = false;
   int default_depth_num = 192;
-  double interval = 0.0;        // > 0 overrides the cameras' depth interval
-  double error_map_max = 0.0;   // colour scale of the error PNGs; 0 = the largest threshold
+  double interval = 0.0;       // > 0 overrides the cameras' depth interval
+  double error_map_max = 0.0;  // colour scale of the error PNGs; 0 = the largest threshold
   bool write_error_maps = true;
 
   void Check() const;
@@ -41,21 +41,24 @@ struct DepthMetricsOptions {
 
 struct DepthViewMetrics {
   int id = 0;
-  int64_t pixels = 0;                    // evaluated pixels
+  int64_t pixels = 0;  // evaluated pixels
   double mae = 0.0;
-  std::vector<double> within;            // one per threshold
-  std::vector<double> within_interval;   // one per interval threshold (empty: no interval)
-  double interval = 0.0;                 // 0 when unknown
-  double sum_abs_error = 0.0;            // for pooling
+  std::vector<double> within;           // one per threshold
+  std::vector<double> within_interval;  // one per interval threshold (empty: no interval)
+  double interval = 0.0;                // 0 when unknown
+  double sum_abs_error = 0.0;           // for pooling
   std::vector<int64_t> within_count, within_interval_count;
 };
 
 // One view. `confidence` may be empty; `interval` <= 0 disables the interval metrics and the
 // range mask. *abs_error (optional) receives (H, W) CV_32FC1 |err|, NaN where not evaluated.
 // Throws DataError for mismatched sizes / types.
-DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& estimate, const cv::Mat& ground_truth,
-                                         const cv::Mat& confidence, double interval,
-                                         double depth_min, int depth_num,
+DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& estimate,
+                                         const cv::Mat& ground_truth,
+                                         const cv::Mat& confidence,
+                                         double interval,
+                                         double depth_min,
+                                         int depth_num,
                                          const DepthMetricsOptions& options,
                                          cv::Mat* abs_error = nullptr);
 

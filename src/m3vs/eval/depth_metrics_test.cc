@@ -9,6 +9,7 @@
 #include "m3vs/io/image.h"
 #include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::eval {
@@ -68,9 +69,9 @@ TEST(DepthMetrics, HigherResolutionGtIsSampledAtTheScaledPixel) {
   const DepthViewMetrics b = ComputeDepthViewMetrics(est, big, {}, 0, 0, 192, o);
   EXPECT_EQ(a.pixels, b.pixels);
   EXPECT_DOUBLE_EQ(a.mae, b.mae);
-  EXPECT_THROW(ComputeDepthViewMetrics(est, cv::Mat(3, 7, CV_32FC1, cv::Scalar(1.f)), {}, 0, 0, 192,
-                                       o),
-               DataError);
+  EXPECT_THROW(
+      ComputeDepthViewMetrics(est, cv::Mat(3, 7, CV_32FC1, cv::Scalar(1.f)), {}, 0, 0, 192, o),
+      DataError);
   EXPECT_THROW(ComputeDepthViewMetrics(est, gt, cv::Mat(1, 1, CV_32FC1), 0, 0, 192, o), DataError);
   DepthMetricsOptions bad;
   bad.thresholds = {-1};

@@ -25,14 +25,15 @@ void DtuEvalOptions::Check() const {
 std::string DtuEvalOptions::ToString() const {
   std::ostringstream s;
   s << "DtuEvalOptions(reduce_spacing=" << reduce_spacing << ", seed=" << seed
-    << ", max_dist=" << max_dist << ", patch_size=" << patch_size << ", threads=" << threads
-    << ")";
+    << ", max_dist=" << max_dist << ", patch_size=" << patch_size << ", threads=" << threads << ")";
   return s.str();
 }
 
 DtuResult EvaluateDtu(const std::vector<Eigen::Vector3f>& pred,
-                      const std::vector<Eigen::Vector3f>& stl, const io::ObsMask& obs_mask,
-                      const Eigen::Vector4d& plane, const DtuEvalOptions& options) {
+                      const std::vector<Eigen::Vector3f>& stl,
+                      const io::ObsMask& obs_mask,
+                      const Eigen::Vector4d& plane,
+                      const DtuEvalOptions& options) {
   options.Check();
   Timer timer;
   const auto& dims = obs_mask.dims;
@@ -67,8 +68,8 @@ DtuResult EvaluateDtu(const std::vector<Eigen::Vector3f>& pred,
   const Eigen::Vector3d lo = obs_mask.bb_min.array() - options.patch_size;
   const Eigen::Vector3d hi = obs_mask.bb_max.array() + 2.0 * options.patch_size;
   std::vector<Eigen::Vector3f> data_in;
-  std::vector<int64_t> in_index;     // index into `data` of each data_in point
-  std::vector<int64_t> mask_index;   // indices into data_in
+  std::vector<int64_t> in_index;    // index into `data` of each data_in point
+  std::vector<int64_t> mask_index;  // indices into data_in
   data_in.reserve(data.size());
   for (size_t i = 0; i < data.size(); ++i) {
     const Eigen::Vector3d p = data[i].cast<double>();
@@ -123,8 +124,8 @@ DtuPaths DtuScanPaths(const fs::path& dtu_dir, int scan) {
   std::snprintf(stl, sizeof(stl), "stl%03d_total.ply", scan);
   std::snprintf(mask, sizeof(mask), "ObsMask%d_10.mat", scan);
   std::snprintf(plane, sizeof(plane), "Plane%d.mat", scan);
-  return {dtu_dir / "Points" / "stl" / stl, dtu_dir / "ObsMask" / mask,
-          dtu_dir / "ObsMask" / plane};
+  return {
+      dtu_dir / "Points" / "stl" / stl, dtu_dir / "ObsMask" / mask, dtu_dir / "ObsMask" / plane};
 }
 
 fs::path DtuReconstructionPath(const fs::path& dir, const std::string& method, int scan) {

@@ -16,9 +16,9 @@
 // Res/2 outside BB; both are negligible (DTUeval-python: 0.015% on the overall score).
 #pragma once
 
-#include <Eigen/Core>
 #include <nlohmann/json_fwd.hpp>
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <filesystem>
 #include <string>
@@ -60,8 +60,10 @@ struct DtuResult {
 // reconstructed point falls into the ObsMask / no STL point lies above the plane (the mask does
 // not belong to this scan or frame). InvalidArgument for bad options.
 DtuResult EvaluateDtu(const std::vector<Eigen::Vector3f>& pred,
-                      const std::vector<Eigen::Vector3f>& stl, const io::ObsMask& obs_mask,
-                      const Eigen::Vector4d& plane, const DtuEvalOptions& options);
+                      const std::vector<Eigen::Vector3f>& stl,
+                      const io::ObsMask& obs_mask,
+                      const Eigen::Vector4d& plane,
+                      const DtuEvalOptions& options);
 
 // The DTU "MVS Data" layout: Points/stl/stl%03d_total.ply, ObsMask/ObsMask%d_10.mat,
 // ObsMask/Plane%d.mat; and reconstructions named <method>%03d_l3.ply.
@@ -70,7 +72,8 @@ struct DtuPaths {
 };
 DtuPaths DtuScanPaths(const std::filesystem::path& dtu_dir, int scan);
 std::filesystem::path DtuReconstructionPath(const std::filesystem::path& dir,
-                                            const std::string& method, int scan);
+                                            const std::string& method,
+                                            int scan);
 
 // Mean over scans of the per-scan means (the DTU leaderboard numbers).
 struct DtuSummary {

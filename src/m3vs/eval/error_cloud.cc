@@ -7,7 +7,8 @@
 namespace m3vs::eval {
 
 io::PointCloud ColorByError(const std::vector<Eigen::Vector3f>& points,
-                            const std::vector<float>& errors, double vis_max,
+                            const std::vector<float>& errors,
+                            double vis_max,
                             double outlier_threshold) {
   CheckArg(points.size() == errors.size(), "ColorByError: one error per point is required");
   CheckArg(vis_max > 0, "ColorByError: vis_max must be > 0");
@@ -29,8 +30,11 @@ io::PointCloud ColorByError(const std::vector<Eigen::Vector3f>& points,
   return cloud;
 }
 
-void WriteErrorCloud(const std::filesystem::path& path, const std::vector<Eigen::Vector3f>& points,
-                     const std::vector<float>& errors, double vis_max, double outlier_threshold) {
+void WriteErrorCloud(const std::filesystem::path& path,
+                     const std::vector<Eigen::Vector3f>& points,
+                     const std::vector<float>& errors,
+                     double vis_max,
+                     double outlier_threshold) {
   io::WritePly(path, ColorByError(points, errors, vis_max, outlier_threshold));
 }
 

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <cmath>
 #include <filesystem>
 #include <vector>
@@ -15,12 +14,16 @@ namespace m3vs::eval {
 
 // errors: one per point; NaN = not evaluated.
 io::PointCloud ColorByError(const std::vector<Eigen::Vector3f>& points,
-                            const std::vector<float>& errors, double vis_max,
+                            const std::vector<float>& errors,
+                            double vis_max,
                             double outlier_threshold);
 
 // Writes ColorByError(...) as a binary PLY, atomically.
-void WriteErrorCloud(const std::filesystem::path& path, const std::vector<Eigen::Vector3f>& points,
-                     const std::vector<float>& errors, double vis_max, double outlier_threshold);
+void WriteErrorCloud(const std::filesystem::path& path,
+                     const std::vector<Eigen::Vector3f>& points,
+                     const std::vector<float>& errors,
+                     double vis_max,
+                     double outlier_threshold);
 
 // "dir/name.ply" + suffix -> "dir/name<suffix>.ply" (e.g. "_acc").
 std::filesystem::path WithSuffix(const std::filesystem::path& path, const std::string& suffix);

@@ -23,7 +23,9 @@ struct CloudAdaptor {
 };
 
 using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, CloudAdaptor>,
-                                                 CloudAdaptor, 3, uint32_t>;
+                                                 CloudAdaptor,
+                                                 3,
+                                                 uint32_t>;
 
 }  // namespace
 
@@ -74,7 +76,8 @@ void ParallelForDynamic(int64_t n, int threads, const std::function<void(int64_t
   const int64_t t = std::min<int64_t>(n, threads > 0 ? threads : HardwareThreads());
   std::atomic<int64_t> next{0};
   ParallelFor(
-      0, std::max<int64_t>(t, 1),
+      0,
+      std::max<int64_t>(t, 1),
       [&](int64_t) {
         for (int64_t i = next++; i < n; i = next++) body(i);
       },
@@ -83,15 +86,15 @@ void ParallelForDynamic(int64_t n, int threads, const std::function<void(int64_t
 
 std::vector<float> NearestDistances(const PointKdTree& tree,
                                     const std::vector<Eigen::Vector3f>& queries,
-                                    const std::vector<int64_t>* indices, int threads) {
-  const int64_t n = indices ? static_cast<int64_t>(indices->size())
-                            : static_cast<int64_t>(queries.size());
+                                    const std::vector<int64_t>* indices,
+                                    int threads) {
+  const int64_t n =
+      indices ? static_cast<int64_t>(indices->size()) : static_cast<int64_t>(queries.size());
   std::vector<float> out(n);
   constexpr int64_t kBlock = 4096;
   ParallelForDynamic((n + kBlock - 1) / kBlock, threads, [&](int64_t b) {
     const int64_t lo = b * kBlock, hi = std::min(n, lo + kBlock);
-    for (int64_t i = lo; i < hi; ++i)
-      out[i] = tree.Nearest(queries[indices ? (*indices)[i] : i]);
+    for (int64_t i = lo; i < hi; ++i) out[i] = tree.Nearest(queries[indices ? (*indices)[i] : i]);
   });
   return out;
 }

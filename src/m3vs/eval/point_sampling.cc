@@ -28,8 +28,10 @@ enum : uint8_t { kUndecided = 0, kKept = 1, kRemoved = 2 };
 
 }  // namespace
 
-std::vector<int64_t> ReducePoints(const std::vector<Eigen::Vector3f>& points, double radius,
-                                  uint64_t seed, int threads) {
+std::vector<int64_t> ReducePoints(const std::vector<Eigen::Vector3f>& points,
+                                  double radius,
+                                  uint64_t seed,
+                                  int threads) {
   CheckArg(radius > 0 && std::isfinite(radius), "ReducePoints: radius must be > 0");
   const int64_t total = static_cast<int64_t>(points.size());
   CheckArg(total < (int64_t{1} << 32) - 1, "ReducePoints: at most 2^32 - 2 points");
@@ -191,12 +193,14 @@ std::vector<Eigen::Vector3f> VoxelDownsample(const std::vector<Eigen::Vector3f>&
   for (size_t i = 0; i < points.size(); ++i) {
     if (!Finite(points[i])) continue;
     const Eigen::Vector3d r = (points[i].cast<double>() - origin) / voxel_size;
-    entries.push_back({{static_cast<int>(std::floor(r.x())), static_cast<int>(std::floor(r.y())),
+    entries.push_back({{static_cast<int>(std::floor(r.x())),
+                        static_cast<int>(std::floor(r.y())),
                         static_cast<int>(std::floor(r.z()))},
                        static_cast<uint32_t>(i)});
   }
-  std::sort(entries.begin(), entries.end(),
-            [](const Entry& a, const Entry& b) { return a.voxel < b.voxel; });
+  std::sort(entries.begin(), entries.end(), [](const Entry& a, const Entry& b) {
+    return a.voxel < b.voxel;
+  });
   std::vector<Eigen::Vector3f> out;
   for (size_t i = 0; i < entries.size();) {
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();

@@ -2,7 +2,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <cstdint>
 #include <vector>
 
@@ -21,8 +20,10 @@ namespace m3vs::eval {
 // "kept" once every lower-ranked neighbour within radius is decided "removed", and "removed" as
 // soon as one of them is kept. Rounds run in parallel; the result does not depend on the thread
 // count or timing.
-std::vector<int64_t> ReducePoints(const std::vector<Eigen::Vector3f>& points, double radius,
-                                  uint64_t seed, int threads = 0);
+std::vector<int64_t> ReducePoints(const std::vector<Eigen::Vector3f>& points,
+                                  double radius,
+                                  uint64_t seed,
+                                  int threads = 0);
 
 // Open3D's PointCloud::VoxelDownSample: grid origin = min_bound - voxel/2, voxel index =
 // floor((p - origin) / voxel), one output point per occupied voxel = the mean of its points

@@ -79,8 +79,8 @@ CropVolume ParseCropVolume(const std::string& text, const fs::path& path) {
       c.polygon.emplace_back(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
     }
   } catch (const nlohmann::json::exception& e) {
-    throw FormatError(path, 0, std::string("SelectionPolygonVolume fields of the right type (") +
-                                   e.what() + ")");
+    throw FormatError(
+        path, 0, std::string("SelectionPolygonVolume fields of the right type (") + e.what() + ")");
   }
   if (c.polygon.size() < 3) throw FormatError(path, 0, "a bounding_polygon of >= 3 points");
   return c;
@@ -110,9 +110,7 @@ Eigen::Matrix4d ReadMatrix4(const fs::path& path) {
   return m;
 }
 
-void TntEvalOptions::Check() const {
-  CheckArg(tau > 0 && std::isfinite(tau), "tau must be > 0");
-}
+void TntEvalOptions::Check() const { CheckArg(tau > 0 && std::isfinite(tau), "tau must be > 0"); }
 
 std::string TntEvalOptions::ToString() const {
   std::ostringstream s;
@@ -122,8 +120,10 @@ std::string TntEvalOptions::ToString() const {
 }
 
 TntResult EvaluateTnt(const std::vector<Eigen::Vector3f>& pred,
-                      const std::vector<Eigen::Vector3f>& gt, const CropVolume& crop,
-                      const Eigen::Matrix4d& gt_from_pred, const TntEvalOptions& options) {
+                      const std::vector<Eigen::Vector3f>& gt,
+                      const CropVolume& crop,
+                      const Eigen::Matrix4d& gt_from_pred,
+                      const TntEvalOptions& options) {
   options.Check();
   Timer timer;
   TntResult r;
@@ -134,18 +134,17 @@ TntResult EvaluateTnt(const std::vector<Eigen::Vector3f>& pred,
   auto transform_and_crop = [&](const std::vector<Eigen::Vector3f>& in, bool transform) {
     std::vector<uint8_t> keep(in.size());
     std::vector<Eigen::Vector3f> moved(in.size());
-    ParallelForDynamic((static_cast<int64_t>(in.size()) + 8191) / 8192, options.threads,
-                       [&](int64_t b) {
-                         const size_t lo = b * 8192, hi = std::min(in.size(), lo + 8192);
-                         for (size_t i = lo; i < hi; ++i) {
-                           Eigen::Vector3d p = in[i].cast<double>();
-                           if (transform)
-                             p = gt_from_pred.topLeftCorner<3, 3>() * p +
-                                 gt_from_pred.topRightCorner<3, 1>();
-                           moved[i] = p.cast<float>();
-                           keep[i] = p.allFinite() && crop.Contains(p);
-                         }
-                       });
+    ParallelForDynamic(
+        (static_cast<int64_t>(in.size()) + 8191) / 8192, options.threads, [&](int64_t b) {
+          const size_t lo = b * 8192, hi = std::min(in.size(), lo + 8192);
+          for (size_t i = lo; i < hi; ++i) {
+            Eigen::Vector3d p = in[i].cast<double>();
+            if (transform)
+              p = gt_from_pred.topLeftCorner<3, 3>() * p + gt_from_pred.topRightCorner<3, 1>();
+            moved[i] = p.cast<float>();
+            keep[i] = p.allFinite() && crop.Contains(p);
+          }
+        });
     std::vector<Eigen::Vector3f> out;
     for (size_t i = 0; i < in.size(); ++i)
       if (keep[i]) out.push_back(moved[i]);

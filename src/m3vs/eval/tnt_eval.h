@@ -9,9 +9,9 @@
 // reference COLMAP frame; a reconstruction in another frame needs its own registration first).
 #pragma once
 
-#include <Eigen/Core>
 #include <nlohmann/json_fwd.hpp>
 
+#include <Eigen/Core>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -40,10 +40,10 @@ CropVolume ParseCropVolume(const std::string& text, const std::filesystem::path&
 Eigen::Matrix4d ReadMatrix4(const std::filesystem::path& path);
 
 struct TntEvalOptions {
-  double tau = 0.01;        // scene units (Barn 0.01, Caterpillar 0.005, Ignatius 0.003, ...)
-  bool downsample = true;   // voxel downsample both clouds at tau / 2
+  double tau = 0.01;         // scene units (Barn 0.01, Caterpillar 0.005, Ignatius 0.003, ...)
+  bool downsample = true;    // voxel downsample both clouds at tau / 2
   bool keep_errors = false;  // keep the downsampled points and their distances
-  int threads = 0;          // <= 0: every core
+  int threads = 0;           // <= 0: every core
 
   void Check() const;
   std::string ToString() const;
@@ -62,8 +62,10 @@ struct TntResult {
 
 // Throws DataError when a cloud is empty or nothing survives the crop.
 TntResult EvaluateTnt(const std::vector<Eigen::Vector3f>& pred,
-                      const std::vector<Eigen::Vector3f>& gt, const CropVolume& crop,
-                      const Eigen::Matrix4d& gt_from_pred, const TntEvalOptions& options);
+                      const std::vector<Eigen::Vector3f>& gt,
+                      const CropVolume& crop,
+                      const Eigen::Matrix4d& gt_from_pred,
+                      const TntEvalOptions& options);
 
 nlohmann::json ToJson(const TntResult& result);
 

@@ -1,7 +1,6 @@
 #include "m3vs/fusion/consistency.h"
 
 #include <Eigen/LU>
-
 #include <cmath>
 
 #include "m3vs/util/errors.h"
@@ -30,7 +29,8 @@ Eigen::Matrix3d Inverse3(const Eigen::Matrix3d& m, const char* what) {
 
 }  // namespace
 
-DepthScale ComputeDepthScale(const cv::Size& image_size, const cv::Size& depth_size,
+DepthScale ComputeDepthScale(const cv::Size& image_size,
+                             const cv::Size& depth_size,
                              double forced_scale) {
   CheckArg(image_size.width > 0 && image_size.height > 0,
            "image size must be positive, got " + SizeString(image_size));

@@ -3,9 +3,9 @@
 // the ref -> src -> ref consistency check (formats-and-evaluation.md 6.1).
 #pragma once
 
-#include <Eigen/Core>
 #include <opencv2/core/mat.hpp>
 
+#include <Eigen/Core>
 #include <cmath>
 #if defined(__SSE2__)
 #include <xmmintrin.h>
@@ -36,7 +36,8 @@ struct DepthScale {
 //     exact per-axis ratios W_d/W_img and H_d/H_img.
 // Throws InvalidArgument for empty sizes, a negative scale, or a forced scale whose depth grid
 // does not fit into the image.
-DepthScale ComputeDepthScale(const cv::Size& image_size, const cv::Size& depth_size,
+DepthScale ComputeDepthScale(const cv::Size& image_size,
+                             const cv::Size& depth_size,
                              double forced_scale = 0.0);
 
 // `camera` with K rows 0 and 1 scaled by (sx, sy).
@@ -91,7 +92,7 @@ class RemapSampler {
     }
     auto at = [&](int xx, int yy) {
       return (xx >= 0 && yy >= 0 && xx < w && yy < h) ? base[static_cast<size_t>(yy) * step + xx]
-                                                       : 0.f;
+                                                      : 0.f;
     };
     return at(x0, y0) * tab[0] + at(x0 + 1, y0) * tab[1] + at(x0, y0 + 1) * tab[2] +
            at(x0 + 1, y0 + 1) * tab[3];
@@ -107,9 +108,9 @@ class RemapSampler {
 //   reprojected (homogeneous)    p = d_s * (ref_from_src_pixel * [x_s y_s 1]) + ref_from_src_offset
 // where p.z is the reprojected depth d' in the reference camera.
 struct PairGeometry {
-  Eigen::Matrix3d src_from_ref_pixel;  // K_s * R_sr * K_r^-1
+  Eigen::Matrix3d src_from_ref_pixel;   // K_s * R_sr * K_r^-1
   Eigen::Vector3d src_from_ref_offset;  // K_s * t_sr
-  Eigen::Matrix3d ref_from_src_pixel;  // K_r * R_rs * K_s^-1
+  Eigen::Matrix3d ref_from_src_pixel;   // K_r * R_rs * K_s^-1
   Eigen::Vector3d ref_from_src_offset;  // K_r * t_rs
 };
 
@@ -120,8 +121,12 @@ PairGeometry ComputePairGeometry(const io::MvsCamera& ref, const io::MvsCamera& 
 // rel < level_rel[n] (n * base, squared for the distance); levels are nested, so a source is
 // described by the smallest level it passes. Returns that level in [min_level, max_level], or
 // 0 when it fails even max_level.
-inline int MinimalPassingLevel(double dist2, double rel, const double* level_dist2,
-                               const double* level_rel, int min_level, int max_level) {
+inline int MinimalPassingLevel(double dist2,
+                               double rel,
+                               const double* level_dist2,
+                               const double* level_rel,
+                               int min_level,
+                               int max_level) {
   for (int n = min_level; n <= max_level; ++n) {
     if (dist2 < level_dist2[n] && rel < level_rel[n]) return n;
   }

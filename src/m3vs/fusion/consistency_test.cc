@@ -26,7 +26,7 @@ TEST(RemapSampler, MatchesCvRemapBitForBit) {
     float x = cx(rng), y = cy(rng);
     if (i % 5 == 0) x = std::round(x * 64.f) / 64.f;  // ties at 1/32 quantisation
     if (i % 7 == 0) y = std::round(y * 64.f) / 64.f;
-    if (i % 11 == 0) x = -1.0f + (i % 3) * 0.5f;      // around the left edge
+    if (i % 11 == 0) x = -1.0f + (i % 3) * 0.5f;  // around the left edge
     if (i % 13 == 0) y = image.rows - 1.0f + (i % 4) * 0.25f;
     map_x.at<float>(0, i) = x;
     map_y.at<float>(0, i) = y;
@@ -96,8 +96,8 @@ TEST(PairGeometry, RoundTripIsIdentityOnExactDepths) {
   const Eigen::Vector3d x(0.1, 0.2, -0.9);
   // Project x into both cameras directly.
   auto project = [](const io::MvsCamera& c, const Eigen::Vector3d& p) {
-    const Eigen::Vector3d q =
-        c.K * (c.cam_from_world.topLeftCorner<3, 3>() * p + c.cam_from_world.topRightCorner<3, 1>());
+    const Eigen::Vector3d q = c.K * (c.cam_from_world.topLeftCorner<3, 3>() * p +
+                                     c.cam_from_world.topRightCorner<3, 1>());
     return q;
   };
   const Eigen::Vector3d qa = project(a, x), qb = project(b, x);

@@ -23,7 +23,8 @@ void ParallelDynamic(int64_t n, int threads, const Body& body) {
   std::atomic<int64_t> next{0};
   const int t = static_cast<int>(std::min<int64_t>(n, threads > 0 ? threads : HardwareThreads()));
   ParallelFor(
-      0, std::max(t, 1),
+      0,
+      std::max(t, 1),
       [&](int64_t) {
         for (int64_t i = next++; i < n; i = next++) body(i);
       },
@@ -70,13 +71,17 @@ void CheckView(const FusionView& v) {
                     " (it must be CV_32FC3)");
   if (!v.image.empty() && (v.image.type() != CV_8UC3 || v.image.size() != v.image_size))
     throw DataError(name + ": image " + SizeString(v.image) + " does not match the camera's " +
-                    std::to_string(v.image_size.width) + "x" +
-                    std::to_string(v.image_size.height) + " (it must be CV_8UC3 RGB)");
+                    std::to_string(v.image_size.width) + "x" + std::to_string(v.image_size.height) +
+                    " (it must be CV_8UC3 RGB)");
 }
 
 // Filters rows [v0, v1) of one reference view.
-void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, int v1,
-                const FusionOptions& opt, const RemapSampler& sampler) {
+void FilterRows(RefTask& task,
+                const std::vector<PreparedView>& views,
+                int v0,
+                int v1,
+                const FusionOptions& opt,
+                const RemapSampler& sampler) {
   const FusionView& ref = *views[task.view].view;
   const int width = ref.depth.cols;
   const bool dynamic = opt.method == FusionMethod::kDynamic;
@@ -93,11 +98,15 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
     level_reproj2[n] = (n * opt.dynamic_reproj_base) * (n * opt.dynamic_reproj_base);
     level_rel[n] = n * opt.dynamic_relative_base;
   }
-  thread_local std::vector<double> sum;
+  thread_local std::vector<float> sum, xs_buf, ys_buf, ds_buf, d_act;
   thread_local std::vector<int> count;
   thread_local std::vector<int> level_hist;  // (W, max_level + 1): sources whose min level is n
   thread_local std::vector<uint8_t> active;
   sum.resize(width);
+  xs_buf.resize(width);
+  ys_buf.resize(width);
+  ds_buf.resize(width);
+  d_act.resize(width);
   count.resize(width);
   active.resize(width);
   if (dynamic) level_hist.resize(static_cast<size_t>(width) * (max_level + 1));
@@ -114,6 +123,7 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
       const bool has_depth = std::isfinite(d) && d > 0.f;
       photo_row[u] = photo ? 255 : 0;
       active[u] = has_depth && (photo || all_geo);
+      d_act[u] = active[u] ? d : 0.f;
       sum[u] = d;
       count[u] = 0;
     }
@@ -130,6 +140,41 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
       const Eigen::Matrix3f c = g.ref_from_src_pixel.cast<float>();
       const Eigen::Vector3f e = g.ref_from_src_offset.cast<float>();
       const float fv = static_cast<float>(v);
+      if (!dynamic) {
+        // Three passes over the row so that the projection and the test vectorise; only the
+        // bilinear sampling is scalar. Same arithmetic as the scalar loop below.
+        float* __restrict xs_p = xs_buf.data();
+        float* __restrict ys_p = ys_buf.data();
+        float* __restrict ds_p = ds_buf.data();
+        const float* __restrict da = d_act.data();
+        for (int u = 0; u < width; ++u) {
+          const float d = da[u], fu = static_cast<float>(u);
+          const float qz = d * (row_base.z() + fu * du.z()) + b.z();
+          const float inv_qz = 1.f / qz;
+          const float xs = (d * (row_base.x() + fu * du.x()) + b.x()) * inv_qz;
+          xs_p[u] = qz > 0.f ? xs : 1e30f;  // behind the source camera: the sampler gives 0
+          ys_p[u] = (d * (row_base.y() + fu * du.y()) + b.y()) * inv_qz;
+        }
+        for (int u = 0; u < width; ++u)
+          ds_p[u] = active[u] ? sampler.Sample(src_depth, xs_p[u], ys_p[u]) : 0.f;
+        int* __restrict cnt = count.data();
+        float* __restrict sm = sum.data();
+        for (int u = 0; u < width; ++u) {
+          const float d = da[u], fu = static_cast<float>(u), ds = ds_p[u];
+          const float xs = xs_p[u], ys = ys_p[u];
+          const float pz = ds * (c(2, 0) * xs + c(2, 1) * ys + c(2, 2)) + e.z();
+          const float px = ds * (c(0, 0) * xs + c(0, 1) * ys + c(0, 2)) + e.x();
+          const float py = ds * (c(1, 0) * xs + c(1, 1) * ys + c(1, 2)) + e.y();
+          const float ex = px - fu * pz, ey = py - fv * pz;
+          const float err2 = ex * ex + ey * ey, pz2 = pz * pz;
+          const float diff = std::fabs(pz - d);
+          const bool pass =
+              (ds != 0.f) & (pz > 0.f) & (err2 < reproj2 * pz2) & (diff < rel_thr * d);
+          cnt[u] += pass;
+          sm[u] += pass ? pz : 0.f;
+        }
+        continue;
+      }
       for (int u = 0; u < width; ++u) {
         if (!active[u]) continue;
         const float d = d_row[u];
@@ -159,8 +204,8 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
           }
           continue;
         }
-        const int level = MinimalPassingLevel(err2 / pz2, diff / d, level_reproj2, level_rel,
-                                              opt.dynamic_min_level, max_level);
+        const int level = MinimalPassingLevel(
+            err2 / pz2, diff / d, level_reproj2, level_rel, opt.dynamic_min_level, max_level);
         if (level > 0) {
           ++level_hist[static_cast<size_t>(u) * (max_level + 1) + level];
           ++count[u];  // passes the loosest level too (levels are nested): averaged
@@ -175,13 +220,14 @@ void FilterRows(RefTask& task, const std::vector<PreparedView>& views, int v0, i
           geo = count[u] >= opt.min_consistent_views;
         } else {
           geo = DynamicConsistent(&level_hist[static_cast<size_t>(u) * (max_level + 1)],
-                                  opt.dynamic_min_level, top_level);
+                                  opt.dynamic_min_level,
+                                  top_level);
         }
       }
       geo_row[u] = geo ? 255 : 0;
       const bool keep = geo && photo_row[u];
       final_row[u] = keep ? 255 : 0;
-      fused_row[u] = keep ? static_cast<float>(sum[u] / (1 + count[u])) : 0.f;
+      fused_row[u] = keep ? sum[u] / static_cast<float>(1 + count[u]) : 0.f;
     }
   }
 }
@@ -206,8 +252,7 @@ FusionMethod ParseFusionMethod(const std::string& name) {
 
 void FusionOptions::Check() const {
   CheckArg(std::isfinite(confidence_threshold), "confidence_threshold must be finite");
-  CheckArg(max_reproj_error > 0 && std::isfinite(max_reproj_error),
-           "max_reproj_error must be > 0");
+  CheckArg(max_reproj_error > 0 && std::isfinite(max_reproj_error), "max_reproj_error must be > 0");
   CheckArg(max_relative_depth_diff > 0 && std::isfinite(max_relative_depth_diff),
            "max_relative_depth_diff must be > 0");
   CheckArg(min_consistent_views >= 0, "min_consistent_views must be >= 0");
@@ -239,7 +284,8 @@ std::string FusionOptions::ToString() const {
   return s.str();
 }
 
-FusionResult FuseDepthMaps(const std::vector<FusionView>& views, const io::PairFile& pairs,
+FusionResult FuseDepthMaps(const std::vector<FusionView>& views,
+                           const io::PairFile& pairs,
                            const FusionOptions& options) {
   options.Check();
   Timer timer;
@@ -304,10 +350,10 @@ FusionResult FuseDepthMaps(const std::vector<FusionView>& views, const io::PairF
     task.final.create(size, CV_8UC1);
     tasks.push_back(std::move(task));
   }
-  const bool any_image = std::any_of(tasks.begin(), tasks.end(),
-                                     [&](const RefTask& t) { return !views[t.view].image.empty(); });
-  const bool all_image = std::all_of(tasks.begin(), tasks.end(),
-                                     [&](const RefTask& t) { return !views[t.view].image.empty(); });
+  const bool any_image = std::any_of(
+      tasks.begin(), tasks.end(), [&](const RefTask& t) { return !views[t.view].image.empty(); });
+  const bool all_image = std::all_of(
+      tasks.begin(), tasks.end(), [&](const RefTask& t) { return !views[t.view].image.empty(); });
   const bool any_normal = std::any_of(
       tasks.begin(), tasks.end(), [&](const RefTask& t) { return !views[t.view].normal.empty(); });
   const bool all_normal = std::all_of(
@@ -367,8 +413,8 @@ FusionResult FuseDepthMaps(const std::vector<FusionView>& views, const io::PairF
     int64_t k = offsets[t];
     for (int v = 0; v < task.fused.rows; ++v) {
       const float* fused = task.fused.ptr<float>(v);
-      const int img_y = std::clamp(static_cast<int>(std::lround(v / pv.scale.sy)), 0,
-                                   view.image_size.height - 1);
+      const int img_y =
+          std::clamp(static_cast<int>(std::lround(v / pv.scale.sy)), 0, view.image_size.height - 1);
       for (int u = 0; u < task.fused.cols; ++u) {
         if (fused[u] == 0.f) continue;
         const double d = fused[u];
@@ -376,8 +422,8 @@ FusionResult FuseDepthMaps(const std::vector<FusionView>& views, const io::PairF
             d * (pv.back.world_from_pixel * Eigen::Vector3d(u, v, 1.0)) + pv.back.world_offset;
         cloud.points[k] = x.cast<float>();
         if (all_image) {
-          const int img_x = std::clamp(static_cast<int>(std::lround(u / pv.scale.sx)), 0,
-                                       view.image_size.width - 1);
+          const int img_x = std::clamp(
+              static_cast<int>(std::lround(u / pv.scale.sx)), 0, view.image_size.width - 1);
           const cv::Vec3b& c = view.image.at<cv::Vec3b>(img_y, img_x);
           cloud.colors[k] = {c[0], c[1], c[2]};
         }

@@ -49,7 +49,7 @@ struct FusionOptions {
   // Sources per reference view: the first num_sources of its pair.txt list (<= 0: all of them).
   int num_sources = 10;
   // kMvsnet thresholds (strict "<"), at depth-map resolution.
-  double max_reproj_error = 1.0;         // pixels
+  double max_reproj_error = 1.0;          // pixels
   double max_relative_depth_diff = 0.01;  // |d' - d| / d
   int min_consistent_views = 3;           // ">=": at least this many consistent sources
   // kDynamic thresholds: level n allows n * base.
@@ -73,13 +73,13 @@ struct FusionOptions {
 
 // One view, as loaded from disk (fusion_io.h) or built in memory.
 struct FusionView {
-  int id = 0;                // view id used in pair.txt
-  io::MvsCamera camera;      // K refers to image_size
-  cv::Size image_size;       // the resolution of camera.K (and of `image` when given)
-  cv::Mat depth;             // (H, W) CV_32FC1; <= 0 or non-finite = no depth
-  cv::Mat confidence;        // (H, W) CV_32FC1 in [0, 1], or empty (no photometric mask)
-  cv::Mat image;             // (H_img, W_img) CV_8UC3 RGB, or empty (no colour)
-  cv::Mat normal;            // (H, W) CV_32FC3 camera-frame normals, or empty
+  int id = 0;            // view id used in pair.txt
+  io::MvsCamera camera;  // K refers to image_size
+  cv::Size image_size;   // the resolution of camera.K (and of `image` when given)
+  cv::Mat depth;         // (H, W) CV_32FC1; <= 0 or non-finite = no depth
+  cv::Mat confidence;    // (H, W) CV_32FC1 in [0, 1], or empty (no photometric mask)
+  cv::Mat image;         // (H_img, W_img) CV_8UC3 RGB, or empty (no colour)
+  cv::Mat normal;        // (H, W) CV_32FC3 camera-frame normals, or empty
 };
 
 struct ViewFusionStats {
@@ -107,7 +107,8 @@ struct FusionResult {
 // be in `views`; depth/confidence/normal sizes must agree within a view and the sources may have
 // other sizes. Throws DataError for missing views or mismatched sizes, InvalidArgument for bad
 // options or types.
-FusionResult FuseDepthMaps(const std::vector<FusionView>& views, const io::PairFile& pairs,
+FusionResult FuseDepthMaps(const std::vector<FusionView>& views,
+                           const io::PairFile& pairs,
                            const FusionOptions& options);
 
 }  // namespace m3vs::fusion

@@ -13,6 +13,7 @@
 #include "m3vs/io/image.h"
 #include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::fusion {
@@ -32,8 +33,13 @@ Scene MakeScene(bool normals = false, int num_sources = 4) {
   Scene s;
   const auto cams = testing::CapCameras(3, 3, 5.0, 0.25, 300.0, 128.0, 96.0);
   for (size_t i = 0; i < cams.size(); ++i)
-    s.views.push_back(testing::RenderView(s.geometry, cams[i], static_cast<int>(i),
-                                          {kImageW, kImageH}, {kDepthW, kDepthH}, normals, true));
+    s.views.push_back(testing::RenderView(s.geometry,
+                                          cams[i],
+                                          static_cast<int>(i),
+                                          {kImageW, kImageH},
+                                          {kDepthW, kDepthH},
+                                          normals,
+                                          true));
   s.pairs = testing::NearestPairs(cams, num_sources);
   return s;
 }
@@ -95,8 +101,8 @@ TEST(DepthFusion, ExactDepthsFuseOntoTheSurface) {
       for (int x = 0; x < kDepthW; ++x) {
         const double d = ref.depth.at<float>(y, x);
         if (d <= 0) continue;
-        const Eigen::Vector3d X = d * (back.world_from_pixel * Eigen::Vector3d(x, y, 1)) +
-                                  back.world_offset;
+        const Eigen::Vector3d X =
+            d * (back.world_from_pixel * Eigen::Vector3d(x, y, 1)) + back.world_offset;
         int visible = 0;
         bool ambiguous = false;
         for (const auto& src : s.pairs.views[4].sources) {
@@ -107,14 +113,16 @@ TEST(DepthFusion, ExactDepthsFuseOntoTheSurface) {
           const double xs = q.x() / q.z(), ys = q.y() / q.z();
           if (xs < 0 || ys < 0 || xs > kDepthW - 1 || ys > kDepthH - 1) continue;
           Eigen::Vector3d n;
-          const double hit = s.geometry.Hit(-R.transpose() * t,
-                                            R.transpose() * c.K.inverse() * Eigen::Vector3d(xs, ys, 1), &n);
+          const double hit = s.geometry.Hit(
+              -R.transpose() * t, R.transpose() * c.K.inverse() * Eigen::Vector3d(xs, ys, 1), &n);
           visible += std::fabs(hit - q.z()) < 1e-4 * q.z();
           // Skip pixels whose bilinear taps in this source straddle a depth discontinuity.
           const cv::Mat& sd = s.views[src.first].depth;
           const int x0 = static_cast<int>(xs), y0 = static_cast<int>(ys);
           const int x1 = std::min(x0 + 1, kDepthW - 1), y1 = std::min(y0 + 1, kDepthH - 1);
-          const float taps[4] = {sd.at<float>(y0, x0), sd.at<float>(y0, x1), sd.at<float>(y1, x0),
+          const float taps[4] = {sd.at<float>(y0, x0),
+                                 sd.at<float>(y0, x1),
+                                 sd.at<float>(y1, x0),
                                  sd.at<float>(y1, x1)};
           const auto [lo, hi] = std::minmax_element(taps, taps + 4);
           ambiguous |= *hi > 1.01f * *lo;
@@ -134,7 +142,8 @@ TEST(DepthFusion, ExactDepthsFuseOntoTheSurface) {
   for (int i = -6; i <= 6; ++i) {
     for (int j = -6; j <= 6; ++j) {
       const Eigen::Vector3d dir(0.1 * i, 0.1 * j, -1.0);
-      const Eigen::Vector3d x = s.geometry.sphere_center + dir.normalized() * s.geometry.sphere_radius;
+      const Eigen::Vector3d x =
+          s.geometry.sphere_center + dir.normalized() * s.geometry.sphere_radius;
       double best = 1e9;
       for (const auto& p : r.cloud.points) best = std::min(best, (p.cast<double>() - x).norm());
       ++samples;
@@ -258,10 +267,10 @@ TEST(DynamicLevels, HandComputedCases) {
     rel[n] = n / 1300.0;
   }
   EXPECT_EQ(MinimalPassingLevel(0.0, 0.0, dist2, rel, 2, 10), 2);
-  EXPECT_EQ(MinimalPassingLevel(0.6 * 0.6, 0.0, dist2, rel, 2, 10), 3);   // 0.6 px < 0.75
-  EXPECT_EQ(MinimalPassingLevel(0.5 * 0.5, 0.0, dist2, rel, 2, 10), 3);   // strict: 0.5 !< 0.5
+  EXPECT_EQ(MinimalPassingLevel(0.6 * 0.6, 0.0, dist2, rel, 2, 10), 3);  // 0.6 px < 0.75
+  EXPECT_EQ(MinimalPassingLevel(0.5 * 0.5, 0.0, dist2, rel, 2, 10), 3);  // strict: 0.5 !< 0.5
   EXPECT_EQ(MinimalPassingLevel(0.1, 5.5 / 1300, dist2, rel, 2, 10), 6);
-  EXPECT_EQ(MinimalPassingLevel(2.6 * 2.6, 0.0, dist2, rel, 2, 10), 0);   // beyond 2.5 px
+  EXPECT_EQ(MinimalPassingLevel(2.6 * 2.6, 0.0, dist2, rel, 2, 10), 0);  // beyond 2.5 px
   int count[11] = {0};
   count[2] = 2;  // two sources at level 2
   EXPECT_TRUE(DynamicConsistent(count, 2, 10));
@@ -329,7 +338,9 @@ TEST(DepthFusion, BadInputsGiveTypedErrors) {
 }
 
 // Writes the scene in the scan + DEPTHS layouts that `m3vs fuse` reads.
-void WriteScene(const Scene& s, const std::filesystem::path& scan, const std::filesystem::path& depths) {
+void WriteScene(const Scene& s,
+                const std::filesystem::path& scan,
+                const std::filesystem::path& depths) {
   io::WritePairFile(scan / "pair.txt", s.pairs);
   for (const FusionView& v : s.views) {
     char name[16];

@@ -59,7 +59,8 @@ std::string FusionLoadOptions::ToString() const {
   return s.str();
 }
 
-FusionInputs LoadFusionInputs(const fs::path& scan_dir, const fs::path& depth_dir,
+FusionInputs LoadFusionInputs(const fs::path& scan_dir,
+                              const fs::path& depth_dir,
                               const FusionLoadOptions& options) {
   options.Check();
   RequireDirectory(scan_dir);
@@ -86,17 +87,17 @@ FusionInputs LoadFusionInputs(const fs::path& scan_dir, const fs::path& depth_di
   const std::vector<int> id_list(ids.begin(), ids.end());
   for (const int id : id_list) {
     if (!IsFile(DepthEstimatePath(depth_dir, id)))
-      throw DataError("view " + std::to_string(id) + " is listed in " +
-                      scan.PairPath().string() + " but has no depth map " +
-                      DepthEstimatePath(depth_dir, id).string());
+      throw DataError("view " + std::to_string(id) + " is listed in " + scan.PairPath().string() +
+                      " but has no depth map " + DepthEstimatePath(depth_dir, id).string());
   }
 
-  ProgressBar progress("load views", static_cast<int64_t>(id_list.size()), "view",
-                       options.show_progress);
+  ProgressBar progress(
+      "load views", static_cast<int64_t>(id_list.size()), "view", options.show_progress);
   std::atomic<int64_t> next{0};
   const int threads = std::max(1, options.threads > 0 ? options.threads : HardwareThreads());
   ParallelFor(
-      0, threads,
+      0,
+      threads,
       [&](int64_t) {
         for (int64_t i = next++; i < static_cast<int64_t>(id_list.size()); i = next++) {
           const int id = id_list[i];
@@ -126,8 +127,7 @@ FusionInputs LoadFusionInputs(const fs::path& scan_dir, const fs::path& depth_di
           const fs::path image_path = scan.ImagePath(id);
           // The image is needed even without colours: its size is the resolution of K.
           if (!IsFile(image_path))
-            throw DataError("view " + std::to_string(id) + " has no image " +
-                            image_path.string());
+            throw DataError("view " + std::to_string(id) + " has no image " + image_path.string());
           if (options.load_images) {
             cv::Mat image = io::ReadImage(image_path, io::ImageColor::kRgb);
             if (image.depth() == CV_16U) image.convertTo(image, CV_8U, 1.0 / 257.0);

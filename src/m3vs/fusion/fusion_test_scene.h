@@ -3,9 +3,9 @@
 // normals and images are computed exactly per pixel.
 #pragma once
 
-#include <Eigen/Geometry>
 #include <opencv2/core/mat.hpp>
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -19,15 +19,16 @@ namespace m3vs::fusion::testing {
 struct AnalyticScene {
   Eigen::Vector3d sphere_center = Eigen::Vector3d(0, 0, 0);
   double sphere_radius = 1.0;
-  double plane_z = 1.5;      // background plane z = plane_z ...
-  double plane_half = 2.5;   // ... restricted to |x|, |y| <= plane_half
+  double plane_z = 1.5;     // background plane z = plane_z ...
+  double plane_half = 2.5;  // ... restricted to |x|, |y| <= plane_half
 
   // z-depth s of the first hit of X = c + s * w (w = R^T K^-1 [u v 1], so s is the camera
   // z-depth), or 0 if the ray misses. *normal receives the world normal at the hit.
   double Hit(const Eigen::Vector3d& c, const Eigen::Vector3d& w, Eigen::Vector3d* normal) const {
     double best = std::numeric_limits<double>::infinity();
     const Eigen::Vector3d oc = c - sphere_center;
-    const double a = w.squaredNorm(), b = 2 * oc.dot(w), cc = oc.squaredNorm() - sphere_radius * sphere_radius;
+    const double a = w.squaredNorm(), b = 2 * oc.dot(w),
+                 cc = oc.squaredNorm() - sphere_radius * sphere_radius;
     const double disc = b * b - 4 * a * cc;
     if (disc >= 0) {
       const double s = (-b - std::sqrt(disc)) / (2 * a);
@@ -58,8 +59,8 @@ struct AnalyticScene {
 };
 
 // A camera at `center` looking at `target`, image x right and y down (camera y close to world +y).
-inline io::MvsCamera LookAtCamera(const Eigen::Vector3d& center, const Eigen::Vector3d& target,
-                                  double f, double cx, double cy) {
+inline io::MvsCamera LookAtCamera(
+    const Eigen::Vector3d& center, const Eigen::Vector3d& target, double f, double cx, double cy) {
   const Eigen::Vector3d z = (target - center).normalized();
   Eigen::Vector3d down(0, 1, 0);
   if (std::fabs(z.dot(down)) > 0.99) down = Eigen::Vector3d(0, 0, 1);
@@ -82,9 +83,13 @@ inline io::MvsCamera LookAtCamera(const Eigen::Vector3d& center, const Eigen::Ve
 // Renders one view: exact depth (and normal map, camera frame) at `depth_size`, with K given at
 // `image_size` and scaled by depth/image width (the image is a coordinate pattern:
 // R = x mod 256, G = y mod 256, B = 77).
-inline FusionView RenderView(const AnalyticScene& scene, const io::MvsCamera& camera, int id,
-                             const cv::Size& image_size, const cv::Size& depth_size,
-                             bool with_normals, bool with_image) {
+inline FusionView RenderView(const AnalyticScene& scene,
+                             const io::MvsCamera& camera,
+                             int id,
+                             const cv::Size& image_size,
+                             const cv::Size& depth_size,
+                             bool with_normals,
+                             bool with_image) {
   FusionView v;
   v.id = id;
   v.camera = camera;
@@ -121,14 +126,15 @@ inline FusionView RenderView(const AnalyticScene& scene, const io::MvsCamera& ca
 
 // Cameras on a grid of `rows` x `cols` positions on a cap at `distance` in front of the scene
 // (looking at the origin along +z).
-inline std::vector<io::MvsCamera> CapCameras(int rows, int cols, double distance, double spread,
-                                             double f, double cx, double cy) {
+inline std::vector<io::MvsCamera> CapCameras(
+    int rows, int cols, double distance, double spread, double f, double cx, double cy) {
   std::vector<io::MvsCamera> cams;
   for (int i = 0; i < rows; ++i) {
     for (int j = 0; j < cols; ++j) {
       const double ax = rows > 1 ? spread * (2.0 * i / (rows - 1) - 1.0) : 0.0;
       const double ay = cols > 1 ? spread * (2.0 * j / (cols - 1) - 1.0) : 0.0;
-      const Eigen::Vector3d center(distance * std::sin(ay), distance * std::sin(ax),
+      const Eigen::Vector3d center(distance * std::sin(ay),
+                                   distance * std::sin(ax),
                                    -distance * std::cos(ax) * std::cos(ay));
       cams.push_back(LookAtCamera(center, Eigen::Vector3d::Zero(), f, cx, cy));
     }

@@ -7,6 +7,7 @@ m3vs_add_module(io SRCS
   image.cc
   layout.cc
   layout_check.cc
+  layout_report.cc
   mat_file.cc
   mvsnet_cam.cc
   pfm.cc

@@ -5,6 +5,7 @@
 
 #include <fstream>
 #include <functional>
+#include <ostream>
 #include <set>
 #include <string>
 #include <tuple>
@@ -606,6 +607,9 @@ void RunReader(Reader reader, const fs::path& path) {
       break;
   }
 }
+
+// gtest prints parameters; print the case name rather than the struct's bytes.
+void PrintTo(const MalformedCase& c, std::ostream* os) { *os << c.name; }
 
 class MalformedInputTest : public ::testing::TestWithParam<MalformedCase> {};
 

@@ -33,6 +33,22 @@ bool Exists(const fs::path& path) {
   return fs::is_regular_file(path, ec);
 }
 
+// The error's message without its leading path (the problem line already names the file):
+// "path:12: msg" -> "line 12: msg", "path (byte 40): msg" -> "byte 40: msg".
+std::string Cause(const Error& error, const fs::path& path) {
+  const std::string what = error.what();
+  const std::string prefix = path.string();
+  if (what.compare(0, prefix.size(), prefix) != 0) return what;
+  std::string rest = what.substr(prefix.size());
+  if (rest.rfind(": ", 0) == 0) return rest.substr(2);
+  if (rest.rfind(":", 0) == 0) return "line " + rest.substr(1);
+  if (rest.rfind(" (", 0) == 0) {
+    const size_t close = rest.find(')');
+    if (close != std::string::npos) return rest.substr(2, close - 2) + rest.substr(close + 1);
+  }
+  return rest;
+}
+
 std::string SizeString(const cv::Size& size) {
   return std::to_string(size.width) + "x" + std::to_string(size.height);
 }
@@ -76,7 +92,7 @@ class Inspector {
     try {
       return ReadPairFile(path);
     } catch (const Error& e) {
-      Problem(Severity::kError, path, std::string("pair.txt does not parse: ") + e.what());
+      Problem(Severity::kError, path, std::string("pair.txt does not parse: ") + Cause(e, path));
       return std::nullopt;
     }
   }
@@ -128,7 +144,7 @@ class Inspector {
     try {
       cam = ReadMvsCamera(path);
     } catch (const Error& e) {
-      Problem(Severity::kError, path, std::string("camera does not parse: ") + e.what());
+      Problem(Severity::kError, path, std::string("camera does not parse: ") + Cause(e, path));
       return std::nullopt;
     }
     DepthRangeStats& d = report_.depth;
@@ -184,7 +200,7 @@ class Inspector {
     try {
       return ReadImageSize(path);
     } catch (const Error& e) {
-      Problem(Severity::kError, path, std::string("image cannot be read: ") + e.what());
+      Problem(Severity::kError, path, std::string("image cannot be read: ") + Cause(e, path));
       return std::nullopt;
     }
   }
@@ -219,7 +235,8 @@ class Inspector {
                         std::to_string(info.height) + ", image is " + SizeString(image));
           }
         } catch (const Error& e) {
-          Problem(Severity::kError, path, std::string("depth map does not parse: ") + e.what());
+          Problem(
+              Severity::kError, path, std::string("depth map does not parse: ") + Cause(e, path));
         }
       }
       Flush(missing);
@@ -229,7 +246,7 @@ class Inspector {
       try {
         read(path);
       } catch (const Error& e) {
-        Problem(Severity::kError, path, std::string(what) + " does not parse: " + e.what());
+        Problem(Severity::kError, path, std::string(what) + " does not parse: " + Cause(e, path));
       }
     };
     check(scan.GtPointsPath(), "ground-truth point cloud", [&](const fs::path& p) {
@@ -394,7 +411,8 @@ class Inspector {
                 "depth map size " + SizeString(size) + " differs from " + SizeString(*depth_size));
           }
         } catch (const Error& e) {
-          Problem(Severity::kError, depth, std::string("depth map does not parse: ") + e.what());
+          Problem(
+              Severity::kError, depth, std::string("depth map does not parse: ") + Cause(e, depth));
         }
       }
       Flush(missing_images);
@@ -453,82 +471,6 @@ class Inspector {
 };
 
 }  // namespace
-
-std::string ToString(Severity severity) {
-  switch (severity) {
-    case Severity::kInfo:
-      return "info";
-    case Severity::kWarning:
-      return "warning";
-    case Severity::kError:
-      return "error";
-  }
-  return "error";
-}
-
-std::string InspectOptions::ToString() const {
-  return std::string("check_all_image_sizes=") + (check_all_image_sizes ? "true" : "false") +
-         " check_ground_truth=" + (check_ground_truth ? "true" : "false");
-}
-
-int64_t InspectReport::Count(Severity severity) const {
-  return std::count_if(problems.begin(), problems.end(), [&](const InspectProblem& p) {
-    return p.severity == severity;
-  });
-}
-
-std::string InspectReport::ToString() const {
-  std::ostringstream ss;
-  char buffer[256];
-  ss << "path:        " << path.string() << "\n";
-  ss << "layout:      " << io::ToString(layout) << "\n";
-  ss << "scans:       " << scans.size();
-  for (size_t i = 0; i < scans.size() && i < 12; ++i) ss << (i ? " " : " (") << scans[i];
-  if (!scans.empty()) ss << (scans.size() > 12 ? " ...)" : ")");
-  ss << "\n";
-  ss << "views:       " << views
-     << (layout == LayoutKind::kTraining ? " (per-scan views x scans)" : "") << "\n";
-  ss << "images:      " << images;
-  if (lights > 0) ss << " (" << lights << " lights)";
-  ss << "\n";
-  ss << "resolution:  ";
-  if (image_width > 0) {
-    ss << image_width << "x" << image_height << (mixed_resolution ? " (mixed; first scan)" : "");
-  } else {
-    ss << "unknown";
-  }
-  ss << "\n";
-  if (depth.cameras > 0) {
-    std::snprintf(buffer,
-                  sizeof(buffer),
-                  "depth range: depth_min %g..%g, depth_interval %g..%g (%lld cameras)",
-                  depth.min_depth_min,
-                  depth.max_depth_min,
-                  depth.min_interval,
-                  depth.max_interval,
-                  static_cast<long long>(depth.cameras));
-    ss << buffer;
-    if (depth.with_depth_max > 0) ss << ", depth_max up to " << depth.max_depth_max;
-    ss << "\n";
-  } else {
-    ss << "depth range: no camera parsed\n";
-  }
-  std::snprintf(buffer,
-                sizeof(buffer),
-                "pairs:       %lld reference views, sources min %lld / mean %.2f / max %lld",
-                static_cast<long long>(pairs.views),
-                static_cast<long long>(pairs.min_sources),
-                pairs.mean_sources,
-                static_cast<long long>(pairs.max_sources));
-  ss << buffer << "\n";
-  ss << "problems:    " << Count(Severity::kError) << " errors, " << Count(Severity::kWarning)
-     << " warnings, " << Count(Severity::kInfo) << " info\n";
-  ss << "usable:      " << (usable ? "yes" : "no") << "\n";
-  for (const InspectProblem& p : problems) {
-    ss << "  " << io::ToString(p.severity) << ": " << p.path.string() << ": " << p.message << "\n";
-  }
-  return ss.str();
-}
 
 InspectReport InspectPath(const fs::path& path, const InspectOptions& options) {
   options.Check();

@@ -107,7 +107,9 @@ TEST(InspectTest, InjectedScanProblemsAreReported) {
   EXPECT_TRUE(HasProblem(report, Severity::kError, "differs from 16x12")) << text;
   EXPECT_TRUE(HasProblem(report, Severity::kError, "depth_interval <= 0")) << text;
   EXPECT_TRUE(HasProblem(report, Severity::kError, "depth_max <= depth_min")) << text;
-  EXPECT_TRUE(HasProblem(report, Severity::kError, "camera does not parse")) << text;
+  EXPECT_TRUE(
+      HasProblem(report, Severity::kError, "camera does not parse: line 2: expected 29, 30 or 31"))
+      << text;
   EXPECT_TRUE(HasProblem(report, Severity::kError, "source view 7 of view 4 has no image")) << text;
   EXPECT_TRUE(HasProblem(report, Severity::kError, "view 7 has no camera")) << text;
   EXPECT_TRUE(HasProblem(report, Severity::kWarning, "1 views have no source views")) << text;

@@ -4,8 +4,12 @@
 //   extrinsic  E (4x4, row-major, world->camera)  intrinsic  K (3x3, row-major)
 //   depth_min depth_interval [depth_num [depth_max]]
 // Pixel centres are at integer coordinates; there is never a half-pixel shift.
+// FormatError (with the line of the offending token) for: another token count, a wrong keyword,
+// a non-number or non-finite number, a last extrinsic row other than 0 0 0 1.
 //
 // pair.txt: N, then N blocks "ref_id" / "n src_id score src_id score ..." (n may be 0).
+// FormatError for negative or oversized counts, duplicate reference ids, trailing tokens.
+// See docs/formats.md.
 #pragma once
 
 #include <Eigen/Core>

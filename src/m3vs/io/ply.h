@@ -1,6 +1,8 @@
 // PLY point clouds. Reads ASCII and binary_little_endian vertex elements (x y z, optional
 // nx ny nz and red green blue; other properties are skipped). Writes binary_little_endian with
 // x y z float, then nx ny nz float if present, then red green blue uchar if present.
+// binary_big_endian files are rejected (FormatError, unsupported); declared counts are checked
+// against the file size before anything is allocated. See docs/formats.md.
 #pragma once
 
 #include <Eigen/Core>

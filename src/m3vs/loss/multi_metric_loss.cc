@@ -183,6 +183,7 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
   }
   if (o.supervised.enabled) {
     CheckArg(in.depth_gt.defined(), "loss: the supervised term is on but no depth_gt given");
+    CheckSameDevice(in.depth, in.depth_gt, "depth_gt");
     const auto mask = in.depth_gt_mask.defined() ? in.depth_gt_mask : (in.depth_gt > 0);
     r.supervised =
         SupervisedDepthLoss(in.depth, in.depth_gt.to(in.depth.dtype()), mask, o.supervised.penalty);

@@ -20,7 +20,7 @@ at::Tensor DiffY(const at::Tensor& t) {
   const int64_t h = t.size(-2);
   return t.narrow(-2, 1, h - 1) - t.narrow(-2, 0, h - 1);
 }
-// Pairs (and triples, for second differences) of valid pixels.
+// Masks of horizontally / vertically adjacent pixel pairs that are both valid.
 at::Tensor PairX(const at::Tensor& m) {
   const int64_t w = m.size(-1);
   return m.narrow(-1, 1, w - 1) * m.narrow(-1, 0, w - 1);
@@ -53,21 +53,21 @@ at::Tensor WindowFactor(SsimWindow window, const at::TensorOptions& options) {
   return at::tensor(g, at::kDouble).to(options);
 }
 
-// Depthwise 2-D convolution of every channel with the separable window g g^T, zero padding
-// k / 2 (two 1-D passes: exact, since the zeros outside factor out too).
+// Per-channel 2-D convolution with the separable window g g^T, zero padding k / 2: two 1-D passes
+// (exact, since the zeros outside factor out too), channels folded into the batch (one
+// single-channel convolution instead of a grouped one, which is much faster on CPU).
 at::Tensor WindowConv(const at::Tensor& t, const at::Tensor& factor) {
-  const int64_t c = t.size(1);
   const int64_t k = factor.size(0);
-  const auto wy = factor.view({1, 1, k, 1}).expand({c, 1, k, 1}).contiguous();
-  const auto wx = factor.view({1, 1, 1, k}).expand({c, 1, 1, k}).contiguous();
+  const auto wy = factor.view({1, 1, k, 1});
+  const auto wx = factor.view({1, 1, 1, k});
   const std::vector<int64_t> ones = {1, 1};
   const std::vector<int64_t> pad_y = {k / 2, 0};
   const std::vector<int64_t> pad_x = {0, k / 2};
   const at::Tensor no_bias;
-  const auto y = at::conv2d(
-      t, wy, no_bias, at::IntArrayRef(ones), at::IntArrayRef(pad_y), at::IntArrayRef(ones), c);
-  return at::conv2d(
-      y, wx, no_bias, at::IntArrayRef(ones), at::IntArrayRef(pad_x), at::IntArrayRef(ones), c);
+  const auto flat = t.reshape({t.size(0) * t.size(1), 1, t.size(2), t.size(3)});
+  const auto y = at::conv2d(flat, wy, no_bias, at::IntArrayRef(ones), at::IntArrayRef(pad_y));
+  const auto xy = at::conv2d(y, wx, no_bias, at::IntArrayRef(ones), at::IntArrayRef(pad_x));
+  return xy.view(t.sizes());
 }
 
 }  // namespace

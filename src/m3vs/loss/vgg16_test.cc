@@ -154,7 +154,8 @@ TEST(Vgg16, RejectsBrokenWeightFilesWithCheckpointError) {
   EXPECT_TRUE(vgg->is_random());  // failed loads leave the source untouched
 }
 
-// Fixtures from tools/vgg16_reference.py, made once per test binary; empty if no torchvision.
+// Fixtures from tools/vgg16_reference.py and tools/export_vgg16.py, made once per process
+// (one test uses them, so ctest runs Python once); unavailable if there is no torchvision.
 struct PythonFixture {
   fs::path dir;
   bool available = false;
@@ -174,18 +175,15 @@ const PythonFixture& GetPythonFixture() {
     fs::create_directories(f.dir);
     const auto tools = testing::SourceDir() / "tools";
     const std::string log = (f.dir / "python.log").string();
-    const std::string cmd = "/usr/bin/python3 " + (tools / "vgg16_reference.py").string() + " " +
-                            f.dir.string() + " 5 >" + log + " 2>&1 && /usr/bin/python3 " +
-                            (tools / "export_vgg16.py").string() + " " +
-                            (f.dir / "raw_features.pt").string() + " " +
-                            (f.dir / "exported.pt").string() + " >>" + log + " 2>&1";
+    const std::string cmd = "/usr/bin/python3 -B " + (tools / "vgg16_reference.py").string() + " " +
+                            f.dir.string() + " 5 >" + log + " 2>&1";
     if (std::system(cmd.c_str()) != 0) f.error = "python failed: " + ReadFileToString(log);
     return f;
   }();
   return fixture;
 }
 
-TEST(Vgg16CrossCheck, MatchesTorchvisionOutputs) {
+TEST(Vgg16CrossCheck, ExportedWeightsMatchTorchvisionOutputs) {
   const auto& f = GetPythonFixture();
   if (!f.available) GTEST_SKIP() << "/usr/bin/python3 has no torchvision";
   ASSERT_TRUE(f.error.empty()) << f.error;
@@ -197,12 +195,9 @@ TEST(Vgg16CrossCheck, MatchesTorchvisionOutputs) {
   EXPECT_ALLCLOSE(out[2], ref.at("out22"), 1e-4, 1e-4);
   EXPECT_ALLCLOSE(out[3], ref.at("out29"), 1e-4, 1e-4);
   EXPECT_GT(ref.at("out22").abs().max().item<double>(), 0.1);  // not a trivial all-zero case
-}
 
-TEST(Vgg16CrossCheck, ExporterWritesThePrefixedFeatureTensorsOnly) {
-  const auto& f = GetPythonFixture();
-  if (!f.available) GTEST_SKIP() << "/usr/bin/python3 has no torchvision";
-  ASSERT_TRUE(f.error.empty()) << f.error;
+  // The exporter wrote exactly the 26 prefixed float32 feature tensors (from the unprefixed
+  // OrderedDict that model.features.state_dict() gives).
   const auto exported = LoadDict(f.dir / "exported.pt");
   EXPECT_EQ(exported.size(), 26u);
   for (int i : kConvIndices) {

@@ -34,11 +34,28 @@ void M3vsNetOptions::Check() const {
                std::to_string(CostRegNetImpl::kReceptiveRadius));
 }
 
-std::string M3vsNetOptions::ToString() const {
+namespace {
+
+// The shortest decimal form that reads back as the same double ("0.1", not "0.10000000000000001").
+std::string ShortestDouble(double x) {
+  for (int digits = 6; digits < 17; ++digits) {
+    std::ostringstream os;
+    os.precision(digits);
+    os << x;
+    if (std::stod(os.str()) == x) return os.str();
+  }
   std::ostringstream os;
   os.precision(17);
+  os << x;
+  return os.str();
+}
+
+}  // namespace
+
+std::string M3vsNetOptions::ToString() const {
+  std::ostringstream os;
   os << "feature_net=" << model::ToString(feature_net) << " normal_depth=" << normal_depth
-     << " alpha1=" << alpha1 << " return_prob_volume=" << return_prob_volume
+     << " alpha1=" << ShortestDouble(alpha1) << " return_prob_volume=" << return_prob_volume
      << " precision=" << model::ToString(precision) << " depth_chunk=" << depth_chunk
      << " tile_size=" << tile_size << " tile_margin=" << tile_margin;
   return os.str();

@@ -23,8 +23,8 @@ void SampleSphere(const Primitive& p, int index, double s, std::vector<SurfaceSa
     const int n = Count(2 * kPi * p.radius * std::sin(theta), s);
     for (int j = 0; j < n; ++j) {
       const double phi = (j + 0.5 * (i % 2)) * 2 * kPi / n;
-      const Eigen::Vector3d dir(std::sin(theta) * std::cos(phi), std::sin(theta) * std::sin(phi),
-                                std::cos(theta));
+      const Eigen::Vector3d dir(
+          std::sin(theta) * std::cos(phi), std::sin(theta) * std::sin(phi), std::cos(theta));
       out->push_back({p.center + p.radius * dir, dir, index});
     }
   }
@@ -62,9 +62,10 @@ void SampleCylinder(const Primitive& p, int index, double s, std::vector<Surface
     for (int j = 0; j < n_phi; ++j) {
       const double phi = (j + 0.5 * (k % 2)) * 2 * kPi / n_phi;
       const Eigen::Vector3d n(std::cos(phi), std::sin(phi), 0);
-      out->push_back({Eigen::Vector3d(p.center.x() + p.radius * n.x(),
-                                      p.center.y() + p.radius * n.y(), z),
-                      n, index});
+      out->push_back(
+          {Eigen::Vector3d(p.center.x() + p.radius * n.x(), p.center.y() + p.radius * n.y(), z),
+           n,
+           index});
     }
   }
   const int n_r = Count(p.radius, s);
@@ -76,17 +77,21 @@ void SampleCylinder(const Primitive& p, int index, double s, std::vector<Surface
       const int n = Count(2 * kPi * rho, s);
       for (int j = 0; j < n; ++j) {
         const double phi = (j + 0.5 * (i % 2)) * 2 * kPi / n;
-        out->push_back({Eigen::Vector3d(p.center.x() + rho * std::cos(phi),
-                                        p.center.y() + rho * std::sin(phi), z),
-                        normal, index});
+        out->push_back(
+            {Eigen::Vector3d(
+                 p.center.x() + rho * std::cos(phi), p.center.y() + rho * std::sin(phi), z),
+             normal,
+             index});
       }
     }
   }
 }
 
 // Visibility of every sample in every camera: vis[i * N + c].
-std::vector<uint8_t> VisibilityTable(const Scene& scene, const std::vector<Camera>& cameras,
-                                     const std::vector<SurfaceSample>& samples, int threads) {
+std::vector<uint8_t> VisibilityTable(const Scene& scene,
+                                     const std::vector<Camera>& cameras,
+                                     const std::vector<SurfaceSample>& samples,
+                                     int threads) {
   const size_t n = cameras.size();
   std::vector<uint8_t> vis(samples.size() * n, 0);
   ParallelInterleaved(
@@ -107,10 +112,17 @@ std::vector<SurfaceSample> SampleObjectSurfaces(const Scene& scene, double spaci
     const Primitive& p = scene.primitives[i];
     const int index = static_cast<int>(i);
     switch (p.type) {
-      case PrimitiveType::kSphere: SampleSphere(p, index, spacing, &out); break;
-      case PrimitiveType::kBox: SampleBox(p, index, spacing, &out); break;
-      case PrimitiveType::kCylinder: SampleCylinder(p, index, spacing, &out); break;
-      default: break;
+      case PrimitiveType::kSphere:
+        SampleSphere(p, index, spacing, &out);
+        break;
+      case PrimitiveType::kBox:
+        SampleBox(p, index, spacing, &out);
+        break;
+      case PrimitiveType::kCylinder:
+        SampleCylinder(p, index, spacing, &out);
+        break;
+      default:
+        break;
     }
   }
   return out;
@@ -126,8 +138,10 @@ bool IsVisible(const Scene& scene, const Camera& camera, const SurfaceSample& sa
   return !scene.Occluded(center, sample.point - center, 1.0 - 1e-7);
 }
 
-std::vector<SurfaceSample> KeepVisible(const Scene& scene, const std::vector<Camera>& cameras,
-                                       const std::vector<SurfaceSample>& samples, int threads) {
+std::vector<SurfaceSample> KeepVisible(const Scene& scene,
+                                       const std::vector<Camera>& cameras,
+                                       const std::vector<SurfaceSample>& samples,
+                                       int threads) {
   std::vector<uint8_t> keep(samples.size(), 0);
   ParallelInterleaved(
       static_cast<int64_t>(samples.size()),
@@ -147,8 +161,10 @@ std::vector<SurfaceSample> KeepVisible(const Scene& scene, const std::vector<Cam
   return out;
 }
 
-Eigen::MatrixXd ViewSelectionScores(const Scene& scene, const std::vector<Camera>& cameras,
-                                    const std::vector<SurfaceSample>& samples, int threads) {
+Eigen::MatrixXd ViewSelectionScores(const Scene& scene,
+                                    const std::vector<Camera>& cameras,
+                                    const std::vector<SurfaceSample>& samples,
+                                    int threads) {
   const int n = static_cast<int>(cameras.size());
   const std::vector<uint8_t> vis = VisibilityTable(scene, cameras, samples, threads);
   std::vector<Eigen::Vector3d> centers;
@@ -183,8 +199,8 @@ io::PairFile MakePairFile(const Eigen::MatrixXd& scores, int num_sources) {
     for (int j = 0; j < n; ++j) {
       if (j != i) order.push_back(j);
     }
-    std::stable_sort(order.begin(), order.end(),
-                     [&](int a, int b) { return scores(i, a) > scores(i, b); });
+    std::stable_sort(
+        order.begin(), order.end(), [&](int a, int b) { return scores(i, a) > scores(i, b); });
     if (static_cast<int>(order.size()) > num_sources) order.resize(num_sources);
     io::ViewPair view;
     view.ref_id = i;

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <cstdint>
 #include <vector>
 
@@ -31,14 +30,18 @@ std::vector<SurfaceSample> SampleObjectSurfaces(const Scene& scene, double spaci
 bool IsVisible(const Scene& scene, const Camera& camera, const SurfaceSample& sample);
 
 // Keeps the samples visible in at least one camera (order preserved).
-std::vector<SurfaceSample> KeepVisible(const Scene& scene, const std::vector<Camera>& cameras,
-                                       const std::vector<SurfaceSample>& samples, int threads = 0);
+std::vector<SurfaceSample> KeepVisible(const Scene& scene,
+                                       const std::vector<Camera>& cameras,
+                                       const std::vector<SurfaceSample>& samples,
+                                       int threads = 0);
 
 // colmap2mvsnet's view-selection score for every pair, summed over the samples seen by both
 // cameras: exp(-(theta - 5)^2 / (2 sigma^2)) with sigma 1 below 5 degrees and 10 above.
 // Returns an N x N symmetric matrix with a zero diagonal.
-Eigen::MatrixXd ViewSelectionScores(const Scene& scene, const std::vector<Camera>& cameras,
-                                    const std::vector<SurfaceSample>& samples, int threads = 0);
+Eigen::MatrixXd ViewSelectionScores(const Scene& scene,
+                                    const std::vector<Camera>& cameras,
+                                    const std::vector<SurfaceSample>& samples,
+                                    int threads = 0);
 
 // pair.txt content: for each view the `num_sources` best other views by score, descending (ties:
 // lower id first).

@@ -3,20 +3,22 @@
 // because every item is computed independently.
 #pragma once
 
-#include <cstdint>
 #include <algorithm>
+#include <cstdint>
 #include <functional>
 
 #include "m3vs/util/system.h"
 
 namespace m3vs::synth {
 
-inline void ParallelInterleaved(int64_t n, const std::function<void(int64_t)>& body,
+inline void ParallelInterleaved(int64_t n,
+                                const std::function<void(int64_t)>& body,
                                 int threads = 0) {
-  const int64_t workers = std::max<int64_t>(
-      1, std::min<int64_t>(n, threads > 0 ? threads : HardwareThreads()));
+  const int64_t workers =
+      std::max<int64_t>(1, std::min<int64_t>(n, threads > 0 ? threads : HardwareThreads()));
   ParallelFor(
-      0, workers,
+      0,
+      workers,
       [&](int64_t w) {
         for (int64_t i = w; i < n; i += workers) body(i);
       },

@@ -23,10 +23,18 @@ Material RandomMaterial(Rng& rng, TextureType texture) {
   m.noise_seed = rng.Next();
   switch (texture) {
     case TextureType::kNoise:
-    case TextureType::kNoisePatches: m.scale = rng.Uniform(1.5, 3.0); break;
-    case TextureType::kStripes: m.scale = rng.Uniform(5.0, 10.0); break;
-    case TextureType::kCheckers: m.scale = rng.Uniform(8.0, 15.0); break;
-    case TextureType::kFlat: m.scale = 1.0; break;
+    case TextureType::kNoisePatches:
+      m.scale = rng.Uniform(1.5, 3.0);
+      break;
+    case TextureType::kStripes:
+      m.scale = rng.Uniform(5.0, 10.0);
+      break;
+    case TextureType::kCheckers:
+      m.scale = rng.Uniform(8.0, 15.0);
+      break;
+    case TextureType::kFlat:
+      m.scale = 1.0;
+      break;
   }
   Eigen::Vector3d axis(rng.Uniform(-1, 1), rng.Uniform(-1, 1), rng.Uniform(-1, 1));
   m.axis = axis.norm() > 1e-3 ? axis.normalized() : Eigen::Vector3d::UnitX();
@@ -40,21 +48,26 @@ Material RandomMaterial(Rng& rng, TextureType texture) {
 // Radius of the object's footprint on the ground around (center.x, center.y).
 double Footprint(const Primitive& p) {
   switch (p.type) {
-    case PrimitiveType::kBox: return std::hypot(p.half_size.x(), p.half_size.y());
-    default: return p.radius;
+    case PrimitiveType::kBox:
+      return std::hypot(p.half_size.x(), p.half_size.y());
+    default:
+      return p.radius;
   }
 }
 
 // Radius of a sphere around `center` that bounds the object.
 double Extent(const Primitive& p, const Eigen::Vector3d& center) {
   switch (p.type) {
-    case PrimitiveType::kSphere: return (p.center - center).norm() + p.radius;
-    case PrimitiveType::kBox: return (p.center - center).norm() + p.half_size.norm();
+    case PrimitiveType::kSphere:
+      return (p.center - center).norm() + p.radius;
+    case PrimitiveType::kBox:
+      return (p.center - center).norm() + p.half_size.norm();
     case PrimitiveType::kCylinder: {
       const Eigen::Vector3d mid = p.center + Eigen::Vector3d(0, 0, 0.5 * p.height);
       return (mid - center).norm() + std::hypot(p.radius, 0.5 * p.height);
     }
-    default: return 0.0;
+    default:
+      return 0.0;
   }
 }
 
@@ -67,8 +80,8 @@ Primitive RandomShape(Rng& rng, PrimitiveType type, double shrink) {
       p.center.z() = p.radius * rng.Uniform(0.8, 1.0);  // resting, slightly sunk into the table
       break;
     case PrimitiveType::kBox:
-      p.half_size = Eigen::Vector3d(rng.Uniform(20, 50), rng.Uniform(20, 50), rng.Uniform(20, 60)) *
-                    shrink;
+      p.half_size =
+          Eigen::Vector3d(rng.Uniform(20, 50), rng.Uniform(20, 50), rng.Uniform(20, 60)) * shrink;
       p.center.z() = p.half_size.z();
       p.set_yaw(rng.Uniform(0, kPi));
       break;
@@ -89,8 +102,8 @@ Scene MakeRandomScene(uint64_t seed, int scan, const SceneOptions& options) {
   const int n = rng.UniformInt(options.min_objects, options.max_objects);
 
   // Shapes: each kind at least once (when n >= 3), then random; shuffled.
-  std::vector<PrimitiveType> types = {PrimitiveType::kSphere, PrimitiveType::kBox,
-                                      PrimitiveType::kCylinder};
+  std::vector<PrimitiveType> types = {
+      PrimitiveType::kSphere, PrimitiveType::kBox, PrimitiveType::kCylinder};
   while (static_cast<int>(types.size()) < n) {
     types.push_back(static_cast<PrimitiveType>(rng.UniformInt(0, 2)));
   }
@@ -98,7 +111,8 @@ Scene MakeRandomScene(uint64_t seed, int scan, const SceneOptions& options) {
   for (int i = n - 1; i > 0; --i) std::swap(types[i], types[rng.UniformInt(0, i)]);
   // Textures: noise, a repeated pattern and a textureless one first, then random.
   std::vector<TextureType> textures = {
-      TextureType::kNoise, rng.Uniform() < 0.5 ? TextureType::kStripes : TextureType::kCheckers,
+      TextureType::kNoise,
+      rng.Uniform() < 0.5 ? TextureType::kStripes : TextureType::kCheckers,
       TextureType::kFlat};
   while (static_cast<int>(textures.size()) < n) {
     textures.push_back(static_cast<TextureType>(rng.UniformInt(0, 4)));
@@ -132,9 +146,9 @@ Scene MakeRandomScene(uint64_t seed, int scan, const SceneOptions& options) {
   }
   double top = 0;
   for (const Primitive& p : objects) {
-    const double h = p.type == PrimitiveType::kSphere  ? p.center.z() + p.radius
-                     : p.type == PrimitiveType::kBox   ? 2 * p.half_size.z()
-                                                       : p.height;
+    const double h = p.type == PrimitiveType::kSphere ? p.center.z() + p.radius
+                     : p.type == PrimitiveType::kBox  ? 2 * p.half_size.z()
+                                                      : p.height;
     top = std::max(top, h);
   }
   scene.look_at = Eigen::Vector3d(0, 0, 0.4 * top);

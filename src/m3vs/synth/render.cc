@@ -3,14 +3,13 @@
 #include <opencv2/core.hpp>
 
 #include <Eigen/LU>
-
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <sstream>
 
-#include "m3vs/util/errors.h"
 #include "m3vs/synth/parallel.h"
+#include "m3vs/util/errors.h"
 
 namespace m3vs::synth {
 namespace {
@@ -82,7 +81,8 @@ std::string RenderOptions::ToString() const {
   return s.str();
 }
 
-std::vector<cv::Mat> RenderImages(const Scene& scene, const Camera& camera,
+std::vector<cv::Mat> RenderImages(const Scene& scene,
+                                  const Camera& camera,
                                   const std::vector<LightingCondition>& conditions,
                                   const RenderOptions& options) {
   options.Check();
@@ -148,7 +148,9 @@ std::vector<cv::Mat> RenderImages(const Scene& scene, const Camera& camera,
   return images;
 }
 
-DepthRender RenderDepth(const Scene& scene, const Camera& camera, const DepthRange& range,
+DepthRender RenderDepth(const Scene& scene,
+                        const Camera& camera,
+                        const DepthRange& range,
                         int threads) {
   CheckArg(camera.width > 0 && camera.height > 0, "render: camera size must be positive");
   CheckArg(range.min > 0 && range.max > range.min, "render: need 0 < depth min < depth max");

@@ -5,7 +5,6 @@
 #include <opencv2/core/mat.hpp>
 
 #include <Eigen/Core>
-
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -32,10 +31,10 @@ struct LightingCondition {
 std::vector<LightingCondition> MakeLightingConditions(uint64_t seed);
 
 struct RenderOptions {
-  int supersampling = 2;      // s x s samples per pixel on a regular sub-pixel grid (1 = none)
-  double specular = 1.0;      // multiplier on every material's Blinn-Phong strength (0 = off)
-  double gamma = 2.2;         // display gamma applied to the linear radiance
-  int threads = 0;            // <= 0: every core
+  int supersampling = 2;  // s x s samples per pixel on a regular sub-pixel grid (1 = none)
+  double specular = 1.0;  // multiplier on every material's Blinn-Phong strength (0 = off)
+  double gamma = 2.2;     // display gamma applied to the linear radiance
+  int threads = 0;        // <= 0: every core
 
   void Check() const;
   std::string ToString() const;
@@ -43,7 +42,8 @@ struct RenderOptions {
 
 // Renders `camera` under each of `conditions` in one pass (one ray cast per sample).
 // Returns conditions.size() images, each (H, W) CV_8UC3 RGB.
-std::vector<cv::Mat> RenderImages(const Scene& scene, const Camera& camera,
+std::vector<cv::Mat> RenderImages(const Scene& scene,
+                                  const Camera& camera,
                                   const std::vector<LightingCondition>& conditions,
                                   const RenderOptions& options);
 
@@ -59,7 +59,9 @@ struct DepthRender {
 };
 
 // Exact GT depth: one ray through each pixel centre (integer coordinates), no supersampling.
-DepthRender RenderDepth(const Scene& scene, const Camera& camera, const DepthRange& range,
+DepthRender RenderDepth(const Scene& scene,
+                        const Camera& camera,
+                        const DepthRange& range,
                         int threads = 0);
 
 }  // namespace m3vs::synth

@@ -2,7 +2,6 @@
 
 #include <Eigen/Geometry>
 #include <Eigen/LU>
-
 #include <cmath>
 #include <sstream>
 
@@ -68,15 +67,15 @@ void RigOptions::Check() const {
   CheckArg(num_views >= 2 && num_views <= 1000, "rig: num_views must be in [2, 1000]");
   CheckArg(distance >= 300 && distance <= 2000, "rig: distance must be in [300, 2000] mm");
   CheckArg(cap_half_angle_deg > 0 && cap_half_angle_deg < 80, "rig: cap half angle in (0, 80)");
-  CheckArg(cap_elevation_deg - cap_half_angle_deg > 2 &&
-               cap_elevation_deg + cap_half_angle_deg < 88,
-           "rig: the cap must stay between 2 and 88 degrees of elevation");
+  CheckArg(
+      cap_elevation_deg - cap_half_angle_deg > 2 && cap_elevation_deg + cap_half_angle_deg < 88,
+      "rig: the cap must stay between 2 and 88 degrees of elevation");
 }
 
 std::string RigOptions::ToString() const {
   std::ostringstream s;
-  s << "views=" << num_views << " distance=" << distance << "mm cap(elevation="
-    << cap_elevation_deg << " azimuth=" << cap_azimuth_deg << " half_angle=" << cap_half_angle_deg
+  s << "views=" << num_views << " distance=" << distance << "mm cap(elevation=" << cap_elevation_deg
+    << " azimuth=" << cap_azimuth_deg << " half_angle=" << cap_half_angle_deg
     << ") look_at_height=" << look_at_height;
   return s.str();
 }
@@ -99,8 +98,8 @@ std::vector<Eigen::Matrix4d> MakeRigPoses(const RigOptions& options) {
   options.Check();
   const Eigen::Vector3d target(0, 0, options.look_at_height);
   const double el = Rad(options.cap_elevation_deg), az = Rad(options.cap_azimuth_deg);
-  const Eigen::Vector3d axis(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
-                             std::sin(el));
+  const Eigen::Vector3d axis(
+      std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
   const Eigen::Vector3d e1 = Eigen::Vector3d::UnitZ().cross(axis).normalized();
   const Eigen::Vector3d e2 = axis.cross(e1);
   const double cos_cap = std::cos(Rad(options.cap_half_angle_deg));
@@ -112,14 +111,14 @@ std::vector<Eigen::Matrix4d> MakeRigPoses(const RigOptions& options) {
     const double cos_t = 1.0 - (1.0 - cos_cap) * (i + 0.5) / n;
     const double sin_t = std::sqrt(std::max(0.0, 1.0 - cos_t * cos_t));
     const double phi = i * golden;
-    const Eigen::Vector3d dir =
-        cos_t * axis + sin_t * (std::cos(phi) * e1 + std::sin(phi) * e2);
+    const Eigen::Vector3d dir = cos_t * axis + sin_t * (std::cos(phi) * e1 + std::sin(phi) * e2);
     poses.push_back(LookAt(target + options.distance * dir, target));
   }
   return poses;
 }
 
-Camera TrainingImageCamera(const Eigen::Matrix4d& cam_from_world, int train_width,
+Camera TrainingImageCamera(const Eigen::Matrix4d& cam_from_world,
+                           int train_width,
                            int train_height) {
   Camera full;
   full.K = DtuIntrinsics(kDtuWidth, kDtuHeight);

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <string>
 #include <vector>
 
@@ -15,8 +14,8 @@ inline constexpr double kDtuFx = 2892.33, kDtuFy = 2883.18, kDtuCx = 823.205, kD
 inline constexpr int kDtuWidth = 1600, kDtuHeight = 1200;
 
 struct Camera {
-  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();                // pixels
-  Eigen::Matrix4d cam_from_world = Eigen::Matrix4d::Identity();   // [R t; 0 0 0 1]
+  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();               // pixels
+  Eigen::Matrix4d cam_from_world = Eigen::Matrix4d::Identity();  // [R t; 0 0 0 1]
   int width = 0;
   int height = 0;
 
@@ -62,7 +61,8 @@ Eigen::Matrix4d LookAt(const Eigen::Vector3d& center, const Eigen::Vector3d& tar
 // The 640x512 training-image camera from a full-res DTU camera, as DTU's training data was made:
 // x0.5 (800x600), then a centre crop to train_width x train_height
 // (offset ceil((800 - w) / 2), ceil((600 - h) / 2) = (80, 44) for 640x512).
-Camera TrainingImageCamera(const Eigen::Matrix4d& cam_from_world, int train_width,
+Camera TrainingImageCamera(const Eigen::Matrix4d& cam_from_world,
+                           int train_width,
                            int train_height);
 
 }  // namespace m3vs::synth

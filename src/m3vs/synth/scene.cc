@@ -20,29 +20,44 @@ uint64_t Mix64(uint64_t z) {
 
 const char* TypeName(PrimitiveType type) {
   switch (type) {
-    case PrimitiveType::kSphere: return "sphere";
-    case PrimitiveType::kBox: return "box";
-    case PrimitiveType::kCylinder: return "cylinder";
-    case PrimitiveType::kGround: return "ground";
-    case PrimitiveType::kBackdrop: return "backdrop";
+    case PrimitiveType::kSphere:
+      return "sphere";
+    case PrimitiveType::kBox:
+      return "box";
+    case PrimitiveType::kCylinder:
+      return "cylinder";
+    case PrimitiveType::kGround:
+      return "ground";
+    case PrimitiveType::kBackdrop:
+      return "backdrop";
   }
   return "?";
 }
 
 const char* TextureName(TextureType type) {
   switch (type) {
-    case TextureType::kNoise: return "noise";
-    case TextureType::kStripes: return "stripes";
-    case TextureType::kCheckers: return "checkers";
-    case TextureType::kFlat: return "flat";
-    case TextureType::kNoisePatches: return "noise+flat-patches";
+    case TextureType::kNoise:
+      return "noise";
+    case TextureType::kStripes:
+      return "stripes";
+    case TextureType::kCheckers:
+      return "checkers";
+    case TextureType::kFlat:
+      return "flat";
+    case TextureType::kNoisePatches:
+      return "noise+flat-patches";
   }
   return "?";
 }
 
 // Sphere hit (inside = the backdrop, which keeps the far root and an inward normal).
-Hit IntersectSphere(const Eigen::Vector3d& c, double r, bool inside, const Eigen::Vector3d& o,
-                    const Eigen::Vector3d& d, double t_min, double t_max) {
+Hit IntersectSphere(const Eigen::Vector3d& c,
+                    double r,
+                    bool inside,
+                    const Eigen::Vector3d& o,
+                    const Eigen::Vector3d& d,
+                    double t_min,
+                    double t_max) {
   Hit hit;
   const Eigen::Vector3d oc = o - c;
   const double a = d.squaredNorm();
@@ -69,8 +84,11 @@ Hit IntersectSphere(const Eigen::Vector3d& c, double r, bool inside, const Eigen
   return hit;
 }
 
-Hit IntersectBox(const Primitive& p, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-                 double t_min, double t_max) {
+Hit IntersectBox(const Primitive& p,
+                 const Eigen::Vector3d& o,
+                 const Eigen::Vector3d& d,
+                 double t_min,
+                 double t_max) {
   Hit hit;
   const double cs = p.cos_yaw(), sn = p.sin_yaw();
   const Eigen::Vector3d w = o - p.center;
@@ -126,8 +144,11 @@ Hit IntersectBox(const Primitive& p, const Eigen::Vector3d& o, const Eigen::Vect
   return hit;
 }
 
-Hit IntersectCylinder(const Primitive& p, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-                      double t_min, double t_max) {
+Hit IntersectCylinder(const Primitive& p,
+                      const Eigen::Vector3d& o,
+                      const Eigen::Vector3d& d,
+                      double t_min,
+                      double t_max) {
   Hit best;
   best.t = t_max;
   const double ox = o.x() - p.center.x(), oy = o.y() - p.center.y();
@@ -172,8 +193,11 @@ Hit IntersectCylinder(const Primitive& p, const Eigen::Vector3d& o, const Eigen:
   return best;
 }
 
-Hit IntersectGround(const Primitive& p, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-                    double t_min, double t_max) {
+Hit IntersectGround(const Primitive& p,
+                    const Eigen::Vector3d& o,
+                    const Eigen::Vector3d& d,
+                    double t_min,
+                    double t_max) {
   Hit hit;
   if (std::abs(d.z()) < 1e-300) return hit;
   const double t = (p.center.z() - o.z()) / d.z();
@@ -220,10 +244,10 @@ double ValueNoiseOctave(const Eigen::Vector3d& p, uint64_t seed64) {
     return static_cast<double>(Finalize32(hx[dx] ^ hy[dy] ^ hz[dz])) * kScale;
   };
   auto lerp = [](double a, double b, double t) { return a + (b - a) * t; };
-  const double y0 = lerp(lerp(value(0, 0, 0), value(1, 0, 0), u),
-                         lerp(value(0, 1, 0), value(1, 1, 0), u), v);
-  const double y1 = lerp(lerp(value(0, 0, 1), value(1, 0, 1), u),
-                         lerp(value(0, 1, 1), value(1, 1, 1), u), v);
+  const double y0 =
+      lerp(lerp(value(0, 0, 0), value(1, 0, 0), u), lerp(value(0, 1, 0), value(1, 1, 0), u), v);
+  const double y1 =
+      lerp(lerp(value(0, 0, 1), value(1, 0, 1), u), lerp(value(0, 1, 1), value(1, 1, 1), u), v);
   return lerp(y0, y1, w);
 }
 
@@ -252,19 +276,23 @@ bool Primitive::IsObject() const {
 
 double Primitive::Area() const {
   switch (type) {
-    case PrimitiveType::kSphere: return 4 * kPi * radius * radius;
+    case PrimitiveType::kSphere:
+      return 4 * kPi * radius * radius;
     case PrimitiveType::kBox: {
       const Eigen::Vector3d& h = half_size;
       return 8 * (h.x() * h.y() + h.y() * h.z() + h.z() * h.x());
     }
-    case PrimitiveType::kCylinder: return 2 * kPi * radius * height + 2 * kPi * radius * radius;
-    default: return 0.0;
+    case PrimitiveType::kCylinder:
+      return 2 * kPi * radius * height + 2 * kPi * radius * radius;
+    default:
+      return 0.0;
   }
 }
 
 double Primitive::SignedDistance(const Eigen::Vector3d& p) const {
   switch (type) {
-    case PrimitiveType::kSphere: return (p - center).norm() - radius;
+    case PrimitiveType::kSphere:
+      return (p - center).norm() - radius;
     case PrimitiveType::kBox: {
       const double cs = cos_yaw_, sn = sin_yaw_;
       const Eigen::Vector3d w = p - center;
@@ -277,8 +305,10 @@ double Primitive::SignedDistance(const Eigen::Vector3d& p) const {
       const double dz = std::abs(p.z() - (center.z() + 0.5 * height)) - 0.5 * height;
       return std::min(std::max(dx, dz), 0.0) + std::hypot(std::max(dx, 0.0), std::max(dz, 0.0));
     }
-    case PrimitiveType::kGround: return p.z() - center.z();
-    case PrimitiveType::kBackdrop: return radius - (p - center).norm();
+    case PrimitiveType::kGround:
+      return p.z() - center.z();
+    case PrimitiveType::kBackdrop:
+      return radius - (p - center).norm();
   }
   return 0.0;
 }
@@ -299,21 +329,30 @@ std::string Primitive::ToString() const {
   return s.str();
 }
 
-Hit IntersectPrimitive(const Primitive& p, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-                       double t_min, double t_max) {
+Hit IntersectPrimitive(const Primitive& p,
+                       const Eigen::Vector3d& o,
+                       const Eigen::Vector3d& d,
+                       double t_min,
+                       double t_max) {
   switch (p.type) {
-    case PrimitiveType::kSphere: return IntersectSphere(p.center, p.radius, false, o, d, t_min, t_max);
+    case PrimitiveType::kSphere:
+      return IntersectSphere(p.center, p.radius, false, o, d, t_min, t_max);
     case PrimitiveType::kBackdrop:
       return IntersectSphere(p.center, p.radius, true, o, d, t_min, t_max);
-    case PrimitiveType::kBox: return IntersectBox(p, o, d, t_min, t_max);
-    case PrimitiveType::kCylinder: return IntersectCylinder(p, o, d, t_min, t_max);
-    case PrimitiveType::kGround: return IntersectGround(p, o, d, t_min, t_max);
+    case PrimitiveType::kBox:
+      return IntersectBox(p, o, d, t_min, t_max);
+    case PrimitiveType::kCylinder:
+      return IntersectCylinder(p, o, d, t_min, t_max);
+    case PrimitiveType::kGround:
+      return IntersectGround(p, o, d, t_min, t_max);
   }
   return Hit();
 }
 
-Hit Scene::Intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,
-                     double t_min, double t_max) const {
+Hit Scene::Intersect(const Eigen::Vector3d& origin,
+                     const Eigen::Vector3d& direction,
+                     double t_min,
+                     double t_max) const {
   Hit best;
   double limit = t_max;
   for (size_t i = 0; i < primitives.size(); ++i) {
@@ -327,7 +366,8 @@ Hit Scene::Intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direc
   return best;
 }
 
-bool Scene::Occluded(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,
+bool Scene::Occluded(const Eigen::Vector3d& origin,
+                     const Eigen::Vector3d& direction,
                      double t_max) const {
   for (const Primitive& p : primitives) {
     if (p.type == PrimitiveType::kBackdrop) continue;
@@ -355,8 +395,8 @@ void SceneOptions::Check() const {
 
 std::string SceneOptions::ToString() const {
   std::ostringstream s;
-  s << "objects=[" << min_objects << ", " << max_objects << "] placement_radius="
-    << placement_radius << " ground_radius=" << ground_radius
+  s << "objects=[" << min_objects << ", " << max_objects
+    << "] placement_radius=" << placement_radius << " ground_radius=" << ground_radius
     << " backdrop_radius=" << backdrop_radius;
   return s.str();
 }
@@ -380,8 +420,10 @@ Eigen::Vector3d Albedo(const Material& m, const Eigen::Vector3d& p) {
     return mix(std::clamp((n - 0.5) * 2.5 + 0.5, 0.0, 1.0));
   };
   switch (m.texture) {
-    case TextureType::kFlat: return m.color_a;
-    case TextureType::kNoise: return noise();
+    case TextureType::kFlat:
+      return m.color_a;
+    case TextureType::kNoise:
+      return noise();
     case TextureType::kStripes: {
       const double s = std::sin(2 * kPi * p.dot(m.axis) / m.scale);
       return mix(std::clamp(0.5 + 2.0 * s, 0.0, 1.0));

@@ -7,7 +7,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -27,11 +26,11 @@ struct Material {
   TextureType texture = TextureType::kFlat;
   Eigen::Vector3d color_a = Eigen::Vector3d::Constant(0.7);  // linear RGB albedo in [0, 1]
   Eigen::Vector3d color_b = Eigen::Vector3d::Constant(0.3);  // second colour of the pattern
-  double scale = 4.0;                   // feature size / stripe period / checker cell, mm
+  double scale = 4.0;  // feature size / stripe period / checker cell, mm
   Eigen::Vector3d axis = Eigen::Vector3d::UnitX();  // stripe normal direction (unit)
-  double specular = 0.0;                // Blinn-Phong strength (before the global multiplier)
-  double shininess = 40.0;              // Blinn-Phong exponent
-  uint64_t noise_seed = 0;              // lattice hash seed of the noise textures
+  double specular = 0.0;    // Blinn-Phong strength (before the global multiplier)
+  double shininess = 40.0;  // Blinn-Phong exponent
+  uint64_t noise_seed = 0;  // lattice hash seed of the noise textures
 };
 
 // One primitive. Which fields matter depends on `type`:
@@ -71,8 +70,8 @@ struct Primitive {
 inline constexpr int kFacesPerPrimitive = 8;
 
 struct Hit {
-  double t = 0.0;                                     // ray parameter (z-depth for camera rays)
-  int primitive = -1;                                 // index into Scene::primitives, -1 = miss
+  double t = 0.0;      // ray parameter (z-depth for camera rays)
+  int primitive = -1;  // index into Scene::primitives, -1 = miss
   int face = 0;
   Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  // unit, outward (inward for the backdrop)
 
@@ -83,23 +82,29 @@ struct Hit {
 struct Scene {
   std::vector<Primitive> primitives;
   Eigen::Vector3d look_at = Eigen::Vector3d::Zero();  // where the cameras look (object centre)
-  double object_radius = 0.0;                          // objects lie within this of look_at
+  double object_radius = 0.0;                         // objects lie within this of look_at
 
   // The nearest hit with t in (t_min, t_max), or an invalid Hit.
-  Hit Intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,
-                double t_min = 1e-6, double t_max = 1e30) const;
+  Hit Intersect(const Eigen::Vector3d& origin,
+                const Eigen::Vector3d& direction,
+                double t_min = 1e-6,
+                double t_max = 1e30) const;
   // True when the segment origin -> origin + t_max * direction hits anything with t < t_max.
-  bool Occluded(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,
+  bool Occluded(const Eigen::Vector3d& origin,
+                const Eigen::Vector3d& direction,
                 double t_max) const;
   std::string ToString() const;
 };
 
 // Intersection of one primitive (exposed for tests).
-Hit IntersectPrimitive(const Primitive& primitive, const Eigen::Vector3d& origin,
-                       const Eigen::Vector3d& direction, double t_min, double t_max);
+Hit IntersectPrimitive(const Primitive& primitive,
+                       const Eigen::Vector3d& origin,
+                       const Eigen::Vector3d& direction,
+                       double t_min,
+                       double t_max);
 
 struct SceneOptions {
-  int min_objects = 4;            // number of objects, drawn in [min_objects, max_objects]
+  int min_objects = 4;  // number of objects, drawn in [min_objects, max_objects]
   int max_objects = 6;
   double placement_radius = 130;  // object footprints lie within this disc around the origin, mm
   double ground_radius = 600;     // the table (ground disc), mm
@@ -126,9 +131,9 @@ class Rng {
  public:
   explicit Rng(uint64_t seed) : state_(seed) {}
   uint64_t Next();
-  double Uniform();                        // [0, 1)
-  double Uniform(double lo, double hi);    // [lo, hi)
-  int UniformInt(int lo, int hi);          // [lo, hi]
+  double Uniform();                      // [0, 1)
+  double Uniform(double lo, double hi);  // [lo, hi)
+  int UniformInt(int lo, int hi);        // [lo, hi]
 
  private:
   uint64_t state_;

@@ -1,17 +1,16 @@
 // Unit tests of the analytic pieces: intersections, signed distances, cameras, GT sampling,
 // view selection and the ObsMask.
-#include <gtest/gtest.h>
+#include "m3vs/synth/scene.h"
 
+#include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
 #include <Eigen/LU>
-
 #include <cmath>
 
 #include "m3vs/synth/ground_truth.h"
 #include "m3vs/synth/render.h"
 #include "m3vs/synth/rig.h"
-#include "m3vs/synth/scene.h"
 
 namespace m3vs::synth {
 namespace {
@@ -32,8 +31,7 @@ TEST(SynthScene, SphereIntersectionIsAnalytic) {
   EXPECT_DOUBLE_EQ(hit2.t, 275.0);
   // Seen from inside (the backdrop), the far side.
   s.type = PrimitiveType::kBackdrop;
-  const Hit inside =
-      IntersectPrimitive(s, s.center, Eigen::Vector3d(1, 0, 0), 1e-6, 1e30);
+  const Hit inside = IntersectPrimitive(s, s.center, Eigen::Vector3d(1, 0, 0), 1e-6, 1e30);
   ASSERT_TRUE(inside.valid());
   EXPECT_DOUBLE_EQ(inside.t, 50.0);
   EXPECT_NEAR(inside.normal.x(), -1.0, 1e-12);
@@ -45,8 +43,8 @@ TEST(SynthScene, RandomRaysHitTheSurfaceTheyReport) {
   const Eigen::Vector3d origin(0, -500, 400);
   int object_hits = 0;
   for (int i = 0; i < 4000; ++i) {
-    const Eigen::Vector3d target(rng.Uniform(-150, 150), rng.Uniform(-150, 150),
-                                 rng.Uniform(-10, 150));
+    const Eigen::Vector3d target(
+        rng.Uniform(-150, 150), rng.Uniform(-150, 150), rng.Uniform(-10, 150));
     const Eigen::Vector3d d = target - origin;
     const Hit hit = scene.Intersect(origin, d);
     ASSERT_TRUE(hit.valid());  // the backdrop encloses everything

@@ -1,14 +1,12 @@
 // Dataset-level tests: the GT is self-consistent across views, the layouts are complete, and the
 // output is a deterministic function of the seed.
 #include <gtest/gtest.h>
-
 #include <opencv2/core.hpp>
 
 #include <Eigen/Geometry>
-
 #include <algorithm>
-#include <cstdio>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -24,6 +22,7 @@
 #include "m3vs/synth/synthesize.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::synth {
@@ -130,8 +129,11 @@ TEST(Synth, GtDepthIsConsistentAcrossViews) {
   EXPECT_GT(occluded, 50);  // the test does meet occlusions
   EXPECT_LT(grazing, checked / 10);
   RecordProperty("max_relative_error", std::to_string(max_rel));
-  std::printf("checked %d, occluded %d, grazing %d, max relative error %.2e\n", checked,
-              occluded, grazing, max_rel);
+  std::printf("checked %d, occluded %d, grazing %d, max relative error %.2e\n",
+              checked,
+              occluded,
+              grazing,
+              max_rel);
 }
 
 TEST(Synth, LayoutsAreCompleteWithTheRightSizes) {
@@ -155,8 +157,8 @@ TEST(Synth, LayoutsAreCompleteWithTheRightSizes) {
     EXPECT_NEAR((cam.cam_from_world - depth_cam.cam_from_world).norm(), 0.0, 1e-4);
     EXPECT_DOUBLE_EQ(cam.depth_min, 425.0);
     EXPECT_DOUBLE_EQ(cam.depth_interval, 2.5);
-    const io::MvsCamera full = io::ReadMvsCamera(train.PairPath().parent_path() /
-                                                 cv::format("%08d_cam.txt", v));
+    const io::MvsCamera full =
+        io::ReadMvsCamera(train.PairPath().parent_path() / cv::format("%08d_cam.txt", v));
     EXPECT_NEAR(full.K(0, 0), kDtuFx, 1e-3);
     for (const std::string scan : {"scan1", "scan2"}) {
       for (int light = 0; light < 7; ++light) {

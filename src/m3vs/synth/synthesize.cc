@@ -25,9 +25,12 @@ namespace {
 
 const char* LayoutName(SynthLayout layout) {
   switch (layout) {
-    case SynthLayout::kScan: return "scan";
-    case SynthLayout::kTraining: return "training";
-    case SynthLayout::kBoth: return "both";
+    case SynthLayout::kScan:
+      return "scan";
+    case SynthLayout::kTraining:
+      return "training";
+    case SynthLayout::kBoth:
+      return "both";
   }
   return "?";
 }
@@ -41,8 +44,10 @@ double ValidFraction(const cv::Mat& depth) {
 }
 
 // The GT point cloud, ObsMask, Plane and a scene description of one scan-layout scan.
-void WriteScanGroundTruth(const SynthOptions& options, const Scene& scene,
-                          const std::vector<Camera>& cameras, const io::ScanLayout& layout,
+void WriteScanGroundTruth(const SynthOptions& options,
+                          const Scene& scene,
+                          const std::vector<Camera>& cameras,
+                          const io::ScanLayout& layout,
                           SynthScanSummary* summary) {
   double area = 0;
   for (const Primitive& p : scene.primitives) area += p.Area();
@@ -53,8 +58,8 @@ void WriteScanGroundTruth(const SynthOptions& options, const Scene& scene,
                std::to_string(options.gt_spacing) + " to " + std::to_string(spacing) +
                " mm to stay within max_gt_points");
   }
-  const std::vector<SurfaceSample> samples = KeepVisible(
-      scene, cameras, SampleObjectSurfaces(scene, spacing), options.threads);
+  const std::vector<SurfaceSample> samples =
+      KeepVisible(scene, cameras, SampleObjectSurfaces(scene, spacing), options.threads);
   CheckArg(!samples.empty(), summary->name + ": no object surface is visible in any camera");
   io::PointCloud cloud;
   cloud.points.reserve(samples.size());
@@ -63,27 +68,31 @@ void WriteScanGroundTruth(const SynthOptions& options, const Scene& scene,
   io::WriteObsMask(layout.ObsMaskPath(), MakeObsMask(cloud.points, options.obs_mask));
   io::WritePlane(layout.PlanePath(), GroundPlane(scene));
   WriteText(layout.GtPointsPath().parent_path() / "scene.txt",
-            "seed " + std::to_string(options.seed) + " " + summary->name + "\n" +
-                scene.ToString());
+            "seed " + std::to_string(options.seed) + " " + summary->name + "\n" + scene.ToString());
   summary->num_gt_points = static_cast<int64_t>(cloud.size());
   summary->gt_spacing = spacing;
 }
 
-void WriteScan(const SynthOptions& options, const Scene& scene, const std::vector<Camera>& cameras,
-               const std::vector<LightingCondition>& lights, const Eigen::MatrixXd& scores,
-               const fs::path& root, SynthScanSummary* summary) {
+void WriteScan(const SynthOptions& options,
+               const Scene& scene,
+               const std::vector<Camera>& cameras,
+               const std::vector<LightingCondition>& lights,
+               const Eigen::MatrixXd& scores,
+               const fs::path& root,
+               SynthScanSummary* summary) {
   const io::ScanLayout layout{root};
   RenderOptions render = options.render;
   render.threads = options.threads;
   const std::vector<LightingCondition> light = {lights[options.scan_light]};
-  ProgressBar bar(summary->name + " (scan layout)", static_cast<int64_t>(cameras.size()), "view",
+  ProgressBar bar(summary->name + " (scan layout)",
+                  static_cast<int64_t>(cameras.size()),
+                  "view",
                   options.progress);
   double valid = 0;
   for (size_t v = 0; v < cameras.size(); ++v) {
     const int view = static_cast<int>(v);
     const std::vector<cv::Mat> images = RenderImages(scene, cameras[v], light, render);
-    io::WriteImage(root / "images" / cv::format("%08d.jpg", view), images[0],
-                   options.jpeg_quality);
+    io::WriteImage(root / "images" / cv::format("%08d.jpg", view), images[0], options.jpeg_quality);
     io::WriteMvsCamera(layout.CameraPath(view), ToMvsCamera(cameras[v], options));
     if (options.write_depth_gt) {
       const DepthRender depth =
@@ -99,14 +108,18 @@ void WriteScan(const SynthOptions& options, const Scene& scene, const std::vecto
   if (options.write_depth_gt) summary->valid_depth_fraction = valid / cameras.size();
 }
 
-void WriteTrainingScan(const SynthOptions& options, const Scene& scene,
+void WriteTrainingScan(const SynthOptions& options,
+                       const Scene& scene,
                        const std::vector<Camera>& image_cameras,
                        const std::vector<LightingCondition>& lights,
-                       const io::TrainingLayout& layout, SynthScanSummary* summary) {
+                       const io::TrainingLayout& layout,
+                       SynthScanSummary* summary) {
   RenderOptions render = options.render;
   render.threads = options.threads;
   ProgressBar bar(summary->name + " (training layout)",
-                  static_cast<int64_t>(image_cameras.size()), "view", options.progress);
+                  static_cast<int64_t>(image_cameras.size()),
+                  "view",
+                  options.progress);
   double valid = 0;
   for (size_t v = 0; v < image_cameras.size(); ++v) {
     const int view = static_cast<int>(v);
@@ -131,8 +144,10 @@ void WriteTrainingScan(const SynthOptions& options, const Scene& scene,
   }
 }
 
-void WriteTrainingCommon(const SynthOptions& options, const std::vector<Camera>& image_cameras,
-                         const Eigen::MatrixXd& scores, const io::TrainingLayout& layout) {
+void WriteTrainingCommon(const SynthOptions& options,
+                         const std::vector<Camera>& image_cameras,
+                         const Eigen::MatrixXd& scores,
+                         const io::TrainingLayout& layout) {
   for (size_t v = 0; v < image_cameras.size(); ++v) {
     const int view = static_cast<int>(v);
     const Camera& cam = image_cameras[v];
@@ -165,8 +180,7 @@ void SynthOptions::Check() const {
   CheckArg(width >= 8 && height >= 8 && width <= 8000 && height <= 8000,
            "synth: width/height must be in [8, 8000]");
   CheckArg(train_width % 4 == 0 && train_height % 4 == 0 && train_width >= 16 &&
-               train_height >= 16 && train_width <= kDtuWidth / 2 &&
-               train_height <= kDtuHeight / 2,
+               train_height >= 16 && train_width <= kDtuWidth / 2 && train_height <= kDtuHeight / 2,
            "synth: training size must be multiples of 4 in [16, 800] x [16, 600]");
   CheckArg(scan_light >= 0 && scan_light < kNumLightConditions, "synth: scan_light in [0, 6]");
   CheckArg(jpeg_quality >= 1 && jpeg_quality <= 100, "synth: jpeg quality in [1, 100]");
@@ -194,8 +208,8 @@ std::string SynthOptions::ToString() const {
     << " val_scans=" << val_scans << " test_scans=" << test_scans
     << " depth_gt=" << (write_depth_gt ? "yes" : "no") << " gt_spacing=" << gt_spacing
     << " max_gt_points=" << max_gt_points << " score_spacing=" << score_spacing
-    << " depth=" << depth_min << "+k*" << depth_interval << "*" << interval_scale << " (D="
-    << depth_num << ") threads=" << threads << "\n  scene: " << scene.ToString()
+    << " depth=" << depth_min << "+k*" << depth_interval << "*" << interval_scale
+    << " (D=" << depth_num << ") threads=" << threads << "\n  scene: " << scene.ToString()
     << "\n  rig: " << rig.ToString() << "\n  render: " << render.ToString()
     << "\n  obs_mask: res=" << obs_mask.resolution << " margin=" << obs_mask.margin
     << " dilation=" << obs_mask.dilation;
@@ -212,7 +226,8 @@ std::vector<std::string> SynthOptions::ScanNames() const {
   return names;
 }
 
-void SynthOptions::Splits(std::vector<std::string>* train, std::vector<std::string>* val,
+void SynthOptions::Splits(std::vector<std::string>* train,
+                          std::vector<std::string>* val,
                           std::vector<std::string>* test) const {
   const int auto_count = num_scans >= 3 ? std::max(1, num_scans / 5) : 0;
   const int n_val = val_scans >= 0 ? val_scans : auto_count;

@@ -22,10 +22,10 @@ enum class SynthLayout { kScan, kTraining, kBoth };
 
 struct SynthOptions {
   SynthLayout layout = SynthLayout::kBoth;
-  int num_scans = 1;           // scans scan<first_scan> ... scan<first_scan + num_scans - 1>
+  int num_scans = 1;  // scans scan<first_scan> ... scan<first_scan + num_scans - 1>
   int first_scan = 1;
-  uint64_t seed = 1;           // everything (scenes, lights, textures) is a function of the seed
-  int width = 1600;            // scan-layout image size (K = DTU's full-res K scaled)
+  uint64_t seed = 1;  // everything (scenes, lights, textures) is a function of the seed
+  int width = 1600;   // scan-layout image size (K = DTU's full-res K scaled)
   int height = 1200;
   int train_width = 640;       // training-layout image size (DTU: 640x512; multiples of 4,
   int train_height = 512;      // at most 800x600); depth maps are 1/4 of it (160x128)
@@ -36,15 +36,15 @@ struct SynthOptions {
   bool write_depth_gt = true;  // scan layout: full-resolution depth_gt/%08d.pfm
   double gt_spacing = 0.2;     // GT point spacing, mm (DTU: 0.2)
   int64_t max_gt_points = 3000000;  // cap: the spacing grows when the objects need more points
-  double score_spacing = 3.0;  // spacing of the surface samples that score view pairs, mm
+  double score_spacing = 3.0;       // spacing of the surface samples that score view pairs, mm
   // DTU's depth line "425.0 2.5" with interval_scale 1.06 and D = 192: GT depth outside
   // [depth_min, depth_min + 2.5 * 1.06 * 191] = [425, 931.15] mm is written as 0.
   double depth_min = 425.0;
   double depth_interval = 2.5;
   double interval_scale = 1.06;
   int depth_num = 192;
-  int threads = 0;             // <= 0: every core
-  bool progress = true;        // progress bar on stderr
+  int threads = 0;       // <= 0: every core
+  bool progress = true;  // progress bar on stderr
   SceneOptions scene;
   RigOptions rig;
   RenderOptions render;
@@ -55,7 +55,8 @@ struct SynthOptions {
   DepthRange ValidDepthRange() const;
   // The scan names ("scan1", ...) and the training split lists.
   std::vector<std::string> ScanNames() const;
-  void Splits(std::vector<std::string>* train, std::vector<std::string>* val,
+  void Splits(std::vector<std::string>* train,
+              std::vector<std::string>* val,
               std::vector<std::string>* test) const;
 };
 
@@ -63,7 +64,7 @@ struct SynthScanSummary {
   std::string name;
   int num_objects = 0;
   int64_t num_gt_points = 0;
-  double gt_spacing = 0.0;      // effective spacing (>= options.gt_spacing when capped)
+  double gt_spacing = 0.0;            // effective spacing (>= options.gt_spacing when capped)
   double valid_depth_fraction = 0.0;  // of the scan-layout depth_gt (or training) pixels
 };
 
