@@ -118,20 +118,16 @@ ReconstructReport Reconstruct(const fs::path& scan, const fs::path& checkpoint, 
                                      io::ReadObsMask(layout.ObsMaskPath()),
                                      io::ReadPlane(layout.PlanePath()), eo);
       metrics["dtu"] = eval::ToJson(*report.dtu);
+      // Where the reconstruction is wrong: fused points coloured by their distance to the GT.
+      eval::CloudEvalOptions co;
+      co.keep_errors = true;
+      co.threads = options.threads;
+      const eval::CloudEvalResult errors = eval::EvaluateClouds(fused.cloud.points, gt.points, co);
+      eval::WriteErrorCloud(out / "eval" / "cloud_accuracy.ply", errors.pred_evaluated_points,
+                            errors.accuracy_errors, 2.0, 20.0);
     }
-    eval::CloudEvalOptions co;
-    co.reduce_spacing = 0.0;  // keep one distance per fused point (error cloud)
-    co.max_dist = 20.0;
-    co.taus = {0.5, 1.0, 2.0};
-    co.keep_errors = true;
-    co.threads = options.threads;
-    report.cloud_eval = eval::EvaluateClouds(fused.cloud.points, gt.points, co);
-    metrics["cloud"] = eval::ToJson(*report.cloud_eval);
-    if (report.dtu && !report.dtu->accuracy_errors.empty()) {
-      // Where the reconstruction is wrong: every fused point coloured by its distance to the GT.
-      eval::WriteErrorCloud(out / "eval" / "cloud_accuracy.ply", fused.cloud.points,
-                            report.cloud_eval->accuracy_errors, 2.0, 20.0);
-    }
+    // (A plain cloud-to-cloud score is not reported: the GT cloud covers the objects only,
+    // so fused background points would count as errors; the ObsMask handles that.)
   }
   if (options.evaluate && fs::is_directory(scan / "depth_gt")) {
     eval::DepthMetricsOptions mo;
@@ -173,13 +169,6 @@ std::string SummaryTable(const ReconstructReport& r) {
     row("DTU accuracy (mean)", num(r.dtu->accuracy.mean, " mm"));
     row("DTU completeness (mean)", num(r.dtu->completeness.mean, " mm"));
     row("DTU overall", num(r.dtu->overall, " mm"));
-  }
-  if (r.cloud_eval) {
-    for (const auto& f : r.cloud_eval->fscores) {
-      std::snprintf(line, sizeof(line), "F-score @ %.1f mm (P / R)", f.tau);
-      row(line, num(100 * f.fscore, " %") + " (" + num(100 * f.precision, " / ") +
-                    num(100 * f.recall, ")"));
-    }
   }
   if (r.depth && !r.depth->thresholds.empty()) {
     row("depth MAE (mean of views)", num(r.depth->mae_mean, ""));

@@ -35,7 +35,6 @@ struct ReconstructReport {
   double infer_seconds = 0, fusion_seconds = 0, eval_seconds = 0;
   int64_t peak_rss = 0;
   std::optional<eval::DtuResult> dtu;            // DTU protocol with the scan's ObsMask/Plane
-  std::optional<eval::CloudEvalResult> cloud_eval;  // plain cloud vs GT cloud
   std::optional<eval::DepthMetrics> depth;       // depth maps vs depth_gt
 };
 
