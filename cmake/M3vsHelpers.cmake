@@ -3,7 +3,7 @@
 #   and reuse one precompiled header (src/m3vs/pch.h) so a one-file rebuild takes seconds.
 # While several modules are developed side by side, M3VS_TOLERATE_MISSING_SOURCES skips listed
 # sources that do not exist yet (with a warning) instead of failing the whole configure.
-option(M3VS_TOLERATE_MISSING_SOURCES "Skip listed sources that do not exist" ON)
+option(M3VS_TOLERATE_MISSING_SOURCES "Skip listed sources that do not exist" OFF)
 function(m3vs_existing_sources out)
   set(result)
   foreach(src ${ARGN})

@@ -36,8 +36,9 @@ int RunDemoCommand(int argc, char** argv) {
   so.seed = 7;
   so.max_gt_points = 1500000;
   ReconstructOptions ro;
-  ro.num_depth = 96;
-  ro.interval_scale = 2.12;  // 96 planes of 5.3 mm over DTU's 425..934 mm
+  // As the shipped model was trained (configs/default-synthetic.json): 48 planes of 10.6 mm.
+  ro.num_depth = 48;
+  ro.interval_scale = 4.24;
   ro.infer.depth_output = infer::DepthOutput::kRefined;
   ro.fusion.num_sources = 6;
   app.add_option("--out", out, "output folder")->capture_default_str();
@@ -47,6 +48,10 @@ int RunDemoCommand(int argc, char** argv) {
   app.add_option("--width", so.width, "image width")->capture_default_str();
   app.add_option("--height", so.height, "image height")->capture_default_str();
   app.add_option("--seed", so.seed, "scene seed")->capture_default_str();
+  app.add_option("--max-width", ro.max_width, "downscale the images for inference (0 = keep)")
+      ->capture_default_str();
+  app.add_option("--max-height", ro.max_height, "downscale the images for inference (0 = keep)")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   if (!fs::exists(checkpoint)) {
     throw IoError(checkpoint, "the demo model is missing (set M3VS_MODEL or --checkpoint)");

@@ -1,0 +1,83 @@
+// End to end: unsupervised training on a small synthetic DTU-layout set lowers the loss and makes
+// the depth more accurate than the initial (random) network. GT depth is used only to measure.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <memory>
+
+#include "m3vs/data/dtu_dataset.h"
+#include "m3vs/synth/synthesize.h"
+#include "m3vs/train/dataset_source.h"
+#include "m3vs/train/trainer.h"
+#include "tests/testing.h"
+
+namespace m3vs {
+namespace {
+
+namespace fs = std::filesystem;
+
+// Measured: see the closing note of the training issue; thresholds keep a wide margin.
+constexpr int kSteps = 80;
+constexpr double kLossRatio = 0.9;
+constexpr double kMaeRatio = 0.9;
+
+TEST(Learning, UnsupervisedTrainingImprovesDepthOnSyntheticScenes) {
+  const fs::path dir = testing::CreateTestDir();
+  synth::SynthOptions so;
+  so.layout = synth::SynthLayout::kTraining;
+  so.num_scans = 2;
+  so.train_width = 160;
+  so.train_height = 128;
+  so.rig.num_views = 9;
+  so.seed = 3;
+  so.progress = false;
+  synth::Synthesize(so, dir / "data");
+
+  data::DtuTrainingOptions d;
+  d.root = dir / "data";
+  d.split = "all";
+  d.lights = {3};
+  d.views.num_views = 3;
+  d.views.num_depths = 32;
+  d.views.interval_scale = 6.36;  // 32 planes of 15.9 mm over 425..918 mm
+  auto dataset = std::make_shared<data::DtuTrainingDataset>(d);
+  ASSERT_GE(dataset->size(), 18);
+
+  train::TrainConfig c;
+  train::ApplyTrainConfig({{"data.root", d.root.string()},
+                           {"data.num_depth", "32"},
+                           {"train.out_dir", (dir / "run").string()},
+                           {"train.checkpoint_every", "0"},
+                           {"train.max_steps", std::to_string(kSteps)},
+                           {"train.threads", "2"},
+                           {"loss.feature.enabled", "false"}},
+                          &c);
+  train::DatasetSourceOptions so_train;
+  so_train.batch_size = 1;
+  so_train.seed = 1;
+  so_train.workers = 1;
+  train::DatasetSource source(dataset, so_train);
+  train::DatasetSourceOptions so_val = so_train;
+  so_val.shuffle = false;
+  so_val.max_samples = 6;
+  train::DatasetSource val(dataset, so_val);
+
+  train::Trainer trainer(c);
+  const train::ValidationRecord before = trainer.Validate(val, 0);
+  const train::TrainSummary s = trainer.Run(source);
+  const train::ValidationRecord after = trainer.Validate(val, 0);
+  ASSERT_EQ(static_cast<int>(s.steps.size()), kSteps);
+  auto mean_loss = [&](int from, int to) {
+    double sum = 0;
+    for (int i = from; i < to; ++i) sum += s.steps[i].scalars.at(0).second;
+    return sum / (to - from);
+  };
+  const double first = mean_loss(0, 10), last = mean_loss(kSteps - 10, kSteps);
+  std::printf("loss %.4f -> %.4f; MAE %.2f -> %.2f mm; <8 mm %.1f%% -> %.1f%%\n", first, last,
+              before.mae, after.mae, before.within_8, after.within_8);
+  EXPECT_LT(last, kLossRatio * first);
+  EXPECT_LT(after.mae, kMaeRatio * before.mae);
+}
+
+}  // namespace
+}  // namespace m3vs
