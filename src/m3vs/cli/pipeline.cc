@@ -149,9 +149,9 @@ ReconstructReport Reconstruct(const fs::path& scan, const fs::path& checkpoint, 
 
 std::string SummaryTable(const ReconstructReport& r) {
   std::ostringstream os;
-  char line[160];
-  auto row = [&](const char* name, const std::string& value) {
-    std::snprintf(line, sizeof(line), "  %-34s %s\n", name, value.c_str());
+  auto row = [&](const std::string& name, const std::string& value) {
+    char line[200];
+    std::snprintf(line, sizeof(line), "  %-34s %s\n", name.c_str(), value.c_str());
     os << line;
   };
   auto num = [](double v, const char* unit) {
@@ -173,8 +173,9 @@ std::string SummaryTable(const ReconstructReport& r) {
   if (r.depth && !r.depth->thresholds.empty()) {
     row("depth MAE (mean of views)", num(r.depth->mae_mean, ""));
     for (size_t k = 0; k < r.depth->thresholds.size(); ++k) {
-      std::snprintf(line, sizeof(line), "depth within %.0f units", r.depth->thresholds[k]);
-      row(line, num(r.depth->within_mean[k], " %"));
+      char label[64];
+      std::snprintf(label, sizeof(label), "depth within %.0f units", r.depth->thresholds[k]);
+      row(label, num(100 * r.depth->within_mean[k], " %"));  // within is a fraction
     }
   }
   row("point cloud", r.cloud.string());
