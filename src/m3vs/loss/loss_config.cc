@@ -5,45 +5,14 @@
 #include <cstdlib>
 #include <functional>
 
+#include "m3vs/util/config_values.h"
 #include "m3vs/util/errors.h"
 
 namespace m3vs::loss {
 namespace {
 
-std::string Trim(const std::string& s) {
-  size_t b = 0;
-  size_t e = s.size();
-  while (b < e && std::isspace(static_cast<unsigned char>(s[b]))) ++b;
-  while (e > b && std::isspace(static_cast<unsigned char>(s[e - 1]))) --e;
-  return s.substr(b, e - b);
-}
-
-std::vector<std::string> SplitList(const std::string& text) {
-  std::string s = Trim(text);
-  if (s.size() >= 2 && s.front() == '[' && s.back() == ']') s = s.substr(1, s.size() - 2);
-  std::vector<std::string> items;
-  if (Trim(s).empty()) return items;
-  size_t start = 0;
-  while (true) {
-    const size_t comma = s.find(',', start);
-    items.push_back(Trim(s.substr(start, comma - start)));
-    if (comma == std::string::npos) break;
-    start = comma + 1;
-  }
-  return items;
-}
-
-double ParseDouble(const std::string& key, const std::string& value) {
-  const std::string v = Trim(value);
-  char* end = nullptr;
-  const double d = std::strtod(v.c_str(), &end);
-  CheckArg(!v.empty() && end == v.c_str() + v.size(),
-           key + ": expected a number, got '" + value + "'");
-  return d;
-}
-
 bool ParseBool(const std::string& key, const std::string& value) {
-  const std::string v = Trim(value);
+  const std::string v = TrimSpaces(value);
   if (v == "true" || v == "1") return true;
   if (v == "false" || v == "0") return false;
   throw InvalidArgument(key + ": expected true or false, got '" + value + "'");
@@ -51,7 +20,7 @@ bool ParseBool(const std::string& key, const std::string& value) {
 
 template <typename E>
 E ParseEnum(const std::string& key, const std::string& value, std::initializer_list<E> all) {
-  const std::string v = Trim(value);
+  const std::string v = TrimSpaces(value);
   std::string names;
   for (E e : all) {
     if (ToString(e) == v) return e;
@@ -80,7 +49,7 @@ const std::map<std::string, Setter>& Setters() {
   static const auto* setters = new std::map<std::string, Setter>{
       {"loss.preset",
        [](const std::string& k, const std::string& v, LossOptions* o) {
-         const std::string p = Trim(v);
+         const std::string p = TrimSpaces(v);
          if (p == "paper") {
            *o = LossOptions();
          } else if (p == "release") {
@@ -89,11 +58,11 @@ const std::map<std::string, Setter>& Setters() {
            throw InvalidArgument(k + ": expected paper or release, got '" + v + "'");
          }
        }},
-      {"loss.gamma_pixel", [](auto& k, auto& v, auto* o) { o->gamma_pixel = ParseDouble(k, v); }},
+      {"loss.gamma_pixel", [](auto& k, auto& v, auto* o) { o->gamma_pixel = ParseConfigDouble(k, v); }},
       {"loss.gamma_feature",
-       [](auto& k, auto& v, auto* o) { o->gamma_feature = ParseDouble(k, v); }},
+       [](auto& k, auto& v, auto* o) { o->gamma_feature = ParseConfigDouble(k, v); }},
       {"loss.photo.enabled", [](auto& k, auto& v, auto* o) { o->photo.enabled = ParseBool(k, v); }},
-      {"loss.photo.weight", [](auto& k, auto& v, auto* o) { o->photo.weight = ParseDouble(k, v); }},
+      {"loss.photo.weight", [](auto& k, auto& v, auto* o) { o->photo.weight = ParseConfigDouble(k, v); }},
       {"loss.photo.penalty",
        [](auto& k, auto& v, auto* o) {
          o->photo.penalty = ParseEnum(k, v, {Penalty::kL1, Penalty::kSmoothL1});
@@ -101,9 +70,9 @@ const std::map<std::string, Setter>& Setters() {
       {"loss.photo.gradient.enabled",
        [](auto& k, auto& v, auto* o) { o->photo.gradient_enabled = ParseBool(k, v); }},
       {"loss.photo.gradient.weight",
-       [](auto& k, auto& v, auto* o) { o->photo.gradient_weight = ParseDouble(k, v); }},
+       [](auto& k, auto& v, auto* o) { o->photo.gradient_weight = ParseConfigDouble(k, v); }},
       {"loss.ssim.enabled", [](auto& k, auto& v, auto* o) { o->ssim.enabled = ParseBool(k, v); }},
-      {"loss.ssim.weight", [](auto& k, auto& v, auto* o) { o->ssim.weight = ParseDouble(k, v); }},
+      {"loss.ssim.weight", [](auto& k, auto& v, auto* o) { o->ssim.weight = ParseConfigDouble(k, v); }},
       {"loss.ssim.mode",
        [](auto& k, auto& v, auto* o) {
          o->ssim.mode = ParseEnum(k, v, {SsimMode::kWindowed, SsimMode::kReleaseStrip});
@@ -112,27 +81,27 @@ const std::map<std::string, Setter>& Setters() {
        [](auto& k, auto& v, auto* o) {
          o->ssim.window = ParseEnum(k, v, {SsimWindow::kGaussian11, SsimWindow::kBox3});
        }},
-      {"loss.ssim.c1", [](auto& k, auto& v, auto* o) { o->ssim.c1 = ParseDouble(k, v); }},
-      {"loss.ssim.c2", [](auto& k, auto& v, auto* o) { o->ssim.c2 = ParseDouble(k, v); }},
+      {"loss.ssim.c1", [](auto& k, auto& v, auto* o) { o->ssim.c1 = ParseConfigDouble(k, v); }},
+      {"loss.ssim.c2", [](auto& k, auto& v, auto* o) { o->ssim.c2 = ParseConfigDouble(k, v); }},
       {"loss.smooth.enabled",
        [](auto& k, auto& v, auto* o) { o->smooth.enabled = ParseBool(k, v); }},
       {"loss.smooth.weight",
-       [](auto& k, auto& v, auto* o) { o->smooth.weight = ParseDouble(k, v); }},
+       [](auto& k, auto& v, auto* o) { o->smooth.weight = ParseConfigDouble(k, v); }},
       {"loss.smooth.alpha_first",
-       [](auto& k, auto& v, auto* o) { o->smooth.alpha_first = ParseDouble(k, v); }},
+       [](auto& k, auto& v, auto* o) { o->smooth.alpha_first = ParseConfigDouble(k, v); }},
       {"loss.smooth.alpha_second",
-       [](auto& k, auto& v, auto* o) { o->smooth.alpha_second = ParseDouble(k, v); }},
+       [](auto& k, auto& v, auto* o) { o->smooth.alpha_second = ParseConfigDouble(k, v); }},
       {"loss.smooth.first_order_weight",
-       [](auto& k, auto& v, auto* o) { o->smooth.first_order_weight = ParseDouble(k, v); }},
+       [](auto& k, auto& v, auto* o) { o->smooth.first_order_weight = ParseConfigDouble(k, v); }},
       {"loss.smooth.second_order_weight",
-       [](auto& k, auto& v, auto* o) { o->smooth.second_order_weight = ParseDouble(k, v); }},
+       [](auto& k, auto& v, auto* o) { o->smooth.second_order_weight = ParseConfigDouble(k, v); }},
       {"loss.feature.enabled",
        [](auto& k, auto& v, auto* o) { o->feature.enabled = ParseBool(k, v); }},
       {"loss.feature.layers",
        [](auto& k, auto& v, auto* o) {
          std::vector<FeatureLayer> layers;
-         for (const auto& item : SplitList(v)) {
-           const double d = ParseDouble(k, item);
+         for (const auto& item : SplitConfigList(v)) {
+           const double d = ParseConfigDouble(k, item);
            const int index = static_cast<int>(d);
            CheckArg(index == d, k + ": layer indices must be integers, got '" + item + "'");
            layers.push_back({index, DefaultBeta(index)});
@@ -141,12 +110,12 @@ const std::map<std::string, Setter>& Setters() {
        }},
       {"loss.feature.weights",
        [](auto& k, auto& v, auto* o) {
-         const auto items = SplitList(v);
+         const auto items = SplitConfigList(v);
          CheckArg(items.size() == o->feature.layers.size(),
                   k + ": " + std::to_string(items.size()) + " weights for " +
                       std::to_string(o->feature.layers.size()) + " layers");
          for (size_t i = 0; i < items.size(); ++i) {
-           o->feature.layers[i].weight = ParseDouble(k, items[i]);
+           o->feature.layers[i].weight = ParseConfigDouble(k, items[i]);
          }
        }},
       {"loss.feature.penalty",
@@ -163,7 +132,7 @@ const std::map<std::string, Setter>& Setters() {
       {"loss.supervised.enabled",
        [](auto& k, auto& v, auto* o) { o->supervised.enabled = ParseBool(k, v); }},
       {"loss.supervised.weight",
-       [](auto& k, auto& v, auto* o) { o->supervised.weight = ParseDouble(k, v); }},
+       [](auto& k, auto& v, auto* o) { o->supervised.weight = ParseConfigDouble(k, v); }},
       {"loss.supervised.penalty",
        [](auto& k, auto& v, auto* o) {
          o->supervised.penalty = ParseEnum(k, v, {Penalty::kL1, Penalty::kSmoothL1});
@@ -172,7 +141,7 @@ const std::map<std::string, Setter>& Setters() {
        [](auto& k, auto& v, auto* o) {
          o->colour_grid = ParseEnum(k, v, {ColourGrid::kOffset0, ColourGrid::kReleaseOffset1});
        }},
-      {"loss.min_depth", [](auto& k, auto& v, auto* o) { o->min_depth = ParseDouble(k, v); }},
+      {"loss.min_depth", [](auto& k, auto& v, auto* o) { o->min_depth = ParseConfigDouble(k, v); }},
   };
   return *setters;
 }
