@@ -1,3 +1,4 @@
+#include "m3vs/io/layout.h"
 #include "m3vs/cli/pipeline.h"
 
 #include <nlohmann/json.hpp>
@@ -22,12 +23,6 @@ namespace m3vs::cli {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::string Name8(int v) {
-  char b[16];
-  std::snprintf(b, sizeof(b), "%08d", v);
-  return b;
-}
 
 // The fused cloud seen from a scan camera (nearest point per pixel), so the summary shows it.
 cv::Mat RenderCloud(const io::PointCloud& cloud, const io::MvsCamera& cam, cv::Size size) {

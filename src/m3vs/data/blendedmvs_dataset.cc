@@ -1,3 +1,4 @@
+#include "m3vs/io/layout.h"
 #include "m3vs/data/blendedmvs_dataset.h"
 
 #include <cstdio>
@@ -12,12 +13,6 @@ namespace m3vs::data {
 namespace fs = std::filesystem;
 
 namespace {
-
-std::string Stem(int view) {
-  char buf[16];
-  std::snprintf(buf, sizeof(buf), "%08d", view);
-  return buf;
-}
 
 bool ValidRange(const io::MvsCamera& cam) {
   if (!(cam.depth_min > 0.0)) return false;
@@ -45,13 +40,13 @@ std::string BlendedMvsOptions::ToString() const {
 
 fs::path BlendedMvsDataset::ImagePath(const std::string& scene, int view) const {
   return options_.root / scene / "blended_images" /
-         (Stem(view) + (options_.masked_images ? "_masked.jpg" : ".jpg"));
+         (io::ViewFileStem(view) + (options_.masked_images ? "_masked.jpg" : ".jpg"));
 }
 fs::path BlendedMvsDataset::CameraPath(const std::string& scene, int view) const {
-  return options_.root / scene / "cams" / (Stem(view) + "_cam.txt");
+  return options_.root / scene / "cams" / (io::ViewFileStem(view) + "_cam.txt");
 }
 fs::path BlendedMvsDataset::DepthPath(const std::string& scene, int view) const {
-  return options_.root / scene / "rendered_depth_maps" / (Stem(view) + ".pfm");
+  return options_.root / scene / "rendered_depth_maps" / (io::ViewFileStem(view) + ".pfm");
 }
 
 BlendedMvsDataset::BlendedMvsDataset(BlendedMvsOptions options) : options_(std::move(options)) {

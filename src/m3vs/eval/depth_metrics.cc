@@ -22,12 +22,6 @@ namespace m3vs::eval {
 namespace fs = std::filesystem;
 namespace {
 
-std::string Name8(int id) {
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "%08d", id);
-  return buf;
-}
-
 std::string SizeOf(const cv::Mat& m) {
   return std::to_string(m.cols) + "x" + std::to_string(m.rows);
 }
@@ -214,15 +208,15 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir,
                  : *std::max_element(options.thresholds.begin(), options.thresholds.end()));
   std::vector<DepthViewMetrics> views;
   for (const int id : ids) {
-    const fs::path gt_path = is_scan ? scan.GtDepthPath(id) : gt / (Name8(id) + ".pfm");
+    const fs::path gt_path = is_scan ? scan.GtDepthPath(id) : gt / (io::ViewFileStem(id) + ".pfm");
     if (!fs::is_regular_file(gt_path))
       throw DataError("view " + std::to_string(id) + " has no ground-truth depth " +
                       gt_path.string());
-    const cv::Mat est = io::ReadPfm(depth_dir / "depth_est" / (Name8(id) + ".pfm"));
+    const cv::Mat est = io::ReadPfm(depth_dir / "depth_est" / (io::ViewFileStem(id) + ".pfm"));
     const cv::Mat gt_depth = io::ReadPfm(gt_path);
     cv::Mat conf;
     if (options.confidence_threshold >= 0) {
-      const fs::path p = depth_dir / "confidence" / (Name8(id) + ".pfm");
+      const fs::path p = depth_dir / "confidence" / (io::ViewFileStem(id) + ".pfm");
       if (!fs::is_regular_file(p)) throw DataError("missing confidence map " + p.string());
       conf = io::ReadPfm(p);
     }
@@ -239,7 +233,7 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir,
         ComputeDepthViewMetrics(est, gt_depth, conf, interval, depth_min, depth_num, options, &err);
     m.id = id;
     if (options.write_error_maps)
-      io::WriteImage(out_dir / "error_maps" / (Name8(id) + ".png"), ColorizeError(err, max_error));
+      io::WriteImage(out_dir / "error_maps" / (io::ViewFileStem(id) + ".png"), ColorizeError(err, max_error));
     views.push_back(std::move(m));
   }
   DepthMetrics metrics = SummarizeDepthMetrics(std::move(views), options);

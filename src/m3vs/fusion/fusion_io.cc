@@ -21,12 +21,6 @@ namespace m3vs::fusion {
 namespace fs = std::filesystem;
 namespace {
 
-std::string ViewName(int view) {
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "%08d", view);
-  return buf;
-}
-
 bool IsDirectory(const fs::path& p) {
   std::error_code ec;
   return fs::is_directory(p, ec);
@@ -40,13 +34,13 @@ bool IsFile(const fs::path& p) {
 }  // namespace
 
 fs::path DepthEstimatePath(const fs::path& depth_dir, int view) {
-  return depth_dir / "depth_est" / (ViewName(view) + ".pfm");
+  return depth_dir / "depth_est" / (io::ViewFileStem(view) + ".pfm");
 }
 fs::path ConfidencePath(const fs::path& depth_dir, int view) {
-  return depth_dir / "confidence" / (ViewName(view) + ".pfm");
+  return depth_dir / "confidence" / (io::ViewFileStem(view) + ".pfm");
 }
 fs::path NormalPath(const fs::path& depth_dir, int view) {
-  return depth_dir / "normal" / (ViewName(view) + ".pfm");
+  return depth_dir / "normal" / (io::ViewFileStem(view) + ".pfm");
 }
 
 // Every value of every field is meaningful (threads <= 0 and num_sources <= 0 mean "all").
@@ -146,7 +140,7 @@ FusionInputs LoadFusionInputs(const fs::path& scan_dir,
 
 void WriteFusionMasks(const fs::path& dir, const std::vector<ViewMasks>& masks) {
   for (const ViewMasks& m : masks) {
-    const std::string name = ViewName(m.id);
+    const std::string name = io::ViewFileStem(m.id);
     io::WriteImage(dir / (name + "_photo.png"), m.photo);
     io::WriteImage(dir / (name + "_geo.png"), m.geo);
     io::WriteImage(dir / (name + "_final.png"), m.final);

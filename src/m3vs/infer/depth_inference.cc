@@ -1,3 +1,4 @@
+#include "m3vs/io/layout.h"
 #include "m3vs/infer/depth_inference.h"
 
 #include <ATen/ATen.h>
@@ -24,12 +25,6 @@ namespace m3vs::infer {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::string ViewName(int view) {
-  char buf[16];
-  std::snprintf(buf, sizeof(buf), "%08d", view);
-  return buf;
-}
 
 // (H, W) or (C, H, W) float tensor -> CV_32FC1 / CV_32FC3 (H, W) Mat (a copy).
 cv::Mat ToMat(const at::Tensor& t) {
@@ -139,7 +134,7 @@ InferSummary InferDataset(model::M3vsNet& net,
                             sample.extrinsics.unsqueeze(0).to(device),
                             sample.depth_values.unsqueeze(0).to(device));
     const fs::path dir = per_scan_folders ? out_dir / sample.scan : out_dir;
-    const std::string name = ViewName(sample.ref_view);
+    const std::string name = io::ViewFileStem(sample.ref_view);
     const auto& depth =
         options.depth_output == DepthOutput::kRefined ? out.refined_depth : out.depth;
     const cv::Mat depth_mat = ToMat(depth[0]), confidence_mat = ToMat(out.confidence[0]);

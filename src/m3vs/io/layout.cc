@@ -165,4 +165,6 @@ std::vector<std::string> ListTrainingScans(const TrainingLayout& layout) {
   return scans;
 }
 
+std::string ViewFileStem(int view) { return Format("%08d", view); }
+
 }  // namespace m3vs::io

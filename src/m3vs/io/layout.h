@@ -40,6 +40,9 @@ struct ScanLayout {
   std::filesystem::path PlanePath() const;
 };
 
+// "%08d": the zero-padded stem of every per-view file name (cams, images, depth maps).
+std::string ViewFileStem(int view);
+
 enum class LayoutKind { kTraining, kScan, kScanCollection, kUnknown };
 // Recognises a layout: Cameras/ + Rectified/ -> training; cams/ + pair.txt -> scan; a folder of
 // scan folders -> collection.
