@@ -9,6 +9,7 @@ m3vs_add_module(model TORCH SRCS
   DEPS m3vs_geometry m3vs_util
 )
 m3vs_add_test(model_test TORCH SRCS
+  layers_test.cc
   normal_depth_test.cc
   m3vsnet_test.cc
   checkpoint_test.cc

@@ -1,7 +1,12 @@
 #include "m3vs/model/layers.h"
 
 #include <ATen/ATen.h>
+#include <c10/core/GradMode.h>
 #include <torch/nn/functional/activation.h>
+
+#include <utility>
+
+#include "m3vs/util/tensor_checks.h"
 
 namespace m3vs::model {
 namespace {
@@ -28,7 +33,56 @@ at::Tensor BatchNormCast(const at::Tensor& x, BatchNorm& bn) {
                         /*cudnn_enabled=*/true);
 }
 
+// Inference with the BatchNorm folded in: (weight * s, beta - mean * s), s = gamma / sqrt(var +
+// eps), computed in float32 and cast to `like`'s dtype. `out_axis` is the weight's output-channel
+// axis (0 for conv, 1 for transposed conv).
+template <typename BatchNorm>
+std::pair<at::Tensor, at::Tensor> FoldBatchNorm(const at::Tensor& weight,
+                                                BatchNorm& bn,
+                                                int64_t out_axis,
+                                                const at::Tensor& like) {
+  auto scale =
+      bn->weight.to(at::kFloat) * at::rsqrt(bn->running_var.to(at::kFloat) + bn->options.eps());
+  auto bias = bn->bias.to(at::kFloat) - bn->running_mean.to(at::kFloat) * scale;
+  std::vector<int64_t> shape(weight.dim(), 1);
+  shape[out_axis] = scale.numel();
+  auto folded = weight.to(at::kFloat) * scale.view(shape);
+  return {folded.to(like.scalar_type()), bias.to(like.scalar_type())};
+}
+
+bool Inference(const torch::nn::Module& module) {
+  return !module.is_training() && !c10::GradMode::is_enabled();
+}
+
 }  // namespace
+
+at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
+                                  const at::Tensor& weight,
+                                  const at::Tensor& bias) {
+  CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
+  CheckShape(weight, {x.size(1), kAnyDim, 3, 3, 3}, "weight");
+  const auto w = weight.to(x.scalar_type());
+  const auto b = bias.defined() ? bias.to(x.scalar_type()) : bias;
+  if (x.is_cuda()) return at::conv_transpose3d(x, w, b, 2, 1, 1);
+  const int64_t n = x.size(0), cout = w.size(1), d = x.size(2), h = x.size(3), wd = x.size(4);
+  // Taps of the (Cout, Cin, 3, 3, 3) correlation kernel read by parity 0 and parity 1.
+  const auto opts = at::TensorOptions().dtype(at::kLong).device(x.device());
+  const at::Tensor taps[2] = {at::tensor({1}, opts), at::tensor({2, 0}, opts)};
+  auto kernel = w.transpose(0, 1);
+  auto padded = at::constant_pad_nd(x, {0, 1, 0, 1, 0, 1});  // x[m + 1] = 0 past the end
+  // (B, Cout, D, 2, H, 2, W, 2): output index 2m + parity, written one parity at a time.
+  auto out = at::empty({n, cout, d, 2, h, 2, wd, 2}, x.options());
+  for (int64_t a = 0; a < 2; ++a) {
+    for (int64_t p = 0; p < 2; ++p) {
+      for (int64_t q = 0; q < 2; ++q) {
+        auto k = kernel.index_select(2, taps[a]).index_select(3, taps[p]).index_select(4, taps[q]);
+        auto in = padded.narrow(2, 0, d + a).narrow(3, 0, h + p).narrow(4, 0, wd + q);
+        out.select(7, q).select(5, p).select(3, a).copy_(at::conv3d(in, k.contiguous(), b));
+      }
+    }
+  }
+  return out.view({n, cout, 2 * d, 2 * h, 2 * wd});
+}
 
 ConvBnReLU2dImpl::ConvBnReLU2dImpl(int64_t in_channels,
                                    int64_t out_channels,
@@ -65,6 +119,10 @@ ConvBnReLU3dImpl::ConvBnReLU3dImpl(int64_t in_channels, int64_t out_channels, in
 }
 
 at::Tensor ConvBnReLU3dImpl::forward(const at::Tensor& x) {
+  if (Inference(*this)) {
+    auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
+    return at::conv3d(x, w, b, stride_, /*padding=*/1).relu_();
+  }
   if (x.scalar_type() == conv->weight.scalar_type()) return bn(conv(x)).relu_();
   auto y = at::conv3d(x, Cast(conv->weight, x), {}, stride_, /*padding=*/1);
   return BatchNormCast(y, bn).relu_();
@@ -82,18 +140,12 @@ DeconvBnReLU3dImpl::DeconvBnReLU3dImpl(int64_t in_channels, int64_t out_channels
 }
 
 at::Tensor DeconvBnReLU3dImpl::forward(const at::Tensor& x) {
-  if (x.scalar_type() == deconv->weight.scalar_type()) return bn(deconv(x)).relu_();
-  // LibTorch 1.13's CPU (mkldnn) bf16 transposed convolution rejects valid weights ("expected
-  // input to have <out> channels"), so on CPU this layer runs in float32 and casts back.
-  const auto compute = x.is_cuda() ? x : x.to(deconv->weight.scalar_type());
-  auto y = at::conv_transpose3d(compute,
-                                Cast(deconv->weight, compute),
-                                {},
-                                /*stride=*/2,
-                                /*padding=*/1,
-                                /*output_padding=*/1)
-               .to(x.scalar_type());
-  return BatchNormCast(y, bn).relu_();
+  if (Inference(*this)) {
+    auto [w, b] = FoldBatchNorm(deconv->weight, bn, /*out_axis=*/1, x);
+    return ConvTranspose3dStride2(x, w, b).relu_();
+  }
+  auto y = ConvTranspose3dStride2(x, deconv->weight);
+  return (x.scalar_type() == deconv->weight.scalar_type() ? bn(y) : BatchNormCast(y, bn)).relu_();
 }
 
 }  // namespace m3vs::model

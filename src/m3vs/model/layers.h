@@ -2,15 +2,29 @@
 // (submodules "conv" and "bn"), 2-D and 3-D.
 //
 // forward() accepts inputs of a different floating dtype than the parameters (bf16 inference with
-// float32 weights): the parameters are then cast to the input's dtype for the call.
+// float32 weights): the parameters are then cast to the input's dtype for the call. In inference
+// (eval mode, no autograd) the BatchNorm is folded into the convolution's weight and bias, which
+// saves a pass over every activation.
 #pragma once
 
+#include <ATen/core/Tensor.h>
 #include <torch/nn/module.h>
 #include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/modules/conv.h>
 #include <torch/nn/pimpl.h>
 
 namespace m3vs::model {
+
+// conv_transpose3d(x, weight, bias, stride 2, padding 1, output_padding 1) computed as 8 ordinary
+// stride-1 convolutions, one per output parity: along each axis even outputs take tap 1 of x[m],
+// odd outputs taps 2 and 0 of x[m] and x[m + 1]. ATen's CPU transposed conv3d runs at a few
+// GFLOP/s and rejects bf16; ordinary conv3d goes through oneDNN (AMX/AVX-512 in bf16). Exact:
+// the same 27 taps, no zero-insertion. Differentiable. On CUDA it calls conv_transpose3d.
+//   x (B, Cin, D, H, W), weight (Cin, Cout, 3, 3, 3), bias (Cout) or undefined
+//   -> (B, Cout, 2D, 2H, 2W) in x's dtype (weight and bias are cast to it).
+at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
+                                  const at::Tensor& weight,
+                                  const at::Tensor& bias = {});
 
 // Conv2d(bias=false) -> BatchNorm2d -> ReLU (or no ReLU when relu = false).
 class ConvBnReLU2dImpl : public torch::nn::Module {

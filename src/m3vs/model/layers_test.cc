@@ -1,0 +1,82 @@
+#include "m3vs/model/layers.h"
+
+#include <ATen/ATen.h>
+#include <torch/csrc/autograd/grad_mode.h>
+
+#include "tests/testing.h"
+
+namespace m3vs::model {
+namespace {
+
+// Sets random BatchNorm statistics and affine parameters, so folding is not the identity.
+template <typename Bn>
+void RandomizeBatchNorm(Bn& bn) {
+  torch::NoGradGuard no_grad;
+  bn->weight.uniform_(0.5, 1.5);
+  bn->bias.uniform_(-0.5, 0.5);
+  bn->running_mean.uniform_(-0.5, 0.5);
+  bn->running_var.uniform_(0.5, 2.0);
+}
+
+TEST(ConvTranspose3dStride2, EqualsAtenTransposedConvolution) {
+  for (auto shape : {std::vector<int64_t>{2, 5, 3, 4, 6}, std::vector<int64_t>{1, 3, 1, 1, 2}}) {
+    auto x = at::randn(shape, at::kDouble);
+    auto w = at::randn({shape[1], 4, 3, 3, 3}, at::kDouble), b = at::randn({4}, at::kDouble);
+    auto expected = at::conv_transpose3d(x, w, b, 2, 1, 1);
+    EXPECT_ALLCLOSE(ConvTranspose3dStride2(x, w, b), expected, 1e-12, 1e-12);
+    EXPECT_ALLCLOSE(
+        ConvTranspose3dStride2(x, w), at::conv_transpose3d(x, w, {}, 2, 1, 1), 1e-12, 1e-12);
+  }
+}
+
+TEST(ConvTranspose3dStride2, GradientsEqualAten) {
+  auto make = [] {
+    return std::vector<at::Tensor>{at::randn({1, 3, 2, 3, 4}, at::kDouble).requires_grad_(),
+                                   at::randn({3, 2, 3, 3, 3}, at::kDouble).requires_grad_(),
+                                   at::randn({2}, at::kDouble).requires_grad_()};
+  };
+  auto a = make();
+  std::vector<at::Tensor> b;
+  for (auto& t : a) b.push_back(t.detach().clone().requires_grad_());
+  auto upstream = at::randn({1, 2, 4, 6, 8}, at::kDouble);
+  (ConvTranspose3dStride2(a[0], a[1], a[2]) * upstream).sum().backward();
+  (at::conv_transpose3d(b[0], b[1], b[2], 2, 1, 1) * upstream).sum().backward();
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_ALLCLOSE(a[i].grad(), b[i].grad(), 1e-12, 1e-12);
+}
+
+TEST(ConvTranspose3dStride2, BFloat16CloseToFloat) {
+  auto x = at::randn({1, 8, 4, 4, 4}), w = at::randn({8, 4, 3, 3, 3}) * 0.2;
+  auto expected = at::conv_transpose3d(x, w, {}, 2, 1, 1);
+  auto y = ConvTranspose3dStride2(x.to(at::kBFloat16), w);
+  EXPECT_EQ(y.scalar_type(), at::kBFloat16);
+  EXPECT_ALLCLOSE(y.to(at::kFloat), expected, 2e-2, 5e-2);
+}
+
+// In eval mode without autograd the BatchNorm is folded into the convolution; the result must
+// equal the eval-mode module run with autograd on (unfolded).
+TEST(ConvBnReLU3d, FoldedInferenceEqualsUnfolded) {
+  ConvBnReLU3d conv(4, 6, 2);
+  RandomizeBatchNorm(conv->bn);
+  conv->eval();
+  auto x = at::randn({1, 4, 8, 8, 8});
+  auto unfolded = conv->forward(x).detach();
+  torch::NoGradGuard no_grad;
+  EXPECT_ALLCLOSE(conv->forward(x), unfolded, 1e-5, 1e-5);
+}
+
+TEST(DeconvBnReLU3d, FoldedInferenceEqualsUnfoldedAndAten) {
+  DeconvBnReLU3d deconv(6, 3);
+  RandomizeBatchNorm(deconv->bn);
+  deconv->eval();
+  auto x = at::randn({1, 6, 3, 4, 5});
+  auto unfolded = deconv->forward(x).detach();
+  auto aten = deconv->bn(at::conv_transpose3d(x, deconv->deconv->weight, {}, 2, 1, 1)).relu();
+  EXPECT_ALLCLOSE(unfolded, aten.detach(), 1e-5, 1e-5);
+  torch::NoGradGuard no_grad;
+  EXPECT_ALLCLOSE(deconv->forward(x), unfolded, 1e-5, 1e-5);
+  // bf16 inference runs natively (ATen's CPU bf16 transposed conv rejects these weights).
+  EXPECT_ALLCLOSE(deconv->forward(x.to(at::kBFloat16)).to(at::kFloat), unfolded, 3e-2, 6e-2);
+}
+
+}  // namespace
+}  // namespace m3vs::model
