@@ -11,6 +11,7 @@
 #include "m3vs/cli/commands.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/logging.h"
+#include "m3vs/util/system.h"
 
 namespace {
 
@@ -33,7 +34,9 @@ const std::vector<Command>& Commands() {
       {"infer", RunInferCommand, "depth, confidence and normal maps of scans with a checkpoint"},
       {"fuse", RunFuseCommand, "filter and fuse depth maps into a point cloud (mvsnet, dypcd)"},
       {"eval-depth", RunEvalDepthCommand, "depth-map metrics against GT depths (JSON, error maps)"},
-      {"eval-dtu", RunEvalDtuCommand, "DTU accuracy / completeness / overall (one scan or a batch)"},
+      {"eval-dtu",
+       RunEvalDtuCommand,
+       "DTU accuracy / completeness / overall (one scan or a batch)"},
       {"eval-tnt", RunEvalTntCommand, "Tanks and Temples precision / recall / F-score at tau"},
       {"reconstruct", RunReconstructCommand, "infer + fuse + evaluate a scan, with a summary"},
       {"demo", RunDemoCommand, "synthetic scan -> default model -> evaluated point cloud"},
@@ -61,6 +64,7 @@ int main(int argc, char** argv) {
     std::printf("m3vs %s\n", M3VS_VERSION);
     return 0;
   }
+  m3vs::ReuseFreedMemory();  // before the first large tensor (see util/system.h)
   for (const auto& c : Commands()) {
     if (std::string(argv[1]) != c.name) continue;
     try {

@@ -180,7 +180,9 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
       at::tensor({0.485, 0.456, 0.406}, opts.dtype(at::kDouble)).to(opts).view({1, 3, 1, 1});
   const auto stdev =
       at::tensor({0.229, 0.224, 0.225}, opts.dtype(at::kDouble)).to(opts).view({1, 3, 1, 1});
-  at::Tensor x = (images - mean) / stdev;
+  // Computes in the parameters' dtype (a bf16 VGG runs bf16 convolutions); taps come back in the
+  // images' dtype.
+  at::Tensor x = ((images - mean) / stdev).to(convs_.front()->weight.scalar_type());
   std::map<int, at::Tensor> taps;
   const auto kinds = LayerKinds();
   size_t conv = 0;
@@ -196,7 +198,9 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
         x = at::max_pool2d(x, /*kernel_size=*/{2, 2}, /*stride=*/{2, 2});
         break;
     }
-    if (kinds[i] == Kind::kRelu && std::count(layers.begin(), layers.end(), i)) taps[i] = x;
+    if (kinds[i] == Kind::kRelu && std::count(layers.begin(), layers.end(), i)) {
+      taps[i] = x.scalar_type() == images.scalar_type() ? x : x.to(images.scalar_type());
+    }
   }
   std::vector<at::Tensor> out;
   for (int l : layers) out.push_back(taps.at(l));

@@ -17,10 +17,12 @@ at::Tensor Cast(const at::Tensor& t, const at::Tensor& like) {
   return t.defined() ? t.to(like.scalar_type()) : t;
 }
 
-// BatchNorm with the module's parameters cast to x's dtype. Used only when the dtypes differ
-// (mixed-precision inference); in training the dtypes agree and the module's forward runs.
+// BatchNorm of a bf16 x with float32 parameters (mixed precision). In training the module runs
+// on x as is (ATen's batch norm takes a bf16 input with float32 weights and statistics), so the
+// float32 running statistics are updated; in eval the parameters are cast to x's dtype.
 template <typename BatchNorm>
 at::Tensor BatchNormCast(const at::Tensor& x, BatchNorm& bn) {
+  if (bn->is_training()) return bn(x);
   const auto& o = bn->options;
   return at::batch_norm(x,
                         Cast(bn->weight, x),
@@ -144,8 +146,7 @@ at::Tensor DeconvBnReLU3dImpl::forward(const at::Tensor& x) {
     auto [w, b] = FoldBatchNorm(deconv->weight, bn, /*out_axis=*/1, x);
     return ConvTranspose3dStride2(x, w, b).relu_();
   }
-  auto y = ConvTranspose3dStride2(x, deconv->weight);
-  return (x.scalar_type() == deconv->weight.scalar_type() ? bn(y) : BatchNormCast(y, bn)).relu_();
+  return BatchNormCast(ConvTranspose3dStride2(x, deconv->weight), bn).relu_();
 }
 
 }  // namespace m3vs::model

@@ -198,8 +198,6 @@ M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
   CheckSameDevice(images, intrinsics, "intrinsics");
   CheckSameDevice(images, extrinsics, "extrinsics");
   CheckSameDevice(images, depth_values, "depth_values");
-  CheckArg(options_.precision == Precision::kFloat32 || !c10::GradMode::is_enabled(),
-           "M3vsNet: bf16 precision is for inference (run under NoGrad/InferenceMode)");
 
   auto k = intrinsics.to(at::kFloat), e = extrinsics.to(at::kFloat);
   auto dv = depth_values.to(at::kFloat);
@@ -207,7 +205,14 @@ M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
   // One view at a time, as the release (BatchNorm statistics per view in training).
   std::vector<at::Tensor> per_view;
   per_view.reserve(v);
-  for (int64_t i = 0; i < v; ++i) per_view.push_back(ExtractFeatures(images.select(1, i)));
+  const bool bf16 = options_.precision == Precision::kBFloat16;
+  for (int64_t i = 0; i < v; ++i) {
+    auto image = images.select(1, i);
+    // bf16: convolutions in bf16, features back in float32 for the variance (whose
+    // E[x^2] - E[x]^2 would cancel catastrophically in bf16).
+    per_view.push_back(bf16 ? ExtractFeatures(image.to(at::kBFloat16)).to(at::kFloat)
+                            : ExtractFeatures(image));
+  }
   auto features = at::stack(per_view, 1);  // (B, V, 32, H/4, W/4)
   per_view.clear();
 

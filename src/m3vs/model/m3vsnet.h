@@ -16,8 +16,10 @@ namespace m3vs::model {
 
 enum class Precision {
   kFloat32,   // everything in float32
-  kBFloat16,  // inference only: cost volume and 3-D U-Net in bfloat16 (geometry, features,
-              // softmax, depth and normal-depth stay float32)
+  kBFloat16,  // feature net and 3-D U-Net compute in bfloat16 (AVX-512-BF16/AMX through oneDNN);
+              // geometry, variance accumulation, softmax, depth and normal-depth stay float32.
+              // Parameters stay float32 (master weights): training casts them per call, so
+              // gradients and Adam are float32.
 };
 std::string ToString(Precision precision);
 Precision ParsePrecision(const std::string& name);  // "fp32" / "bf16"
@@ -31,7 +33,7 @@ struct M3vsNetOptions {
   double alpha1 = 0.1;
   // Also return the probability volume (B, D, H/4, W/4).
   bool return_prob_volume = false;
-  // Precision of the cost volume and 3-D U-Net; kBFloat16 requires no autograd (inference).
+  // Compute precision of the feature net and the 3-D U-Net (training and inference).
   Precision precision = Precision::kFloat32;
   // Inference only (ignored while autograd records or the module trains):
   // depth planes warped per step while accumulating the cost volume; 0 = all at once.

@@ -243,9 +243,56 @@ TEST(M3vsNetTest, BFloat16InferenceIsCloseToFloat32) {
   EXPECT_EQ(bf16.depth.scalar_type(), at::kFloat);
   // bf16 has 8 mantissa bits: allow 2% of the depth range.
   EXPECT_LT((bf16.depth - fp32.depth).abs().max().item<float>(), 0.04f);
-  // Under autograd, bf16 is refused.
-  torch::AutoGradMode grad(true);
-  EXPECT_THROW(RunNet(net, in), InvalidArgument);
+}
+
+// bf16 training: bf16 compute, float32 master weights. The gradients are float32, reach every
+// parameter, agree with float32 training to bf16 accuracy, and the float32 BatchNorm running
+// statistics are updated.
+TEST(M3vsNetTest, BFloat16TrainingKeepsFloat32MasterWeightsAndGradients) {
+  auto in = MakeInputs(1, 3, 64, 64, 16);
+  auto gradients = [&](Precision precision, M3vsNet& net) {
+    auto o = net->options();
+    o.precision = precision;
+    net->SetOptions(o);
+    net->train();
+    net->zero_grad();
+    auto out = RunNet(net, in);
+    (out.depth.mean() + out.refined_depth.mean()).backward();
+    std::vector<at::Tensor> g;
+    for (const auto& item : net->named_parameters()) {
+      const auto& p = item.value();
+      EXPECT_EQ(p.scalar_type(), at::kFloat);
+      EXPECT_TRUE(p.grad().defined()) << item.key();
+      // The softmax over depth cancels the last bias exactly: its gradient is rounding noise.
+      if (p.grad().defined() && item.key() != "cost_regularization.prob.bias") {
+        g.push_back(p.grad().flatten());
+      }
+    }
+    return at::cat(g);
+  };
+  M3vsNet net;
+  auto state = GetStateDict(*net);
+  for (auto& [name, t] : state) t = t.detach().clone();
+  auto fp32 = gradients(Precision::kFloat32, net);
+  // Same weights and statistics for the bf16 run (the fp32 run moved the running statistics).
+  M3vsNet net_bf16;
+  LoadStateDict(*net_bf16, state);
+  auto running_mean = [&] {
+    for (auto& [name, t] : GetStateDict(*net_bf16))
+      if (name == "cost_regularization.conv0.bn.running_mean") return t.clone();
+    return at::Tensor();
+  };
+  auto mean_before = running_mean();
+  ASSERT_TRUE(mean_before.defined());
+  auto bf16 = gradients(Precision::kBFloat16, net_bf16);
+  EXPECT_EQ(bf16.scalar_type(), at::kFloat);
+  EXPECT_TRUE(bf16.isfinite().all().item<bool>());
+  const double cosine = (fp32 * bf16).sum().item<double>() /
+                        (fp32.norm().item<double>() * bf16.norm().item<double>());
+  // Measured 0.90 for this random network: rounding grows through ~30 bf16 layers (the U-Net's
+  // last layers agree to 0.9999); a detached or mis-cast gradient would give ~0.
+  EXPECT_GT(cosine, 0.8);
+  EXPECT_FALSE(at::equal(running_mean(), mean_before));
 }
 
 TEST(M3vsNetTest, CudaMatchesCpu) {

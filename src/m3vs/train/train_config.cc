@@ -37,9 +37,12 @@ const std::map<std::string, Setter>& Setters() {
            throw InvalidArgument(k + ": expected refined or initial, got '" + v + "'");
          }
        }},
-      {"train.epochs", [](TrainConfig* c, auto& k, auto& v) { c->train.epochs = ParseConfigInt(k, v); }},
-      {"train.lr", [](TrainConfig* c, auto& k, auto& v) { c->train.lr.base_lr = ParseConfigDouble(k, v); }},
-      {"train.lr_gamma", [](TrainConfig* c, auto& k, auto& v) { c->train.lr.gamma = ParseConfigDouble(k, v); }},
+      {"train.epochs",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.epochs = ParseConfigInt(k, v); }},
+      {"train.lr",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.lr.base_lr = ParseConfigDouble(k, v); }},
+      {"train.lr_gamma",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.lr.gamma = ParseConfigDouble(k, v); }},
       {"train.lr_milestones",
        [](TrainConfig* c, auto& k, auto& v) {
          c->train.lr.milestones.clear();
@@ -47,32 +50,58 @@ const std::map<std::string, Setter>& Setters() {
            c->train.lr.milestones.push_back(static_cast<int>(ParseConfigInt(k, m)));
          }
        }},
-      {"train.adam_beta1", [](TrainConfig* c, auto& k, auto& v) { c->train.adam_beta1 = ParseConfigDouble(k, v); }},
-      {"train.adam_beta2", [](TrainConfig* c, auto& k, auto& v) { c->train.adam_beta2 = ParseConfigDouble(k, v); }},
-      {"train.adam_eps", [](TrainConfig* c, auto& k, auto& v) { c->train.adam_eps = ParseConfigDouble(k, v); }},
-      {"train.weight_decay", [](TrainConfig* c, auto& k, auto& v) { c->train.weight_decay = ParseConfigDouble(k, v); }},
-      {"train.seed", [](TrainConfig* c, auto& k, auto& v) { c->train.seed = static_cast<uint64_t>(ParseConfigInt(k, v)); }},
-      {"train.checkpoint_every", [](TrainConfig* c, auto& k, auto& v) { c->train.checkpoint_every = ParseConfigInt(k, v); }},
-      {"train.max_steps", [](TrainConfig* c, auto& k, auto& v) { c->train.max_steps = ParseConfigInt(k, v); }},
-      {"train.max_consecutive_nonfinite", [](TrainConfig* c, auto& k, auto& v) { c->train.max_consecutive_nonfinite = ParseConfigInt(k, v); }},
-      {"train.log_every", [](TrainConfig* c, auto& k, auto& v) { c->train.log_every = ParseConfigInt(k, v); }},
-      {"train.threads", [](TrainConfig* c, auto& k, auto& v) { c->train.threads = ParseConfigInt(k, v); }},
+      {"train.adam_beta1",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.adam_beta1 = ParseConfigDouble(k, v); }},
+      {"train.adam_beta2",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.adam_beta2 = ParseConfigDouble(k, v); }},
+      {"train.adam_eps",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.adam_eps = ParseConfigDouble(k, v); }},
+      {"train.weight_decay",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.weight_decay = ParseConfigDouble(k, v); }},
+      {"train.seed",
+       [](TrainConfig* c, auto& k, auto& v) {
+         c->train.seed = static_cast<uint64_t>(ParseConfigInt(k, v));
+       }},
+      {"train.checkpoint_every",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.checkpoint_every = ParseConfigInt(k, v); }},
+      {"train.max_steps",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.max_steps = ParseConfigInt(k, v); }},
+      {"train.max_consecutive_nonfinite",
+       [](TrainConfig* c, auto& k, auto& v) {
+         c->train.max_consecutive_nonfinite = ParseConfigInt(k, v);
+       }},
+      {"train.log_every",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.log_every = ParseConfigInt(k, v); }},
+      {"train.threads",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.threads = ParseConfigInt(k, v); }},
       {"train.out_dir", [](TrainConfig* c, auto&, auto& v) { c->train.out_dir = TrimSpaces(v); }},
-      {"train.vgg_weights", [](TrainConfig* c, auto&, auto& v) { c->train.vgg_weights = TrimSpaces(v); }},
+      {"train.vgg_weights",
+       [](TrainConfig* c, auto&, auto& v) { c->train.vgg_weights = TrimSpaces(v); }},
       {"train.device", [](TrainConfig* c, auto&, auto& v) { c->train.device = TrimSpaces(v); }},
       {"data.root", [](TrainConfig* c, auto&, auto& v) { c->data.root = TrimSpaces(v); }},
-      {"data.train_list", [](TrainConfig* c, auto&, auto& v) { c->data.train_list = TrimSpaces(v); }},
+      {"data.train_list",
+       [](TrainConfig* c, auto&, auto& v) { c->data.train_list = TrimSpaces(v); }},
       {"data.val_list", [](TrainConfig* c, auto&, auto& v) { c->data.val_list = TrimSpaces(v); }},
-      {"data.batch_size", [](TrainConfig* c, auto& k, auto& v) { c->data.batch_size = ParseConfigInt(k, v); }},
-      {"data.views", [](TrainConfig* c, auto& k, auto& v) { c->data.views = ParseConfigInt(k, v); }},
-      {"data.val_views", [](TrainConfig* c, auto& k, auto& v) { c->data.val_views = ParseConfigInt(k, v); }},
-      {"data.num_depth", [](TrainConfig* c, auto& k, auto& v) { c->data.num_depth = ParseConfigInt(k, v); }},
-      {"data.interval_scale", [](TrainConfig* c, auto& k, auto& v) { c->data.interval_scale = ParseConfigDouble(k, v); }},
-      {"data.max_width", [](TrainConfig* c, auto& k, auto& v) { c->data.max_width = ParseConfigInt(k, v); }},
-      {"data.max_height", [](TrainConfig* c, auto& k, auto& v) { c->data.max_height = ParseConfigInt(k, v); }},
-      {"data.workers", [](TrainConfig* c, auto& k, auto& v) { c->data.workers = ParseConfigInt(k, v); }},
-      {"data.max_val_samples", [](TrainConfig* c, auto& k, auto& v) { c->data.max_val_samples = ParseConfigInt(k, v); }},
-      {"data.shuffle", [](TrainConfig* c, auto& k, auto& v) { c->data.shuffle = ParseConfigBool(k, v); }},
+      {"data.batch_size",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.batch_size = ParseConfigInt(k, v); }},
+      {"data.views",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.views = ParseConfigInt(k, v); }},
+      {"data.val_views",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.val_views = ParseConfigInt(k, v); }},
+      {"data.num_depth",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.num_depth = ParseConfigInt(k, v); }},
+      {"data.interval_scale",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.interval_scale = ParseConfigDouble(k, v); }},
+      {"data.max_width",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.max_width = ParseConfigInt(k, v); }},
+      {"data.max_height",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.max_height = ParseConfigInt(k, v); }},
+      {"data.workers",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.workers = ParseConfigInt(k, v); }},
+      {"data.max_val_samples",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.max_val_samples = ParseConfigInt(k, v); }},
+      {"data.shuffle",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.shuffle = ParseConfigBool(k, v); }},
   };
   return setters;
 }
@@ -127,9 +156,12 @@ void ApplyModelConfig(const std::map<std::string, std::string>& values,
       options->normal_depth = ParseConfigBool(key, value);
     } else if (key == "model.alpha1") {
       options->alpha1 = ParseConfigDouble(key, value);
+    } else if (key == "model.precision") {
+      options->precision = model::ParsePrecision(TrimSpaces(value));
     } else {
       throw InvalidArgument("unknown config key '" + key +
-                            "' (model keys: model.feature_net, model.normal_depth, model.alpha1)");
+                            "' (model keys: model.feature_net, model.normal_depth, model.alpha1, "
+                            "model.precision)");
     }
   }
   options->Check();

@@ -88,6 +88,8 @@ Trainer::Trainer(TrainConfig config, Distributed* distributed)
     if (!config_.train.vgg_weights.empty()) weights = config_.train.vgg_weights;
     vgg_ = loss::MakeVgg16(weights, config_.train.seed);
     vgg_->to(device_);
+    // Frozen, so a bf16 copy is exact to bf16 and its convolutions run at bf16 speed.
+    if (config_.model.precision == model::Precision::kBFloat16) vgg_->to(at::kBFloat16);
     vgg_->eval();
     for (auto& p : vgg_->parameters()) p.set_requires_grad(false);
     state_.vgg_source = vgg_->source();
@@ -126,7 +128,8 @@ void Trainer::Resume(const std::filesystem::path& checkpoint_or_dir) {
 void Trainer::WriteCheckpoint(const std::string& name) {
   if (!IsMain()) return;
   state_.rng_state = CaptureRngState();
-  last_checkpoint_ = std::filesystem::path(config_.train.out_dir) / "checkpoints" / (name + ".ckpt");
+  last_checkpoint_ =
+      std::filesystem::path(config_.train.out_dir) / "checkpoints" / (name + ".ckpt");
   SaveCheckpoint(last_checkpoint_, *model_, *optimizer_, state_);
   // The latest weights as a native model checkpoint, for `m3vs infer --checkpoint`.
   model::SaveCheckpoint(std::filesystem::path(config_.train.out_dir) / "model.ckpt", model_);
@@ -176,8 +179,8 @@ StepRecord Trainer::Step(const TrainBatch& b, int64_t epoch, int64_t index) {
   optimizer_->zero_grad();
   const model::M3vsNetOutput out = model_->forward(images, intrinsics, extrinsics, depth_values);
   const bool supervised = config_.train.mode == TrainMode::kSupervised;
-  const bool use_refined = !supervised && config_.train.loss_depth == LossDepth::kRefined &&
-                           out.refined_depth.defined();
+  const bool use_refined =
+      !supervised && config_.train.loss_depth == LossDepth::kRefined && out.refined_depth.defined();
   loss::VggFeatures features;
   loss::LossInputs in;
   in.images = images;
@@ -241,9 +244,11 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
     }
     const int64_t first = state_.step_in_epoch;
     train.StartEpoch(epoch, first);
-    ProgressBar bar("epoch " + std::to_string(epoch + 1) + "/" +
-                        std::to_string(config_.train.epochs),
-                    train.BatchesPerEpoch() - first, "it", IsMain());
+    ProgressBar bar(
+        "epoch " + std::to_string(epoch + 1) + "/" + std::to_string(config_.train.epochs),
+        train.BatchesPerEpoch() - first,
+        "it",
+        IsMain());
     int64_t index = first;
     while (auto batch = train.Next()) {
       StepRecord rec = Step(*batch, epoch, index++);
@@ -253,8 +258,11 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
       LogStep(rec);
       if (on_step) on_step(rec);
       char status[96];
-      std::snprintf(status, sizeof(status), "loss %.4f lr %.2e", rec.scalars.empty() ? NAN
-                    : rec.scalars.front().second, rec.lr);
+      std::snprintf(status,
+                    sizeof(status),
+                    "loss %.4f lr %.2e",
+                    rec.scalars.empty() ? NAN : rec.scalars.front().second,
+                    rec.lr);
       bar.Tick(1, status);
       summary.steps.push_back(std::move(rec));
       const int64_t step = state_.global_step;
@@ -264,7 +272,8 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
         std::snprintf(name, sizeof(name), "step_%08lld", static_cast<long long>(step));
         WriteCheckpoint(name);
         summary.interrupted = g_stop_requested.load();
-        if (summary.interrupted) LogWarning("stop requested: checkpoint " + last_checkpoint_.string());
+        if (summary.interrupted)
+          LogWarning("stop requested: checkpoint " + last_checkpoint_.string());
         summary.global_step = step;
         summary.nonfinite_skipped = state_.nonfinite_skipped;
         summary.last_checkpoint = last_checkpoint_;
@@ -311,8 +320,10 @@ ValidationRecord Trainer::Validate(BatchSource& val, int64_t epoch) {
   val.StartEpoch(0, 0);
   while (auto b = val.Next()) {
     if (!b->depth_gt.defined()) throw DataError("validation batches need GT depth");
-    const auto out = model_->forward(b->images.to(device_), b->intrinsics.to(device_),
-                                     b->extrinsics.to(device_), b->depth_values.to(device_));
+    const auto out = model_->forward(b->images.to(device_),
+                                     b->intrinsics.to(device_),
+                                     b->extrinsics.to(device_),
+                                     b->depth_values.to(device_));
     const at::Tensor depth = (out.refined_depth.defined() ? out.refined_depth : out.depth).cpu();
     const at::Tensor gt = b->depth_gt.cpu();
     const at::Tensor mask = (b->mask.defined() ? b->mask.cpu() > 0.5 : gt > 0) & (gt > 0);

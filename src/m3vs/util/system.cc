@@ -2,7 +2,13 @@
 
 #include <ATen/Parallel.h>
 
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
+
 #include <algorithm>
+#include <cstdlib>
+#include <cstring>
 #include <exception>
 #include <fstream>
 #include <mutex>
@@ -17,6 +23,18 @@ int HardwareThreads() { return std::max(1u, std::thread::hardware_concurrency())
 int SetNumThreads(int n) {
   at::set_num_threads(n > 0 ? n : HardwareThreads());
   return at::get_num_threads();
+}
+
+bool ReuseFreedMemory() {
+  const char* mode = std::getenv("M3VS_MALLOC");
+  if (mode && std::strcmp(mode, "system") == 0) return false;
+#if defined(__GLIBC__)
+  // Serve every block from the heap (mmap'd blocks are unmapped on free) and never trim it.
+  return mallopt(M_MMAP_MAX, 0) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1 &&
+         mallopt(M_TOP_PAD, 64 << 20) == 1;
+#else
+  return false;
+#endif
 }
 
 int64_t PeakRssBytes() {
@@ -40,7 +58,9 @@ bool ResetPeakRss() {
   return static_cast<bool>(out.flush());
 }
 
-void ParallelFor(int64_t begin, int64_t end, const std::function<void(int64_t)>& body,
+void ParallelFor(int64_t begin,
+                 int64_t end,
+                 const std::function<void(int64_t)>& body,
                  int threads) {
   const int64_t n = end - begin;
   if (n <= 0) return;
