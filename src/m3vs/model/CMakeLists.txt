@@ -2,6 +2,7 @@ m3vs_add_module(model TORCH SRCS
   layers.cc
   feature_net.cc
   cost_volume.cc
+  fused_cost_volume.cc
   cost_regularization.cc
   normal_depth.cc
   m3vsnet.cc
@@ -12,5 +13,6 @@ m3vs_add_test(model_test TORCH SRCS
   normal_depth_test.cc
   m3vsnet_test.cc
   checkpoint_test.cc
+  fused_cost_volume_test.cc
   DEPS m3vs_model
 )

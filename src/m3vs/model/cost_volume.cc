@@ -6,6 +6,7 @@
 #include <algorithm>
 
 #include "m3vs/geometry/homography_warp.h"
+#include "m3vs/model/fused_cost_volume.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
@@ -24,6 +25,12 @@ at::Tensor VarianceCostVolume(const at::Tensor& features,
   CheckShape(extrinsics, {b, v, 4, 4}, "extrinsics");
   CheckShape(depth_values, {b, kAnyDim}, "depth_values");
   CheckArg(options.depth_chunk >= 0, "CostVolumeOptions.depth_chunk must be >= 0");
+  const bool fused =
+      options.kernel == CostVolumeKernel::kFused ||
+      (options.kernel == CostVolumeKernel::kAuto && FusedCostVolumeSupports(features));
+  if (fused) {
+    return FusedVarianceCostVolume(features, intrinsics, extrinsics, depth_values, options.window);
+  }
   const int64_t d = depth_values.size(1);
   const auto win = options.window.Resolve(features.size(3), features.size(4));
   const int64_t h = win.height, w = win.width;

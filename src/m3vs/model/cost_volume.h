@@ -9,9 +9,18 @@
 
 namespace m3vs::model {
 
+// Which implementation builds the volume (both compute the same variance; tests compare them).
+enum class CostVolumeKernel {
+  kAuto,   // kFused for CPU float32 / float64 / bfloat16 features, kAten otherwise (CUDA, half)
+  kFused,  // FusedVarianceCostVolume (fused_cost_volume.h): CPU only, no warped volume at all
+  kAten,   // HomographyWarp + grid_sampler per source view: the reference implementation
+};
+
 struct CostVolumeOptions {
-  // Depth planes warped per step when no gradient is recorded (inference); 0 = all D at once.
-  // Bounds the extra memory of the warp to one (B, C, chunk, h, w) block.
+  CostVolumeKernel kernel = CostVolumeKernel::kAuto;
+  // kAten only: depth planes warped per step when no gradient is recorded (inference); 0 = all D
+  // at once. Bounds the extra memory of the warp to one (B, C, chunk, h, w) block. The fused
+  // kernel never holds a warped block, so it ignores this.
   int64_t depth_chunk = 0;
   // The reference pixels to build (default: the whole feature grid).
   geometry::PixelWindow window;
@@ -24,7 +33,8 @@ struct CostVolumeOptions {
 //   extrinsics   (B, V, 4, 4) cam_from_world
 //   depth_values (B, D)
 // Returns (B, C, D, h, w) in the features' dtype, (h, w) = the window's size.
-// With autograd recording, the sums are out of place (differentiable). Without (NoGrad or
+// kFused: see FusedVarianceCostVolume; its only large allocation is the output.
+// kAten: with autograd recording, the sums are out of place (differentiable). Without (NoGrad or
 // InferenceMode) they are accumulated in place: two (B, C, D, h, w) accumulators plus one
 // depth chunk of one warped view are alive at a time; the result reuses an accumulator.
 at::Tensor VarianceCostVolume(const at::Tensor& features,
