@@ -1,5 +1,5 @@
-// Model speed: the 3-D U-Net (GFLOP/s), the variance cost volume, and a small full forward pass
-// (fp32 and bf16). Results and the commands are in BENCHMARKS.md ("Model").
+// Model speed: the 3-D U-Net (GFLOP/s), the variance cost volume (fused vs ATen), and a small full
+// forward pass (fp32 and bf16). Results and the commands are in BENCHMARKS.md ("Model").
 #include <ATen/ATen.h>
 #include <benchmark/benchmark.h>
 #include <torch/csrc/autograd/grad_mode.h>
@@ -71,6 +71,53 @@ void BM_VarianceCostVolume(benchmark::State& state) {
 BENCHMARK(BM_VarianceCostVolume)
     ->Args({3, 48})
     ->Args({5, 48})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+// Fused vs ATen variance cost volume at the training feature size (160x128, C = 32, V = 3).
+// range(0) = D, range(1) = 1 for the fused kernel / 0 for ATen, range(2) = 1 for forward +
+// backward (w.r.t. the features) instead of a forward without autograd.
+void BM_CostVolumeKernel(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t v = 3, c = 32, h = 128, w = 160, d = state.range(0);
+  const bool fused = state.range(1) != 0, backward = state.range(2) != 0;
+  m3vs::model::CostVolumeOptions options;
+  options.kernel =
+      fused ? m3vs::model::CostVolumeKernel::kFused : m3vs::model::CostVolumeKernel::kAten;
+  auto features = at::rand({1, v, c, h, w});
+  auto k = at::tensor({144.0f, 0.0f, 80.0f, 0.0f, 144.0f, 64.0f, 0.0f, 0.0f, 1.0f})
+               .view({1, 1, 3, 3})
+               .expand({1, v, 3, 3});
+  auto e = at::eye(4).view({1, 1, 4, 4}).repeat({1, v, 1, 1});
+  for (int64_t i = 0; i < v; ++i) e.select(1, i)[0][0][3] = -10.0f * i;
+  auto depth_values = at::linspace(425.0, 935.0, d).view({1, d});
+  if (backward) {
+    features.set_requires_grad(true);
+    auto upstream = at::randn({1, c, d, h, w});
+    for (auto _ : state) {
+      features.mutable_grad() = at::Tensor();
+      m3vs::model::VarianceCostVolume(features, k, e, depth_values, options).backward(upstream);
+      benchmark::DoNotOptimize(features.grad().data_ptr());
+    }
+  } else {
+    torch::NoGradGuard no_grad;
+    for (auto _ : state) {
+      benchmark::DoNotOptimize(
+          m3vs::model::VarianceCostVolume(features, k, e, depth_values, options).data_ptr());
+    }
+  }
+  state.SetLabel(std::string(fused ? "fused" : "aten") + (backward ? " fwd+bwd" : " fwd") +
+                 " fp32 160x128 C=32 V=3 D=" + std::to_string(d) +
+                 " threads=" + std::to_string(at::get_num_threads()));
+}
+BENCHMARK(BM_CostVolumeKernel)
+    ->ArgNames({"D", "fused", "bwd"})
+    ->Args({48, 0, 0})
+    ->Args({48, 1, 0})
+    ->Args({192, 0, 0})
+    ->Args({192, 1, 0})
+    ->Args({48, 0, 1})
+    ->Args({48, 1, 1})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

@@ -4,7 +4,6 @@
 #include <ATen/Parallel.h>
 #include <c10/core/GradMode.h>
 #include <torch/csrc/autograd/custom_function.h>
-#include <torch/csrc/autograd/grad_mode.h>
 
 #include <algorithm>
 #include <cmath>
@@ -24,6 +23,14 @@
 #define M3VS_VECTOR_CLONES
 #define M3VS_ALWAYS_INLINE inline
 #endif
+// The channel loops write buffers no tap reads: no runtime aliasing check (versioning) per pixel.
+#if defined(__clang__)
+#define M3VS_IVDEP _Pragma("clang loop vectorize(assume_safety)")
+#elif defined(__GNUC__)
+#define M3VS_IVDEP _Pragma("GCC ivdep")
+#else
+#define M3VS_IVDEP
+#endif
 
 namespace m3vs::model {
 namespace {
@@ -31,9 +38,14 @@ namespace {
 using torch::autograd::AutogradContext;
 using torch::autograd::variable_list;
 
-// Sizes of one call. Features live channels-last, (B, V, Hf, Wf, C) flat, followed by one zero
-// row of C values (the "sink") that taps outside the source point at.
-struct Dims {
+// One call: features channels-last, (B, V, Hf, Wf, C) flat, followed by one zero row of C values
+// (the "sink") that taps outside the source point at; hom (B, V, 12) = [K_s R K_r^-1 | K_s t]
+// row-major, as HomographyWarp, and depths (B, D), both double. T = float or double.
+template <typename T>
+struct Problem {
+  const T* feat;
+  const double* hom;
+  const double* depths;
   int64_t b, v, c, hs, ws, d, h, w, x0, y0;
   int64_t Plane() const { return hs * ws * c; }
   int64_t Sink() const { return b * v * Plane(); }
@@ -41,8 +53,7 @@ struct Dims {
 };
 
 // One source view's taps for one reference row. The j-th pixel with any tap inside the source is
-// column xs[j]; tap k reads C channels at off[4j + k] (the sink when outside) with weight wt[4j +
-// k].
+// column xs[j]; tap k reads C channels at off[4j + k] (the sink if outside) with weight wt[4j + k].
 template <typename T>
 struct RowTaps {
   std::vector<int32_t> xs;
@@ -52,46 +63,41 @@ struct RowTaps {
   explicit RowTaps(int64_t w) : xs(w), off(4 * w), wt(4 * w) {}
 };
 
-// Projects reference row `ref_y` (columns x0 .. x0 + w - 1) at `depth` into one source view.
-// hom = K_s R K_r^-1 (row-major 3x3) then K_s t, as HomographyWarp; all in double. Bilinear taps
-// and weights follow grid_sample (align_corners = true, zero padding): a corner contributes only
-// if it lies inside the map.
+// Projects reference row y (window-relative) at depth plane d into source view v, in double.
+// Taps and weights follow grid_sample (align_corners = true, zero padding): a corner contributes
+// only if it lies inside the map.
 template <typename T>
-void ProjectRow(const double* hom,
-                double depth,
-                int64_t ref_y,
-                const Dims& s,
-                int64_t plane,
-                RowTaps<T>& taps) {
-  const double* r = hom;
-  const double* t = hom + 9;
-  const double y = static_cast<double>(ref_y);
-  const int64_t row_step = s.ws * s.c, sink = s.Sink();
+M3VS_ALWAYS_INLINE void ProjectRow(
+    const Problem<T>& p, int64_t b, int64_t v, int64_t d, int64_t y, RowTaps<T>& taps) {
+  const double* r = p.hom + (b * p.v + v) * 12;
+  const double* t = r + 9;
+  const double depth = p.depths[b * p.d + d], ry = static_cast<double>(p.y0 + y);
+  const int64_t row_step = p.ws * p.c, sink = p.Sink(), plane = (b * p.v + v) * p.Plane();
   int64_t n = 0;
-  for (int64_t x = 0; x < s.w; ++x) {
-    const double px = static_cast<double>(s.x0 + x);
-    const double p0 = (r[0] * px + r[1] * y + r[2]) * depth + t[0];
-    const double p1 = (r[3] * px + r[4] * y + r[5]) * depth + t[1];
-    const double p2 = (r[6] * px + r[7] * y + r[8]) * depth + t[2];
+  for (int64_t x = 0; x < p.w; ++x) {
+    const double rx = static_cast<double>(p.x0 + x);
+    const double p0 = (r[0] * rx + r[1] * ry + r[2]) * depth + t[0];
+    const double p1 = (r[3] * rx + r[4] * ry + r[5]) * depth + t[1];
+    const double p2 = (r[6] * rx + r[7] * ry + r[8]) * depth + t[2];
     if (!(p2 > geometry::kMinDepth)) continue;  // behind the source camera (or NaN): 0
     const double sx = p0 / p2, sy = p1 / p2;
     // No corner inside (also rejects NaN and values too large for an integer).
-    if (!(sx > -1.0 && sx < static_cast<double>(s.ws) && sy > -1.0 &&
-          sy < static_cast<double>(s.hs))) {
+    if (!(sx > -1.0 && sx < static_cast<double>(p.ws) && sy > -1.0 &&
+          sy < static_cast<double>(p.hs))) {
       continue;
     }
     const double fx = std::floor(sx), fy = std::floor(sy);
     const int64_t ix = static_cast<int64_t>(fx), iy = static_cast<int64_t>(fy);
     const double ax = sx - fx, ay = sy - fy;                  // ATen: ix - ix_nw
     const double bx = (fx + 1.0) - sx, by = (fy + 1.0) - sy;  // ATen: ix_se - ix
-    const bool x0_in = ix >= 0, x1_in = ix + 1 < s.ws, y0_in = iy >= 0, y1_in = iy + 1 < s.hs;
-    const int64_t nw = plane + iy * row_step + ix * s.c;
+    const bool x0_in = ix >= 0, x1_in = ix + 1 < p.ws, y0_in = iy >= 0, y1_in = iy + 1 < p.hs;
+    const int64_t nw = plane + iy * row_step + ix * p.c;
     int64_t* o = &taps.off[4 * n];
     T* wt = &taps.wt[4 * n];
     o[0] = x0_in && y0_in ? nw : sink;
-    o[1] = x1_in && y0_in ? nw + s.c : sink;
+    o[1] = x1_in && y0_in ? nw + p.c : sink;
     o[2] = x0_in && y1_in ? nw + row_step : sink;
-    o[3] = x1_in && y1_in ? nw + row_step + s.c : sink;
+    o[3] = x1_in && y1_in ? nw + row_step + p.c : sink;
     wt[0] = static_cast<T>(bx * by);
     wt[1] = static_cast<T>(ax * by);
     wt[2] = static_cast<T>(bx * ay);
@@ -101,192 +107,146 @@ void ProjectRow(const double* hom,
   taps.n = n;
 }
 
-// The hot loops: contiguous over the C channels of a tap, so they vectorise.
-// out[x] = sum_k wt_k * tap_k (row (w, C)); accumulate=true adds it to sum and its square to sq.
-template <typename T, bool kAccumulate>
-M3VS_ALWAYS_INLINE void SampleImpl(const T* base,
-                                   const int64_t* off,
-                                   const T* wt,
-                                   const int32_t* xs,
-                                   int64_t n,
-                                   int64_t c,
-                                   T* out,
-                                   T* sq) {
-  for (int64_t j = 0; j < n; ++j) {
-    const T* __restrict__ p0 = base + off[4 * j];
-    const T* __restrict__ p1 = base + off[4 * j + 1];
-    const T* __restrict__ p2 = base + off[4 * j + 2];
-    const T* __restrict__ p3 = base + off[4 * j + 3];
-    const T w0 = wt[4 * j], w1 = wt[4 * j + 1], w2 = wt[4 * j + 2], w3 = wt[4 * j + 3];
-    T* __restrict__ o = out + xs[j] * c;
-    T* __restrict__ q = sq + xs[j] * c;
-    for (int64_t i = 0; i < c; ++i) {
-      const T v = w0 * p0[i] + w1 * p1[i] + w2 * p2[i] + w3 * p3[i];
-      if (kAccumulate) {
-        o[i] += v;
-        q[i] += v * v;
-      } else {
-        o[i] = v;
-      }
-    }
-  }
-}
-
-// grad tap_k += wt_k * coef[x] for every pixel (sequential: pixels share taps).
-template <typename T>
-M3VS_ALWAYS_INLINE void ScatterImpl(T* base,
-                                    const int64_t* off,
-                                    const T* wt,
-                                    const int32_t* xs,
-                                    int64_t n,
+// The hot loops run over the C contiguous channels of a tap, so they vectorise.
+// Pixel j of `t`: out = its sample (kAccumulate: sum += sample, sq += sample^2), (C) values.
+template <bool kAccumulate, typename T>
+M3VS_ALWAYS_INLINE void SamplePixel(const T* feat,
+                                    const RowTaps<T>& t,
+                                    int64_t j,
                                     int64_t c,
-                                    const T* coef) {
-  for (int64_t j = 0; j < n; ++j) {
-    const T* __restrict__ g = coef + xs[j] * c;
-    for (int k = 0; k < 4; ++k) {
-      T* __restrict__ dst = base + off[4 * j + k];
-      const T w = wt[4 * j + k];
-      for (int64_t i = 0; i < c; ++i) dst[i] += w * g[i];
+                                    T* __restrict__ out,
+                                    T* __restrict__ sq) {
+  const int64_t* off = &t.off[4 * j];
+  const T* w = &t.wt[4 * j];
+  const T *p0 = feat + off[0], *p1 = feat + off[1], *p2 = feat + off[2], *p3 = feat + off[3];
+  out += t.xs[j] * c;
+  sq += t.xs[j] * c;
+  M3VS_IVDEP for (int64_t i = 0; i < c; ++i) {
+    const T v = w[0] * p0[i] + w[1] * p1[i] + w[2] * p2[i] + w[3] * p3[i];  // grid_sample order
+    if (kAccumulate) {
+      out[i] += v;
+      sq[i] += v * v;
+    } else {
+      out[i] = v;
     }
   }
 }
 
-#define M3VS_DEFINE_KERNELS(T)                                 \
-  M3VS_VECTOR_CLONES void SampleAccumulate(const T* base,      \
-                                           const int64_t* off, \
-                                           const T* wt,        \
-                                           const int32_t* xs,  \
-                                           int64_t n,          \
-                                           int64_t c,          \
-                                           T* sum,             \
-                                           T* sq) {            \
-    SampleImpl<T, true>(base, off, wt, xs, n, c, sum, sq);     \
-  }                                                            \
-  M3VS_VECTOR_CLONES void SampleRow(const T* base,             \
-                                    const int64_t* off,        \
-                                    const T* wt,               \
-                                    const int32_t* xs,         \
-                                    int64_t n,                 \
-                                    int64_t c,                 \
-                                    T* out) {                  \
-    SampleImpl<T, false>(base, off, wt, xs, n, c, out, out);   \
-  }                                                            \
-  M3VS_VECTOR_CLONES void ScatterRow(T* base,                  \
-                                     const int64_t* off,       \
-                                     const T* wt,              \
-                                     const int32_t* xs,        \
-                                     int64_t n,                \
-                                     int64_t c,                \
-                                     const T* coef) {          \
-    ScatterImpl<T>(base, off, wt, xs, n, c, coef);             \
-  }
-M3VS_DEFINE_KERNELS(float)
-M3VS_DEFINE_KERNELS(double)
-#undef M3VS_DEFINE_KERNELS
-
-// T: compute type (float, double); OutT: output element type (T or c10::BFloat16).
-template <typename T, typename OutT>
-void ForwardRows(const T* feat, const double* hom, const double* depths, const Dims& s, OutT* out) {
-  const T inv_v = static_cast<T>(1.0 / static_cast<double>(s.v));
-  const int64_t n = s.w * s.c, channel_stride = s.d * s.h * s.w;
-  at::parallel_for(0, s.Rows(), 1, [&](int64_t begin, int64_t end) {
-    std::vector<T> sum(n), sq(n);  // this row's (w, C) sums over views
-    RowTaps<T> taps(s.w);
-    for (int64_t row = begin; row < end; ++row) {
-      const int64_t y = row % s.h, d = (row / s.h) % s.d, b = row / (s.h * s.d);
-      const T* ref = feat + b * s.v * s.Plane() + ((s.y0 + y) * s.ws + s.x0) * s.c;
-      for (int64_t i = 0; i < n; ++i) {
-        sum[i] = ref[i];
-        sq[i] = ref[i] * ref[i];
-      }
-      for (int64_t v = 1; v < s.v; ++v) {
-        ProjectRow(hom + (b * s.v + v) * 12,
-                   depths[b * s.d + d],
-                   s.y0 + y,
-                   s,
-                   (b * s.v + v) * s.Plane(),
-                   taps);
-        SampleAccumulate(feat,
-                         taps.off.data(),
-                         taps.wt.data(),
-                         taps.xs.data(),
-                         taps.n,
-                         s.c,
-                         sum.data(),
-                         sq.data());
-      }
-      for (int64_t i = 0; i < n; ++i) {
-        const T mean = sum[i] * inv_v;
-        sq[i] = sq[i] * inv_v - mean * mean;
-      }
-      // (w, C) -> the C rows of w values of out[b, :, d, y, :].
-      OutT* o = out + (b * s.c * s.d + d) * s.h * s.w + y * s.w;
-      for (int64_t ch = 0; ch < s.c; ++ch) {
-        for (int64_t x = 0; x < s.w; ++x) o[ch * channel_stride + x] = OutT(sq[x * s.c + ch]);
-      }
-    }
-  });
-}
-
-// Gradient of the variance w.r.t. the channels-last features, into `bufs` = `chunks` zeroed
-// buffers of Sink() + C values; chunk i owns a contiguous range of rows (no races, fixed order).
+// Tap k of pixel j += w_k * coef (pixels of a row share taps: sequential within a row).
 template <typename T>
-void BackwardRows(const T* feat,
-                  const double* hom,
-                  const double* depths,
-                  const Dims& s,
-                  const T* grad_out,
-                  T* bufs,
-                  int64_t chunks) {
-  const T inv_v = static_cast<T>(1.0 / static_cast<double>(s.v));
-  const T two_inv_v = static_cast<T>(2.0 / static_cast<double>(s.v));
-  const int64_t n = s.w * s.c, channel_stride = s.d * s.h * s.w, rows = s.Rows();
-  const int64_t buf_size = s.Sink() + s.c;
-  at::parallel_for(0, chunks, 1, [&](int64_t chunk_begin, int64_t chunk_end) {
-    std::vector<T> vals((s.v - 1) * n), mean(n), g(n), coef(n);
-    std::vector<RowTaps<T>> taps(s.v - 1, RowTaps<T>(s.w));
-    for (int64_t chunk = chunk_begin; chunk < chunk_end; ++chunk) {
-      T* grad = bufs + chunk * buf_size;
-      for (int64_t row = rows * chunk / chunks; row < rows * (chunk + 1) / chunks; ++row) {
-        const int64_t y = row % s.h, d = (row / s.h) % s.d, b = row / (s.h * s.d);
-        const int64_t ref_off = b * s.v * s.Plane() + ((s.y0 + y) * s.ws + s.x0) * s.c;
-        const T* ref = feat + ref_off;
-        std::copy(ref, ref + n, mean.begin());
-        for (int64_t v = 1; v < s.v; ++v) {
-          T* val = vals.data() + (v - 1) * n;
-          RowTaps<T>& t = taps[v - 1];
-          ProjectRow(hom + (b * s.v + v) * 12,
-                     depths[b * s.d + d],
-                     s.y0 + y,
-                     s,
-                     (b * s.v + v) * s.Plane(),
-                     t);
-          std::fill(val, val + n, T(0));
-          SampleRow(feat, t.off.data(), t.wt.data(), t.xs.data(), t.n, s.c, val);
-          for (int64_t i = 0; i < n; ++i) mean[i] += val[i];
-        }
-        for (int64_t i = 0; i < n; ++i) mean[i] *= inv_v;
-        // d var / d w_v = (2 / V)(w_v - mean), times the upstream gradient (gathered to (w, C)).
-        const T* go = grad_out + (b * s.c * s.d + d) * s.h * s.w + y * s.w;
-        for (int64_t ch = 0; ch < s.c; ++ch) {
-          for (int64_t x = 0; x < s.w; ++x)
-            g[x * s.c + ch] = go[ch * channel_stride + x] * two_inv_v;
-        }
-        T* grad_ref = grad + ref_off;
-        for (int64_t i = 0; i < n; ++i) grad_ref[i] += g[i] * (ref[i] - mean[i]);
-        for (int64_t v = 1; v < s.v; ++v) {
-          const T* val = vals.data() + (v - 1) * n;
-          for (int64_t i = 0; i < n; ++i) coef[i] = g[i] * (val[i] - mean[i]);
-          const RowTaps<T>& t = taps[v - 1];
-          ScatterRow(grad, t.off.data(), t.wt.data(), t.xs.data(), t.n, s.c, coef.data());
-        }
-      }
-    }
-  });
+M3VS_ALWAYS_INLINE void ScatterPixel(
+    T* grad, const RowTaps<T>& t, int64_t j, int64_t c, const T* __restrict__ coef) {
+  coef += t.xs[j] * c;
+  for (int k = 0; k < 4; ++k) {
+    T* __restrict__ dst = grad + t.off[4 * j + k];
+    const T w = t.wt[4 * j + k];
+    M3VS_IVDEP for (int64_t i = 0; i < c; ++i) dst[i] += w * coef[i];
+  }
 }
 
-// Features (B, V, C, Hf, Wf) -> channels-last (B, V, Hf, Wf, C) flat in `dtype`, plus the zero
-// sink.
+// Scratch of one thread: (w, C) row buffers and the taps of every source view.
+template <typename T>
+struct RowScratch {
+  std::vector<T> sum, sq, g, vals;  // vals: (V - 1, w, C) source samples (backward)
+  std::vector<RowTaps<T>> taps;
+  explicit RowScratch(const Problem<T>& p)
+      : sum(p.w * p.c),
+        sq(p.w * p.c),
+        g(p.w * p.c),
+        vals((p.v - 1) * p.w * p.c),
+        taps(p.v - 1, RowTaps<T>(p.w)) {}
+};
+
+// Output row (b, d, y): sum and sum of squares over the views in (w, C), then the variance
+// transposed into the C rows of w values of out[b, :, d, y, :].
+template <typename T, typename OutT>
+M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T>& p,
+                                       int64_t row,
+                                       RowScratch<T>& r,
+                                       OutT* out) {
+  const T inv_v = static_cast<T>(1.0 / static_cast<double>(p.v));
+  const int64_t n = p.w * p.c, y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d);
+  const T* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * p.c;
+  T* __restrict__ sum = r.sum.data();
+  T* __restrict__ sq = r.sq.data();
+  for (int64_t i = 0; i < n; ++i) {
+    sum[i] = ref[i];
+    sq[i] = ref[i] * ref[i];
+  }
+  for (int64_t v = 1; v < p.v; ++v) {
+    ProjectRow(p, b, v, d, y, r.taps[0]);
+    for (int64_t j = 0; j < r.taps[0].n; ++j) SamplePixel<true>(p.feat, r.taps[0], j, p.c, sum, sq);
+  }
+  for (int64_t i = 0; i < n; ++i) {
+    const T mean = sum[i] * inv_v;
+    sq[i] = sq[i] * inv_v - mean * mean;
+  }
+  OutT* o = out + (b * p.c * p.d + d) * p.h * p.w + y * p.w;
+  const int64_t channel_stride = p.d * p.h * p.w;
+  for (int64_t ch = 0; ch < p.c; ++ch) {
+    for (int64_t x = 0; x < p.w; ++x) o[ch * channel_stride + x] = OutT(sq[x * p.c + ch]);
+  }
+}
+
+// Backward of row (b, d, y): recomputes the samples; d var / d w_v = (2 / V)(w_v - mean) times the
+// upstream gradient goes to the reference pixel and to the 4 taps of each source sample.
+template <typename T>
+M3VS_ALWAYS_INLINE void BackwardRowImpl(
+    const Problem<T>& p, int64_t row, const T* grad_out, RowScratch<T>& r, T* grad) {
+  const T inv_v = static_cast<T>(1.0 / static_cast<double>(p.v));
+  const T two_inv_v = static_cast<T>(2.0 / static_cast<double>(p.v));
+  const int64_t n = p.w * p.c, y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d);
+  const int64_t ref_off = b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * p.c;
+  const T* ref = p.feat + ref_off;
+  T* __restrict__ mean = r.sum.data();
+  T* __restrict__ g = r.g.data();
+  T* __restrict__ coef = r.sq.data();
+  std::copy(ref, ref + n, mean);
+  for (int64_t v = 1; v < p.v; ++v) {
+    T* __restrict__ val = r.vals.data() + (v - 1) * n;
+    ProjectRow(p, b, v, d, y, r.taps[v - 1]);
+    std::fill(val, val + n, T(0));
+    for (int64_t j = 0; j < r.taps[v - 1].n; ++j) {
+      SamplePixel<false>(p.feat, r.taps[v - 1], j, p.c, val, coef);  // coef: unused here
+    }
+    for (int64_t i = 0; i < n; ++i) mean[i] += val[i];
+  }
+  for (int64_t i = 0; i < n; ++i) mean[i] *= inv_v;
+  const T* go = grad_out + (b * p.c * p.d + d) * p.h * p.w + y * p.w;
+  const int64_t channel_stride = p.d * p.h * p.w;
+  for (int64_t ch = 0; ch < p.c; ++ch) {
+    for (int64_t x = 0; x < p.w; ++x) g[x * p.c + ch] = go[ch * channel_stride + x] * two_inv_v;
+  }
+  T* __restrict__ grad_ref = grad + ref_off;
+  for (int64_t i = 0; i < n; ++i) grad_ref[i] += g[i] * (ref[i] - mean[i]);
+  for (int64_t v = 1; v < p.v; ++v) {
+    const T* __restrict__ val = r.vals.data() + (v - 1) * n;
+    for (int64_t i = 0; i < n; ++i) coef[i] = g[i] * (val[i] - mean[i]);
+    for (int64_t j = 0; j < r.taps[v - 1].n; ++j) ScatterPixel(grad, r.taps[v - 1], j, p.c, coef);
+  }
+}
+
+// The ISA clones, one whole row each (projection included: floor() inlines only from SSE4.1 on).
+#define M3VS_ROW_CLONES(T, OutT)                                                           \
+  M3VS_VECTOR_CLONES void ForwardRow(                                                      \
+      const Problem<T>& p, int64_t row, RowScratch<T>& r, OutT* out) {                     \
+    ForwardRowImpl(p, row, r, out);                                                        \
+  }                                                                                        \
+  M3VS_VECTOR_CLONES void BackwardRow(                                                     \
+      const Problem<T>& p, int64_t row, const T* grad_out, RowScratch<T>& r, OutT* grad) { \
+    BackwardRowImpl(p, row, grad_out, r, grad);                                            \
+  }
+M3VS_ROW_CLONES(float, float)
+M3VS_ROW_CLONES(double, double)
+#undef M3VS_ROW_CLONES
+M3VS_VECTOR_CLONES void ForwardRow(const Problem<float>& p,
+                                   int64_t row,
+                                   RowScratch<float>& r,
+                                   c10::BFloat16* out) {
+  ForwardRowImpl(p, row, r, out);
+}
+
+// Features (B, V, C, Hf, Wf) -> channels-last (B, V, Hf, Wf, C) flat in `dtype`, plus the sink.
 at::Tensor ChannelsLast(const at::Tensor& t, at::ScalarType dtype) {
   const int64_t n = t.numel();
   auto flat = at::zeros({n + t.size(2)}, t.options().dtype(dtype));
@@ -296,10 +256,16 @@ at::Tensor ChannelsLast(const at::Tensor& t, at::ScalarType dtype) {
   return flat;
 }
 
-Dims MakeDims(const at::Tensor& features,
-              const at::Tensor& depths,
-              const geometry::PixelWindow& win) {
-  return {features.size(0),
+template <typename T>
+Problem<T> MakeProblem(const at::Tensor& feat_cl,
+                       const at::Tensor& features,
+                       const at::Tensor& hom,
+                       const at::Tensor& depths,
+                       const geometry::PixelWindow& win) {
+  return {feat_cl.data_ptr<T>(),
+          hom.data_ptr<double>(),
+          depths.data_ptr<double>(),
+          features.size(0),
           features.size(1),
           features.size(2),
           features.size(3),
@@ -311,52 +277,65 @@ Dims MakeDims(const at::Tensor& features,
           win.y0};
 }
 
-// hom (B, V, 12) double [K_s R K_r^-1 | K_s t], depths (B, D) double; both contiguous.
+// T: compute type; OutT: output element type (T or c10::BFloat16). Parallel over output rows.
+template <typename T, typename OutT>
+at::Tensor RunForwardAs(const at::Tensor& features,
+                        const at::Tensor& hom,
+                        const at::Tensor& depths,
+                        const geometry::PixelWindow& win) {
+  auto feat = ChannelsLast(features, c10::CppTypeToScalarType<T>::value);
+  const auto p = MakeProblem<T>(feat, features, hom, depths, win);
+  at::Tensor out = at::empty({p.b, p.c, p.d, p.h, p.w}, features.options());
+  OutT* o = out.data_ptr<OutT>();
+  at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
+    RowScratch<T> scratch(p);
+    for (int64_t row = begin; row < end; ++row) ForwardRow(p, row, scratch, o);
+  });
+  return out;
+}
+
+// hom (B, V, 12) double, depths (B, D) double; both contiguous.
 at::Tensor RunForward(const at::Tensor& features,
                       const at::Tensor& hom,
                       const at::Tensor& depths,
                       const geometry::PixelWindow& win) {
-  const Dims s = MakeDims(features, depths, win);
-  auto out = at::empty({s.b, s.c, s.d, s.h, s.w}, features.options());
-  const double* h = hom.data_ptr<double>();
-  const double* dv = depths.data_ptr<double>();
-  if (features.scalar_type() == at::kDouble) {
-    auto feat = ChannelsLast(features, at::kDouble);
-    ForwardRows<double, double>(feat.data_ptr<double>(), h, dv, s, out.data_ptr<double>());
-  } else {
-    auto feat = ChannelsLast(features, at::kFloat);
-    if (features.scalar_type() == at::kBFloat16) {
-      ForwardRows<float, c10::BFloat16>(
-          feat.data_ptr<float>(), h, dv, s, out.data_ptr<c10::BFloat16>());
-    } else {
-      ForwardRows<float, float>(feat.data_ptr<float>(), h, dv, s, out.data_ptr<float>());
-    }
+  switch (features.scalar_type()) {
+    case at::kDouble:
+      return RunForwardAs<double, double>(features, hom, depths, win);
+    case at::kBFloat16:
+      return RunForwardAs<float, c10::BFloat16>(features, hom, depths, win);
+    default:
+      return RunForwardAs<float, float>(features, hom, depths, win);
   }
-  return out;
 }
 
+// The rows are split into `chunks` contiguous ranges, each with its own zeroed gradient buffer
+// (race-free, and a fixed summation order whatever the scheduling), summed at the end.
 template <typename T>
 at::Tensor RunBackwardAs(const at::Tensor& features,
                          const at::Tensor& hom,
                          const at::Tensor& depths,
                          const geometry::PixelWindow& win,
-                         const at::Tensor& grad_out,
-                         at::ScalarType dtype) {
-  const Dims s = MakeDims(features, depths, win);
-  auto feat = ChannelsLast(features, dtype);
-  auto go = grad_out.to(dtype).contiguous();
-  const int64_t chunks = std::max<int64_t>(1, std::min<int64_t>(at::get_num_threads(), s.Rows()));
-  auto bufs = at::zeros({chunks, s.Sink() + s.c}, feat.options());
-  BackwardRows<T>(feat.data_ptr<T>(),
-                  hom.data_ptr<double>(),
-                  depths.data_ptr<double>(),
-                  s,
-                  go.data_ptr<T>(),
-                  bufs.data_ptr<T>(),
-                  chunks);
+                         const at::Tensor& grad_out) {
+  auto feat = ChannelsLast(features, c10::CppTypeToScalarType<T>::value);
+  const auto p = MakeProblem<T>(feat, features, hom, depths, win);
+  at::Tensor go_tensor = grad_out.to(feat.scalar_type()).contiguous();
+  const T* go = go_tensor.data_ptr<T>();
+  const int64_t rows = p.Rows(), buf_size = p.Sink() + p.c;
+  const int64_t chunks = std::max<int64_t>(1, std::min<int64_t>(at::get_num_threads(), rows));
+  at::Tensor bufs = at::zeros({chunks, buf_size}, feat.options());
+  T* base = bufs.data_ptr<T>();
+  at::parallel_for(0, chunks, 1, [&](int64_t chunk_begin, int64_t chunk_end) {
+    RowScratch<T> scratch(p);
+    for (int64_t chunk = chunk_begin; chunk < chunk_end; ++chunk) {
+      for (int64_t row = rows * chunk / chunks; row < rows * (chunk + 1) / chunks; ++row) {
+        BackwardRow(p, row, go, scratch, base + chunk * buf_size);
+      }
+    }
+  });
   auto grad = chunks == 1 ? bufs.select(0, 0) : bufs.sum(0);
-  return grad.narrow(0, 0, s.Sink())
-      .view({s.b, s.v, s.hs, s.ws, s.c})
+  return grad.narrow(0, 0, p.Sink())
+      .view({p.b, p.v, p.hs, p.ws, p.c})
       .permute({0, 1, 4, 2, 3})
       .contiguous()
       .to(features.scalar_type());
@@ -389,10 +368,8 @@ class FusedCostVolumeFunction : public torch::autograd::Function<FusedCostVolume
     at::Tensor grad;
     if (grad_outputs[0].defined()) {
       grad = saved[0].scalar_type() == at::kDouble
-                 ? RunBackwardAs<double>(
-                       saved[0], saved[1], saved[2], win, grad_outputs[0], at::kDouble)
-                 : RunBackwardAs<float>(
-                       saved[0], saved[1], saved[2], win, grad_outputs[0], at::kFloat);
+                 ? RunBackwardAs<double>(saved[0], saved[1], saved[2], win, grad_outputs[0])
+                 : RunBackwardAs<float>(saved[0], saved[1], saved[2], win, grad_outputs[0]);
     }
     return {
         grad, at::Tensor(), at::Tensor(), at::Tensor(), at::Tensor(), at::Tensor(), at::Tensor()};
@@ -443,7 +420,7 @@ at::Tensor FusedVarianceCostVolume(const at::Tensor& features,
 
   at::Tensor hom, depths;
   {
-    torch::NoGradGuard no_grad;  // cameras and depths get no gradient (as HomographyWarp)
+    c10::NoGradGuard no_grad;  // cameras and depths get no gradient (as HomographyWarp)
     hom = PixelHomographies(intrinsics, extrinsics);
     depths = depth_values.to(at::kDouble).contiguous();
   }

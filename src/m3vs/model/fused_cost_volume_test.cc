@@ -2,7 +2,8 @@
 
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
-#include <torch/csrc/autograd/grad_mode.h>
+#include <c10/core/GradMode.h>
+#include <c10/core/InferenceMode.h>
 
 #include <cmath>
 #include <iostream>
@@ -237,7 +238,7 @@ TEST(FusedCostVolumeTest, GradModeDisabledGivesTheSameResult) {
   EXPECT_TRUE(with_grad.requires_grad());
   at::Tensor no_grad, inference;
   {
-    torch::NoGradGuard guard;
+    c10::NoGradGuard guard;
     no_grad = Volume(rig, features, CostVolumeKernel::kFused);
   }
   {
