@@ -14,9 +14,11 @@
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
-// The build targets generic x86-64; the channel loops get AVX2 / AVX-512 clones picked at load
-// time (ifunc). Each clone inlines the templated body, so it is compiled for that ISA.
-#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+// The build targets generic x86-64; the row kernels get AVX2 / AVX-512 clones picked at load
+// time (ifunc). Each clone inlines the templated body, so it is compiled for that ISA. Define
+// M3VS_NO_TARGET_CLONES where ifunc is unavailable (musl) or unwanted (sanitizers).
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && \
+    !defined(M3VS_NO_TARGET_CLONES)
 #define M3VS_VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #define M3VS_ALWAYS_INLINE inline __attribute__((always_inline))
 #else
