@@ -1,0 +1,436 @@
+#include "m3vs/model/fused_cost_volume.h"
+
+#include <ATen/ATen.h>
+#include <ATen/Parallel.h>
+#include <c10/core/GradMode.h>
+#include <torch/csrc/autograd/custom_function.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "m3vs/geometry/camera.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/tensor_checks.h"
+
+// The build targets generic x86-64; the row kernels get AVX2 / AVX-512 clones picked at load
+// time (ifunc). Each clone inlines the templated body, so it is compiled for that ISA. Define
+// M3VS_NO_TARGET_CLONES where ifunc is unavailable (musl) or unwanted (sanitizers).
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && \
+    !defined(M3VS_NO_TARGET_CLONES)
+#define M3VS_VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#define M3VS_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define M3VS_VECTOR_CLONES
+#define M3VS_ALWAYS_INLINE inline
+#endif
+// The channel loops write buffers no tap reads: no runtime aliasing check (versioning) per pixel.
+#if defined(__clang__)
+#define M3VS_IVDEP _Pragma("clang loop vectorize(assume_safety)")
+#elif defined(__GNUC__)
+#define M3VS_IVDEP _Pragma("GCC ivdep")
+#else
+#define M3VS_IVDEP
+#endif
+
+namespace m3vs::model {
+namespace {
+
+using torch::autograd::AutogradContext;
+using torch::autograd::variable_list;
+
+// One call: features channels-last, (B, V, Hf, Wf, C) flat, followed by one zero row of C values
+// (the "sink") that taps outside the source point at; hom (B, V, 12) = [K_s R K_r^-1 | K_s t]
+// row-major, as HomographyWarp, and depths (B, D), both double. T = float or double.
+template <typename T>
+struct Problem {
+  const T* feat;
+  const double* hom;
+  const double* depths;
+  int64_t b, v, c, hs, ws, d, h, w, x0, y0;
+  int64_t Plane() const { return hs * ws * c; }
+  int64_t Sink() const { return b * v * Plane(); }
+  int64_t Rows() const { return b * d * h; }
+};
+
+// One source view's taps for one reference row. The j-th pixel with any tap inside the source is
+// column xs[j]; tap k reads C channels at off[4j + k] (the sink if outside) with weight wt[4j + k].
+template <typename T>
+struct RowTaps {
+  std::vector<int32_t> xs;
+  std::vector<int64_t> off;
+  std::vector<T> wt;
+  int64_t n = 0;
+  explicit RowTaps(int64_t w) : xs(w), off(4 * w), wt(4 * w) {}
+};
+
+// Projects reference row y (window-relative) at depth plane d into source view v, in double.
+// Taps and weights follow grid_sample (align_corners = true, zero padding): a corner contributes
+// only if it lies inside the map.
+template <typename T>
+M3VS_ALWAYS_INLINE void ProjectRow(
+    const Problem<T>& p, int64_t b, int64_t v, int64_t d, int64_t y, RowTaps<T>& taps) {
+  const double* r = p.hom + (b * p.v + v) * 12;
+  const double* t = r + 9;
+  const double depth = p.depths[b * p.d + d], ry = static_cast<double>(p.y0 + y);
+  const int64_t row_step = p.ws * p.c, sink = p.Sink(), plane = (b * p.v + v) * p.Plane();
+  int64_t n = 0;
+  for (int64_t x = 0; x < p.w; ++x) {
+    const double rx = static_cast<double>(p.x0 + x);
+    const double p0 = (r[0] * rx + r[1] * ry + r[2]) * depth + t[0];
+    const double p1 = (r[3] * rx + r[4] * ry + r[5]) * depth + t[1];
+    const double p2 = (r[6] * rx + r[7] * ry + r[8]) * depth + t[2];
+    if (!(p2 > geometry::kMinDepth)) continue;  // behind the source camera (or NaN): 0
+    const double sx = p0 / p2, sy = p1 / p2;
+    // No corner inside (also rejects NaN and values too large for an integer).
+    if (!(sx > -1.0 && sx < static_cast<double>(p.ws) && sy > -1.0 &&
+          sy < static_cast<double>(p.hs))) {
+      continue;
+    }
+    const double fx = std::floor(sx), fy = std::floor(sy);
+    const int64_t ix = static_cast<int64_t>(fx), iy = static_cast<int64_t>(fy);
+    const double ax = sx - fx, ay = sy - fy;                  // ATen: ix - ix_nw
+    const double bx = (fx + 1.0) - sx, by = (fy + 1.0) - sy;  // ATen: ix_se - ix
+    const bool x0_in = ix >= 0, x1_in = ix + 1 < p.ws, y0_in = iy >= 0, y1_in = iy + 1 < p.hs;
+    const int64_t nw = plane + iy * row_step + ix * p.c;
+    int64_t* o = &taps.off[4 * n];
+    T* wt = &taps.wt[4 * n];
+    o[0] = x0_in && y0_in ? nw : sink;
+    o[1] = x1_in && y0_in ? nw + p.c : sink;
+    o[2] = x0_in && y1_in ? nw + row_step : sink;
+    o[3] = x1_in && y1_in ? nw + row_step + p.c : sink;
+    wt[0] = static_cast<T>(bx * by);
+    wt[1] = static_cast<T>(ax * by);
+    wt[2] = static_cast<T>(bx * ay);
+    wt[3] = static_cast<T>(ax * ay);
+    taps.xs[n++] = static_cast<int32_t>(x);
+  }
+  taps.n = n;
+}
+
+// The hot loops run over the C contiguous channels of a tap, so they vectorise.
+// Pixel j of `t`: out = its sample (kAccumulate: sum += sample, sq += sample^2), (C) values.
+template <bool kAccumulate, typename T>
+M3VS_ALWAYS_INLINE void SamplePixel(const T* feat,
+                                    const RowTaps<T>& t,
+                                    int64_t j,
+                                    int64_t c,
+                                    T* __restrict__ out,
+                                    T* __restrict__ sq) {
+  const int64_t* off = &t.off[4 * j];
+  const T* w = &t.wt[4 * j];
+  const T *p0 = feat + off[0], *p1 = feat + off[1], *p2 = feat + off[2], *p3 = feat + off[3];
+  out += t.xs[j] * c;
+  sq += t.xs[j] * c;
+  M3VS_IVDEP for (int64_t i = 0; i < c; ++i) {
+    const T v = w[0] * p0[i] + w[1] * p1[i] + w[2] * p2[i] + w[3] * p3[i];  // grid_sample order
+    if (kAccumulate) {
+      out[i] += v;
+      sq[i] += v * v;
+    } else {
+      out[i] = v;
+    }
+  }
+}
+
+// Tap k of pixel j += w_k * coef (pixels of a row share taps: sequential within a row).
+template <typename T>
+M3VS_ALWAYS_INLINE void ScatterPixel(
+    T* grad, const RowTaps<T>& t, int64_t j, int64_t c, const T* __restrict__ coef) {
+  coef += t.xs[j] * c;
+  for (int k = 0; k < 4; ++k) {
+    T* __restrict__ dst = grad + t.off[4 * j + k];
+    const T w = t.wt[4 * j + k];
+    M3VS_IVDEP for (int64_t i = 0; i < c; ++i) dst[i] += w * coef[i];
+  }
+}
+
+// Scratch of one thread: (w, C) row buffers and the taps of every source view.
+template <typename T>
+struct RowScratch {
+  std::vector<T> sum, sq, g, vals;  // vals: (V - 1, w, C) source samples (backward)
+  std::vector<RowTaps<T>> taps;
+  explicit RowScratch(const Problem<T>& p)
+      : sum(p.w * p.c),
+        sq(p.w * p.c),
+        g(p.w * p.c),
+        vals((p.v - 1) * p.w * p.c),
+        taps(p.v - 1, RowTaps<T>(p.w)) {}
+};
+
+// Output row (b, d, y): sum and sum of squares over the views in (w, C), then the variance
+// transposed into the C rows of w values of out[b, :, d, y, :].
+template <typename T, typename OutT>
+M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T>& p,
+                                       int64_t row,
+                                       RowScratch<T>& r,
+                                       OutT* out) {
+  const T inv_v = static_cast<T>(1.0 / static_cast<double>(p.v));
+  const int64_t n = p.w * p.c, y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d);
+  const T* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * p.c;
+  T* __restrict__ sum = r.sum.data();
+  T* __restrict__ sq = r.sq.data();
+  for (int64_t i = 0; i < n; ++i) {
+    sum[i] = ref[i];
+    sq[i] = ref[i] * ref[i];
+  }
+  for (int64_t v = 1; v < p.v; ++v) {
+    ProjectRow(p, b, v, d, y, r.taps[0]);
+    for (int64_t j = 0; j < r.taps[0].n; ++j) SamplePixel<true>(p.feat, r.taps[0], j, p.c, sum, sq);
+  }
+  for (int64_t i = 0; i < n; ++i) {
+    const T mean = sum[i] * inv_v;
+    sq[i] = sq[i] * inv_v - mean * mean;
+  }
+  OutT* o = out + (b * p.c * p.d + d) * p.h * p.w + y * p.w;
+  const int64_t channel_stride = p.d * p.h * p.w;
+  for (int64_t ch = 0; ch < p.c; ++ch) {
+    for (int64_t x = 0; x < p.w; ++x) o[ch * channel_stride + x] = OutT(sq[x * p.c + ch]);
+  }
+}
+
+// Backward of row (b, d, y): recomputes the samples; d var / d w_v = (2 / V)(w_v - mean) times the
+// upstream gradient goes to the reference pixel and to the 4 taps of each source sample.
+template <typename T>
+M3VS_ALWAYS_INLINE void BackwardRowImpl(
+    const Problem<T>& p, int64_t row, const T* grad_out, RowScratch<T>& r, T* grad) {
+  const T inv_v = static_cast<T>(1.0 / static_cast<double>(p.v));
+  const T two_inv_v = static_cast<T>(2.0 / static_cast<double>(p.v));
+  const int64_t n = p.w * p.c, y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d);
+  const int64_t ref_off = b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * p.c;
+  const T* ref = p.feat + ref_off;
+  T* __restrict__ mean = r.sum.data();
+  T* __restrict__ g = r.g.data();
+  T* __restrict__ coef = r.sq.data();
+  std::copy(ref, ref + n, mean);
+  for (int64_t v = 1; v < p.v; ++v) {
+    T* __restrict__ val = r.vals.data() + (v - 1) * n;
+    ProjectRow(p, b, v, d, y, r.taps[v - 1]);
+    std::fill(val, val + n, T(0));
+    for (int64_t j = 0; j < r.taps[v - 1].n; ++j) {
+      SamplePixel<false>(p.feat, r.taps[v - 1], j, p.c, val, coef);  // coef: unused here
+    }
+    for (int64_t i = 0; i < n; ++i) mean[i] += val[i];
+  }
+  for (int64_t i = 0; i < n; ++i) mean[i] *= inv_v;
+  const T* go = grad_out + (b * p.c * p.d + d) * p.h * p.w + y * p.w;
+  const int64_t channel_stride = p.d * p.h * p.w;
+  for (int64_t ch = 0; ch < p.c; ++ch) {
+    for (int64_t x = 0; x < p.w; ++x) g[x * p.c + ch] = go[ch * channel_stride + x] * two_inv_v;
+  }
+  T* __restrict__ grad_ref = grad + ref_off;
+  for (int64_t i = 0; i < n; ++i) grad_ref[i] += g[i] * (ref[i] - mean[i]);
+  for (int64_t v = 1; v < p.v; ++v) {
+    const T* __restrict__ val = r.vals.data() + (v - 1) * n;
+    for (int64_t i = 0; i < n; ++i) coef[i] = g[i] * (val[i] - mean[i]);
+    for (int64_t j = 0; j < r.taps[v - 1].n; ++j) ScatterPixel(grad, r.taps[v - 1], j, p.c, coef);
+  }
+}
+
+// The ISA clones, one whole row each (projection included: floor() inlines only from SSE4.1 on).
+#define M3VS_ROW_CLONES(T, OutT)                                                           \
+  M3VS_VECTOR_CLONES void ForwardRow(                                                      \
+      const Problem<T>& p, int64_t row, RowScratch<T>& r, OutT* out) {                     \
+    ForwardRowImpl(p, row, r, out);                                                        \
+  }                                                                                        \
+  M3VS_VECTOR_CLONES void BackwardRow(                                                     \
+      const Problem<T>& p, int64_t row, const T* grad_out, RowScratch<T>& r, OutT* grad) { \
+    BackwardRowImpl(p, row, grad_out, r, grad);                                            \
+  }
+M3VS_ROW_CLONES(float, float)
+M3VS_ROW_CLONES(double, double)
+#undef M3VS_ROW_CLONES
+M3VS_VECTOR_CLONES void ForwardRow(const Problem<float>& p,
+                                   int64_t row,
+                                   RowScratch<float>& r,
+                                   c10::BFloat16* out) {
+  ForwardRowImpl(p, row, r, out);
+}
+
+// Features (B, V, C, Hf, Wf) -> channels-last (B, V, Hf, Wf, C) flat in `dtype`, plus the sink.
+at::Tensor ChannelsLast(const at::Tensor& t, at::ScalarType dtype) {
+  const int64_t n = t.numel();
+  auto flat = at::zeros({n + t.size(2)}, t.options().dtype(dtype));
+  flat.narrow(0, 0, n)
+      .view({t.size(0), t.size(1), t.size(3), t.size(4), t.size(2)})
+      .copy_(t.permute({0, 1, 3, 4, 2}));
+  return flat;
+}
+
+template <typename T>
+Problem<T> MakeProblem(const at::Tensor& feat_cl,
+                       const at::Tensor& features,
+                       const at::Tensor& hom,
+                       const at::Tensor& depths,
+                       const geometry::PixelWindow& win) {
+  return {feat_cl.data_ptr<T>(),
+          hom.data_ptr<double>(),
+          depths.data_ptr<double>(),
+          features.size(0),
+          features.size(1),
+          features.size(2),
+          features.size(3),
+          features.size(4),
+          depths.size(1),
+          win.height,
+          win.width,
+          win.x0,
+          win.y0};
+}
+
+// T: compute type; OutT: output element type (T or c10::BFloat16). Parallel over output rows.
+template <typename T, typename OutT>
+at::Tensor RunForwardAs(const at::Tensor& features,
+                        const at::Tensor& hom,
+                        const at::Tensor& depths,
+                        const geometry::PixelWindow& win) {
+  auto feat = ChannelsLast(features, c10::CppTypeToScalarType<T>::value);
+  const auto p = MakeProblem<T>(feat, features, hom, depths, win);
+  at::Tensor out = at::empty({p.b, p.c, p.d, p.h, p.w}, features.options());
+  OutT* o = out.data_ptr<OutT>();
+  at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
+    RowScratch<T> scratch(p);
+    for (int64_t row = begin; row < end; ++row) ForwardRow(p, row, scratch, o);
+  });
+  return out;
+}
+
+// hom (B, V, 12) double, depths (B, D) double; both contiguous.
+at::Tensor RunForward(const at::Tensor& features,
+                      const at::Tensor& hom,
+                      const at::Tensor& depths,
+                      const geometry::PixelWindow& win) {
+  switch (features.scalar_type()) {
+    case at::kDouble:
+      return RunForwardAs<double, double>(features, hom, depths, win);
+    case at::kBFloat16:
+      return RunForwardAs<float, c10::BFloat16>(features, hom, depths, win);
+    default:
+      return RunForwardAs<float, float>(features, hom, depths, win);
+  }
+}
+
+// The rows are split into `chunks` contiguous ranges, each with its own zeroed gradient buffer
+// (race-free, and a fixed summation order whatever the scheduling), summed at the end.
+template <typename T>
+at::Tensor RunBackwardAs(const at::Tensor& features,
+                         const at::Tensor& hom,
+                         const at::Tensor& depths,
+                         const geometry::PixelWindow& win,
+                         const at::Tensor& grad_out) {
+  auto feat = ChannelsLast(features, c10::CppTypeToScalarType<T>::value);
+  const auto p = MakeProblem<T>(feat, features, hom, depths, win);
+  at::Tensor go_tensor = grad_out.to(feat.scalar_type()).contiguous();
+  const T* go = go_tensor.data_ptr<T>();
+  const int64_t rows = p.Rows(), buf_size = p.Sink() + p.c;
+  const int64_t chunks = std::max<int64_t>(1, std::min<int64_t>(at::get_num_threads(), rows));
+  at::Tensor bufs = at::zeros({chunks, buf_size}, feat.options());
+  T* base = bufs.data_ptr<T>();
+  at::parallel_for(0, chunks, 1, [&](int64_t chunk_begin, int64_t chunk_end) {
+    RowScratch<T> scratch(p);
+    for (int64_t chunk = chunk_begin; chunk < chunk_end; ++chunk) {
+      for (int64_t row = rows * chunk / chunks; row < rows * (chunk + 1) / chunks; ++row) {
+        BackwardRow(p, row, go, scratch, base + chunk * buf_size);
+      }
+    }
+  });
+  auto grad = chunks == 1 ? bufs.select(0, 0) : bufs.sum(0);
+  return grad.narrow(0, 0, p.Sink())
+      .view({p.b, p.v, p.hs, p.ws, p.c})
+      .permute({0, 1, 4, 2, 3})
+      .contiguous()
+      .to(features.scalar_type());
+}
+
+class FusedCostVolumeFunction : public torch::autograd::Function<FusedCostVolumeFunction> {
+ public:
+  static at::Tensor forward(AutogradContext* ctx,
+                            const at::Tensor& features,
+                            const at::Tensor& hom,
+                            const at::Tensor& depths,
+                            int64_t x0,
+                            int64_t y0,
+                            int64_t width,
+                            int64_t height) {
+    ctx->save_for_backward({features, hom, depths});
+    ctx->saved_data["x0"] = x0;
+    ctx->saved_data["y0"] = y0;
+    ctx->saved_data["width"] = width;
+    ctx->saved_data["height"] = height;
+    return RunForward(features, hom, depths, {x0, y0, width, height});
+  }
+
+  static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    const geometry::PixelWindow win{ctx->saved_data["x0"].toInt(),
+                                    ctx->saved_data["y0"].toInt(),
+                                    ctx->saved_data["width"].toInt(),
+                                    ctx->saved_data["height"].toInt()};
+    at::Tensor grad;
+    if (grad_outputs[0].defined()) {
+      grad = saved[0].scalar_type() == at::kDouble
+                 ? RunBackwardAs<double>(saved[0], saved[1], saved[2], win, grad_outputs[0])
+                 : RunBackwardAs<float>(saved[0], saved[1], saved[2], win, grad_outputs[0]);
+    }
+    return {
+        grad, at::Tensor(), at::Tensor(), at::Tensor(), at::Tensor(), at::Tensor(), at::Tensor()};
+  }
+};
+
+// Per view [K_s R K_r^-1 | K_s t] (B, V, 12) in double, computed as in HomographyWarp.
+at::Tensor PixelHomographies(const at::Tensor& intrinsics, const at::Tensor& extrinsics) {
+  auto k = intrinsics.to(at::kDouble), e = extrinsics.to(at::kDouble);
+  const int64_t b = k.size(0), v = k.size(1);
+  auto src_from_ref = geometry::RelativeTransform(e, e.narrow(1, 0, 1).expand_as(e));
+  auto ref_k_inv = at::inverse(k.select(1, 0)).unsqueeze(1);  // (B, 1, 3, 3)
+  auto rot = at::matmul(k, at::matmul(src_from_ref.narrow(2, 0, 3).narrow(3, 0, 3), ref_k_inv));
+  auto trans = at::matmul(k, src_from_ref.narrow(2, 0, 3).narrow(3, 3, 1));  // (B, V, 3, 1)
+  return at::cat({rot.reshape({b, v, 9}), trans.reshape({b, v, 3})}, 2).contiguous();
+}
+
+}  // namespace
+
+bool FusedCostVolumeSupports(const at::Tensor& features) {
+  const auto t = features.scalar_type();
+  return features.defined() && features.device().is_cpu() &&
+         (t == at::kFloat || t == at::kDouble || t == at::kBFloat16);
+}
+
+at::Tensor FusedVarianceCostVolume(const at::Tensor& features,
+                                   const at::Tensor& intrinsics,
+                                   const at::Tensor& extrinsics,
+                                   const at::Tensor& depth_values,
+                                   const geometry::PixelWindow& window) {
+  CheckShape(features, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "features");
+  CheckArg(FusedCostVolumeSupports(features),
+           "FusedVarianceCostVolume: features must be a CPU float32, float64 or bfloat16 "
+           "tensor, got " +
+               std::string(c10::toString(features.scalar_type())) + " on " +
+               features.device().str());
+  const int64_t b = features.size(0), v = features.size(1), c = features.size(2);
+  CheckArg(v >= 2, "FusedVarianceCostVolume: need at least 2 views, got " + std::to_string(v));
+  CheckArg(c >= 1, "FusedVarianceCostVolume: features need at least one channel");
+  CheckShape(intrinsics, {b, v, 3, 3}, "intrinsics");
+  CheckShape(extrinsics, {b, v, 4, 4}, "extrinsics");
+  CheckShape(depth_values, {b, kAnyDim}, "depth_values");
+  CheckSameDevice(features, intrinsics, "intrinsics");
+  CheckSameDevice(features, extrinsics, "extrinsics");
+  CheckSameDevice(features, depth_values, "depth_values");
+  CheckArg(depth_values.size(1) >= 1, "FusedVarianceCostVolume: need at least one depth plane");
+  const auto win = window.Resolve(features.size(3), features.size(4));
+
+  at::Tensor hom, depths;
+  {
+    c10::NoGradGuard no_grad;  // cameras and depths get no gradient (as HomographyWarp)
+    hom = PixelHomographies(intrinsics, extrinsics);
+    depths = depth_values.to(at::kDouble).contiguous();
+  }
+  auto feat = features.contiguous();
+  if (c10::GradMode::is_enabled() && features.requires_grad()) {
+    return FusedCostVolumeFunction::apply(feat, hom, depths, win.x0, win.y0, win.width, win.height);
+  }
+  return RunForward(feat, hom, depths, win);
+}
+
+}  // namespace m3vs::model
