@@ -7,6 +7,7 @@ m3vs_use_pch(m3vs_testing)
 if(NOT M3VS_TORCH_ONLY)
   m3vs_add_test(integration_test TORCH SRCS
     learning_test.cc
-    DEPS m3vs_train m3vs_synth m3vs_data
+    precision_test.cc
+    DEPS m3vs_train m3vs_infer m3vs_synth m3vs_data
   )
 endif()

@@ -52,7 +52,10 @@ int RunDemoCommand(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--max-height", ro.max_height, "downscale the images for inference (0 = keep)")
       ->capture_default_str();
+  std::string precision = "fp32";
+  app.add_option("--precision", precision, "fp32 or bf16 (3-D U-Net)")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  ro.infer.precision = model::ParsePrecision(precision);
   if (!fs::exists(checkpoint)) {
     throw IoError(checkpoint, "the demo model is missing (set M3VS_MODEL or --checkpoint)");
   }

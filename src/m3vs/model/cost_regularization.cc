@@ -24,13 +24,14 @@ CostRegNetImpl::CostRegNetImpl() {
   prob = register_module("prob", nn::Conv3d(nn::Conv3dOptions(8, 1, 3).padding(1).bias(true)));
 }
 
-at::Tensor CostRegNetImpl::forward(const at::Tensor& volume) {
+at::Tensor CostRegNetImpl::forward(at::Tensor volume) {
   CheckShape(volume, {kAnyDim, 32, kAnyDim, kAnyDim, kAnyDim}, "cost volume");
   CheckArg(volume.size(2) % 8 == 0 && volume.size(3) % 8 == 0 && volume.size(4) % 8 == 0,
            "CostRegNet: D, H/4 and W/4 must be multiples of 8 (got D " +
                std::to_string(volume.size(2)) + ", " + std::to_string(volume.size(3)) + "x" +
                std::to_string(volume.size(4)) + ")");
   auto x0 = conv0(volume);
+  volume = at::Tensor();  // autograd keeps its own reference where it needs one
   auto x2 = conv2(conv1(x0));
   auto x4 = conv4(conv3(x2));
   auto x = conv6(conv5(x4));

@@ -15,8 +15,9 @@ class CostRegNetImpl : public torch::nn::Module {
  public:
   CostRegNetImpl();
   // volume (B, 32, D, H, W), D, H, W multiples of 8 -> logits (B, D, H, W) (probability =
-  // softmax over D of +logits). The output has the input's dtype.
-  at::Tensor forward(const at::Tensor& volume);
+  // softmax over D of +logits). The output has the input's dtype. Taken by value: a caller that
+  // moves its volume in lets it be freed after conv0 (the largest tensor of the forward).
+  at::Tensor forward(at::Tensor volume);
 
   // Half-width, in voxels, of the U-Net's receptive field: an output voxel depends only on the
   // input voxels within this distance along each axis. In level-0 voxels: conv0 1, conv1 +1,

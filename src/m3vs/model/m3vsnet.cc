@@ -5,9 +5,11 @@
 
 #include <algorithm>
 #include <sstream>
+#include <utility>
 
 #include "m3vs/geometry/camera.h"
 #include "m3vs/model/cost_volume.h"
+#include "m3vs/model/fused_cost_volume.h"
 #include "m3vs/model/normal_depth.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
@@ -141,8 +143,10 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
   cv.window = window;
   cv.depth_chunk = inference ? options_.depth_chunk : 0;
   auto volume = VarianceCostVolume(features, intrinsics_quarter, extrinsics, depth_values, cv);
-  if (options_.precision == Precision::kBFloat16) volume = volume.to(at::kBFloat16);
-  return cost_regularization(volume).to(at::kFloat);  // (B, D, h, w)
+  if (options_.precision == Precision::kBFloat16 && volume.scalar_type() != at::kBFloat16) {
+    volume = volume.to(at::kBFloat16);
+  }
+  return cost_regularization(std::move(volume)).to(at::kFloat);  // (B, D, h, w)
 }
 
 at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
@@ -208,13 +212,15 @@ M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
   const bool bf16 = options_.precision == Precision::kBFloat16;
   for (int64_t i = 0; i < v; ++i) {
     auto image = images.select(1, i);
-    // bf16: convolutions in bf16, features back in float32 for the variance (whose
-    // E[x^2] - E[x]^2 would cancel catastrophically in bf16).
-    per_view.push_back(bf16 ? ExtractFeatures(image.to(at::kBFloat16)).to(at::kFloat)
-                            : ExtractFeatures(image));
+    // The feature net stays float32 even in bf16: 15 bf16 layers moved 3-7% of the depths by
+    // more than half an interval (tests/precision_test.cc); rounding only its output does not.
+    per_view.push_back(ExtractFeatures(image).to(bf16 ? at::kBFloat16 : at::kFloat));
   }
   auto features = at::stack(per_view, 1);  // (B, V, 32, H/4, W/4)
   per_view.clear();
+  // bf16 features go straight into the fused kernel (float accumulation, bf16 volume out); the
+  // ATen path would accumulate E[x^2] - E[x]^2 in bf16 and cancel catastrophically.
+  if (bf16 && !FusedCostVolumeSupports(features)) features = features.to(at::kFloat);
 
   auto logits = RegularizedLogits(features, k4, e, dv);  // (B, D, H/4, W/4)
   features = at::Tensor();

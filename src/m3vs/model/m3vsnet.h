@@ -16,8 +16,9 @@ namespace m3vs::model {
 
 enum class Precision {
   kFloat32,   // everything in float32
-  kBFloat16,  // feature net and 3-D U-Net compute in bfloat16 (AVX-512-BF16/AMX through oneDNN);
-              // geometry, variance accumulation, softmax, depth and normal-depth stay float32.
+  kBFloat16,  // the 3-D U-Net computes in bfloat16 (AVX-512-BF16/AMX through oneDNN) on a bf16
+              // cost volume; the feature net, geometry, variance accumulation, softmax, depth and
+              // normal-depth stay float32.
               // Parameters stay float32 (master weights): training casts them per call, so
               // gradients and Adam are float32.
 };
