@@ -13,6 +13,7 @@ add_executable(m3vs_cli
   train_command.cc
   reconstruct_command.cc
   demo_command.cc
+  bench_command.cc
   pipeline.cc
 )
 set_target_properties(m3vs_cli PROPERTIES OUTPUT_NAME m3vs RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
@@ -21,3 +22,11 @@ target_compile_definitions(m3vs_cli PRIVATE M3VS_VERSION="${PROJECT_VERSION}"
 target_link_libraries(m3vs_cli PRIVATE m3vs CLI11::CLI11)
 m3vs_set_warnings(m3vs_cli)
 m3vs_use_pch(m3vs_cli)
+
+# CLI smoke tests: `m3vs bench` at a tiny size writes its JSON; bf16 training is refused.
+add_test(NAME cli_bench_smoke
+    COMMAND m3vs_cli bench --mode train --width 64 --height 64 --num-depths 8 --warmup 0 --iters 1
+            --json ${PROJECT_BINARY_DIR}/cli_bench_smoke.json)
+add_test(NAME cli_bench_rejects_bf16_training
+    COMMAND m3vs_cli bench --mode train --precision bf16 --width 64 --height 64 --num-depths 8)
+set_tests_properties(cli_bench_rejects_bf16_training PROPERTIES WILL_FAIL TRUE)

@@ -16,6 +16,7 @@ int RunSynthCommand(int argc, char** argv);
 int RunTrainCommand(int argc, char** argv);
 int RunReconstructCommand(int argc, char** argv);
 int RunDemoCommand(int argc, char** argv);
+int RunBenchCommand(int argc, char** argv);
 
 
 }  // namespace m3vs::cli

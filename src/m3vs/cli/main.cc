@@ -38,6 +38,7 @@ const std::vector<Command>& Commands() {
       {"reconstruct", RunReconstructCommand, "infer + fuse + evaluate a scan, with a summary"},
       {"demo", RunDemoCommand, "synthetic scan -> default model -> evaluated point cloud"},
       {"eval-cloud", RunEvalCloudCommand, "cloud vs GT cloud without masks (synthetic scenes)"},
+      {"bench", RunBenchCommand, "per-stage time, GFLOP/s and peak RSS (inference, training step)"},
   };
   return commands;
 }

@@ -3,6 +3,8 @@ m3vs_add_module(train TORCH SRCS
   checkpoint.cc
   distributed.cc
   lr_schedule.cc
+  profile.cc
+  profile_flops.cc
   train_config.cc
   train_options.cc
   trainer.cc
@@ -23,6 +25,12 @@ endif()
 m3vs_add_test(train_test TORCH SRCS
   checkpoint_test.cc
   distributed_test.cc
+  profile_test.cc
   trainer_test.cc
   DEPS m3vs_train
 )
+# The profile test parses ToJson's output when the JSON library is there (not in M3VS_TORCH_ONLY).
+if(TARGET train_test AND TARGET nlohmann_json::nlohmann_json)
+  target_link_libraries(train_test PRIVATE nlohmann_json::nlohmann_json)
+  target_compile_definitions(train_test PRIVATE M3VS_HAVE_NLOHMANN_JSON)
+endif()
