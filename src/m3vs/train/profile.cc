@@ -7,6 +7,7 @@
 #include <torch/optim/adam.h>
 #include <torch/version.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <functional>
@@ -290,14 +291,18 @@ ProfileResult RunProfile(const ProfileOptions& o) {
     staged_pass();
     full_pass();
   }
+  // Interleaved, so that load from other processes on a shared machine hits both alike. The peak
+  // is reset before each pass (a pass frees its intermediates before the next one starts).
   clock.set_measuring(true);
-  ResetPeakRss();
-  for (int64_t i = 0; i < o.iterations; ++i) staged_pass();
   ProfileResult result;
-  result.staged_peak_rss_bytes = PeakRssBytes();
-  ResetPeakRss();
-  for (int64_t i = 0; i < o.iterations; ++i) clock.Run("full", full_pass);
-  result.peak_rss_bytes = PeakRssBytes();
+  for (int64_t i = 0; i < o.iterations; ++i) {
+    ResetPeakRss();
+    staged_pass();
+    result.staged_peak_rss_bytes = std::max(result.staged_peak_rss_bytes, PeakRssBytes());
+    ResetPeakRss();
+    clock.Run("full", full_pass);
+    result.peak_rss_bytes = std::max(result.peak_rss_bytes, PeakRssBytes());
+  }
 
   // Work per iteration of each stage (see the constants above).
   const double voxels = static_cast<double>(b) * d * h4 * w4,

@@ -59,8 +59,8 @@ struct ProfileResult {
   // reference view) or one whole training step (zero_grad, forward, VGG, loss, backward, Adam).
   double full_seconds = 0;
   double full_gflop = 0;  // sum of the stage GFLOP
-  // Peak RSS (VmHWM, reset before the measured part) while the real call ran, and while the
-  // stages ran one by one (they keep a few more intermediates alive). 0 where unknown.
+  // Peak RSS (VmHWM, reset before each measured pass; the largest) while the real call ran, and
+  // while the stages ran one by one (they keep a few more intermediates alive). 0 where unknown.
   int64_t peak_rss_bytes = 0;
   int64_t staged_peak_rss_bytes = 0;
 
