@@ -23,10 +23,10 @@ target_link_libraries(m3vs_cli PRIVATE m3vs CLI11::CLI11)
 m3vs_set_warnings(m3vs_cli)
 m3vs_use_pch(m3vs_cli)
 
-# CLI smoke tests: `m3vs bench` at a tiny size writes its JSON; bf16 training is refused.
+# CLI smoke tests: `m3vs bench` at a tiny size writes its JSON, in fp32 and in bf16 training.
 add_test(NAME cli_bench_smoke
     COMMAND m3vs_cli bench --mode train --width 64 --height 64 --num-depths 8 --warmup 0 --iters 1
             --json ${PROJECT_BINARY_DIR}/cli_bench_smoke.json)
-add_test(NAME cli_bench_rejects_bf16_training
-    COMMAND m3vs_cli bench --mode train --precision bf16 --width 64 --height 64 --num-depths 8)
-set_tests_properties(cli_bench_rejects_bf16_training PROPERTIES WILL_FAIL TRUE)
+add_test(NAME cli_bench_bf16_training
+    COMMAND m3vs_cli bench --mode train --precision bf16 --width 64 --height 64 --num-depths 8
+            --warmup 0 --iters 1 --json ${PROJECT_BINARY_DIR}/cli_bench_bf16.json)

@@ -65,6 +65,30 @@ const std::vector<Preset>& Presets() {
        model::Precision::kFloat32,
        "97.8 s/view, 10.3 GB peak RSS",
        "<= 10 s/view, <= 5 GiB"},
+      {"train-640-bf16",
+       ProfileMode::kTrainStep,
+       640,
+       512,
+       192,
+       model::Precision::kBFloat16,
+       "(fp32 only: 75.7 s/step, 6.2 GB)",
+       "<= 10 s/step, <= 4 GB"},
+      {"train-160-bf16",
+       ProfileMode::kTrainStep,
+       160,
+       128,
+       48,
+       model::Precision::kBFloat16,
+       "(fp32 only: 1.31 s/step, 0.8 GB)",
+       "<= 0.2 s/step"},
+      {"infer-640-bf16",
+       ProfileMode::kInference,
+       640,
+       512,
+       192,
+       model::Precision::kBFloat16,
+       "(fp32 only: 15.2 s/view, 2.1 GB)",
+       "<= 1.5 s/view"},
       {"infer-dtu-bf16",
        ProfileMode::kInference,
        1600,
@@ -139,7 +163,7 @@ int RunBenchCommand(int argc, char** argv) {
   bool all = false;
   int threads = 0;
   app.add_option(
-      "--preset", preset_name, "train-640, train-160, infer-640, infer-dtu, infer-dtu-bf16");
+      "--preset", preset_name, "train-640, train-160, infer-640, infer-dtu, and each with -bf16");
   app.add_flag("--all", all, "run every preset");
   auto* mode_opt = app.add_option("--mode", mode, "inference or train")->capture_default_str();
   auto* width_opt = app.add_option("--width", o.width, "image width")->capture_default_str();
@@ -147,8 +171,15 @@ int RunBenchCommand(int argc, char** argv) {
   auto* depths_opt =
       app.add_option("--num-depths", o.num_depths, "depth hypotheses D")->capture_default_str();
   app.add_option("--views", o.views, "views V (reference + sources)")->capture_default_str();
-  auto* precision_opt = app.add_option("--precision", precision, "fp32 or bf16 (inference only)")
-                            ->capture_default_str();
+  auto* precision_opt =
+      app.add_option("--precision",
+                     precision,
+                     "fp32 or bf16 (bf16: 3-D U-Net in bf16, float32 master weights)")
+          ->capture_default_str();
+  app.add_option("--depth-chunk",
+                 o.depth_chunk,
+                 "inference: cost-volume planes per slab (0 = whole volume), as m3vs infer")
+      ->capture_default_str();
   app.add_option("--iters", o.iterations, "measured iterations")->capture_default_str();
   app.add_option("--warmup", o.warmup, "untimed iterations first")->capture_default_str();
   app.add_option("--seed", o.seed, "model and input seed")->capture_default_str();

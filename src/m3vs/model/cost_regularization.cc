@@ -3,6 +3,9 @@
 #include <ATen/ATen.h>
 #include <torch/csrc/autograd/grad_mode.h>
 
+#include <algorithm>
+#include <utility>
+
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
@@ -32,6 +35,31 @@ at::Tensor CostRegNetImpl::forward(at::Tensor volume) {
                std::to_string(volume.size(4)) + ")");
   auto x0 = conv0(volume);
   volume = at::Tensor();  // autograd keeps its own reference where it needs one
+  return Decode(std::move(x0));
+}
+
+at::Tensor CostRegNetImpl::ForwardInSlabs(const VolumePlanes& planes, int64_t depth, int64_t slab) {
+  CheckArg(depth > 0 && depth % 8 == 0, "CostRegNet: D must be a positive multiple of 8");
+  CheckArg(slab > 0, "CostRegNet::ForwardInSlabs: slab must be > 0");
+  at::Tensor x0;  // (B, 8, D, H, W)
+  for (int64_t d0 = 0; d0 < depth; d0 += slab) {
+    const int64_t n = std::min(slab, depth - d0);
+    const int64_t lo = std::max<int64_t>(0, d0 - 1), hi = std::min(depth, d0 + n + 1);
+    auto v = planes(lo, hi - lo);
+    CheckShape(v, {kAnyDim, 32, hi - lo, kAnyDim, kAnyDim}, "cost volume slab");
+    // Zero planes beyond the volume's ends, as conv0's zero padding.
+    v = at::constant_pad_nd(v, {0, 0, 0, 0, d0 - lo == 0 ? 1 : 0, hi - d0 - n == 0 ? 1 : 0});
+    auto y = conv0->ForwardDepthSlab(v);  // (B, 8, n, H, W)
+    if (!x0.defined())
+      x0 = at::empty({y.size(0), y.size(1), depth, y.size(3), y.size(4)}, y.options());
+    x0.narrow(2, d0, n).copy_(y);
+  }
+  return Decode(std::move(x0));
+}
+
+at::Tensor CostRegNetImpl::Decode(at::Tensor x0) {
+  CheckArg(x0.size(3) % 8 == 0 && x0.size(4) % 8 == 0,
+           "CostRegNet: H/4 and W/4 must be multiples of 8");
   auto x2 = conv2(conv1(x0));
   auto x4 = conv4(conv3(x2));
   auto x = conv6(conv5(x4));

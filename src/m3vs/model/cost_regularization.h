@@ -6,6 +6,8 @@
 #include <torch/nn/modules/conv.h>
 #include <torch/nn/pimpl.h>
 
+#include <functional>
+
 #include "m3vs/model/layers.h"
 
 namespace m3vs::model {
@@ -19,6 +21,14 @@ class CostRegNetImpl : public torch::nn::Module {
   // moves its volume in lets it be freed after conv0 (the largest tensor of the forward).
   at::Tensor forward(at::Tensor volume);
 
+  // Inference (eval mode, no autograd) without ever holding the whole volume: `planes(d0, n)`
+  // returns the volume's planes [d0, d0 + n) as (B, 32, n, H, W), and conv0 (the only layer
+  // that reads the volume) runs on slabs of `slab` planes with one halo plane on each side.
+  // Equal to forward() of the whole volume; the volume's peak memory drops from D planes to
+  // slab + 2, and the halo planes are built twice.
+  using VolumePlanes = std::function<at::Tensor(int64_t d0, int64_t n)>;
+  at::Tensor ForwardInSlabs(const VolumePlanes& planes, int64_t depth, int64_t slab);
+
   // Half-width, in voxels, of the U-Net's receptive field: an output voxel depends only on the
   // input voxels within this distance along each axis. In level-0 voxels: conv0 1, conv1 +1,
   // conv2 +2, conv3 +2, conv4 +4, conv5 +4, conv6 +8, then the transposed convs (each output
@@ -26,6 +36,8 @@ class CostRegNetImpl : public torch::nn::Module {
   static constexpr int64_t kReceptiveRadius = 30;
 
  private:
+  at::Tensor Decode(at::Tensor x0);  // conv1 ... prob on conv0's output
+
   ConvBnReLU3d conv0{nullptr}, conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr},
       conv5{nullptr}, conv6{nullptr};
   DeconvBnReLU3d conv7{nullptr}, conv9{nullptr}, conv11{nullptr};

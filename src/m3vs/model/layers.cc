@@ -6,6 +6,7 @@
 
 #include <utility>
 
+#include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
 namespace m3vs::model {
@@ -128,6 +129,13 @@ at::Tensor ConvBnReLU3dImpl::forward(const at::Tensor& x) {
   if (x.scalar_type() == conv->weight.scalar_type()) return bn(conv(x)).relu_();
   auto y = at::conv3d(x, Cast(conv->weight, x), {}, stride_, /*padding=*/1);
   return BatchNormCast(y, bn).relu_();
+}
+
+at::Tensor ConvBnReLU3dImpl::ForwardDepthSlab(const at::Tensor& x) {
+  CheckArg(stride_ == 1 && Inference(*this),
+           "ConvBnReLU3d::ForwardDepthSlab: stride-1 inference (eval mode, no autograd) only");
+  auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
+  return at::conv3d(x, w, b, /*stride=*/1, /*padding=*/at::IntArrayRef{0, 1, 1}).relu_();
 }
 
 DeconvBnReLU3dImpl::DeconvBnReLU3dImpl(int64_t in_channels, int64_t out_channels) {

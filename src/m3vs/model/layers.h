@@ -53,6 +53,9 @@ class ConvBnReLU3dImpl : public torch::nn::Module {
   ConvBnReLU3dImpl(int64_t in_channels, int64_t out_channels, int64_t stride);
   // x (B, Cin, D, H, W) -> (B, Cout, D', H', W')
   at::Tensor forward(const at::Tensor& x);
+  // Inference on a depth slab that carries its own halo planes (no zero padding along D):
+  // x (B, Cin, n + 2, H, W) -> (B, Cout, n, H', W'); stride 1 only.
+  at::Tensor ForwardDepthSlab(const at::Tensor& x);
 
   torch::nn::Conv3d conv{nullptr};
   torch::nn::BatchNorm3d bn{nullptr};

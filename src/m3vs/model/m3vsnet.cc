@@ -133,12 +133,29 @@ at::Tensor M3vsNetImpl::ExtractFeatures(const at::Tensor& image) {
   return pyramid_ ? pyramid_(image) : plain_(image);
 }
 
-at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
+at::Tensor M3vsNetImpl::ViewFeatures(const at::Tensor& images) {
+  const bool bf16 = options_.precision == Precision::kBFloat16;
+  // One view at a time, as the release (BatchNorm statistics per view in training).
+  std::vector<at::Tensor> per_view;
+  per_view.reserve(images.size(1));
+  for (int64_t i = 0; i < images.size(1); ++i) {
+    // The feature net stays float32 even in bf16: 15 bf16 layers moved 3-7% of the depths by
+    // more than half an interval (tests/precision_test.cc); rounding only its output does not.
+    per_view.push_back(ExtractFeatures(images.select(1, i)).to(bf16 ? at::kBFloat16 : at::kFloat));
+  }
+  auto features = at::stack(per_view, 1);
+  // bf16 features go straight into the fused kernel (float accumulation, bf16 volume out); the
+  // ATen path would accumulate E[x^2] - E[x]^2 in bf16 and cancel catastrophically.
+  if (bf16 && !FusedCostVolumeSupports(features)) features = features.to(at::kFloat);
+  return features;
+}
+
+at::Tensor M3vsNetImpl::CostVolume(const at::Tensor& features,
                                    const at::Tensor& intrinsics_quarter,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
-                                   const geometry::PixelWindow& window,
-                                   bool inference) {
+                                   const geometry::PixelWindow& window) {
+  const bool inference = !c10::GradMode::is_enabled() && !is_training();
   CostVolumeOptions cv;
   cv.window = window;
   cv.depth_chunk = inference ? options_.depth_chunk : 0;
@@ -146,7 +163,27 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
   if (options_.precision == Precision::kBFloat16 && volume.scalar_type() != at::kBFloat16) {
     volume = volume.to(at::kBFloat16);
   }
-  return cost_regularization(std::move(volume)).to(at::kFloat);  // (B, D, h, w)
+  return volume;
+}
+
+at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
+                                   const at::Tensor& intrinsics_quarter,
+                                   const at::Tensor& extrinsics,
+                                   const at::Tensor& depth_values,
+                                   const geometry::PixelWindow& window) {
+  const bool inference = !c10::GradMode::is_enabled() && !is_training();
+  const int64_t d = depth_values.size(1), slab = options_.depth_chunk;
+  if (inference && slab > 0 && slab < d) {
+    // The whole volume is never held: conv0 consumes it slab by slab.
+    auto planes = [&](int64_t d0, int64_t n) {
+      return CostVolume(
+          features, intrinsics_quarter, extrinsics, depth_values.narrow(1, d0, n), window);
+    };
+    return cost_regularization->ForwardInSlabs(planes, d, slab).to(at::kFloat);
+  }
+  return cost_regularization(
+             CostVolume(features, intrinsics_quarter, extrinsics, depth_values, window))
+      .to(at::kFloat);  // (B, D, h, w)
 }
 
 at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
@@ -157,7 +194,7 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
   const int64_t hf = features.size(3), wf = features.size(4);
   const int64_t tile = options_.tile_size, margin = options_.tile_margin;
   if (!inference || tile == 0 || (tile >= hf && tile >= wf)) {
-    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {}, inference);
+    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {});
   }
   // Tiles start on multiples of 8 and have sizes that are multiples of 8, so the U-Net's
   // stride-2 grids coincide with the untiled ones; the margin covers the receptive field.
@@ -168,12 +205,8 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
       const int64_t th = std::min(tile, hf - y), tw = std::min(tile, wf - x);
       const int64_t y0 = std::max<int64_t>(0, y - margin), x0 = std::max<int64_t>(0, x - margin);
       const int64_t y1 = std::min(hf, y + th + margin), x1 = std::min(wf, x + tw + margin);
-      auto part = Regularize(features,
-                             intrinsics_quarter,
-                             extrinsics,
-                             depth_values,
-                             {x0, y0, x1 - x0, y1 - y0},
-                             inference);
+      auto part = Regularize(
+          features, intrinsics_quarter, extrinsics, depth_values, {x0, y0, x1 - x0, y1 - y0});
       logits.narrow(2, y, th).narrow(3, x, tw).copy_(
           part.narrow(2, y - y0, th).narrow(3, x - x0, tw));
     }
@@ -205,23 +238,8 @@ M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
 
   auto k = intrinsics.to(at::kFloat), e = extrinsics.to(at::kFloat);
   auto dv = depth_values.to(at::kFloat);
-  auto k4 = geometry::ScaleIntrinsics(k, 0.25);  // (B, V, 3, 3) for the 1/4 grid
-  // One view at a time, as the release (BatchNorm statistics per view in training).
-  std::vector<at::Tensor> per_view;
-  per_view.reserve(v);
-  const bool bf16 = options_.precision == Precision::kBFloat16;
-  for (int64_t i = 0; i < v; ++i) {
-    auto image = images.select(1, i);
-    // The feature net stays float32 even in bf16: 15 bf16 layers moved 3-7% of the depths by
-    // more than half an interval (tests/precision_test.cc); rounding only its output does not.
-    per_view.push_back(ExtractFeatures(image).to(bf16 ? at::kBFloat16 : at::kFloat));
-  }
-  auto features = at::stack(per_view, 1);  // (B, V, 32, H/4, W/4)
-  per_view.clear();
-  // bf16 features go straight into the fused kernel (float accumulation, bf16 volume out); the
-  // ATen path would accumulate E[x^2] - E[x]^2 in bf16 and cancel catastrophically.
-  if (bf16 && !FusedCostVolumeSupports(features)) features = features.to(at::kFloat);
-
+  auto k4 = geometry::ScaleIntrinsics(k, 0.25);          // (B, V, 3, 3) for the 1/4 grid
+  auto features = ViewFeatures(images);                  // (B, V, 32, H/4, W/4)
   auto logits = RegularizedLogits(features, k4, e, dv);  // (B, D, H/4, W/4)
   features = at::Tensor();
   M3vsNetOutput out;

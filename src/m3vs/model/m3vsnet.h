@@ -36,8 +36,9 @@ struct M3vsNetOptions {
   bool return_prob_volume = false;
   // Compute precision of the feature net and the 3-D U-Net (training and inference).
   Precision precision = Precision::kFloat32;
-  // Inference only (ignored while autograd records or the module trains):
-  // depth planes warped per step while accumulating the cost volume; 0 = all at once.
+  // Inference only (ignored while autograd records or the module trains): the cost volume is
+  // built and fed to the U-Net's first layer this many depth planes at a time (plus one halo
+  // plane each side), so the whole (B, 32, D, H/4, W/4) volume is never held; 0 = all at once.
   int64_t depth_chunk = 0;
   // Side, in 1/4-resolution pixels (multiple of 8), of the square tiles in which the cost volume
   // is built and regularised; 0 = the whole image at once. Tiles overlap by tile_margin
@@ -73,8 +74,19 @@ class M3vsNetImpl : public torch::nn::Module {
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values);
 
-  // Features of one view: (B, 3, H, W) -> (B, 32, H/4, W/4).
+  // The stages of forward(), public for profiling (train/profile.h):
+  // features of one view: (B, 3, H, W) -> (B, 32, H/4, W/4), in the parameters' dtype;
   at::Tensor ExtractFeatures(const at::Tensor& image);
+  // features of every view, (B, V, 3, H, W) -> (B, V, 32, H/4, W/4), in the dtype the cost volume
+  // takes (bf16 for a bf16 model on the CPU, float32 otherwise);
+  at::Tensor ViewFeatures(const at::Tensor& images);
+  // the variance volume (B, 32, D, h, w) of `window` (default: all) in the U-Net's dtype; depth
+  // chunks apply in inference (no autograd, eval mode). The U-Net is cost_regularization.
+  at::Tensor CostVolume(const at::Tensor& features,
+                        const at::Tensor& intrinsics_quarter,
+                        const at::Tensor& extrinsics,
+                        const at::Tensor& depth_values,
+                        const geometry::PixelWindow& window = {});
   // logits (B, D, H/4, W/4) from features (B, V, 32, H/4, W/4) and 1/4-resolution intrinsics.
   at::Tensor RegularizedLogits(const at::Tensor& features,
                                const at::Tensor& intrinsics_quarter,
@@ -92,8 +104,7 @@ class M3vsNetImpl : public torch::nn::Module {
                         const at::Tensor& intrinsics_quarter,
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values,
-                        const geometry::PixelWindow& window,
-                        bool inference);
+                        const geometry::PixelWindow& window);
 
   M3vsNetOptions options_;
   // Exactly one is set and registered as "feature".

@@ -192,6 +192,26 @@ TEST(M3vsNetTest, TiledAndDepthChunkedInferenceEqualsWholeImage) {
   EXPECT_ALLCLOSE(parts.refined_depth, whole.refined_depth, 1e-5, 1e-4);
 }
 
+// conv0 on depth slabs with halo planes gives the U-Net's logits of the whole volume.
+TEST(M3vsNetTest, UNetOnDepthSlabsEqualsWholeVolume) {
+  CostRegNet unet;
+  RandomizeBatchNorm(*unet);
+  unet->eval();
+  torch::NoGradGuard no_grad;
+  auto volume = at::rand({1, 32, 16, 8, 16});
+  auto whole = unet->forward(volume);
+  for (int64_t slab : {1, 5, 8, 15}) {
+    int64_t planes_built = 0;
+    auto planes = [&](int64_t d0, int64_t n) {
+      planes_built += n;
+      return volume.narrow(2, d0, n);
+    };
+    EXPECT_ALLCLOSE(unet->ForwardInSlabs(planes, 16, slab), whole, 1e-5, 1e-5) << slab;
+    // Each slab reads one halo plane per inner boundary.
+    EXPECT_EQ(planes_built, 16 + 2 * ((16 + slab - 1) / slab - 1)) << slab;
+  }
+}
+
 TEST(M3vsNetTest, DepthChunkedCostVolumeEqualsWhole) {
   torch::NoGradGuard no_grad;
   auto in = MakeInputs(1, 3, 64, 64, 16);

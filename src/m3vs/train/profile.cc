@@ -83,6 +83,12 @@ class StageClock {
     if (!measuring_) return;
     seconds_[name] += timer.Seconds();
   }
+  // Re-attributes time measured inside another stage (the slabbed cost volume inside the U-Net).
+  void Move(const std::string& from, const std::string& to, double seconds) {
+    if (!measuring_) return;
+    seconds_[from] -= seconds;
+    seconds_[to] += seconds;
+  }
   double Seconds(const std::string& name) const {
     auto it = seconds_.find(name);
     return it == seconds_.end() ? 0 : it->second;
@@ -146,20 +152,19 @@ void ProfileOptions::Check() const {
   CheckArg(views >= 2, "profile: views must be >= 2 (reference + sources)");
   CheckArg(batch >= 1, "profile: batch must be >= 1");
   CheckArg(warmup >= 0, "profile: warmup must be >= 0");
+  CheckArg(depth_chunk >= 0, "profile: depth_chunk must be >= 0");
   CheckArg(iterations >= 1, "profile: iterations must be >= 1");
   CheckArg(device == "cpu" || device.rfind("cuda", 0) == 0,
            "profile: device must be cpu or cuda[:N]");
-  CheckArg(mode == ProfileMode::kInference || precision == model::Precision::kFloat32,
-           "profile: bf16 is inference-only in this model (its cost volume and U-Net run in bf16 "
-           "without autograd); profile training in fp32");
 }
 
 std::string ProfileOptions::ToString() const {
   std::ostringstream os;
   os << "mode=" << train::ToString(mode) << " width=" << width << " height=" << height
      << " num_depths=" << num_depths << " views=" << views << " batch=" << batch
-     << " precision=" << model::ToString(precision) << " warmup=" << warmup
-     << " iterations=" << iterations << " seed=" << seed << " device=" << device;
+     << " precision=" << model::ToString(precision) << " depth_chunk=" << depth_chunk
+     << " warmup=" << warmup << " iterations=" << iterations << " seed=" << seed
+     << " device=" << device;
   return os.str();
 }
 
@@ -177,6 +182,7 @@ ProfileResult RunProfile(const ProfileOptions& o) {
   torch::manual_seed(o.seed);
   model::M3vsNetOptions model_options;
   model_options.precision = o.precision;
+  model_options.depth_chunk = o.depth_chunk;
   model::M3vsNet net(model_options);
   net->to(device);
   const Inputs in = MakeInputs(o, device);
@@ -201,6 +207,7 @@ ProfileResult RunProfile(const ProfileOptions& o) {
                                                  .weight_decay(defaults.weight_decay));
     vgg = loss::Vgg16(o.seed);
     vgg->to(device);
+    if (o.precision == model::Precision::kBFloat16) vgg->to(at::kBFloat16);  // as the trainer
     vgg->eval();
     for (auto& p : vgg->parameters()) p.set_requires_grad(false);
     for (const auto& t : terms) term_losses.emplace_back(OnlyTerm(t));
@@ -218,24 +225,32 @@ ProfileResult RunProfile(const ProfileOptions& o) {
     if (!train) inference.emplace();
     at::Tensor features, volume, logits, prob, depth, refined;
     if (train) clock.Run("optimizer", [&] { adam->zero_grad(); });
-    clock.Run("features", [&] {
-      std::vector<at::Tensor> per_view;
-      for (int64_t i = 0; i < v; ++i)
-        per_view.push_back(net->ExtractFeatures(in.images.select(1, i)));
-      features = at::stack(per_view, 1);  // (B, V, 32, H/4, W/4)
-    });
-    clock.Run("cost_volume", [&] {
-      model::CostVolumeOptions cv;
-      cv.depth_chunk = train ? 0 : model_options.depth_chunk;
-      // (B, 32, D, H/4, W/4)
-      volume = model::VarianceCostVolume(features, k4, in.extrinsics, in.depth_values, cv);
-      if (o.precision == model::Precision::kBFloat16) volume = volume.to(at::kBFloat16);
+    clock.Run("features", [&] { features = net->ViewFeatures(in.images); });
+    if (!train && o.depth_chunk > 0 && o.depth_chunk < d) {
+      // As forward() in inference: the volume is built slab by slab inside the U-Net's conv0;
+      // the slabs' time counts as cost_volume.
+      double cost_volume = 0;
+      auto planes = [&](int64_t d0, int64_t n) {
+        Timer t;
+        auto slab = net->CostVolume(features, k4, in.extrinsics, in.depth_values.narrow(1, d0, n));
+        cost_volume += t.Seconds();
+        return slab;
+      };
+      clock.Run("regularization", [&] {
+        logits = net->cost_regularization->ForwardInSlabs(planes, d, o.depth_chunk).to(at::kFloat);
+      });
+      clock.Move("regularization", "cost_volume", cost_volume);
       features = at::Tensor();
-    });
-    clock.Run("regularization", [&] {
-      logits = net->cost_regularization(volume).to(at::kFloat);  // (B, D, H/4, W/4)
-      volume = at::Tensor();
-    });
+    } else {
+      clock.Run("cost_volume", [&] {
+        volume = net->CostVolume(features, k4, in.extrinsics, in.depth_values);
+        features = at::Tensor();
+      });
+      clock.Run("regularization", [&] {
+        // Moved in, so the U-Net frees the volume after conv0 as forward() does.
+        logits = net->cost_regularization(std::move(volume)).to(at::kFloat);  // (B, D, H/4, W/4)
+      });
+    }
     clock.Run("head", [&] {
       prob = at::softmax(logits, 1);
       logits = at::Tensor();

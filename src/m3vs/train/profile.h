@@ -27,8 +27,10 @@ struct ProfileOptions {
   int64_t num_depths = 192;  // D, a multiple of 8
   int64_t views = 3;         // V >= 2 (reference + sources)
   int64_t batch = 1;         // B
-  // kBFloat16 is inference-only in today's model; Check() rejects it for kTrainStep.
+  // kBFloat16: the U-Net in bf16 (training: float32 master weights and a bf16 VGG16).
   model::Precision precision = model::Precision::kFloat32;
+  // Inference: cost-volume planes built per step (M3vsNetOptions::depth_chunk), as `m3vs infer`.
+  int64_t depth_chunk = 16;
   int64_t warmup = 1;          // untimed iterations first (allocator, oneDNN primitive caches)
   int64_t iterations = 1;      // timed iterations; stage times are their means
   uint64_t seed = 1;           // model initialisation and the random images

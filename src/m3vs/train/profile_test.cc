@@ -96,11 +96,8 @@ TEST(ProfileTest, AnalyticCountsMatchTheRelease) {
   EXPECT_NEAR(unet / total, 0.84, 0.005);
 }
 
-TEST(ProfileTest, RejectsBf16TrainingAndBadSizes) {
-  ProfileOptions o = Tiny(ProfileMode::kTrainStep);
-  o.precision = model::Precision::kBFloat16;
-  EXPECT_THROW(o.Check(), InvalidArgument);
-  o = Tiny(ProfileMode::kInference);
+TEST(ProfileTest, RejectsBadSizes) {
+  ProfileOptions o = Tiny(ProfileMode::kInference);
   o.width = 100;
   EXPECT_THROW(o.Check(), InvalidArgument);
   o = Tiny(ProfileMode::kInference);
