@@ -1,6 +1,7 @@
 #include "m3vs/model/cost_regularization.h"
 
 #include <ATen/ATen.h>
+#include <c10/core/GradMode.h>
 #include <torch/csrc/autograd/grad_mode.h>
 
 #include <algorithm>
@@ -48,7 +49,8 @@ at::Tensor CostRegNetImpl::ForwardInSlabs(const VolumePlanes& planes, int64_t de
     auto v = planes(lo, hi - lo);
     CheckShape(v, {kAnyDim, 32, hi - lo, kAnyDim, kAnyDim}, "cost volume slab");
     // Zero planes beyond the volume's ends, as conv0's zero padding.
-    v = at::constant_pad_nd(v, {0, 0, 0, 0, d0 - lo == 0 ? 1 : 0, hi - d0 - n == 0 ? 1 : 0});
+    const int64_t front = d0 == lo ? 1 : 0, back = hi == d0 + n ? 1 : 0;
+    if (front || back) v = at::constant_pad_nd(v, {0, 0, 0, 0, front, back});
     auto y = conv0->ForwardDepthSlab(v);  // (B, 8, n, H, W)
     if (!x0.defined())
       x0 = at::empty({y.size(0), y.size(1), depth, y.size(3), y.size(4)}, y.options());
@@ -63,12 +65,17 @@ at::Tensor CostRegNetImpl::Decode(at::Tensor x0) {
   auto x2 = conv2(conv1(x0));
   auto x4 = conv4(conv3(x2));
   auto x = conv6(conv5(x4));
-  x = x4 + conv7(x);
-  x4 = at::Tensor();
-  x = x2 + conv9(x);
-  x2 = at::Tensor();
-  x = x0 + conv11(x);
-  x0 = at::Tensor();
+  // Skip connections: in inference added in place (no third full-size tensor); under autograd
+  // out of place, since ReLU's backward reads its own output.
+  const bool in_place = !c10::GradMode::is_enabled();
+  auto skip = [in_place](at::Tensor up, at::Tensor& down) {
+    auto sum = in_place ? up.add_(down) : down + up;
+    down = at::Tensor();
+    return sum;
+  };
+  x = skip(conv7(x), x4);
+  x = skip(conv9(x), x2);
+  x = skip(conv11(x), x0);
   if (x.scalar_type() == prob->weight.scalar_type()) {
     x = prob(x);
   } else {
