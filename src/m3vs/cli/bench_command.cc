@@ -172,9 +172,10 @@ int RunBenchCommand(int argc, char** argv) {
       app.add_option("--num-depths", o.num_depths, "depth hypotheses D")->capture_default_str();
   app.add_option("--views", o.views, "views V (reference + sources)")->capture_default_str();
   auto* precision_opt =
-      app.add_option("--precision",
-                     precision,
-                     "fp32 or bf16 (bf16: 3-D U-Net in bf16, float32 master weights)")
+      app.add_option(
+             "--precision",
+             precision,
+             "fp32, bf16 or fp16 (CUDA): the 3-D U-Net's precision (float32 master weights)")
           ->capture_default_str();
   app.add_option("--depth-chunk",
                  o.depth_chunk,

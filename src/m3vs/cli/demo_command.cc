@@ -44,7 +44,8 @@ int RunDemoCommand(int argc, char** argv) {
   app.add_option("--out", out, "output folder")->capture_default_str();
   app.add_option("--checkpoint", checkpoint, "model (default: the shipped synthetic model)")
       ->capture_default_str();
-  app.add_option("--views", so.rig.num_views, "cameras of the synthetic scan")->capture_default_str();
+  app.add_option("--views", so.rig.num_views, "cameras of the synthetic scan")
+      ->capture_default_str();
   app.add_option("--width", so.width, "image width")->capture_default_str();
   app.add_option("--height", so.height, "image height")->capture_default_str();
   app.add_option("--seed", so.seed, "scene seed")->capture_default_str();
@@ -53,7 +54,8 @@ int RunDemoCommand(int argc, char** argv) {
   app.add_option("--max-height", ro.max_height, "downscale the images for inference (0 = keep)")
       ->capture_default_str();
   std::string precision = "fp32";
-  app.add_option("--precision", precision, "fp32 or bf16 (3-D U-Net)")->capture_default_str();
+  app.add_option("--precision", precision, "fp32 or bf16: the 3-D U-Net's precision")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   ro.infer.precision = model::ParsePrecision(precision);
   if (!fs::exists(checkpoint)) {
@@ -67,11 +69,14 @@ int RunDemoCommand(int argc, char** argv) {
   LogInfo("2/3 reconstructing with " + checkpoint);
   const ReconstructReport r = Reconstruct(scan, checkpoint, fs::path(out) / "reconstruction", ro);
   LogInfo("3/3 writing the summary");
-  WriteSummaryPages(r, "m3vs demo",
+  WriteSummaryPages(r,
+                    "m3vs demo",
                     "A synthetic scan with exact ground truth (m3vs synth, seed " +
                         std::to_string(so.seed) + "), reconstructed by the default model " +
                         checkpoint + " and scored with the DTU protocol against its GT surface.");
-  std::printf("%s  total time: %.1f s\n  summary: %s\n", SummaryTable(r).c_str(), timer.Seconds(),
+  std::printf("%s  total time: %.1f s\n  summary: %s\n",
+              SummaryTable(r).c_str(),
+              timer.Seconds(),
               (r.out / "summary.html").c_str());
   return 0;
 }

@@ -45,7 +45,9 @@ int RunInferCommand(int argc, char** argv) {
   app.add_option("--max-width", d.views.resolution.max_width, "downscale to at most this width");
   app.add_option("--max-height", d.views.resolution.max_height, "... and this height");
   app.add_option("--device", o.device, "cpu, cuda or cuda:N")->capture_default_str();
-  app.add_option("--precision", precision, "fp32 or bf16 (3-D U-Net)")->capture_default_str();
+  app.add_option(
+         "--precision", precision, "fp32, bf16 or fp16 (CUDA only): the 3-D U-Net's precision")
+      ->capture_default_str();
   app.add_option("--tile", o.tile_size, "cost-volume tile side in 1/4-res pixels (0 = whole)")
       ->capture_default_str();
   app.add_option("--depth-chunk", o.depth_chunk, "depth planes warped per step")

@@ -1,4 +1,3 @@
-#include "m3vs/io/layout.h"
 #include "m3vs/cli/pipeline.h"
 
 #include <nlohmann/json.hpp>
@@ -12,6 +11,7 @@
 #include "m3vs/eval/error_cloud.h"
 #include "m3vs/fusion/fusion_io.h"
 #include "m3vs/io/image.h"
+#include "m3vs/io/layout.h"
 #include "m3vs/io/mat_file.h"
 #include "m3vs/io/ply.h"
 #include "m3vs/util/errors.h"
@@ -55,7 +55,9 @@ void ReconstructOptions::Check() const {
   fusion.Check();
 }
 
-ReconstructReport Reconstruct(const fs::path& scan, const fs::path& checkpoint, const fs::path& out,
+ReconstructReport Reconstruct(const fs::path& scan,
+                              const fs::path& checkpoint,
+                              const fs::path& out,
                               const ReconstructOptions& options) {
   options.Check();
   RequireDirectory(scan);
@@ -96,7 +98,8 @@ ReconstructReport Reconstruct(const fs::path& scan, const fs::path& checkpoint, 
   report.fusion_seconds = fused.seconds;
   if (!inputs.views.empty()) {
     const auto& v0 = inputs.views.front();
-    io::WriteImage(out / "preview" / "cloud.png", RenderCloud(fused.cloud, v0.camera, v0.image_size));
+    io::WriteImage(out / "preview" / "cloud.png",
+                   RenderCloud(fused.cloud, v0.camera, v0.image_size));
   }
 
   // 3. Evaluation against whatever ground truth the scan has.
@@ -109,17 +112,22 @@ ReconstructReport Reconstruct(const fs::path& scan, const fs::path& checkpoint, 
       eval::DtuEvalOptions eo;
       eo.keep_errors = true;
       eo.threads = options.threads;
-      report.dtu = eval::EvaluateDtu(fused.cloud.points, gt.points,
+      report.dtu = eval::EvaluateDtu(fused.cloud.points,
+                                     gt.points,
                                      io::ReadObsMask(layout.ObsMaskPath()),
-                                     io::ReadPlane(layout.PlanePath()), eo);
+                                     io::ReadPlane(layout.PlanePath()),
+                                     eo);
       metrics["dtu"] = eval::ToJson(*report.dtu);
       // Where the reconstruction is wrong: fused points coloured by their distance to the GT.
       eval::CloudEvalOptions co;
       co.keep_errors = true;
       co.threads = options.threads;
       const eval::CloudEvalResult errors = eval::EvaluateClouds(fused.cloud.points, gt.points, co);
-      eval::WriteErrorCloud(out / "eval" / "cloud_accuracy.ply", errors.pred_evaluated_points,
-                            errors.accuracy_errors, 2.0, 20.0);
+      eval::WriteErrorCloud(out / "eval" / "cloud_accuracy.ply",
+                            errors.pred_evaluated_points,
+                            errors.accuracy_errors,
+                            2.0,
+                            20.0);
     }
     // (A plain cloud-to-cloud score is not reported: the GT cloud covers the objects only,
     // so fused background points would count as errors; the ObsMask handles that.)
@@ -138,7 +146,8 @@ ReconstructReport Reconstruct(const fs::path& scan, const fs::path& checkpoint, 
                         {"fusion", report.fusion_seconds},
                         {"eval", report.eval_seconds}};
   metrics["peak_rss_bytes"] = report.peak_rss;
-  WriteStreamAtomically(out / "metrics.json", [&](std::ostream& o) { o << metrics.dump(2) << "\n"; });
+  WriteStreamAtomically(out / "metrics.json",
+                        [&](std::ostream& o) { o << metrics.dump(2) << "\n"; });
   return report;
 }
 
@@ -157,8 +166,8 @@ std::string SummaryTable(const ReconstructReport& r) {
   os << "m3vs reconstruct: " << r.scan.string() << "\n";
   row("views", std::to_string(r.views));
   row("fused points", std::to_string(r.points));
-  row("time infer / fuse / eval", num(r.infer_seconds, " s / ") + num(r.fusion_seconds, " s / ") +
-                                      num(r.eval_seconds, " s"));
+  row("time infer / fuse / eval",
+      num(r.infer_seconds, " s / ") + num(r.fusion_seconds, " s / ") + num(r.eval_seconds, " s"));
   row("peak memory", num(r.peak_rss / double(1 << 30), " GiB"));
   if (r.dtu) {
     row("DTU accuracy (mean)", num(r.dtu->accuracy.mean, " mm"));
@@ -177,7 +186,8 @@ std::string SummaryTable(const ReconstructReport& r) {
   return os.str();
 }
 
-void WriteSummaryPages(const ReconstructReport& r, const std::string& title,
+void WriteSummaryPages(const ReconstructReport& r,
+                       const std::string& title,
                        const std::string& notes) {
   const std::string table = SummaryTable(r);
   std::vector<std::string> views;
@@ -188,7 +198,8 @@ void WriteSummaryPages(const ReconstructReport& r, const std::string& title,
   if (views.size() > 3) views = {views[0], views[views.size() / 2], views.back()};
   std::ostringstream md, html;
   md << "# " << title << "\n\n" << notes << "\n\n```\n" << table << "```\n\n";
-  md << "![fused cloud](preview/cloud.png)\n\n| view | depth | confidence | error |\n|---|---|---|---|\n";
+  md << "![fused cloud](preview/cloud.png)\n\n| view | depth | confidence | error "
+        "|\n|---|---|---|---|\n";
   html << "<!doctype html><html><head><meta charset=\"utf-8\"><title>" << title
        << "</title><style>body{font-family:sans-serif;margin:2em}img{width:300px;margin:4px}"
           "pre{background:#f4f4f4;padding:1em}</style></head><body><h1>"

@@ -26,7 +26,9 @@ int RunReconstructCommand(int argc, char** argv) {
   app.add_option("--max-width", o.max_width, "downscale to at most this width");
   app.add_option("--max-height", o.max_height, "... and this height");
   app.add_option("--device", o.infer.device, "cpu, cuda or cuda:N")->capture_default_str();
-  app.add_option("--precision", precision, "fp32 or bf16")->capture_default_str();
+  app.add_option(
+         "--precision", precision, "fp32, bf16 or fp16 (CUDA only): the 3-D U-Net's precision")
+      ->capture_default_str();
   app.add_option("--tile", o.infer.tile_size, "cost-volume tile (1/4-res pixels, 0 = whole)");
   app.add_option("--fusion", method, "mvsnet or dypcd")->capture_default_str();
   app.add_option("--confidence", o.fusion.confidence_threshold, "photometric threshold")
@@ -34,7 +36,8 @@ int RunReconstructCommand(int argc, char** argv) {
   app.add_option("--min-views", o.fusion.min_consistent_views, "consistent sources needed")
       ->capture_default_str();
   app.add_option("--threads", o.threads, "CPU threads (0 = every core)");
-  app.add_flag("--no-eval", [&](int64_t) { o.evaluate = false; }, "skip the evaluation");
+  app.add_flag(
+      "--no-eval", [&](int64_t) { o.evaluate = false; }, "skip the evaluation");
   CLI11_PARSE(app, argc, argv);
   o.infer.precision = model::ParsePrecision(precision);
   o.fusion.method = fusion::ParseFusionMethod(method);

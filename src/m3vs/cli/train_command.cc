@@ -28,7 +28,8 @@ namespace fs = std::filesystem;
 // A DTU-training-layout dataset for one split ("train.txt" -> split "train"), or a scan
 // collection (every scan folder under root) when the root is not a training layout.
 std::shared_ptr<data::MvsDataset> MakeDataset(const train::TrainConfig& c,
-                                              const std::string& list, int views) {
+                                              const std::string& list,
+                                              int views) {
   data::ViewOptions v;
   v.num_views = views;
   v.num_depths = static_cast<int>(c.data.num_depth);
@@ -50,7 +51,8 @@ std::shared_ptr<data::MvsDataset> MakeDataset(const train::TrainConfig& c,
     o.views = v;
     return std::make_shared<data::ScanDataset>(o);
   }
-  throw DataError(root.string() + ": not a DTU training layout nor a scan folder (m3vs inspect "
+  throw DataError(root.string() +
+                  ": not a DTU training layout nor a scan folder (m3vs inspect "
                   "tells what is wrong)");
 }
 
@@ -116,7 +118,8 @@ int RunTrainCommand(int argc, char** argv) {
   std::unique_ptr<train::DatasetSource> val_source;
   const fs::path val_list = fs::path(config.data.root) / config.data.val_list;
   if (!config.data.val_list.empty() && fs::exists(val_list)) {
-    auto val_set = MakeDataset(config, config.data.val_list, static_cast<int>(config.data.val_views));
+    auto val_set =
+        MakeDataset(config, config.data.val_list, static_cast<int>(config.data.val_views));
     train::DatasetSourceOptions vo = so;
     vo.batch_size = 1;
     vo.rank = 0;
@@ -134,16 +137,23 @@ int RunTrainCommand(int argc, char** argv) {
     const fs::path out = config.train.out_dir;
     WriteLossCurve(s, out / "loss_curve.png");
     std::printf("steps %lld (total %lld), non-finite skipped %lld%s\n",
-                static_cast<long long>(s.steps_taken), static_cast<long long>(s.global_step),
+                static_cast<long long>(s.steps_taken),
+                static_cast<long long>(s.global_step),
                 static_cast<long long>(s.nonfinite_skipped),
                 s.interrupted ? ", interrupted" : "");
     if (!s.validations.empty()) {
       const auto& v = s.validations.back();
-      std::printf("validation (epoch %lld, %lld samples): MAE %.3f, <2 %.1f%%, <4 %.1f%%, <8 %.1f%%\n",
-                  static_cast<long long>(v.epoch), static_cast<long long>(v.samples), v.mae,
-                  v.within_2, v.within_4, v.within_8);
+      std::printf(
+          "validation (epoch %lld, %lld samples): MAE %.3f, <2 %.1f%%, <4 %.1f%%, <8 %.1f%%\n",
+          static_cast<long long>(v.epoch),
+          static_cast<long long>(v.samples),
+          v.mae,
+          v.within_2,
+          v.within_4,
+          v.within_8);
     }
-    std::printf("checkpoint: %s\nmetrics: %s\n", s.last_checkpoint.c_str(),
+    std::printf("checkpoint: %s\nmetrics: %s\n",
+                s.last_checkpoint.c_str(),
                 (out / "metrics.jsonl").c_str());
   }
   return s.interrupted ? 130 : 0;

@@ -17,13 +17,34 @@
 namespace m3vs::model {
 
 std::string ToString(Precision precision) {
-  return precision == Precision::kFloat32 ? "fp32" : "bf16";
+  switch (precision) {
+    case Precision::kFloat32:
+      return "fp32";
+    case Precision::kBFloat16:
+      return "bf16";
+    case Precision::kFloat16:
+      return "fp16";
+  }
+  return "fp32";
 }
 
 Precision ParsePrecision(const std::string& name) {
   if (name == "fp32") return Precision::kFloat32;
   if (name == "bf16") return Precision::kBFloat16;
-  throw InvalidArgument("unknown precision '" + name + "' (expected fp32 or bf16)");
+  if (name == "fp16") return Precision::kFloat16;
+  throw InvalidArgument("unknown precision '" + name + "' (expected fp32, bf16 or fp16)");
+}
+
+at::ScalarType UNetDtype(Precision precision) {
+  switch (precision) {
+    case Precision::kBFloat16:
+      return at::kBFloat16;
+    case Precision::kFloat16:
+      return at::kHalf;
+    case Precision::kFloat32:
+      break;
+  }
+  return at::kFloat;
 }
 
 void M3vsNetOptions::Check() const {
@@ -160,9 +181,8 @@ at::Tensor M3vsNetImpl::CostVolume(const at::Tensor& features,
   cv.window = window;
   cv.depth_chunk = inference ? options_.depth_chunk : 0;
   auto volume = VarianceCostVolume(features, intrinsics_quarter, extrinsics, depth_values, cv);
-  if (options_.precision == Precision::kBFloat16 && volume.scalar_type() != at::kBFloat16) {
-    volume = volume.to(at::kBFloat16);
-  }
+  const auto dtype = UNetDtype(options_.precision);
+  if (volume.scalar_type() != dtype) volume = volume.to(dtype);
   return volume;
 }
 
@@ -235,6 +255,9 @@ M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
   CheckSameDevice(images, intrinsics, "intrinsics");
   CheckSameDevice(images, extrinsics, "extrinsics");
   CheckSameDevice(images, depth_values, "depth_values");
+  CheckArg(options_.precision != Precision::kFloat16 || images.is_cuda(),
+           "M3vsNet: fp16 precision needs a CUDA device (ATen has no float16 3-D convolution on "
+           "the CPU); use bf16 there");
 
   auto k = intrinsics.to(at::kFloat), e = extrinsics.to(at::kFloat);
   auto dv = depth_values.to(at::kFloat);

@@ -21,9 +21,13 @@ enum class Precision {
               // normal-depth stay float32.
               // Parameters stay float32 (master weights): training casts them per call, so
               // gradients and Adam are float32.
+  kFloat16,   // CUDA only: the 3-D U-Net in float16 on a float16 volume (built in float32);
+              // otherwise as kBFloat16. Refused on the CPU.
 };
 std::string ToString(Precision precision);
-Precision ParsePrecision(const std::string& name);  // "fp32" / "bf16"
+Precision ParsePrecision(const std::string& name);  // "fp32" / "bf16" / "fp16"
+// The dtype the 3-D U-Net computes in: float32, bfloat16 or float16.
+at::ScalarType UNetDtype(Precision precision);
 
 struct M3vsNetOptions {
   // Feature extractor; kPlain is the "without pyramid" ablation. Changes the parameters.

@@ -315,6 +315,40 @@ TEST(M3vsNetTest, BFloat16TrainingKeepsFloat32MasterWeightsAndGradients) {
   EXPECT_FALSE(at::equal(running_mean(), mean_before));
 }
 
+TEST(M3vsNetTest, Float16IsRefusedOnTheCpu) {
+  EXPECT_EQ(ParsePrecision("fp16"), Precision::kFloat16);
+  EXPECT_EQ(ToString(Precision::kFloat16), "fp16");
+  EXPECT_EQ(UNetDtype(Precision::kFloat16), at::kHalf);
+  EXPECT_THROW(ParsePrecision("half"), InvalidArgument);
+  M3vsNetOptions o;
+  o.precision = Precision::kFloat16;
+  M3vsNet net(o);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  EXPECT_THROW(RunNet(net, MakeInputs(1, 2, 32, 32, 8)), InvalidArgument);
+}
+
+TEST(M3vsNetTest, Float16OnCudaIsCloseToFloat32) {
+  if (!testing::CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  M3vsNet net;
+  RandomizeBatchNorm(*net);
+  net->eval();
+  net->to(at::kCUDA);
+  torch::NoGradGuard no_grad;
+  auto in = MakeInputs(1, 3, 64, 64, 8);
+  in.images = in.images.cuda();
+  in.intrinsics = in.intrinsics.cuda();
+  in.extrinsics = in.extrinsics.cuda();
+  in.depth_values = in.depth_values.cuda();
+  auto fp32 = RunNet(net, in);
+  auto o = net->options();
+  o.precision = Precision::kFloat16;
+  net->SetOptions(o);
+  auto fp16 = RunNet(net, in);
+  EXPECT_EQ(fp16.depth.scalar_type(), at::kFloat);
+  EXPECT_LT((fp16.depth - fp32.depth).abs().max().item<float>(), 0.04f);
+}
+
 TEST(M3vsNetTest, CudaMatchesCpu) {
   if (!testing::CudaAvailable()) GTEST_SKIP() << "no CUDA device";
   M3vsNet net;

@@ -77,6 +77,9 @@ void Trainer::InstallSignalHandlers() {
 Trainer::Trainer(TrainConfig config, Distributed* distributed)
     : config_(std::move(config)), distributed_(distributed), device_(config_.train.device) {
   config_.Check();
+  CheckArg(config_.model.precision != model::Precision::kFloat16,
+           "model.precision fp16 is for inference: fp16 training would need loss scaling, which "
+           "m3vs does not implement; train in bf16 (float32 master weights) or fp32");
   SetNumThreads(static_cast<int>(config_.train.threads));
   torch::manual_seed(config_.train.seed);
   model_ = model::M3vsNet(config_.model);
