@@ -9,6 +9,7 @@
 #include "m3vs/synth/synthesize.h"
 #include "m3vs/train/dataset_source.h"
 #include "m3vs/train/trainer.h"
+
 #include "tests/testing.h"
 
 namespace m3vs {
@@ -23,7 +24,14 @@ constexpr int kSteps = 80;
 constexpr double kLossRatio = 0.8;
 constexpr double kMinWithin8Gain = 0.5;  // percentage points
 
-TEST(Learning, UnsupervisedTrainingImprovesDepthOnSyntheticScenes) {
+struct LearningResult {
+  double first_loss = 0, last_loss = 0;  // means of the first and last 10 steps
+  train::ValidationRecord before, after;
+};
+
+// `precision`: model.precision. Measured with "bf16" (80 steps, seed 3): the loss fell 1.59 -> 0.96
+// as in fp32, but the share within 8 mm stayed 0.0% (MAE 69 -> 71 mm), so only fp32 is asserted.
+LearningResult TrainSmallSet(const std::string& precision) {
   const fs::path dir = testing::CreateTestDir();
   synth::SynthOptions so;
   so.layout = synth::SynthLayout::kTraining;
@@ -43,7 +51,7 @@ TEST(Learning, UnsupervisedTrainingImprovesDepthOnSyntheticScenes) {
   d.views.num_depths = 32;
   d.views.interval_scale = 6.36;  // 32 planes of 15.9 mm over 425..918 mm
   auto dataset = std::make_shared<data::DtuTrainingDataset>(d);
-  ASSERT_GE(dataset->size(), 18);
+  EXPECT_GE(dataset->size(), 18);
 
   train::TrainConfig c;
   train::ApplyTrainConfig({{"data.root", d.root.string()},
@@ -52,7 +60,8 @@ TEST(Learning, UnsupervisedTrainingImprovesDepthOnSyntheticScenes) {
                            {"train.checkpoint_every", "0"},
                            {"train.max_steps", std::to_string(kSteps)},
                            {"train.threads", "2"},
-                           {"loss.feature.enabled", "false"}},
+                           {"loss.feature.enabled", "false"},
+                           {"model.precision", precision}},
                           &c);
   train::DatasetSourceOptions so_train;
   so_train.batch_size = 1;
@@ -65,20 +74,36 @@ TEST(Learning, UnsupervisedTrainingImprovesDepthOnSyntheticScenes) {
   train::DatasetSource val(dataset, so_val);
 
   train::Trainer trainer(c);
-  const train::ValidationRecord before = trainer.Validate(val, 0);
+  LearningResult r;
+  r.before = trainer.Validate(val, 0);
   const train::TrainSummary s = trainer.Run(source);
-  const train::ValidationRecord after = trainer.Validate(val, 0);
-  ASSERT_EQ(static_cast<int>(s.steps.size()), kSteps);
+  r.after = trainer.Validate(val, 0);
+  if (static_cast<int>(s.steps.size()) != kSteps) {
+    ADD_FAILURE() << "trained " << s.steps.size() << " steps, expected " << kSteps;
+    return r;
+  }
   auto mean_loss = [&](int from, int to) {
     double sum = 0;
     for (int i = from; i < to; ++i) sum += s.steps[i].scalars.at(0).second;
     return sum / (to - from);
   };
-  const double first = mean_loss(0, 10), last = mean_loss(kSteps - 10, kSteps);
-  std::printf("loss %.4f -> %.4f; MAE %.2f -> %.2f mm; <8 mm %.1f%% -> %.1f%%\n", first, last,
-              before.mae, after.mae, before.within_8, after.within_8);
-  EXPECT_LT(last, kLossRatio * first);
-  EXPECT_GT(after.within_8, before.within_8 + kMinWithin8Gain);
+  r.first_loss = mean_loss(0, 10);
+  r.last_loss = mean_loss(kSteps - 10, kSteps);
+  std::printf("%s: loss %.4f -> %.4f; MAE %.2f -> %.2f mm; <8 mm %.1f%% -> %.1f%%\n",
+              precision.c_str(),
+              r.first_loss,
+              r.last_loss,
+              r.before.mae,
+              r.after.mae,
+              r.before.within_8,
+              r.after.within_8);
+  return r;
+}
+
+TEST(Learning, UnsupervisedTrainingImprovesDepthOnSyntheticScenes) {
+  const LearningResult r = TrainSmallSet("fp32");
+  EXPECT_LT(r.last_loss, kLossRatio * r.first_loss);
+  EXPECT_GT(r.after.within_8, r.before.within_8 + kMinWithin8Gain);
 }
 
 }  // namespace
