@@ -181,6 +181,10 @@ int RunBenchCommand(int argc, char** argv) {
                  o.depth_chunk,
                  "inference: cost-volume planes per slab (0 = whole volume), as m3vs infer")
       ->capture_default_str();
+  bool no_stages = false;
+  app.add_flag("--no-stages",
+               no_stages,
+               "time only the real call (its peak RSS then excludes the staged pass's heap)");
   app.add_option("--iters", o.iterations, "measured iterations")->capture_default_str();
   app.add_option("--warmup", o.warmup, "untimed iterations first")->capture_default_str();
   app.add_option("--seed", o.seed, "model and input seed")->capture_default_str();
@@ -193,6 +197,7 @@ int RunBenchCommand(int argc, char** argv) {
     return app.exit(e);
   }
   CheckArg(!(all && !preset_name.empty()), "bench: --all and --preset exclude each other");
+  o.staged = !no_stages;
   SetNumThreads(threads);
 
   // (options, preset or null) per run; explicit flags override a preset's values.

@@ -163,8 +163,8 @@ std::string ProfileOptions::ToString() const {
   os << "mode=" << train::ToString(mode) << " width=" << width << " height=" << height
      << " num_depths=" << num_depths << " views=" << views << " batch=" << batch
      << " precision=" << model::ToString(precision) << " depth_chunk=" << depth_chunk
-     << " warmup=" << warmup << " iterations=" << iterations << " seed=" << seed
-     << " device=" << device;
+     << " staged=" << staged << " warmup=" << warmup << " iterations=" << iterations
+     << " seed=" << seed << " device=" << device;
   return os.str();
 }
 
@@ -288,13 +288,13 @@ ProfileResult RunProfile(const ProfileOptions& o) {
       net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
       return;
     }
-    adam->zero_grad();
-    const auto out = net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
-    loss::VggFeatures vf;
+    loss::VggFeatures vf;  // before the forward, as Trainer::Step (lower peak memory)
     {
       torch::NoGradGuard no_grad;
       vf = loss::ComputeVggFeatures(vgg, in.images, vgg_layers);
     }
+    adam->zero_grad();
+    const auto out = net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
     const auto r = full_loss.Compute(
         {in.images, in.intrinsics, in.extrinsics, out.refined_depth, &vf, {}, {}});
     if (!std::isfinite(r.total.item<double>())) throw Error("profile: non-finite training loss");
@@ -303,7 +303,7 @@ ProfileResult RunProfile(const ProfileOptions& o) {
   };
 
   for (int64_t i = 0; i < o.warmup; ++i) {
-    staged_pass();
+    if (o.staged) staged_pass();
     full_pass();
   }
   // Interleaved, so that load from other processes on a shared machine hits both alike. The peak
@@ -311,9 +311,11 @@ ProfileResult RunProfile(const ProfileOptions& o) {
   clock.set_measuring(true);
   ProfileResult result;
   for (int64_t i = 0; i < o.iterations; ++i) {
-    ResetPeakRss();
-    staged_pass();
-    result.staged_peak_rss_bytes = std::max(result.staged_peak_rss_bytes, PeakRssBytes());
+    if (o.staged) {
+      ResetPeakRss();
+      staged_pass();
+      result.staged_peak_rss_bytes = std::max(result.staged_peak_rss_bytes, PeakRssBytes());
+    }
     ResetPeakRss();
     clock.Run("full", full_pass);
     result.peak_rss_bytes = std::max(result.peak_rss_bytes, PeakRssBytes());
@@ -374,8 +376,9 @@ ProfileResult RunProfile(const ProfileOptions& o) {
     s.name = name;
     s.seconds = clock.Seconds(name) / n;
     std::tie(s.gflop, s.gflop_estimated) = gflop.at(name);
-    result.stage_sum_seconds += s.seconds;
     result.full_gflop += s.gflop;
+    if (!o.staged) continue;  // only the real call was timed
+    result.stage_sum_seconds += s.seconds;
     result.stages.push_back(s);
   }
   result.full_seconds = clock.Seconds("full") / n;

@@ -31,6 +31,9 @@ struct ProfileOptions {
   model::Precision precision = model::Precision::kFloat32;
   // Inference: cost-volume planes built per step (M3vsNetOptions::depth_chunk), as `m3vs infer`.
   int64_t depth_chunk = 16;
+  // Also run the stages one by one (interleaved with the real call). Off: only the real call
+  // runs, so its peak RSS is not raised by the heap the staged pass leaves for reuse.
+  bool staged = true;
   int64_t warmup = 1;          // untimed iterations first (allocator, oneDNN primitive caches)
   int64_t iterations = 1;      // timed iterations; stage times are their means
   uint64_t seed = 1;           // model initialisation and the random images

@@ -178,23 +178,25 @@ StepRecord Trainer::Step(const TrainBatch& b, int64_t epoch, int64_t index) {
   rec.lr = LearningRateAt(config_.train.lr, static_cast<int>(epoch));
   const at::Tensor images = b.images.to(device_), intrinsics = b.intrinsics.to(device_),
                    extrinsics = b.extrinsics.to(device_), depth_values = b.depth_values.to(device_);
+  // VGG16 first: its large activations are freed before the network's, which autograd keeps
+  // until backward, exist (lower peak memory; the features do not depend on the network).
+  loss::VggFeatures features;
+  if (vgg_) {
+    torch::NoGradGuard no_grad;
+    features = loss::ComputeVggFeatures(vgg_, images, loss_->options().RequiredVggLayers());
+  }
   model_->train();
   optimizer_->zero_grad();
   const model::M3vsNetOutput out = model_->forward(images, intrinsics, extrinsics, depth_values);
   const bool supervised = config_.train.mode == TrainMode::kSupervised;
   const bool use_refined =
       !supervised && config_.train.loss_depth == LossDepth::kRefined && out.refined_depth.defined();
-  loss::VggFeatures features;
   loss::LossInputs in;
   in.images = images;
   in.intrinsics = intrinsics;
   in.extrinsics = extrinsics;
   in.depth = use_refined ? out.refined_depth : out.depth;
-  if (vgg_) {
-    torch::NoGradGuard no_grad;
-    features = loss::ComputeVggFeatures(vgg_, images, loss_->options().RequiredVggLayers());
-    in.features = &features;
-  }
+  if (vgg_) in.features = &features;
   if (b.depth_gt.defined()) {
     in.depth_gt = b.depth_gt.to(device_);
     in.depth_gt_mask = b.mask.defined() ? b.mask.to(device_) : at::Tensor();
