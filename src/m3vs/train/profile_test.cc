@@ -83,6 +83,18 @@ TEST(ProfileTest, TrainStepHasEveryStage) {
   ExpectJsonStages(r);
 }
 
+// Without the staged pass only the real call is timed; bf16 training runs (master weights).
+TEST(ProfileTest, RealCallOnlyAndBFloat16Training) {
+  ProfileOptions o = Tiny(ProfileMode::kTrainStep);
+  o.staged = false;
+  o.precision = model::Precision::kBFloat16;
+  const ProfileResult r = RunProfile(o);
+  EXPECT_TRUE(r.stages.empty());
+  EXPECT_GT(r.full_seconds, 0);
+  EXPECT_GT(r.full_gflop, 0);
+  EXPECT_GT(r.peak_rss_bytes, 0);
+}
+
 TEST(ProfileTest, AnalyticCountsMatchTheRelease) {
   // Pyramid features: 7640 MACs per image pixel (conv0..conv14, feature_net.cc).
   EXPECT_DOUBLE_EQ(FeatureNetGflop(model::FeatureNetKind::kPyramid, 640, 512),
