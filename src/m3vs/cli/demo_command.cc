@@ -36,7 +36,8 @@ int RunDemoCommand(int argc, char** argv) {
   so.seed = 7;
   so.max_gt_points = 1500000;
   ReconstructOptions ro;
-  // As the shipped model was trained (configs/default-synthetic.json): 48 planes of 10.6 mm.
+  // As the shipped model was trained (configs/default-synthetic-unsupervised.json): 48 planes of
+  // 10.6 mm.
   ro.num_depth = 48;
   ro.interval_scale = 4.24;
   ro.infer.depth_output = infer::DepthOutput::kRefined;
