@@ -27,6 +27,20 @@ double CostRegNetFlops(int64_t d, int64_t h, int64_t w) {
   return 2 * macs;
 }
 
+// V cameras 10 mm apart along x with K = (f, 0, cx; 0, f, cy): (1, V, 3, 3) and (1, V, 4, 4).
+struct Rig {
+  at::Tensor k, e;
+};
+Rig MakeRig(int64_t v, float f, float cx, float cy) {
+  Rig r;
+  r.k = at::tensor({f, 0.0f, cx, 0.0f, f, cy, 0.0f, 0.0f, 1.0f})
+            .view({1, 1, 3, 3})
+            .expand({1, v, 3, 3});
+  r.e = at::eye(4).view({1, 1, 4, 4}).repeat({1, v, 1, 1});
+  for (int64_t i = 0; i < v; ++i) r.e.select(1, i)[0][0][3] = -10.0f * i;
+  return r;
+}
+
 void BM_CostRegNet(benchmark::State& state) {
   m3vs::SetNumThreads(0);
   const int64_t d = state.range(0), h = state.range(1), w = state.range(2);
@@ -56,11 +70,7 @@ void BM_VarianceCostVolume(benchmark::State& state) {
   const int64_t v = state.range(0), d = state.range(1), h = 32, w = 40;
   torch::InferenceMode guard;
   auto features = at::rand({1, v, 32, h, w});
-  auto k = at::tensor({36.0f, 0.0f, 20.0f, 0.0f, 36.0f, 16.0f, 0.0f, 0.0f, 1.0f})
-               .view({1, 1, 3, 3})
-               .expand({1, v, 3, 3});
-  auto e = at::eye(4).view({1, 1, 4, 4}).repeat({1, v, 1, 1});
-  for (int64_t i = 0; i < v; ++i) e.select(1, i)[0][0][3] = -10.0f * i;
+  const auto [k, e] = MakeRig(v, 36.0f, 20.0f, 16.0f);
   auto depth_values = at::linspace(425.0, 935.0, d).view({1, d});
   for (auto _ : state) {
     benchmark::DoNotOptimize(
@@ -85,11 +95,7 @@ void BM_CostVolumeKernel(benchmark::State& state) {
   options.kernel =
       fused ? m3vs::model::CostVolumeKernel::kFused : m3vs::model::CostVolumeKernel::kAten;
   auto features = at::rand({1, v, c, h, w});
-  auto k = at::tensor({144.0f, 0.0f, 80.0f, 0.0f, 144.0f, 64.0f, 0.0f, 0.0f, 1.0f})
-               .view({1, 1, 3, 3})
-               .expand({1, v, 3, 3});
-  auto e = at::eye(4).view({1, 1, 4, 4}).repeat({1, v, 1, 1});
-  for (int64_t i = 0; i < v; ++i) e.select(1, i)[0][0][3] = -10.0f * i;
+  const auto [k, e] = MakeRig(v, 144.0f, 80.0f, 64.0f);
   auto depth_values = at::linspace(425.0, 935.0, d).view({1, d});
   if (backward) {
     features.set_requires_grad(true);
@@ -130,11 +136,7 @@ void BM_Forward(benchmark::State& state) {
   net->eval();
   torch::InferenceMode guard;
   auto images = at::rand({1, v, 3, h, w});
-  auto k = at::tensor({144.0f, 0.0f, 80.0f, 0.0f, 144.0f, 64.0f, 0.0f, 0.0f, 1.0f})
-               .view({1, 1, 3, 3})
-               .expand({1, v, 3, 3});
-  auto e = at::eye(4).view({1, 1, 4, 4}).repeat({1, v, 1, 1});
-  for (int64_t i = 0; i < v; ++i) e.select(1, i)[0][0][3] = -10.0f * i;
+  const auto [k, e] = MakeRig(v, 144.0f, 80.0f, 64.0f);
   auto depth_values = at::linspace(425.0, 935.0, d).view({1, d});
   for (auto _ : state) {
     auto out = net->forward(images, k, e, depth_values);

@@ -43,16 +43,9 @@ double FeatureNetGflop(model::FeatureNetKind kind, int64_t width, int64_t height
       {64, 32, 1, 8},
       {16, 32, 1, 2},
   };
-  static const std::vector<Conv2dLayer> plain = {
-      {3, 8, 3, 1},
-      {8, 8, 3, 1},
-      {8, 16, 5, 2},
-      {16, 16, 3, 2},
-      {16, 16, 3, 2},
-      {16, 32, 5, 4},
-      {32, 32, 3, 4},
-      {32, 32, 3, 4},
-  };
+  // The plain net (conv0..conv6 and the 3x3 "feature" conv, 32 -> 32 at 1/4) has exactly the
+  // pyramid's first 8 layers.
+  static const std::vector<Conv2dLayer> plain(pyramid.begin(), pyramid.begin() + 8);
   return Conv2dGflop(kind == model::FeatureNetKind::kPyramid ? pyramid : plain, width, height);
 }
 
