@@ -53,11 +53,11 @@ std::pair<at::Tensor, at::Tensor> FoldBatchNorm(const at::Tensor& weight,
   return {folded.to(like.scalar_type()), bias.to(like.scalar_type())};
 }
 
+}  // namespace
+
 bool Inference(const torch::nn::Module& module) {
   return !module.is_training() && !c10::GradMode::is_enabled();
 }
-
-}  // namespace
 
 at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
                                   const at::Tensor& weight,

@@ -15,6 +15,10 @@
 
 namespace m3vs::model {
 
+// Inference: eval mode and no autograd recording (NoGrad or InferenceMode). Only then are
+// BatchNorm folded, depth slabs, tiles and depth chunks used.
+bool Inference(const torch::nn::Module& module);
+
 // conv_transpose3d(x, weight, bias, stride 2, padding 1, output_padding 1) computed as 8 ordinary
 // stride-1 convolutions, one per output parity: along each axis even outputs take tap 1 of x[m],
 // odd outputs taps 2 and 0 of x[m] and x[m + 1]. ATen's CPU transposed conv3d runs at a few

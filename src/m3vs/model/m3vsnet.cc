@@ -1,7 +1,6 @@
 #include "m3vs/model/m3vsnet.h"
 
 #include <ATen/ATen.h>
-#include <c10/core/GradMode.h>
 
 #include <algorithm>
 #include <sstream>
@@ -176,7 +175,7 @@ at::Tensor M3vsNetImpl::CostVolume(const at::Tensor& features,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window) {
-  const bool inference = !c10::GradMode::is_enabled() && !is_training();
+  const bool inference = Inference(*this);
   CostVolumeOptions cv;
   cv.window = window;
   cv.depth_chunk = inference ? options_.depth_chunk : 0;
@@ -191,7 +190,7 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window) {
-  const bool inference = !c10::GradMode::is_enabled() && !is_training();
+  const bool inference = Inference(*this);
   const int64_t d = depth_values.size(1), slab = options_.depth_chunk;
   if (inference && slab > 0 && slab < d) {
     // The whole volume is never held: conv0 consumes it slab by slab.
@@ -210,7 +209,7 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
                                           const at::Tensor& intrinsics_quarter,
                                           const at::Tensor& extrinsics,
                                           const at::Tensor& depth_values) {
-  const bool inference = !c10::GradMode::is_enabled() && !is_training();
+  const bool inference = Inference(*this);
   const int64_t hf = features.size(3), wf = features.size(4);
   const int64_t tile = options_.tile_size, margin = options_.tile_margin;
   if (!inference || tile == 0 || (tile >= hf && tile >= wf)) {
