@@ -36,8 +36,26 @@ at::Tensor CostRegNetImpl::forward(at::Tensor volume) {
                std::to_string(volume.size(4)) + ")");
   auto x0 = conv0(volume);
   volume = at::Tensor();  // autograd keeps its own reference where it needs one
-  return Decode(std::move(x0));
+  return Decode(std::move(x0), /*slab=*/0);
 }
+
+namespace {
+
+// Planes [d0 - 1, d0 + n + 1) of a volume of `depth` planes, with zero planes standing in beyond
+// its ends (a k3 convolution's zero padding along D): (B, C, n + 2, H, W).
+at::Tensor HaloSlab(const CostRegNetImpl::VolumePlanes& planes,
+                    int64_t depth,
+                    int64_t d0,
+                    int64_t n) {
+  const int64_t lo = std::max<int64_t>(0, d0 - 1), hi = std::min(depth, d0 + n + 1);
+  auto v = planes(lo, hi - lo);
+  CheckShape(v, {kAnyDim, kAnyDim, hi - lo, kAnyDim, kAnyDim}, "volume slab");
+  const int64_t front = d0 == lo ? 1 : 0, back = hi == d0 + n ? 1 : 0;
+  if (front || back) v = at::constant_pad_nd(v, {0, 0, 0, 0, front, back});
+  return v;
+}
+
+}  // namespace
 
 at::Tensor CostRegNetImpl::ForwardInSlabs(const VolumePlanes& planes, int64_t depth, int64_t slab) {
   CheckArg(depth > 0 && depth % 8 == 0, "CostRegNet: D must be a positive multiple of 8");
@@ -45,47 +63,51 @@ at::Tensor CostRegNetImpl::ForwardInSlabs(const VolumePlanes& planes, int64_t de
   at::Tensor x0;  // (B, 8, D, H, W)
   for (int64_t d0 = 0; d0 < depth; d0 += slab) {
     const int64_t n = std::min(slab, depth - d0);
-    const int64_t lo = std::max<int64_t>(0, d0 - 1), hi = std::min(depth, d0 + n + 1);
-    auto v = planes(lo, hi - lo);
-    CheckShape(v, {kAnyDim, 32, hi - lo, kAnyDim, kAnyDim}, "cost volume slab");
-    // Zero planes beyond the volume's ends, as conv0's zero padding.
-    const int64_t front = d0 == lo ? 1 : 0, back = hi == d0 + n ? 1 : 0;
-    if (front || back) v = at::constant_pad_nd(v, {0, 0, 0, 0, front, back});
+    auto v = HaloSlab(planes, depth, d0, n);
+    CheckShape(v, {kAnyDim, 32, n + 2, kAnyDim, kAnyDim}, "cost volume slab");
     auto y = conv0->ForwardDepthSlab(v);  // (B, 8, n, H, W)
     if (!x0.defined())
       x0 = at::empty({y.size(0), y.size(1), depth, y.size(3), y.size(4)}, y.options());
     x0.narrow(2, d0, n).copy_(y);
   }
-  return Decode(std::move(x0));
+  return Decode(std::move(x0), slab);
 }
 
-at::Tensor CostRegNetImpl::Decode(at::Tensor x0) {
+at::Tensor CostRegNetImpl::Decode(at::Tensor x0, int64_t slab) {
   CheckArg(x0.size(3) % 8 == 0 && x0.size(4) % 8 == 0,
            "CostRegNet: H/4 and W/4 must be multiples of 8");
   auto x2 = conv2(conv1(x0));
   auto x4 = conv4(conv3(x2));
   auto x = conv6(conv5(x4));
-  // Skip connections: in inference added in place (no third full-size tensor); under autograd
-  // out of place, since ReLU's backward reads its own output.
-  const bool in_place = !c10::GradMode::is_enabled();
-  auto skip = [in_place](at::Tensor up, at::Tensor& down) {
-    auto sum = in_place ? up.add_(down) : down + up;
+  // Skip connections. In inference each deconvolution adds into its skip tensor parity by
+  // parity (no third full-size tensor); under autograd out of place.
+  auto skip = [](DeconvBnReLU3d& up, const at::Tensor& in, at::Tensor& down) {
+    at::Tensor sum;
+    if (Inference(*up)) {
+      up->ForwardAddInPlace(in, down);
+      sum = down;
+    } else {
+      sum = down + up(in);
+    }
     down = at::Tensor();
     return sum;
   };
-  x = skip(conv7(x), x4);
-  x = skip(conv9(x), x2);
-  x = skip(conv11(x), x0);
-  if (x.scalar_type() == prob->weight.scalar_type()) {
-    x = prob(x);
-  } else {
-    x = at::conv3d(x,
-                   prob->weight.to(x.scalar_type()),
-                   prob->bias.to(x.scalar_type()),
-                   /*stride=*/1,
-                   /*padding=*/1);
+  x = skip(conv7, x, x4);
+  x = skip(conv9, x, x2);
+  x = skip(conv11, x, x0);
+  const int64_t depth = x.size(2);
+  const bool slabs = slab > 0 && slab < depth && Inference(*this);
+  if (!slabs && x.scalar_type() == prob->weight.scalar_type()) return prob(x).squeeze(1);
+  const auto w = prob->weight.to(x.scalar_type()), b = prob->bias.to(x.scalar_type());
+  if (!slabs) return at::conv3d(x, w, b, /*stride=*/1, /*padding=*/1).squeeze(1);
+  auto out = at::empty({x.size(0), 1, depth, x.size(3), x.size(4)}, x.options());
+  const VolumePlanes planes = [&x](int64_t d0, int64_t n) { return x.narrow(2, d0, n); };
+  for (int64_t d0 = 0; d0 < depth; d0 += slab) {
+    const int64_t n = std::min(slab, depth - d0);
+    out.narrow(2, d0, n).copy_(
+        at::conv3d(HaloSlab(planes, depth, d0, n), w, b, 1, at::IntArrayRef{0, 1, 1}));
   }
-  return x.squeeze(1);
+  return out.squeeze(1);
 }
 
 at::Tensor SoftArgminDepth(const at::Tensor& prob, const at::Tensor& depth_values) {

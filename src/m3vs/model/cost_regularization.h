@@ -25,7 +25,8 @@ class CostRegNetImpl : public torch::nn::Module {
   // returns the volume's planes [d0, d0 + n) as (B, 32, n, H, W), and conv0 (the only layer
   // that reads the volume) runs on slabs of `slab` planes with one halo plane on each side.
   // Equal to forward() of the whole volume; the volume's peak memory drops from D planes to
-  // slab + 2, and the halo planes are built twice.
+  // slab + 2, and the halo planes are built twice. The prob layer runs in slabs too: oneDNN pads
+  // its 8 input channels to 16 and would otherwise hold twice conv0's output at once.
   using VolumePlanes = std::function<at::Tensor(int64_t d0, int64_t n)>;
   at::Tensor ForwardInSlabs(const VolumePlanes& planes, int64_t depth, int64_t slab);
 
@@ -36,7 +37,8 @@ class CostRegNetImpl : public torch::nn::Module {
   static constexpr int64_t kReceptiveRadius = 30;
 
  private:
-  at::Tensor Decode(at::Tensor x0);  // conv1 ... prob on conv0's output
+  // conv1 ... prob on conv0's output; prob in depth slabs of `slab` planes when slab > 0.
+  at::Tensor Decode(at::Tensor x0, int64_t slab);
 
   ConvBnReLU3d conv0{nullptr}, conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr},
       conv5{nullptr}, conv6{nullptr};

@@ -59,6 +59,41 @@ bool Inference(const torch::nn::Module& module) {
   return !module.is_training() && !c10::GradMode::is_enabled();
 }
 
+namespace {
+
+// Runs the 8 parity convolutions of ConvTranspose3dStride2 and hands each result, y
+// (B, Cout, D, H, W), to emit(a, p, q, y): y holds outputs 2m + (a, p, q) along (D, H, W).
+template <typename Emit>
+void ForEachParity(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b, Emit emit) {
+  const int64_t d = x.size(2), h = x.size(3), wd = x.size(4);
+  // Taps of the (Cout, Cin, 3, 3, 3) correlation kernel read by parity 0 and parity 1.
+  const auto opts = at::TensorOptions().dtype(at::kLong).device(x.device());
+  const at::Tensor taps[2] = {at::tensor({1}, opts), at::tensor({2, 0}, opts)};
+  const auto kernel = w.transpose(0, 1);
+  // x[m + 1] = 0 past the end. Every parity reads this one contiguous tensor: parity 0 (one tap)
+  // computes one plane, row and column too many, which are dropped; a narrowed input would be
+  // copied by every convolution instead.
+  const auto padded = at::constant_pad_nd(x, {0, 1, 0, 1, 0, 1});
+  for (int64_t a = 0; a < 2; ++a) {
+    for (int64_t p = 0; p < 2; ++p) {
+      for (int64_t q = 0; q < 2; ++q) {
+        auto k = kernel.index_select(2, taps[a]).index_select(3, taps[p]).index_select(4, taps[q]);
+        emit(a, p, q, at::conv3d(padded, k.contiguous(), b).narrow(2, 0, d).narrow(3, 0, h).narrow(
+                          4, 0, wd));
+      }
+    }
+  }
+}
+
+// (B, C, 2D, 2H, 2W) viewed as (B, C, D, 2, H, 2, W, 2), parity (a, p, q) selected.
+at::Tensor ParityView(const at::Tensor& full, int64_t a, int64_t p, int64_t q) {
+  const int64_t n = full.size(0), c = full.size(1), d = full.size(2) / 2, h = full.size(3) / 2,
+                w = full.size(4) / 2;
+  return full.view({n, c, d, 2, h, 2, w, 2}).select(7, q).select(5, p).select(3, a);
+}
+
+}  // namespace
+
 at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
                                   const at::Tensor& weight,
                                   const at::Tensor& bias) {
@@ -67,24 +102,32 @@ at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
   const auto w = weight.to(x.scalar_type());
   const auto b = bias.defined() ? bias.to(x.scalar_type()) : bias;
   if (x.is_cuda()) return at::conv_transpose3d(x, w, b, 2, 1, 1);
-  const int64_t n = x.size(0), cout = w.size(1), d = x.size(2), h = x.size(3), wd = x.size(4);
-  // Taps of the (Cout, Cin, 3, 3, 3) correlation kernel read by parity 0 and parity 1.
-  const auto opts = at::TensorOptions().dtype(at::kLong).device(x.device());
-  const at::Tensor taps[2] = {at::tensor({1}, opts), at::tensor({2, 0}, opts)};
-  auto kernel = w.transpose(0, 1);
-  auto padded = at::constant_pad_nd(x, {0, 1, 0, 1, 0, 1});  // x[m + 1] = 0 past the end
-  // (B, Cout, D, 2, H, 2, W, 2): output index 2m + parity, written one parity at a time.
-  auto out = at::empty({n, cout, d, 2, h, 2, wd, 2}, x.options());
-  for (int64_t a = 0; a < 2; ++a) {
-    for (int64_t p = 0; p < 2; ++p) {
-      for (int64_t q = 0; q < 2; ++q) {
-        auto k = kernel.index_select(2, taps[a]).index_select(3, taps[p]).index_select(4, taps[q]);
-        auto in = padded.narrow(2, 0, d + a).narrow(3, 0, h + p).narrow(4, 0, wd + q);
-        out.select(7, q).select(5, p).select(3, a).copy_(at::conv3d(in, k.contiguous(), b));
-      }
-    }
+  auto out = at::empty({x.size(0), w.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)},
+                       x.options());
+  ForEachParity(x, w, b, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
+    ParityView(out, a, p, q).copy_(y);
+  });
+  return out;
+}
+
+void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
+                                   const at::Tensor& weight,
+                                   const at::Tensor& bias,
+                                   at::Tensor& sum) {
+  CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
+  CheckShape(weight, {x.size(1), kAnyDim, 3, 3, 3}, "weight");
+  CheckShape(sum, {x.size(0), weight.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)}, "sum");
+  CheckArg(!c10::GradMode::is_enabled() && sum.is_contiguous(),
+           "ConvTranspose3dStride2ReluAdd: inference only (no autograd), contiguous sum");
+  const auto w = weight.to(x.scalar_type());
+  const auto b = bias.defined() ? bias.to(x.scalar_type()) : bias;
+  if (x.is_cuda()) {
+    sum.add_(at::conv_transpose3d(x, w, b, 2, 1, 1).relu_());
+    return;
   }
-  return out.view({n, cout, 2 * d, 2 * h, 2 * wd});
+  ForEachParity(x, w, b, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
+    ParityView(sum, a, p, q).add_(y.relu_());
+  });
 }
 
 ConvBnReLU2dImpl::ConvBnReLU2dImpl(int64_t in_channels,
@@ -155,6 +198,14 @@ at::Tensor DeconvBnReLU3dImpl::forward(const at::Tensor& x) {
     return ConvTranspose3dStride2(x, w, b).relu_();
   }
   return BatchNormCast(ConvTranspose3dStride2(x, deconv->weight), bn).relu_();
+}
+
+void DeconvBnReLU3dImpl::ForwardAddInPlace(const at::Tensor& x, at::Tensor& skip) {
+  CheckArg(Inference(*this),
+           "DeconvBnReLU3d::ForwardAddInPlace: inference (eval mode, no autograd) only");
+  auto [w, b] = FoldBatchNorm(deconv->weight, bn, /*out_axis=*/1, x);
+  if (!skip.is_contiguous()) skip = skip.contiguous();
+  ConvTranspose3dStride2ReluAdd(x, w, b, skip);
 }
 
 }  // namespace m3vs::model

@@ -29,6 +29,13 @@ bool Inference(const torch::nn::Module& module);
 at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
                                   const at::Tensor& weight,
                                   const at::Tensor& bias = {});
+// sum += relu(ConvTranspose3dStride2(x, weight, bias)), one parity at a time, so the full
+// transposed-convolution output is never held. Inference only (no autograd).
+//   sum (B, Cout, 2D, 2H, 2W), contiguous, in x's dtype
+void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
+                                   const at::Tensor& weight,
+                                   const at::Tensor& bias,
+                                   at::Tensor& sum);
 
 // Conv2d(bias=false) -> BatchNorm2d -> ReLU (or no ReLU when relu = false).
 class ConvBnReLU2dImpl : public torch::nn::Module {
@@ -76,6 +83,9 @@ class DeconvBnReLU3dImpl : public torch::nn::Module {
   DeconvBnReLU3dImpl(int64_t in_channels, int64_t out_channels);
   // x (B, Cin, D, H, W) -> (B, Cout, 2D, 2H, 2W)
   at::Tensor forward(const at::Tensor& x);
+  // Inference: skip += forward(x) without holding forward(x) whole (the U-Net's skip sums).
+  //   skip (B, Cout, 2D, 2H, 2W)
+  void ForwardAddInPlace(const at::Tensor& x, at::Tensor& skip);
 
   torch::nn::ConvTranspose3d deconv{nullptr};
   torch::nn::BatchNorm3d bn{nullptr};

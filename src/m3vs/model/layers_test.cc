@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 #include <torch/csrc/autograd/grad_mode.h>
 
+#include "m3vs/util/errors.h"
 #include "tests/testing.h"
 
 namespace m3vs::model {
@@ -52,6 +53,19 @@ TEST(ConvTranspose3dStride2, BFloat16CloseToFloat) {
   EXPECT_ALLCLOSE(y.to(at::kFloat), expected, 2e-2, 5e-2);
 }
 
+TEST(ConvTranspose3dStride2, ReluAddEqualsSumOfTheParts) {
+  auto x = at::randn({2, 5, 3, 4, 6}, at::kDouble);
+  auto w = at::randn({5, 4, 3, 3, 3}, at::kDouble), b = at::randn({4}, at::kDouble);
+  auto skip = at::randn({2, 4, 6, 8, 12}, at::kDouble);
+  auto expected = skip + at::conv_transpose3d(x, w, b, 2, 1, 1).relu();
+  torch::NoGradGuard no_grad;
+  auto sum = skip.clone();
+  ConvTranspose3dStride2ReluAdd(x, w, b, sum);
+  EXPECT_ALLCLOSE(sum, expected, 1e-12, 1e-12);
+  auto wrong = at::zeros({2, 4, 6, 8, 11}, at::kDouble);
+  EXPECT_THROW(ConvTranspose3dStride2ReluAdd(x, w, b, wrong), InvalidArgument);
+}
+
 // In eval mode without autograd the BatchNorm is folded into the convolution; the result must
 // equal the eval-mode module run with autograd on (unfolded).
 TEST(ConvBnReLU3d, FoldedInferenceEqualsUnfolded) {
@@ -76,6 +90,10 @@ TEST(DeconvBnReLU3d, FoldedInferenceEqualsUnfoldedAndAten) {
   EXPECT_ALLCLOSE(deconv->forward(x), unfolded, 1e-5, 1e-5);
   // bf16 inference runs natively (ATen's CPU bf16 transposed conv rejects these weights).
   EXPECT_ALLCLOSE(deconv->forward(x.to(at::kBFloat16)).to(at::kFloat), unfolded, 3e-2, 6e-2);
+  auto skip = at::randn({1, 3, 6, 8, 10});
+  auto sum = skip.clone();
+  deconv->ForwardAddInPlace(x, sum);
+  EXPECT_ALLCLOSE(sum, skip + unfolded, 1e-5, 1e-5);
 }
 
 }  // namespace

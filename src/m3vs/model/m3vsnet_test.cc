@@ -192,7 +192,7 @@ TEST(M3vsNetTest, TiledAndDepthChunkedInferenceEqualsWholeImage) {
   EXPECT_ALLCLOSE(parts.refined_depth, whole.refined_depth, 1e-5, 1e-4);
 }
 
-// conv0 on depth slabs with halo planes gives the U-Net's logits of the whole volume.
+// conv0 and prob on depth slabs with halo planes give the U-Net's logits of the whole volume.
 TEST(M3vsNetTest, UNetOnDepthSlabsEqualsWholeVolume) {
   CostRegNet unet;
   RandomizeBatchNorm(*unet);
