@@ -11,6 +11,7 @@
 
 #include "m3vs/cli/commands.h"
 #include "m3vs/train/profile.h"
+#include "m3vs/util/cpu_allocator.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 #include "m3vs/util/logging.h"
@@ -235,7 +236,17 @@ int RunBenchCommand(int argc, char** argv) {
     if (preset) j["reference"] = {{"release", preset->release}, {"goal", preset->goal}};
     j["env"] = {{"OPENBLAS_CORETYPE", EnvValue("OPENBLAS_CORETYPE")},
                 {"OPENBLAS_L2_SIZE", EnvValue("OPENBLAS_L2_SIZE")},
-                {"OMP_NUM_THREADS", EnvValue("OMP_NUM_THREADS")}};
+                {"OMP_NUM_THREADS", EnvValue("OMP_NUM_THREADS")},
+                {"M3VS_MALLOC", EnvValue("M3VS_MALLOC")}};
+    j["memory_mode"] = ToString(CurrentMemoryMode());
+    if (const CachingCpuAllocator* a = InstalledCpuAllocator()) {
+      const CpuAllocatorStats s = a->Stats();  // over every run so far
+      j["cpu_allocator"] = {{"peak_live_bytes", s.peak_live_bytes},
+                            {"peak_mapped_bytes", s.peak_mapped_bytes},
+                            {"hits", s.hits},
+                            {"misses", s.misses},
+                            {"unmapped", s.unmapped}};
+    }
     j["hardware_threads"] = HardwareThreads();
     j["command"] = command;
     out["runs"].push_back(j);

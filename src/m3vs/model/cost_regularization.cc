@@ -104,8 +104,7 @@ at::Tensor CostRegNetImpl::Decode(at::Tensor x0, int64_t slab) {
   const VolumePlanes planes = [&x](int64_t d0, int64_t n) { return x.narrow(2, d0, n); };
   for (int64_t d0 = 0; d0 < depth; d0 += slab) {
     const int64_t n = std::min(slab, depth - d0);
-    out.narrow(2, d0, n).copy_(
-        at::conv3d(HaloSlab(planes, depth, d0, n), w, b, 1, at::IntArrayRef{0, 1, 1}));
+    out.narrow(2, d0, n).copy_(Conv3dDepthSlab(HaloSlab(planes, depth, d0, n), w, b));
   }
   return out.squeeze(1);
 }

@@ -4,6 +4,7 @@
 #include <c10/core/GradMode.h>
 #include <torch/nn/functional/activation.h>
 
+#include <array>
 #include <utility>
 
 #include "m3vs/util/errors.h"
@@ -130,6 +131,16 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
   });
 }
 
+at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias) {
+  const std::array<int64_t, 3> padding{0, 1, 1}, ones{1, 1, 1};  // owned: IntArrayRef only views
+  const auto t = x.scalar_type();
+  if (x.device().is_cpu() && at::hasMKLDNN() && !c10::GradMode::is_enabled() &&
+      (t == at::kFloat || t == at::kBFloat16)) {
+    return at::mkldnn_convolution(x.contiguous(), weight.contiguous(), bias, padding, ones, ones, 1);
+  }
+  return at::conv3d(x, weight, bias, /*stride=*/1, padding);
+}
+
 ConvBnReLU2dImpl::ConvBnReLU2dImpl(int64_t in_channels,
                                    int64_t out_channels,
                                    int64_t kernel,
@@ -178,7 +189,7 @@ at::Tensor ConvBnReLU3dImpl::ForwardDepthSlab(const at::Tensor& x) {
   CheckArg(stride_ == 1 && Inference(*this),
            "ConvBnReLU3d::ForwardDepthSlab: stride-1 inference (eval mode, no autograd) only");
   auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
-  return at::conv3d(x, w, b, /*stride=*/1, /*padding=*/at::IntArrayRef{0, 1, 1}).relu_();
+  return Conv3dDepthSlab(x, w, b).relu_();
 }
 
 DeconvBnReLU3dImpl::DeconvBnReLU3dImpl(int64_t in_channels, int64_t out_channels) {

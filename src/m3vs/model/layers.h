@@ -37,6 +37,14 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
                                    const at::Tensor& bias,
                                    at::Tensor& sum);
 
+// A k3 stride-1 convolution of a depth slab that carries its own halo planes: no padding along D,
+// 1 along H and W. x (B, Cin, n + 2, H, W), weight (Cout, Cin, 3, 3, 3) -> (B, Cout, n, H, W).
+// ATen sends a 5-D CPU convolution to oneDNN only when B * Cin * D * H > 20480, which a thin
+// slab of few channels misses although the whole tensor qualifies (it then runs slow_conv3d,
+// 6x slower here for prob's 8 -> 1 channels at 640x512), so without autograd this calls oneDNN
+// directly.
+at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias);
+
 // Conv2d(bias=false) -> BatchNorm2d -> ReLU (or no ReLU when relu = false).
 class ConvBnReLU2dImpl : public torch::nn::Module {
  public:

@@ -66,6 +66,16 @@ TEST(ConvTranspose3dStride2, ReluAddEqualsSumOfTheParts) {
   EXPECT_THROW(ConvTranspose3dStride2ReluAdd(x, w, b, wrong), InvalidArgument);
 }
 
+TEST(Conv3dDepthSlab, EqualsAtenWithoutDepthPadding) {
+  auto x = at::randn({1, 8, 6, 10, 12}), w = at::randn({1, 8, 3, 3, 3}), b = at::randn({1});
+  auto expected = at::conv3d(x, w, b, 1, at::IntArrayRef{0, 1, 1});
+  EXPECT_ALLCLOSE(Conv3dDepthSlab(x, w, b), expected, 1e-5, 1e-5);  // autograd on: ATen
+  torch::NoGradGuard no_grad;
+  auto y = Conv3dDepthSlab(x.narrow(2, 1, 5), w, {});  // non-contiguous, no bias
+  EXPECT_ALLCLOSE(y, at::conv3d(x.narrow(2, 1, 5), w, {}, 1, at::IntArrayRef{0, 1, 1}), 1e-5, 1e-5);
+  EXPECT_EQ(y.sizes(), (at::IntArrayRef{1, 1, 3, 10, 12}));
+}
+
 // In eval mode without autograd the BatchNorm is folded into the convolution; the result must
 // equal the eval-mode module run with autograd on (unfolded).
 TEST(ConvBnReLU3d, FoldedInferenceEqualsUnfolded) {

@@ -16,6 +16,9 @@
 #include <thread>
 #include <vector>
 
+#include "m3vs/util/cpu_allocator.h"
+#include "m3vs/util/logging.h"
+
 namespace m3vs {
 
 int HardwareThreads() { return std::max(1u, std::thread::hardware_concurrency()); }
@@ -25,17 +28,48 @@ int SetNumThreads(int n) {
   return at::get_num_threads();
 }
 
-bool ReuseFreedMemory() {
-  const char* mode = std::getenv("M3VS_MALLOC");
-  if (mode && std::strcmp(mode, "system") == 0) return false;
-#if defined(__GLIBC__)
-  // Serve every block from the heap (mmap'd blocks are unmapped on free) and never trim it.
-  return mallopt(M_MMAP_MAX, 0) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1 &&
-         mallopt(M_TOP_PAD, 64 << 20) == 1;
-#else
-  return false;
-#endif
+namespace {
+MemoryMode g_memory_mode = MemoryMode::kSystem;
+}  // namespace
+
+const char* ToString(MemoryMode mode) {
+  switch (mode) {
+    case MemoryMode::kCache: return "cache";
+    case MemoryMode::kHeap: return "heap";
+    case MemoryMode::kSystem: return "system";
+  }
+  return "?";
 }
+
+MemoryMode ReuseFreedMemory() {
+  MemoryMode want = MemoryMode::kCache;
+  if (const char* env = std::getenv("M3VS_MALLOC"); env && *env) {
+    const std::string v = env;
+    if (v == "heap") {
+      want = MemoryMode::kHeap;
+    } else if (v == "system") {
+      want = MemoryMode::kSystem;
+    } else if (v != "cache") {
+      LogWarning("M3VS_MALLOC=" + v + " is not cache, heap or system; using cache");
+    }
+  }
+  if (want == MemoryMode::kCache) {
+    InstallCachingCpuAllocator();
+  } else if (want == MemoryMode::kHeap) {
+#if defined(__GLIBC__)
+    // Serve every block from the heap (mmap'd blocks are unmapped on free) and never trim it.
+    const bool ok = mallopt(M_MMAP_MAX, 0) == 1 && mallopt(M_TRIM_THRESHOLD, 1 << 30) == 1 &&
+                    mallopt(M_TOP_PAD, 64 << 20) == 1;
+    if (!ok) want = MemoryMode::kSystem;
+#else
+    want = MemoryMode::kSystem;
+#endif
+  }
+  g_memory_mode = want;
+  return want;
+}
+
+MemoryMode CurrentMemoryMode() { return g_memory_mode; }
 
 int64_t PeakRssBytes() {
   std::ifstream in("/proc/self/status");

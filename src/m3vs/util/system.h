@@ -12,13 +12,22 @@ namespace m3vs {
 int SetNumThreads(int n);
 int HardwareThreads();
 
-// Keeps freed memory in the process for reuse instead of returning it to the kernel (glibc: no
-// mmap for large blocks, no heap trimming). Tensors of the same sizes are allocated every step;
-// with the default allocator each large one is a fresh mmap whose pages fault in on first touch
-// (about 1.2 s/GiB on a VM). Peak RSS is unchanged; memory is returned at exit. Call once at
-// startup, before large allocations. Returns false where unsupported (non-glibc) or when the
-// environment sets M3VS_MALLOC=system.
-bool ReuseFreedMemory();
+// How large freed CPU blocks are kept. Tensors of the same sizes are allocated every step; with
+// the system allocator each large one is a fresh mmap whose pages fault in on first touch (about
+// 1.2 s/GiB on a VM).
+enum class MemoryMode {
+  kCache,   // CachingCpuAllocator (util/cpu_allocator.h): reuse, resident memory near live peak
+  kHeap,    // glibc: no mmap, no trimming; reuse, but the heap fragments (up to 2x live)
+  kSystem,  // the system allocator unchanged
+};
+const char* ToString(MemoryMode mode);
+
+// Applies M3VS_MALLOC=cache|heap|system (default cache; an unknown value warns and uses cache).
+// Call once at startup, before large allocations. Returns the mode in effect: kSystem where the
+// chosen one is unsupported (kHeap needs glibc).
+MemoryMode ReuseFreedMemory();
+// The mode the last ReuseFreedMemory() put in effect (kSystem before any call).
+MemoryMode CurrentMemoryMode();
 
 // Peak resident set size of this process in bytes (VmHWM from /proc/self/status), 0 if unknown.
 int64_t PeakRssBytes();

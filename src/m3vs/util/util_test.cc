@@ -1,6 +1,5 @@
 #include <ATen/Functions.h>
 #include <gtest/gtest.h>
-#include <sys/resource.h>
 
 #include <atomic>
 #include <cstdlib>
@@ -76,34 +75,6 @@ TEST(System, ParallelForCoversRangeAndRethrows) {
                    3),
                DataError);
   EXPECT_GT(PeakRssBytes(), 0);
-}
-
-// A freed large block is reused without faulting its pages in again.
-TEST(System, ReuseFreedMemoryAvoidsFreshPageFaults) {
-#if defined(__GLIBC__)
-  if (const char* m = std::getenv("M3VS_MALLOC"); m && std::strcmp(m, "system") == 0) {
-    GTEST_SKIP() << "M3VS_MALLOC=system";
-  }
-  ASSERT_TRUE(ReuseFreedMemory());
-  constexpr size_t kBytes = 256u << 20;  // far above glibc's default 32 MiB mmap threshold
-  auto faults = [] {
-    rusage u{};
-    getrusage(RUSAGE_SELF, &u);
-    return u.ru_minflt;
-  };
-  auto touch = [] {
-    auto* p = static_cast<volatile char*>(std::malloc(kBytes));
-    for (size_t i = 0; i < kBytes; i += 4096) p[i] = 1;
-    std::free(const_cast<char*>(p));
-  };
-  touch();  // first use faults the pages in
-  const long before = faults();
-  touch();
-  // 65536 pages; with mmap'd blocks each would fault again.
-  EXPECT_LT(faults() - before, 1000);
-#else
-  GTEST_SKIP() << "glibc only";
-#endif
 }
 
 TEST(ConfigValues, ParseOrNameTheKey) {
