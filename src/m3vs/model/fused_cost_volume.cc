@@ -7,7 +7,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "m3vs/geometry/camera.h"
@@ -42,10 +45,11 @@ using torch::autograd::variable_list;
 
 // One call: features channels-last, (B, V, Hf, Wf, C) flat, followed by one zero row of C values
 // (the "sink") that taps outside the source point at; hom (B, V, 12) = [K_s R K_r^-1 | K_s t]
-// row-major, as HomographyWarp, and depths (B, D), both double. T = float or double.
-template <typename T>
+// row-major, as HomographyWarp, and depths (B, D), both double. T = float or double, the compute
+// type; S the stored feature type: T, or bfloat16 with T = float (half the bytes to gather).
+template <typename T, typename S = T>
 struct Problem {
-  const T* feat;
+  const S* feat;
   const double* hom;
   const double* depths;
   int64_t b, v, c, hs, ws, d, h, w, x0, y0;
@@ -54,6 +58,16 @@ struct Problem {
   int64_t Rows() const { return b * d * h; }
 };
 
+M3VS_ALWAYS_INLINE float Widen(float x) { return x; }
+M3VS_ALWAYS_INLINE double Widen(double x) { return x; }
+// bfloat16 is the top half of a float32: exact, and a shift the compiler vectorises.
+M3VS_ALWAYS_INLINE float Widen(c10::BFloat16 x) {
+  const uint32_t bits = static_cast<uint32_t>(x.x) << 16;
+  float f;
+  std::memcpy(&f, &bits, sizeof f);
+  return f;
+}
+
 // One source view's taps for one reference row. The j-th pixel with any tap inside the source is
 // column xs[j]; tap k reads C channels at off[4j + k] (the sink if outside) with weight wt[4j + k].
 template <typename T>
@@ -61,28 +75,38 @@ struct RowTaps {
   std::vector<int32_t> xs;
   std::vector<int64_t> off;
   std::vector<T> wt;
+  std::vector<double> sx, sy, z;  // every column's projection (scratch)
   int64_t n = 0;
-  explicit RowTaps(int64_t w) : xs(w), off(4 * w), wt(4 * w) {}
+  explicit RowTaps(int64_t w) : xs(w), off(4 * w), wt(4 * w), sx(w), sy(w), z(w) {}
 };
 
 // Projects reference row y (window-relative) at depth plane d into source view v, in double.
 // Taps and weights follow grid_sample (align_corners = true, zero padding): a corner contributes
-// only if it lies inside the map.
-template <typename T>
+// only if it lies inside the map. The projection runs first over the whole row without branches,
+// so it vectorises (two double divisions per pixel); then the pixels that land are compacted.
+template <typename T, typename S>
 M3VS_ALWAYS_INLINE void ProjectRow(
-    const Problem<T>& p, int64_t b, int64_t v, int64_t d, int64_t y, RowTaps<T>& taps) {
+    const Problem<T, S>& p, int64_t b, int64_t v, int64_t d, int64_t y, RowTaps<T>& taps) {
   const double* r = p.hom + (b * p.v + v) * 12;
   const double* t = r + 9;
   const double depth = p.depths[b * p.d + d], ry = static_cast<double>(p.y0 + y);
   const int64_t row_step = p.ws * p.c, sink = p.Sink(), plane = (b * p.v + v) * p.Plane();
-  int64_t n = 0;
+  double* __restrict__ sxs = taps.sx.data();
+  double* __restrict__ sys = taps.sy.data();
+  double* __restrict__ zs = taps.z.data();
   for (int64_t x = 0; x < p.w; ++x) {
     const double rx = static_cast<double>(p.x0 + x);
     const double p0 = (r[0] * rx + r[1] * ry + r[2]) * depth + t[0];
     const double p1 = (r[3] * rx + r[4] * ry + r[5]) * depth + t[1];
     const double p2 = (r[6] * rx + r[7] * ry + r[8]) * depth + t[2];
-    if (!(p2 > geometry::kMinDepth)) continue;  // behind the source camera (or NaN): 0
-    const double sx = p0 / p2, sy = p1 / p2;
+    sxs[x] = p0 / p2;
+    sys[x] = p1 / p2;
+    zs[x] = p2;
+  }
+  int64_t n = 0;
+  for (int64_t x = 0; x < p.w; ++x) {
+    if (!(zs[x] > geometry::kMinDepth)) continue;  // behind the source camera (or NaN): 0
+    const double sx = sxs[x], sy = sys[x];
     // No corner inside (also rejects NaN and values too large for an integer).
     if (!(sx > -1.0 && sx < static_cast<double>(p.ws) && sy > -1.0 &&
           sy < static_cast<double>(p.hs))) {
@@ -111,8 +135,8 @@ M3VS_ALWAYS_INLINE void ProjectRow(
 
 // The hot loops run over the C contiguous channels of a tap, so they vectorise.
 // Pixel j of `t`: out = its sample (kAccumulate: sum += sample, sq += sample^2), (C) values.
-template <bool kAccumulate, typename T>
-M3VS_ALWAYS_INLINE void SamplePixel(const T* feat,
+template <bool kAccumulate, typename T, typename S>
+M3VS_ALWAYS_INLINE void SamplePixel(const S* feat,
                                     const RowTaps<T>& t,
                                     int64_t j,
                                     int64_t c,
@@ -120,11 +144,12 @@ M3VS_ALWAYS_INLINE void SamplePixel(const T* feat,
                                     T* __restrict__ sq) {
   const int64_t* off = &t.off[4 * j];
   const T* w = &t.wt[4 * j];
-  const T *p0 = feat + off[0], *p1 = feat + off[1], *p2 = feat + off[2], *p3 = feat + off[3];
+  const S *p0 = feat + off[0], *p1 = feat + off[1], *p2 = feat + off[2], *p3 = feat + off[3];
   out += t.xs[j] * c;
   sq += t.xs[j] * c;
   M3VS_IVDEP for (int64_t i = 0; i < c; ++i) {
-    const T v = w[0] * p0[i] + w[1] * p1[i] + w[2] * p2[i] + w[3] * p3[i];  // grid_sample order
+    // grid_sample's order
+    const T v = w[0] * Widen(p0[i]) + w[1] * Widen(p1[i]) + w[2] * Widen(p2[i]) + w[3] * Widen(p3[i]);
     if (kAccumulate) {
       out[i] += v;
       sq[i] += v * v;
@@ -151,7 +176,8 @@ template <typename T>
 struct RowScratch {
   std::vector<T> sum, sq, g, vals;  // vals: (V - 1, w, C) source samples (backward)
   std::vector<RowTaps<T>> taps;
-  explicit RowScratch(const Problem<T>& p)
+  template <typename S>
+  explicit RowScratch(const Problem<T, S>& p)
       : sum(p.w * p.c),
         sq(p.w * p.c),
         g(p.w * p.c),
@@ -159,21 +185,84 @@ struct RowScratch {
         taps(p.v - 1, RowTaps<T>(p.w)) {}
 };
 
+// (w, C) row-major float -> dst[ch * stride + x] in OutT. Full 8 x 8 tiles are transposed in
+// registers (an element-wise loop gathers with one insert per value and took a quarter of the
+// kernel's time); bfloat16 is rounded to nearest even, NaN to 0x7FC0, as c10::BFloat16(float).
+#if defined(__clang__) || (defined(__GNUC__) && __GNUC__ >= 12)
+#define M3VS_SHUFFLEVECTOR 1
+typedef float V8f __attribute__((vector_size(32)));
+typedef uint32_t V8u __attribute__((vector_size(32)));
+typedef int32_t V8i __attribute__((vector_size(32)));
+typedef uint16_t V8h __attribute__((vector_size(16)));
+
+M3VS_ALWAYS_INLINE void Store8(float* dst, V8f v) { std::memcpy(dst, &v, sizeof v); }
+M3VS_ALWAYS_INLINE void Store8(c10::BFloat16* dst, V8f v) {
+  V8u u;
+  std::memcpy(&u, &v, sizeof u);
+  const V8u nan = reinterpret_cast<V8u>(V8i(v != v));
+  const V8u rounded = (u + (((u >> 16) & 1u) + 0x7FFFu)) >> 16;
+  const V8h h = __builtin_convertvector((rounded & ~nan) | (0x7FC0u & nan), V8h);
+  std::memcpy(static_cast<void*>(dst), &h, sizeof h);
+}
+
+template <typename OutT>
+M3VS_ALWAYS_INLINE void Transpose8x8(const float* src, int64_t c, OutT* dst, int64_t stride) {
+  V8f r[8], t[8], u[8];
+  for (int j = 0; j < 8; ++j) std::memcpy(&r[j], src + j * c, sizeof r[j]);
+  for (int i = 0; i < 8; i += 2) {
+    t[i] = __builtin_shufflevector(r[i], r[i + 1], 0, 8, 1, 9, 4, 12, 5, 13);
+    t[i + 1] = __builtin_shufflevector(r[i], r[i + 1], 2, 10, 3, 11, 6, 14, 7, 15);
+  }
+  for (int i = 0; i < 8; i += 4) {
+    for (int k = 0; k < 2; ++k) {
+      u[i + 2 * k] = __builtin_shufflevector(t[i + k], t[i + k + 2], 0, 1, 8, 9, 4, 5, 12, 13);
+      u[i + 2 * k + 1] =
+          __builtin_shufflevector(t[i + k], t[i + k + 2], 2, 3, 10, 11, 6, 7, 14, 15);
+    }
+  }
+  for (int k = 0; k < 4; ++k) {
+    Store8(dst + k * stride, __builtin_shufflevector(u[k], u[k + 4], 0, 1, 2, 3, 8, 9, 10, 11));
+    Store8(dst + (k + 4) * stride,
+           __builtin_shufflevector(u[k], u[k + 4], 4, 5, 6, 7, 12, 13, 14, 15));
+  }
+}
+#endif
+
+template <typename T, typename OutT>
+M3VS_ALWAYS_INLINE void TransposeRow(
+    const T* src, int64_t w, int64_t c, OutT* dst, int64_t stride) {
+  int64_t x0 = 0;
+#ifdef M3VS_SHUFFLEVECTOR
+  if constexpr (std::is_same_v<T, float>) {
+    if (c % 8 == 0) {
+      for (; x0 + 8 <= w; x0 += 8) {
+        for (int64_t ch = 0; ch < c; ch += 8) {
+          Transpose8x8(src + x0 * c + ch, c, dst + ch * stride + x0, stride);
+        }
+      }
+    }
+  }
+#endif
+  for (int64_t ch = 0; ch < c; ++ch) {
+    for (int64_t x = x0; x < w; ++x) dst[ch * stride + x] = OutT(src[x * c + ch]);
+  }
+}
+
 // Output row (b, d, y): sum and sum of squares over the views in (w, C), then the variance
 // transposed into the C rows of w values of out[b, :, d, y, :].
-template <typename T, typename OutT>
-M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T>& p,
+template <typename T, typename S, typename OutT>
+M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T, S>& p,
                                        int64_t row,
                                        RowScratch<T>& r,
                                        OutT* out) {
   const T inv_v = static_cast<T>(1.0 / static_cast<double>(p.v));
   const int64_t n = p.w * p.c, y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d);
-  const T* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * p.c;
+  const S* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * p.c;
   T* __restrict__ sum = r.sum.data();
   T* __restrict__ sq = r.sq.data();
   for (int64_t i = 0; i < n; ++i) {
-    sum[i] = ref[i];
-    sq[i] = ref[i] * ref[i];
+    sum[i] = Widen(ref[i]);
+    sq[i] = sum[i] * sum[i];
   }
   for (int64_t v = 1; v < p.v; ++v) {
     ProjectRow(p, b, v, d, y, r.taps[0]);
@@ -184,10 +273,7 @@ M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T>& p,
     sq[i] = sq[i] * inv_v - mean * mean;
   }
   OutT* o = out + (b * p.c * p.d + d) * p.h * p.w + y * p.w;
-  const int64_t channel_stride = p.d * p.h * p.w;
-  for (int64_t ch = 0; ch < p.c; ++ch) {
-    for (int64_t x = 0; x < p.w; ++x) o[ch * channel_stride + x] = OutT(sq[x * p.c + ch]);
-  }
+  TransposeRow(sq, p.w, p.c, o, /*stride=*/p.d * p.h * p.w);
 }
 
 // Backward of row (b, d, y): recomputes the samples; d var / d w_v = (2 / V)(w_v - mean) times the
@@ -241,7 +327,7 @@ M3VS_ALWAYS_INLINE void BackwardRowImpl(
 M3VS_ROW_CLONES(float, float)
 M3VS_ROW_CLONES(double, double)
 #undef M3VS_ROW_CLONES
-M3VS_VECTOR_CLONES void ForwardRow(const Problem<float>& p,
+M3VS_VECTOR_CLONES void ForwardRow(const Problem<float, c10::BFloat16>& p,
                                    int64_t row,
                                    RowScratch<float>& r,
                                    c10::BFloat16* out) {
@@ -258,13 +344,13 @@ at::Tensor ChannelsLast(const at::Tensor& t, at::ScalarType dtype) {
   return flat;
 }
 
-template <typename T>
-Problem<T> MakeProblem(const at::Tensor& feat_cl,
+template <typename T, typename S = T>
+Problem<T, S> MakeProblem(const at::Tensor& feat_cl,
                        const at::Tensor& features,
                        const at::Tensor& hom,
                        const at::Tensor& depths,
                        const geometry::PixelWindow& win) {
-  return {feat_cl.data_ptr<T>(),
+  return {feat_cl.data_ptr<S>(),
           hom.data_ptr<double>(),
           depths.data_ptr<double>(),
           features.size(0),
@@ -279,14 +365,15 @@ Problem<T> MakeProblem(const at::Tensor& feat_cl,
           win.y0};
 }
 
-// T: compute type; OutT: output element type (T or c10::BFloat16). Parallel over output rows.
-template <typename T, typename OutT>
+// T: compute type; S: stored feature type and OutT: output element type (both T, or both
+// c10::BFloat16 with T = float). Parallel over output rows.
+template <typename T, typename S, typename OutT>
 at::Tensor RunForwardAs(const at::Tensor& features,
                         const at::Tensor& hom,
                         const at::Tensor& depths,
                         const geometry::PixelWindow& win) {
-  auto feat = ChannelsLast(features, c10::CppTypeToScalarType<T>::value);
-  const auto p = MakeProblem<T>(feat, features, hom, depths, win);
+  auto feat = ChannelsLast(features, c10::CppTypeToScalarType<S>::value);
+  const auto p = MakeProblem<T, S>(feat, features, hom, depths, win);
   at::Tensor out = at::empty({p.b, p.c, p.d, p.h, p.w}, features.options());
   OutT* o = out.data_ptr<OutT>();
   at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
@@ -303,11 +390,11 @@ at::Tensor RunForward(const at::Tensor& features,
                       const geometry::PixelWindow& win) {
   switch (features.scalar_type()) {
     case at::kDouble:
-      return RunForwardAs<double, double>(features, hom, depths, win);
+      return RunForwardAs<double, double, double>(features, hom, depths, win);
     case at::kBFloat16:
-      return RunForwardAs<float, c10::BFloat16>(features, hom, depths, win);
+      return RunForwardAs<float, c10::BFloat16, c10::BFloat16>(features, hom, depths, win);
     default:
-      return RunForwardAs<float, float>(features, hom, depths, win);
+      return RunForwardAs<float, float, float>(features, hom, depths, win);
   }
 }
 

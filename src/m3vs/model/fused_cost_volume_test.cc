@@ -135,8 +135,12 @@ TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat64) {
   EXPECT_ALLCLOSE(part, whole.narrow(3, 5, 9).narrow(4, 3, 14), 1e-12, 1e-14);
 }
 
+// 16 channels: rows of the output are transposed in 8 x 8 tiles (plus the columns left over in
+// the 14-wide sub-window); 12 channels: element by element.
 TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat32) {
-  auto rig = MakeRig(2, 12, 20, 24);
+ for (int64_t channels : {12, 16}) {
+  SCOPED_TRACE(channels);
+  auto rig = MakeRig(2, channels, 20, 24);
   auto features = rig.features.to(at::kFloat);
   for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
     auto fused = Volume(rig, features, CostVolumeKernel::kFused, win);
@@ -148,9 +152,26 @@ TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat32) {
   // kAuto picks the fused kernel for CPU float tensors.
   EXPECT_TRUE(at::equal(Volume(rig, features, CostVolumeKernel::kAuto),
                         Volume(rig, features, CostVolumeKernel::kFused)));
+ }
 }
 
 TEST(FusedCostVolumeTest, ForwardBFloat16MatchesFloatOfTheSameInputs) {
+  // Computed in float from the same values and rounded once: each output is a correct bf16
+  // rounding of the float kernel's output (within half a bf16 step; float rounding may tip a
+  // near-tie either way). 16 channels take the tiled transpose, 12 the element loop.
+  for (int64_t channels : {12, 16}) {
+    auto r = MakeRig(1, channels, 20, 24);
+    auto bf16 = r.features.to(at::kBFloat16);
+    for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
+      auto x = Volume(r, bf16.to(at::kFloat), CostVolumeKernel::kFused, win).to(at::kDouble);
+      auto got = Volume(r, bf16, CostVolumeKernel::kFused, win);
+      ASSERT_EQ(got.scalar_type(), at::kBFloat16);
+      auto excess = (got.to(at::kDouble) - x).abs() - x.abs() * std::ldexp(1.0, -8);
+      EXPECT_LE(excess.max().item<double>(), 1e-12) << channels;
+      const auto ties = got.ne(x.to(at::kFloat).to(at::kBFloat16)).sum().item<int64_t>();
+      EXPECT_LE(ties * 1000, got.numel()) << channels;
+    }
+  }
   auto rig = MakeRig(1, 12, 20, 24);
   auto bf16 = rig.features.to(at::kBFloat16);
   auto fused = Volume(rig, bf16, CostVolumeKernel::kFused, kSubWindow);
