@@ -221,9 +221,14 @@ Vgg16 MakeVgg16(const std::optional<std::filesystem::path>& weights, uint64_t se
         "Convert torchvision's weights with tools/export_vgg16.py and pass the file.\n"
         "**********************************************************************************");
   }
-  for (auto& p : vgg->parameters()) p.requires_grad_(false);
-  vgg->eval();
+  FreezeVgg16(vgg, c10::Device(c10::kCPU), at::kFloat);
   return vgg;
+}
+
+void FreezeVgg16(Vgg16& vgg, const c10::Device& device, at::ScalarType dtype) {
+  vgg->to(device, dtype);
+  vgg->eval();
+  for (auto& p : vgg->parameters()) p.requires_grad_(false);
 }
 
 const at::Tensor& VggFeatures::Get(int layer) const {

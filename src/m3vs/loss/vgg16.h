@@ -61,6 +61,11 @@ TORCH_MODULE(Vgg16);
 // eval mode.
 Vgg16 MakeVgg16(const std::optional<std::filesystem::path>& weights, uint64_t seed = 0);
 
+// Freezes `vgg` (requires_grad off, eval mode) and moves it to `device` and `dtype`: the loss
+// network in training. A bf16 copy (dtype kBFloat16, when the U-Net trains in bf16) is frozen, so
+// it needs no float32 master weights, and its convolutions run at bf16 speed.
+void FreezeVgg16(Vgg16& vgg, const c10::Device& device, at::ScalarType dtype);
+
 // Features of every view, computed once per batch without gradients.
 struct VggFeatures {
   std::vector<int> layers;       // VGG layer indices, ascending

@@ -189,31 +189,33 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
                                    const at::Tensor& intrinsics_quarter,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
-                                   const geometry::PixelWindow& window) {
-  const bool inference = Inference(*this);
-  const int64_t d = depth_values.size(1), slab = options_.depth_chunk;
-  if (inference && slab > 0 && slab < d) {
-    // The whole volume is never held: conv0 consumes it slab by slab.
-    auto planes = [&](int64_t d0, int64_t n) {
+                                   const geometry::PixelWindow& window,
+                                   const CostVolumeHook& hook) {
+  auto planes = [&](int64_t d0, int64_t n) {
+    auto build = [&] {
       return CostVolume(
           features, intrinsics_quarter, extrinsics, depth_values.narrow(1, d0, n), window);
     };
+    return hook ? hook(build) : build();
+  };
+  const int64_t d = depth_values.size(1), slab = options_.depth_chunk;
+  if (Inference(*this) && slab > 0 && slab < d) {
+    // The whole volume is never held: conv0 consumes it slab by slab.
     return cost_regularization->ForwardInSlabs(planes, d, slab).to(at::kFloat);
   }
-  return cost_regularization(
-             CostVolume(features, intrinsics_quarter, extrinsics, depth_values, window))
-      .to(at::kFloat);  // (B, D, h, w)
+  return cost_regularization(planes(0, d)).to(at::kFloat);  // (B, D, h, w)
 }
 
 at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
                                           const at::Tensor& intrinsics_quarter,
                                           const at::Tensor& extrinsics,
-                                          const at::Tensor& depth_values) {
+                                          const at::Tensor& depth_values,
+                                          const CostVolumeHook& hook) {
   const bool inference = Inference(*this);
   const int64_t hf = features.size(3), wf = features.size(4);
   const int64_t tile = options_.tile_size, margin = options_.tile_margin;
   if (!inference || tile == 0 || (tile >= hf && tile >= wf)) {
-    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {});
+    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {}, hook);
   }
   // Tiles start on multiples of 8 and have sizes that are multiples of 8, so the U-Net's
   // stride-2 grids coincide with the untiled ones; the margin covers the receptive field.
@@ -224,8 +226,12 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
       const int64_t th = std::min(tile, hf - y), tw = std::min(tile, wf - x);
       const int64_t y0 = std::max<int64_t>(0, y - margin), x0 = std::max<int64_t>(0, x - margin);
       const int64_t y1 = std::min(hf, y + th + margin), x1 = std::min(wf, x + tw + margin);
-      auto part = Regularize(
-          features, intrinsics_quarter, extrinsics, depth_values, {x0, y0, x1 - x0, y1 - y0});
+      auto part = Regularize(features,
+                             intrinsics_quarter,
+                             extrinsics,
+                             depth_values,
+                             {x0, y0, x1 - x0, y1 - y0},
+                             hook);
       logits.narrow(2, y, th).narrow(3, x, tw).copy_(
           part.narrow(2, y - y0, th).narrow(3, x - x0, tw));
     }

@@ -6,6 +6,7 @@
 #include <torch/nn/module.h>
 #include <torch/nn/pimpl.h>
 
+#include <functional>
 #include <string>
 
 #include "m3vs/geometry/projection.h"
@@ -91,11 +92,16 @@ class M3vsNetImpl : public torch::nn::Module {
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values,
                         const geometry::PixelWindow& window = {});
+  // Builds a cost volume (or one depth slab or tile of it) when called. RegularizedLogits hands
+  // every such build to its hook, which must call it and return its result: a profiler times the
+  // cost volume on its own this way, although slabs and tiles interleave it with the U-Net.
+  using CostVolumeHook = std::function<at::Tensor(const std::function<at::Tensor()>& build)>;
   // logits (B, D, H/4, W/4) from features (B, V, 32, H/4, W/4) and 1/4-resolution intrinsics.
   at::Tensor RegularizedLogits(const at::Tensor& features,
                                const at::Tensor& intrinsics_quarter,
                                const at::Tensor& extrinsics,
-                               const at::Tensor& depth_values);
+                               const at::Tensor& depth_values,
+                               const CostVolumeHook& hook = {});
 
   const M3vsNetOptions& options() const { return options_; }
   // Runtime options (everything but feature_net) may change after construction.
@@ -108,7 +114,8 @@ class M3vsNetImpl : public torch::nn::Module {
                         const at::Tensor& intrinsics_quarter,
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values,
-                        const geometry::PixelWindow& window);
+                        const geometry::PixelWindow& window,
+                        const CostVolumeHook& hook);
 
   M3vsNetOptions options_;
   // Exactly one is set and registered as "feature".

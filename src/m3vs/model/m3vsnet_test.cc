@@ -4,6 +4,7 @@
 #include <torch/csrc/autograd/grad_mode.h>
 
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <map>
 #include <sstream>
@@ -233,6 +234,36 @@ TEST(M3vsNetTest, DepthChunkedCostVolumeEqualsWhole) {
   auto id_e = at::eye(4).view({1, 1, 4, 4}).expand({1, 3, 4, 4});
   auto zero = VarianceCostVolume(same, k4, id_e, in.depth_values);
   EXPECT_LT(zero.abs().max().item<float>(), 1e-5f);
+}
+
+// Every cost-volume build goes through the hook: one per depth slab in inference, one whole
+// volume otherwise; the logits do not change.
+TEST(M3vsNetTest, CostVolumeHookSeesEveryBuild) {
+  auto in = MakeInputs(1, 3, 64, 64, 16);
+  auto features = at::rand({1, 3, 32, 16, 16});
+  auto k4 = in.intrinsics / 4;
+  k4.select(-2, 2).fill_(0);
+  k4.select(-1, 2).select(-1, 2).fill_(1);
+  M3vsNetOptions o;
+  o.depth_chunk = 5;
+  M3vsNet net(o);
+  net->eval();
+  std::vector<int64_t> planes;
+  const M3vsNetImpl::CostVolumeHook hook = [&](const std::function<at::Tensor()>& build) {
+    auto v = build();
+    planes.push_back(v.size(2));
+    return v;
+  };
+  torch::NoGradGuard no_grad;
+  auto plain = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values);
+  auto hooked = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values, hook);
+  EXPECT_TRUE(at::equal(hooked, plain));
+  // Slabs of 5, 5, 5 and 1 planes, each with its halo planes inside the volume.
+  EXPECT_EQ(planes, (std::vector<int64_t>{6, 7, 7, 2}));
+  planes.clear();
+  torch::AutoGradMode grad(true);  // not inference: the whole volume at once
+  net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values, hook);
+  EXPECT_EQ(planes, (std::vector<int64_t>{16}));
 }
 
 TEST(M3vsNetTest, TrainingForwardBackwardReachesAllLayers) {

@@ -206,10 +206,7 @@ ProfileResult RunProfile(const ProfileOptions& o) {
                                                  .eps(defaults.adam_eps)
                                                  .weight_decay(defaults.weight_decay));
     vgg = loss::Vgg16(o.seed);
-    vgg->to(device);
-    if (o.precision == model::Precision::kBFloat16) vgg->to(at::kBFloat16);  // as the trainer
-    vgg->eval();
-    for (auto& p : vgg->parameters()) p.set_requires_grad(false);
+    loss::FreezeVgg16(vgg, device, model::UNetDtype(o.precision));  // as the trainer
     for (const auto& t : terms) term_losses.emplace_back(OnlyTerm(t));
     net->train();
   } else {
@@ -223,34 +220,25 @@ ProfileResult RunProfile(const ProfileOptions& o) {
   auto staged_pass = [&] {
     std::optional<c10::InferenceMode> inference;
     if (!train) inference.emplace();
-    at::Tensor features, volume, logits, prob, depth, refined;
+    at::Tensor features, logits, prob, depth, refined;
     if (train) clock.Run("optimizer", [&] { adam->zero_grad(); });
     clock.Run("features", [&] { features = net->ViewFeatures(in.images); });
-    if (!train && o.depth_chunk > 0 && o.depth_chunk < d) {
-      // As forward() in inference: the volume is built slab by slab inside the U-Net's conv0;
-      // the slabs' time counts as cost_volume.
-      double cost_volume = 0;
-      auto planes = [&](int64_t d0, int64_t n) {
-        Timer t;
-        auto slab = net->CostVolume(features, k4, in.extrinsics, in.depth_values.narrow(1, d0, n));
-        cost_volume += t.Seconds();
-        return slab;
-      };
-      clock.Run("regularization", [&] {
-        logits = net->cost_regularization->ForwardInSlabs(planes, d, o.depth_chunk).to(at::kFloat);
-      });
-      clock.Move("regularization", "cost_volume", cost_volume);
-      features = at::Tensor();
-    } else {
-      clock.Run("cost_volume", [&] {
-        volume = net->CostVolume(features, k4, in.extrinsics, in.depth_values);
-        features = at::Tensor();
-      });
-      clock.Run("regularization", [&] {
-        // Moved in, so the U-Net frees the volume after conv0 as forward() does.
-        logits = net->cost_regularization(std::move(volume)).to(at::kFloat);  // (B, D, H/4, W/4)
-      });
-    }
+    // The cost volume is built inside the U-Net's stage (slab by slab in inference, as
+    // forward()); the hook times it, and that time counts as cost_volume.
+    double cost_volume = 0;
+    const model::M3vsNetImpl::CostVolumeHook hook = [&](const std::function<at::Tensor()>& build) {
+      clock.Sync();
+      Timer t;
+      auto volume = build();
+      clock.Sync();
+      cost_volume += t.Seconds();
+      return volume;
+    };
+    clock.Run("regularization", [&] {
+      logits = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values, hook);
+    });
+    clock.Move("regularization", "cost_volume", cost_volume);
+    features = at::Tensor();
     clock.Run("head", [&] {
       prob = at::softmax(logits, 1);
       logits = at::Tensor();

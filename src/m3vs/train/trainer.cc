@@ -90,11 +90,7 @@ Trainer::Trainer(TrainConfig config, Distributed* distributed)
     std::optional<std::filesystem::path> weights;
     if (!config_.train.vgg_weights.empty()) weights = config_.train.vgg_weights;
     vgg_ = loss::MakeVgg16(weights, config_.train.seed);
-    vgg_->to(device_);
-    // Frozen, so a bf16 copy is exact to bf16 and its convolutions run at bf16 speed.
-    if (config_.model.precision == model::Precision::kBFloat16) vgg_->to(at::kBFloat16);
-    vgg_->eval();
-    for (auto& p : vgg_->parameters()) p.set_requires_grad(false);
+    loss::FreezeVgg16(vgg_, device_, model::UNetDtype(config_.model.precision));
     state_.vgg_source = vgg_->source();
   }
   optimizer_ = std::make_unique<torch::optim::Adam>(

@@ -40,14 +40,15 @@ void* MapBlock(size_t bytes) {
   return reinterpret_cast<void*>(aligned);
 }
 
-// Every allocator that may own a block; the shared deleter asks each in turn.
+// Every allocator that may own a block; the shared deleter asks each in turn. Never destroyed:
+// tensors freed by static destructors at exit still call the deleter.
 std::mutex& RegistryMutex() {
-  static std::mutex m;
-  return m;
+  static auto* m = new std::mutex;
+  return *m;
 }
 std::vector<CachingCpuAllocator*>& Registry() {
-  static std::vector<CachingCpuAllocator*> r;
-  return r;
+  static auto* r = new std::vector<CachingCpuAllocator*>;
+  return *r;
 }
 
 }  // namespace
@@ -258,7 +259,7 @@ void CachingCpuAllocator::EmptyCache() {
 
 namespace {
 CachingCpuAllocator* g_installed = nullptr;
-std::mutex g_install_mutex;
+std::mutex g_install_mutex;  // only taken at install and by InstalledCpuAllocator()
 }  // namespace
 
 bool InstallCachingCpuAllocator(const CpuAllocatorOptions& options) {
