@@ -11,6 +11,7 @@
 #include <cstring>
 #include <string>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "m3vs/geometry/camera.h"
@@ -367,12 +368,13 @@ Problem<T, S> MakeProblem(const at::Tensor& feat_cl,
 
 // T: compute type; S: stored feature type and OutT: output element type (both T, or both
 // c10::BFloat16 with T = float). Parallel over output rows.
+// feat: ChannelsLast(features) in S.
 template <typename T, typename S, typename OutT>
 at::Tensor RunForwardAs(const at::Tensor& features,
+                        const at::Tensor& feat,
                         const at::Tensor& hom,
                         const at::Tensor& depths,
                         const geometry::PixelWindow& win) {
-  auto feat = ChannelsLast(features, c10::CppTypeToScalarType<S>::value);
   const auto p = MakeProblem<T, S>(feat, features, hom, depths, win);
   at::Tensor out = at::empty({p.b, p.c, p.d, p.h, p.w}, features.options());
   OutT* o = out.data_ptr<OutT>();
@@ -384,17 +386,20 @@ at::Tensor RunForwardAs(const at::Tensor& features,
 }
 
 // hom (B, V, 12) double, depths (B, D) double; both contiguous.
+// feat: ChannelsLast(features) in the features' own dtype, or undefined (made here).
 at::Tensor RunForward(const at::Tensor& features,
+                      at::Tensor feat,
                       const at::Tensor& hom,
                       const at::Tensor& depths,
                       const geometry::PixelWindow& win) {
+  if (!feat.defined()) feat = ChannelsLast(features, features.scalar_type());
   switch (features.scalar_type()) {
     case at::kDouble:
-      return RunForwardAs<double, double, double>(features, hom, depths, win);
+      return RunForwardAs<double, double, double>(features, feat, hom, depths, win);
     case at::kBFloat16:
-      return RunForwardAs<float, c10::BFloat16, c10::BFloat16>(features, hom, depths, win);
+      return RunForwardAs<float, c10::BFloat16, c10::BFloat16>(features, feat, hom, depths, win);
     default:
-      return RunForwardAs<float, float, float>(features, hom, depths, win);
+      return RunForwardAs<float, float, float>(features, feat, hom, depths, win);
   }
 }
 
@@ -445,7 +450,7 @@ class FusedCostVolumeFunction : public torch::autograd::Function<FusedCostVolume
     ctx->saved_data["y0"] = y0;
     ctx->saved_data["width"] = width;
     ctx->saved_data["height"] = height;
-    return RunForward(features, hom, depths, {x0, y0, width, height});
+    return RunForward(features, {}, hom, depths, {x0, y0, width, height});
   }
 
   static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
@@ -484,11 +489,12 @@ bool FusedCostVolumeSupports(const at::Tensor& features) {
          (t == at::kFloat || t == at::kDouble || t == at::kBFloat16);
 }
 
-at::Tensor FusedVarianceCostVolume(const at::Tensor& features,
-                                   const at::Tensor& intrinsics,
-                                   const at::Tensor& extrinsics,
-                                   const at::Tensor& depth_values,
-                                   const geometry::PixelWindow& window) {
+namespace {
+
+void CheckInputs(const at::Tensor& features,
+                 const at::Tensor& intrinsics,
+                 const at::Tensor& extrinsics,
+                 const at::Tensor& depth_values) {
   CheckShape(features, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "features");
   CheckArg(FusedCostVolumeSupports(features),
            "FusedVarianceCostVolume: features must be a CPU float32, float64 or bfloat16 "
@@ -505,19 +511,54 @@ at::Tensor FusedVarianceCostVolume(const at::Tensor& features,
   CheckSameDevice(features, extrinsics, "extrinsics");
   CheckSameDevice(features, depth_values, "depth_values");
   CheckArg(depth_values.size(1) >= 1, "FusedVarianceCostVolume: need at least one depth plane");
-  const auto win = window.Resolve(features.size(3), features.size(4));
+}
 
-  at::Tensor hom, depths;
-  {
-    c10::NoGradGuard no_grad;  // cameras and depths get no gradient (as HomographyWarp)
-    hom = PixelHomographies(intrinsics, extrinsics);
-    depths = depth_values.to(at::kDouble).contiguous();
-  }
+// Homographies and depths in double, without gradients (as HomographyWarp).
+std::pair<at::Tensor, at::Tensor> Geometry(const at::Tensor& intrinsics,
+                                           const at::Tensor& extrinsics,
+                                           const at::Tensor& depth_values) {
+  c10::NoGradGuard no_grad;
+  return {PixelHomographies(intrinsics, extrinsics), depth_values.to(at::kDouble).contiguous()};
+}
+
+}  // namespace
+
+at::Tensor FusedVarianceCostVolume(const at::Tensor& features,
+                                   const at::Tensor& intrinsics,
+                                   const at::Tensor& extrinsics,
+                                   const at::Tensor& depth_values,
+                                   const geometry::PixelWindow& window) {
+  CheckInputs(features, intrinsics, extrinsics, depth_values);
+  const auto win = window.Resolve(features.size(3), features.size(4));
+  const auto [hom, depths] = Geometry(intrinsics, extrinsics, depth_values);
   auto feat = features.contiguous();
   if (c10::GradMode::is_enabled() && features.requires_grad()) {
     return FusedCostVolumeFunction::apply(feat, hom, depths, win.x0, win.y0, win.width, win.height);
   }
-  return RunForward(feat, hom, depths, win);
+  return RunForward(feat, {}, hom, depths, win);
+}
+
+FusedFeatures PrepareFusedFeatures(const at::Tensor& features) {
+  CheckShape(features, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "features");
+  CheckArg(FusedCostVolumeSupports(features),
+           "PrepareFusedFeatures: features must be a CPU float32, float64 or bfloat16 tensor");
+  c10::NoGradGuard no_grad;
+  auto feat = features.contiguous();
+  return {feat, ChannelsLast(feat, feat.scalar_type())};
+}
+
+at::Tensor FusedVarianceCostVolume(const FusedFeatures& prepared,
+                                   const at::Tensor& intrinsics,
+                                   const at::Tensor& extrinsics,
+                                   const at::Tensor& depth_values,
+                                   const geometry::PixelWindow& window) {
+  const at::Tensor& features = prepared.features;
+  CheckInputs(features, intrinsics, extrinsics, depth_values);
+  CheckArg(!(c10::GradMode::is_enabled() && features.requires_grad()),
+           "FusedVarianceCostVolume: prepared features are for inference (no autograd)");
+  const auto win = window.Resolve(features.size(3), features.size(4));
+  const auto [hom, depths] = Geometry(intrinsics, extrinsics, depth_values);
+  return RunForward(features, prepared.channels_last, hom, depths, win);
 }
 
 }  // namespace m3vs::model

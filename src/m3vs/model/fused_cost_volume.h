@@ -30,6 +30,22 @@ at::Tensor FusedVarianceCostVolume(const at::Tensor& features,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window = {});
 
+// Features laid out for the fused kernel: channels-last (B, V, Hf, Wf, C) and one zero row, in
+// the features' dtype. Depth-slab inference builds every slab of a view from the same features;
+// preparing them once saves a copy of all the features per slab.
+struct FusedFeatures {
+  at::Tensor features;       // (B, V, C, Hf, Wf), contiguous
+  at::Tensor channels_last;  // flat
+};
+FusedFeatures PrepareFusedFeatures(const at::Tensor& features);
+// As above from prepared features; inference only (throws InvalidArgument if the features
+// require grad with autograd on).
+at::Tensor FusedVarianceCostVolume(const FusedFeatures& prepared,
+                                   const at::Tensor& intrinsics,
+                                   const at::Tensor& extrinsics,
+                                   const at::Tensor& depth_values,
+                                   const geometry::PixelWindow& window = {});
+
 // True when FusedVarianceCostVolume accepts these features: CPU, float32 / float64 / bfloat16.
 bool FusedCostVolumeSupports(const at::Tensor& features);
 

@@ -190,6 +190,30 @@ TEST(FusedCostVolumeTest, ForwardBFloat16MatchesFloatOfTheSameInputs) {
   }
 }
 
+// Prepared once, the features give every depth slab exactly what the plain call gives.
+TEST(FusedCostVolumeTest, PreparedFeaturesGiveTheSameSlabs) {
+  auto rig = MakeRig(1, 16, 20, 24);
+  for (auto dtype : {at::kDouble, at::kFloat, at::kBFloat16}) {
+    auto features = rig.features.to(dtype);
+    const auto t = dtype == at::kDouble ? at::kDouble : at::kFloat;
+    auto k = rig.intrinsics.to(t), e = rig.extrinsics.to(t), dv = rig.depth_values.to(t);
+    const auto prepared = PrepareFusedFeatures(features);
+    for (int64_t d0 : {0, 2, 5}) {
+      auto slab = dv.narrow(1, d0, 1);
+      EXPECT_TRUE(at::equal(FusedVarianceCostVolume(prepared, k, e, slab, kSubWindow),
+                            FusedVarianceCostVolume(features, k, e, slab, kSubWindow)))
+          << c10::toString(dtype) << " plane " << d0;
+    }
+  }
+  auto x = rig.features.to(at::kFloat).requires_grad_();
+  const auto prepared = PrepareFusedFeatures(x);
+  EXPECT_THROW(FusedVarianceCostVolume(prepared,
+                                       rig.intrinsics.to(at::kFloat),
+                                       rig.extrinsics.to(at::kFloat),
+                                       rig.depth_values.to(at::kFloat)),
+               InvalidArgument);
+}
+
 // Gradient of sum(volume * upstream) w.r.t. the features.
 at::Tensor FeatureGradient(const Rig& rig,
                            const at::Tensor& features,

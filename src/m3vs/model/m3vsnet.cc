@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 
 #include <algorithm>
+#include <optional>
 #include <sstream>
 #include <utility>
 
@@ -174,12 +175,19 @@ at::Tensor M3vsNetImpl::CostVolume(const at::Tensor& features,
                                    const at::Tensor& intrinsics_quarter,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
-                                   const geometry::PixelWindow& window) {
+                                   const geometry::PixelWindow& window,
+                                   const FusedFeatures* prepared) {
   const bool inference = Inference(*this);
-  CostVolumeOptions cv;
-  cv.window = window;
-  cv.depth_chunk = inference ? options_.depth_chunk : 0;
-  auto volume = VarianceCostVolume(features, intrinsics_quarter, extrinsics, depth_values, cv);
+  at::Tensor volume;
+  if (prepared && inference) {
+    volume =
+        FusedVarianceCostVolume(*prepared, intrinsics_quarter, extrinsics, depth_values, window);
+  } else {
+    CostVolumeOptions cv;
+    cv.window = window;
+    cv.depth_chunk = inference ? options_.depth_chunk : 0;
+    volume = VarianceCostVolume(features, intrinsics_quarter, extrinsics, depth_values, cv);
+  }
   const auto dtype = UNetDtype(options_.precision);
   if (volume.scalar_type() != dtype) volume = volume.to(dtype);
   return volume;
@@ -190,11 +198,16 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window,
+                                   const FusedFeatures* prepared,
                                    const CostVolumeHook& hook) {
   auto planes = [&](int64_t d0, int64_t n) {
     auto build = [&] {
-      return CostVolume(
-          features, intrinsics_quarter, extrinsics, depth_values.narrow(1, d0, n), window);
+      return CostVolume(features,
+                        intrinsics_quarter,
+                        extrinsics,
+                        depth_values.narrow(1, d0, n),
+                        window,
+                        prepared);
     };
     return hook ? hook(build) : build();
   };
@@ -214,8 +227,12 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
   const bool inference = Inference(*this);
   const int64_t hf = features.size(3), wf = features.size(4);
   const int64_t tile = options_.tile_size, margin = options_.tile_margin;
+  // Every slab and tile of the volume reads the same features: lay them out once.
+  std::optional<FusedFeatures> fused;
+  if (inference && FusedCostVolumeSupports(features)) fused = PrepareFusedFeatures(features);
+  const FusedFeatures* prepared = fused ? &*fused : nullptr;
   if (!inference || tile == 0 || (tile >= hf && tile >= wf)) {
-    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {}, hook);
+    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {}, prepared, hook);
   }
   // Tiles start on multiples of 8 and have sizes that are multiples of 8, so the U-Net's
   // stride-2 grids coincide with the untiled ones; the margin covers the receptive field.
@@ -231,6 +248,7 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
                              extrinsics,
                              depth_values,
                              {x0, y0, x1 - x0, y1 - y0},
+                             prepared,
                              hook);
       logits.narrow(2, y, th).narrow(3, x, tw).copy_(
           part.narrow(2, y - y0, th).narrow(3, x - x0, tw));

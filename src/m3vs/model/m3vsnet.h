@@ -12,6 +12,7 @@
 #include "m3vs/geometry/projection.h"
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/feature_net.h"
+#include "m3vs/model/fused_cost_volume.h"
 
 namespace m3vs::model {
 
@@ -87,11 +88,13 @@ class M3vsNetImpl : public torch::nn::Module {
   at::Tensor ViewFeatures(const at::Tensor& images);
   // the variance volume (B, 32, D, h, w) of `window` (default: all) in the U-Net's dtype; depth
   // chunks apply in inference (no autograd, eval mode). The U-Net is cost_regularization.
+  // `prepared`: the same features laid out for the fused kernel (inference), or nullptr.
   at::Tensor CostVolume(const at::Tensor& features,
                         const at::Tensor& intrinsics_quarter,
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values,
-                        const geometry::PixelWindow& window = {});
+                        const geometry::PixelWindow& window = {},
+                        const FusedFeatures* prepared = nullptr);
   // Builds a cost volume (or one depth slab or tile of it) when called. RegularizedLogits hands
   // every such build to its hook, which must call it and return its result: a profiler times the
   // cost volume on its own this way, although slabs and tiles interleave it with the U-Net.
@@ -115,6 +118,7 @@ class M3vsNetImpl : public torch::nn::Module {
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values,
                         const geometry::PixelWindow& window,
+                        const FusedFeatures* prepared,
                         const CostVolumeHook& hook);
 
   M3vsNetOptions options_;
