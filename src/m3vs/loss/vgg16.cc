@@ -2,6 +2,7 @@
 
 #include <ATen/ATen.h>
 #include <ATen/CPUGeneratorImpl.h>
+#include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
 #include <torch/nn/modules/activation.h>
 #include <torch/nn/modules/pooling.h>
@@ -163,6 +164,17 @@ void Vgg16Impl::LoadWeights(const std::filesystem::path& path) {
   is_random_ = false;
 }
 
+at::Tensor MaxPool2x2(const at::Tensor& x) {
+  if (c10::GradMode::is_enabled() && x.requires_grad()) {
+    return at::max_pool2d(x, /*kernel_size=*/{2, 2}, /*stride=*/{2, 2});  // its tie-breaking
+  }
+  const int64_t h = x.size(-2) / 2 * 2, w = x.size(-1) / 2 * 2;  // floor, as ceil_mode = false
+  auto corner = [&](int64_t dy, int64_t dx) {
+    return x.slice(-2, dy, h, 2).slice(-1, dx, w, 2);
+  };
+  return at::maximum(at::maximum(corner(0, 0), corner(0, 1)), at::maximum(corner(1, 0), corner(1, 1)));
+}
+
 std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
                                            const std::vector<int>& layers) {
   CheckShape(images, {kAnyDim, 3, kAnyDim, kAnyDim}, "images");
@@ -195,7 +207,7 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
         x = at::relu_(x);
         break;
       case Kind::kPool:
-        x = at::max_pool2d(x, /*kernel_size=*/{2, 2}, /*stride=*/{2, 2});
+        x = MaxPool2x2(x);
         break;
     }
     if (kinds[i] == Kind::kRelu && std::count(layers.begin(), layers.end(), i)) {

@@ -27,6 +27,11 @@ namespace m3vs::loss {
 // Throws InvalidArgument for other indices.
 int VggLayerStride(int layer_index);
 
+// max_pool2d(x, 2, 2) (floor mode) as the maximum of the 4 strided corner views: the same values,
+// 3-6x faster than ATen's CPU max_pool2d, which also computes the indices (without autograd;
+// with it, ATen's max_pool2d and its gradient). x (..., H, W) -> (..., H/2, W/2).
+at::Tensor MaxPool2x2(const at::Tensor& x);
+
 class Vgg16Impl : public torch::nn::Module {
  public:
   // A VGG16 with random weights drawn from a generator seeded with `seed` (torchvision's init:

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <torch/serialize.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <fstream>
 #include <map>
@@ -65,6 +66,21 @@ TEST(Vgg16, HasTorchvisionParameterNamesAndSeededRandomWeights) {
   EXPECT_TRUE(a->is_random());
   // Kaiming fan_out: std = sqrt(2 / (64 * 9)) for the first convolution.
   EXPECT_NEAR(pa.at("features.0.weight").std().item<double>(), std::sqrt(2.0 / 576), 0.01);
+}
+
+TEST(Vgg16, MaxPool2x2EqualsAtenMaxPool) {
+  torch::NoGradGuard no_grad;
+  for (auto dtype : {at::kFloat, at::kBFloat16}) {
+    for (auto shape : {std::vector<int64_t>{2, 3, 8, 10}, std::vector<int64_t>{1, 2, 7, 9}}) {
+      auto x = at::randn(shape).to(dtype);
+      x.view(-1)[3] = std::nanf("");  // propagated as max_pool2d does
+      EXPECT_TRUE(at::equal(MaxPool2x2(x).nan_to_num(-7), at::max_pool2d(x, {2, 2}, {2, 2}).nan_to_num(-7)));
+    }
+  }
+  torch::AutoGradMode grad(true);
+  auto x = at::randn({1, 2, 4, 4}).requires_grad_();
+  MaxPool2x2(x).sum().backward();  // ATen's max_pool2d under autograd: one 1 per window
+  EXPECT_DOUBLE_EQ(x.grad().sum().item<double>(), 8.0);
 }
 
 TEST(Vgg16, ReturnsTheRequestedLayersInOrderWithTheirStrides) {

@@ -60,14 +60,15 @@ PyramidFeatureNetImpl::PyramidFeatureNetImpl() {
   conv14 = register_module("conv14", Conv1x1(16, 32));
 }
 
-at::Tensor PyramidFeatureNetImpl::forward(const at::Tensor& x) {
+at::Tensor PyramidFeatureNetImpl::forward(const at::Tensor& x, int64_t views) {
   CheckShape(x, {kAnyDim, 3, kAnyDim, kAnyDim}, "images");
   CheckArg(x.size(2) % 16 == 0 && x.size(3) % 16 == 0,
            "PyramidFeatureNet: H and W must be multiples of 16");
-  auto c2 = conv2(conv1(conv0(x)));                                    // (B, 16, H/2, W/2)
-  auto c5 = conv5(conv4(conv3(c2)));                                   // (B, 32, H/4, W/4)
-  auto c8 = conv8(conv7(conv6(c5)));                                   // (B, 64, H/8, W/8)
-  auto c11 = conv11(conv10(conv9(c8)));                                // (B, 128, H/16, W/16)
+  const int64_t n = views;
+  auto c2 = conv2(conv1(conv0(x, n), n), n);                           // (B, 16, H/2, W/2)
+  auto c5 = conv5(conv4(conv3(c2, n), n), n);                          // (B, 32, H/4, W/4)
+  auto c8 = conv8(conv7(conv6(c5, n), n), n);                          // (B, 64, H/8, W/8)
+  auto c11 = conv11(conv10(conv9(c8, n), n), n);                       // (B, 128, H/16, W/16)
   auto u = Resize(ApplyConv(conv12, c11), c8.size(2), c8.size(3));     // (B, 64, H/8, W/8)
   auto v = Resize(ApplyConv(conv13, u + c8), c5.size(2), c5.size(3));  // (B, 32, H/4, W/4)
   auto w = Resize(ApplyConv(conv14, c2), c5.size(2), c5.size(3));      // (B, 32, H/4, W/4)
@@ -86,12 +87,13 @@ PlainFeatureNetImpl::PlainFeatureNetImpl() {
       register_module("feature", nn::Conv2d(nn::Conv2dOptions(32, 32, 3).padding(1).bias(true)));
 }
 
-at::Tensor PlainFeatureNetImpl::forward(const at::Tensor& x) {
+at::Tensor PlainFeatureNetImpl::forward(const at::Tensor& x, int64_t views) {
   CheckShape(x, {kAnyDim, 3, kAnyDim, kAnyDim}, "images");
   CheckArg(x.size(2) % 4 == 0 && x.size(3) % 4 == 0,
            "PlainFeatureNet: H and W must be multiples of 4");
-  auto y = conv4(conv3(conv2(conv1(conv0(x)))));
-  return ApplyConv(feature, conv6(conv5(y)), /*padding=*/1);
+  const int64_t n = views;
+  auto y = conv4(conv3(conv2(conv1(conv0(x, n), n), n), n), n);
+  return ApplyConv(feature, conv6(conv5(y, n), n), /*padding=*/1);
 }
 
 }  // namespace m3vs::model

@@ -29,8 +29,9 @@ class PyramidFeatureNetImpl : public torch::nn::Module {
  public:
   PyramidFeatureNetImpl();
   // x (B, 3, H, W) float in [0, 1], H and W multiples of 16 -> (B, 32, H/4, W/4). The sum has no
-  // activation after it, so features can be negative.
-  at::Tensor forward(const at::Tensor& x);
+  // activation after it, so features can be negative. `views`: x holds that many view groups
+  // along B, batch-normalised per view (ConvBnReLU2d).
+  at::Tensor forward(const at::Tensor& x, int64_t views = 1);
 
  private:
   ConvBnReLU2d conv0{nullptr}, conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr},
@@ -44,8 +45,9 @@ TORCH_MODULE(PyramidFeatureNet);
 class PlainFeatureNetImpl : public torch::nn::Module {
  public:
   PlainFeatureNetImpl();
-  // x (B, 3, H, W) float in [0, 1], H and W multiples of 4 -> (B, 32, H/4, W/4).
-  at::Tensor forward(const at::Tensor& x);
+  // x (B, 3, H, W) float in [0, 1], H and W multiples of 4 -> (B, 32, H/4, W/4); `views` as
+  // PyramidFeatureNet.
+  at::Tensor forward(const at::Tensor& x, int64_t views = 1);
 
  private:
   ConvBnReLU2d conv0{nullptr}, conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr},

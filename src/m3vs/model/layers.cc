@@ -6,6 +6,7 @@
 
 #include <array>
 #include <utility>
+#include <vector>
 
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
@@ -156,14 +157,23 @@ ConvBnReLU2dImpl::ConvBnReLU2dImpl(int64_t in_channels,
   bn = register_module("bn", nn::BatchNorm2d(out_channels));
 }
 
-at::Tensor ConvBnReLU2dImpl::forward(const at::Tensor& x) {
-  at::Tensor y;
-  if (x.scalar_type() == conv->weight.scalar_type()) {
-    y = bn(conv(x));
+at::Tensor ConvBnReLU2dImpl::forward(const at::Tensor& x, int64_t views) {
+  CheckArg(views >= 1 && x.size(0) % views == 0,
+           "ConvBnReLU2d: the batch must hold `views` equal groups");
+  const bool same = x.scalar_type() == conv->weight.scalar_type();
+  const auto y = same ? conv(x) : at::conv2d(x, Cast(conv->weight, x), {}, stride_, padding_);
+  auto normalise = [&](const at::Tensor& t) { return same ? bn(t) : BatchNormCast(t, bn); };
+  at::Tensor out;
+  if (views == 1 || !bn->is_training()) {
+    out = normalise(y);
   } else {
-    y = BatchNormCast(at::conv2d(x, Cast(conv->weight, x), {}, stride_, padding_), bn);
+    const int64_t group = x.size(0) / views;
+    std::vector<at::Tensor> parts;
+    parts.reserve(views);
+    for (int64_t v = 0; v < views; ++v) parts.push_back(normalise(y.narrow(0, v * group, group)));
+    out = at::cat(parts);
   }
-  return relu_ ? y.relu_() : y;
+  return relu_ ? out.relu_() : out;
 }
 
 ConvBnReLU3dImpl::ConvBnReLU3dImpl(int64_t in_channels, int64_t out_channels, int64_t stride)

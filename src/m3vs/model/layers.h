@@ -54,8 +54,11 @@ class ConvBnReLU2dImpl : public torch::nn::Module {
                    int64_t stride,
                    int64_t padding,
                    bool relu = true);
-  // x (B, Cin, H, W) -> (B, Cout, H', W')
-  at::Tensor forward(const at::Tensor& x);
+  // x (B, Cin, H, W) -> (B, Cout, H', W'). With views > 1, x holds `views` equal groups of images
+  // along B (view-major) that are convolved together but batch-normalised group by group in
+  // training: the release's per-view BatchNorm statistics, one running-statistics update per
+  // view in view order.
+  at::Tensor forward(const at::Tensor& x, int64_t views = 1);
 
   torch::nn::Conv2d conv{nullptr};
   torch::nn::BatchNorm2d bn{nullptr};

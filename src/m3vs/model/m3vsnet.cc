@@ -150,21 +150,24 @@ void M3vsNetImpl::SetOptions(const M3vsNetOptions& options) {
   options_ = options;
 }
 
-at::Tensor M3vsNetImpl::ExtractFeatures(const at::Tensor& image) {
-  return pyramid_ ? pyramid_(image) : plain_(image);
+at::Tensor M3vsNetImpl::ExtractFeatures(const at::Tensor& image, int64_t views) {
+  return pyramid_ ? pyramid_(image, views) : plain_(image, views);
 }
 
 at::Tensor M3vsNetImpl::ViewFeatures(const at::Tensor& images) {
   const bool bf16 = options_.precision == Precision::kBFloat16;
-  // One view at a time, as the release (BatchNorm statistics per view in training).
-  std::vector<at::Tensor> per_view;
-  per_view.reserve(images.size(1));
-  for (int64_t i = 0; i < images.size(1); ++i) {
-    // The feature net stays float32 even in bf16: 15 bf16 layers moved 3-7% of the depths by
-    // more than half an interval (tests/precision_test.cc); rounding only its output does not.
-    per_view.push_back(ExtractFeatures(images.select(1, i)).to(bf16 ? at::kBFloat16 : at::kFloat));
-  }
-  auto features = at::stack(per_view, 1);
+  const int64_t b = images.size(0), v = images.size(1);
+  // All views in one batch (view-major), BatchNorm statistics per view in training as the
+  // release's one-view-at-a-time loop. One call instead of V: ATen sends a CPU convolution with
+  // a batch of 1 and few values (the 1/8 and 1/16 levels of small images) to its slow reference
+  // kernel, forward and backward, at a tenth of oneDNN's speed.
+  auto stacked = images.transpose(0, 1).reshape({v * b, 3, images.size(3), images.size(4)});
+  // The feature net stays float32 even in bf16: 15 bf16 layers moved 3-7% of the depths by
+  // more than half an interval (tests/precision_test.cc); rounding only its output does not.
+  auto flat = ExtractFeatures(stacked, v).to(bf16 ? at::kBFloat16 : at::kFloat);
+  auto features = flat.view({v, b, flat.size(1), flat.size(2), flat.size(3)})
+                      .transpose(0, 1)
+                      .contiguous();  // (B, V, 32, H/4, W/4)
   // bf16 features go straight into the fused kernel (float accumulation, bf16 volume out); the
   // ATen path would accumulate E[x^2] - E[x]^2 in bf16 and cancel catastrophically.
   if (bf16 && !FusedCostVolumeSupports(features)) features = features.to(at::kFloat);

@@ -81,8 +81,9 @@ class M3vsNetImpl : public torch::nn::Module {
                         const at::Tensor& depth_values);
 
   // The stages of forward(), public for profiling (train/profile.h):
-  // features of one view: (B, 3, H, W) -> (B, 32, H/4, W/4), in the parameters' dtype;
-  at::Tensor ExtractFeatures(const at::Tensor& image);
+  // features of one view: (B, 3, H, W) -> (B, 32, H/4, W/4), in the parameters' dtype (with
+  // views > 1: that many view groups along B, batch-normalised per view);
+  at::Tensor ExtractFeatures(const at::Tensor& image, int64_t views = 1);
   // features of every view, (B, V, 3, H, W) -> (B, V, 32, H/4, W/4), in the dtype the cost volume
   // takes (bf16 for a bf16 model on the CPU, float32 otherwise);
   at::Tensor ViewFeatures(const at::Tensor& images);

@@ -236,6 +236,42 @@ TEST(M3vsNetTest, DepthChunkedCostVolumeEqualsWhole) {
   EXPECT_LT(zero.abs().max().item<float>(), 1e-5f);
 }
 
+// The views run as one batch with per-view BatchNorm: the same features, gradients and running
+// statistics as the release's loop over views, for both feature nets, in training and eval.
+TEST(M3vsNetTest, BatchedViewsEqualTheLoopOverViews) {
+  for (auto kind : {FeatureNetKind::kPyramid, FeatureNetKind::kPlain}) {
+    M3vsNetOptions o;
+    o.feature_net = kind;
+    torch::manual_seed(5);
+    M3vsNet batched(o);
+    torch::manual_seed(5);
+    M3vsNet looped(o);
+    auto in = MakeInputs(2, 3, 64, 96, 8);
+    for (bool training : {true, false}) {
+      batched->train(training);
+      looped->train(training);
+      auto x = in.images.clone().requires_grad_();
+      auto y = in.images.clone().requires_grad_();
+      auto got = batched->ViewFeatures(x);
+      std::vector<at::Tensor> views;
+      for (int64_t i = 0; i < 3; ++i) views.push_back(looped->ExtractFeatures(y.select(1, i)));
+      auto want = at::stack(views, 1);
+      EXPECT_ALLCLOSE(got, want, 1e-5, 1e-5) << ToString(kind) << training;
+      auto upstream = at::randn(want.sizes());
+      (got * upstream).sum().backward();
+      (want * upstream).sum().backward();
+      EXPECT_ALLCLOSE(x.grad(), y.grad(), 1e-4, 1e-5) << ToString(kind) << training;
+    }
+    auto a = batched->named_buffers(), b = looped->named_buffers();
+    int64_t compared = 0;
+    for (const auto& item : a) {
+      EXPECT_ALLCLOSE(item.value(), b[item.key()], 1e-5, 1e-6) << item.key();
+      ++compared;
+    }
+    EXPECT_GT(compared, 10);
+  }
+}
+
 // Every cost-volume build goes through the hook: one per depth slab in inference, one whole
 // volume otherwise; the logits do not change.
 TEST(M3vsNetTest, CostVolumeHookSeesEveryBuild) {
