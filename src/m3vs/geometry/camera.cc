@@ -40,6 +40,34 @@ at::Tensor CropIntrinsics(const at::Tensor& intrinsics, double left, double top)
   return intrinsics + shift * intrinsics.select(-2, 2).select(-1, 2).unsqueeze(-1).unsqueeze(-1);
 }
 
+at::Tensor Inverse3x3(const at::Tensor& m) {
+  CheckMatrix(m, 3, "matrix");
+  auto e = [&](int64_t i, int64_t j) { return m.select(-2, i).select(-1, j); };
+  // Cofactors C_ij; inverse = C^T / det.
+  auto cof = [&](int64_t i0, int64_t i1, int64_t j0, int64_t j1) {
+    return e(i0, j0) * e(i1, j1) - e(i0, j1) * e(i1, j0);
+  };
+  const auto c00 = cof(1, 2, 1, 2), c01 = -cof(1, 2, 0, 2), c02 = cof(1, 2, 0, 1);
+  const auto c10 = -cof(0, 2, 1, 2), c11 = cof(0, 2, 0, 2), c12 = -cof(0, 2, 0, 1);
+  const auto c20 = cof(0, 1, 1, 2), c21 = -cof(0, 1, 0, 2), c22 = cof(0, 1, 0, 1);
+  const auto det = e(0, 0) * c00 + e(0, 1) * c01 + e(0, 2) * c02;
+  auto adj = at::stack({c00, c10, c20, c01, c11, c21, c02, c12, c22}, -1);
+  return (adj / det.unsqueeze(-1)).view(m.sizes());
+}
+
+at::Tensor Inverse4x4(const at::Tensor& m) {
+  CheckMatrix(m, 4, "matrix");
+  // Schur complement of the top-left block: s = d - c A^-1 b (a scalar per matrix).
+  const auto a = m.narrow(-2, 0, 3).narrow(-1, 0, 3), b = m.narrow(-2, 0, 3).narrow(-1, 3, 1);
+  const auto c = m.narrow(-2, 3, 1).narrow(-1, 0, 3), d = m.narrow(-2, 3, 1).narrow(-1, 3, 1);
+  const auto ai = Inverse3x3(a);
+  const auto ai_b = at::matmul(ai, b), c_ai = at::matmul(c, ai);  // (..., 3, 1), (..., 1, 3)
+  const auto s_inv = 1.0 / (d - at::matmul(c, ai_b));              // (..., 1, 1)
+  const auto top = at::cat({ai + at::matmul(ai_b * s_inv, c_ai), -ai_b * s_inv}, -1);
+  const auto bottom = at::cat({-s_inv * c_ai, s_inv}, -1);
+  return at::cat({top, bottom}, -2);
+}
+
 at::Tensor InvertRigid(const at::Tensor& transform) {
   CheckMatrix(transform, 4, "transform");
   auto rotation = transform.narrow(-2, 0, 3).narrow(-1, 0, 3);     // (..., 3, 3)

@@ -23,6 +23,13 @@ at::Tensor ScaleIntrinsics(const at::Tensor& intrinsics, double scale);
 // (cx -= left, cy -= top).
 at::Tensor CropIntrinsics(const at::Tensor& intrinsics, double left, double top);
 
+// Inverses of batched small matrices by cofactors, (..., 3, 3) and (..., 4, 4), for cameras:
+// intrinsics, and extrinsics as blocks [A b; c d] with A invertible (a rotation or K R), which
+// need not be rigid. Differentiable, any device. at::inverse runs a batched LU solve (LAPACK on
+// the CPU), whose fixed cost is many times these few element-wise ops.
+at::Tensor Inverse3x3(const at::Tensor& m);
+at::Tensor Inverse4x4(const at::Tensor& m);
+
 // Inverse of a batched rigid transform (..., 4, 4) [R t; 0 1] -> [R^T, -R^T t; 0 1]. Exact for
 // rigid transforms (no general matrix inverse).
 at::Tensor InvertRigid(const at::Tensor& transform);

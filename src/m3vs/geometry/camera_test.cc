@@ -55,6 +55,22 @@ TEST(CameraTest, ScaleIntrinsicsReturnsScaledCopy) {
   EXPECT_THROW(ScaleIntrinsics(at::zeros({3, 4}), 2.0), InvalidArgument);
 }
 
+// Cofactor inverses equal LU inverses, batched, in values and gradients; the 4x4 one also for
+// matrices that are not rigid (a scaled, sheared rotation and a non-affine last row).
+TEST(CameraTest, SmallInversesEqualAtenInverse) {
+  auto m3 = at::eye(3, at::kDouble).expand({2, 4, 3, 3}) + 0.3 * at::randn({2, 4, 3, 3}, at::kDouble);
+  EXPECT_ALLCLOSE(Inverse3x3(m3), at::inverse(m3), 1e-10, 1e-12);
+  auto m4 = at::eye(4, at::kDouble).expand({5, 4, 4}) + 0.3 * at::randn({5, 4, 4}, at::kDouble);
+  EXPECT_ALLCLOSE(Inverse4x4(m4), at::inverse(m4), 1e-10, 1e-12);
+  EXPECT_ALLCLOSE(Inverse3x3(TestK()), at::inverse(TestK()), 1e-6, 1e-9);
+  auto a = m4.clone().requires_grad_(), b = m4.clone().requires_grad_();
+  auto upstream = at::randn({5, 4, 4}, at::kDouble);
+  (Inverse4x4(a) * upstream).sum().backward();
+  (at::inverse(b) * upstream).sum().backward();
+  EXPECT_ALLCLOSE(a.grad(), b.grad(), 1e-9, 1e-11);
+  EXPECT_THROW(Inverse3x3(at::eye(4)), InvalidArgument);
+}
+
 TEST(CameraTest, InvertRigidIsInverse) {
   auto e = TestPose();
   EXPECT_ALLCLOSE(at::matmul(InvertRigid(e), e), at::eye(4).unsqueeze(0), 1e-5, 1e-6);

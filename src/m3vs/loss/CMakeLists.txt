@@ -7,7 +7,7 @@ m3vs_add_module(loss TORCH SRCS
   pixel_loss.cc
   reproject.cc
   vgg16.cc
-  DEPS m3vs_util
+  DEPS m3vs_geometry m3vs_util
 )
 m3vs_add_test(loss_test TORCH SRCS
   loss_config_test.cc

@@ -2,6 +2,7 @@
 
 #include <ATen/ATen.h>
 
+#include "m3vs/geometry/camera.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
@@ -40,7 +41,7 @@ at::Tensor ShiftIntrinsics(const at::Tensor& intrinsics, double offset) {
 at::Tensor SourceFromReference(const at::Tensor& ref_extrinsics, const at::Tensor& src_extrinsics) {
   const auto e_ref = ref_extrinsics.to(at::kDouble);
   const auto e_src = src_extrinsics.to(at::kDouble);
-  return at::matmul(e_src, at::inverse(e_ref)).to(ref_extrinsics.scalar_type());
+  return at::matmul(e_src, geometry::Inverse4x4(e_ref)).to(ref_extrinsics.scalar_type());
 }
 
 Reprojection ProjectToSource(const at::Tensor& depth,
@@ -64,7 +65,7 @@ Reprojection ProjectToSource(const at::Tensor& depth,
   const auto t = src_from_ref.to(at::kDouble);
   const auto rot = t.narrow(1, 0, 3).narrow(2, 0, 3);
   const auto trans = t.narrow(1, 0, 3).narrow(2, 3, 1);
-  const auto m_rot = at::matmul(at::matmul(k_src, rot), at::inverse(k_ref)).to(depth.dtype());
+  const auto m_rot = at::matmul(at::matmul(k_src, rot), geometry::Inverse3x3(k_ref)).to(depth.dtype());
   const auto m_trans = at::matmul(k_src, trans).to(depth.dtype());  // (B, 3, 1)
 
   const auto opts = depth.options().requires_grad(false);

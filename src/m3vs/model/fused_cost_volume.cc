@@ -475,7 +475,7 @@ at::Tensor PixelHomographies(const at::Tensor& intrinsics, const at::Tensor& ext
   auto k = intrinsics.to(at::kDouble), e = extrinsics.to(at::kDouble);
   const int64_t b = k.size(0), v = k.size(1);
   auto src_from_ref = geometry::RelativeTransform(e, e.narrow(1, 0, 1).expand_as(e));
-  auto ref_k_inv = at::inverse(k.select(1, 0)).unsqueeze(1);  // (B, 1, 3, 3)
+  auto ref_k_inv = geometry::Inverse3x3(k.select(1, 0)).unsqueeze(1);  // (B, 1, 3, 3)
   auto rot = at::matmul(k, at::matmul(src_from_ref.narrow(2, 0, 3).narrow(3, 0, 3), ref_k_inv));
   auto trans = at::matmul(k, src_from_ref.narrow(2, 0, 3).narrow(3, 3, 1));  // (B, V, 3, 1)
   return at::cat({rot.reshape({b, v, 9}), trans.reshape({b, v, 3})}, 2).contiguous();
