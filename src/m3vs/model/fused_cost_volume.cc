@@ -177,13 +177,15 @@ template <typename T>
 struct RowScratch {
   std::vector<T> sum, sq, g, vals;  // vals: (V - 1, w, C) source samples (backward)
   std::vector<RowTaps<T>> taps;
+  std::vector<int64_t> cursor;  // per source view: the next tap to sample (forward)
   template <typename S>
   explicit RowScratch(const Problem<T, S>& p)
       : sum(p.w * p.c),
         sq(p.w * p.c),
         g(p.w * p.c),
         vals((p.v - 1) * p.w * p.c),
-        taps(p.v - 1, RowTaps<T>(p.w)) {}
+        taps(p.v - 1, RowTaps<T>(p.w)),
+        cursor(p.v - 1) {}
 };
 
 // (w, C) row-major float -> dst[ch * stride + x] in OutT. Full 8 x 8 tiles are transposed in
@@ -249,6 +251,9 @@ M3VS_ALWAYS_INLINE void TransposeRow(
   }
 }
 
+// Columns per chunk of a forward row: a multiple of 8 (the transpose's tiles).
+constexpr int64_t kRowChunk = 32;
+
 // Output row (b, d, y): sum and sum of squares over the views in (w, C), then the variance
 // transposed into the C rows of w values of out[b, :, d, y, :].
 template <typename T, typename S, typename OutT>
@@ -257,24 +262,32 @@ M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T, S>& p,
                                        RowScratch<T>& r,
                                        OutT* out) {
   const T inv_v = static_cast<T>(1.0 / static_cast<double>(p.v));
-  const int64_t n = p.w * p.c, y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d);
+  const int64_t y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d);
   const S* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * p.c;
   T* __restrict__ sum = r.sum.data();
   T* __restrict__ sq = r.sq.data();
-  for (int64_t i = 0; i < n; ++i) {
-    sum[i] = Widen(ref[i]);
-    sq[i] = sum[i] * sum[i];
-  }
-  for (int64_t v = 1; v < p.v; ++v) {
-    ProjectRow(p, b, v, d, y, r.taps[0]);
-    for (int64_t j = 0; j < r.taps[0].n; ++j) SamplePixel<true>(p.feat, r.taps[0], j, p.c, sum, sq);
-  }
-  for (int64_t i = 0; i < n; ++i) {
-    const T mean = sum[i] * inv_v;
-    sq[i] = sq[i] * inv_v - mean * mean;
-  }
+  for (int64_t v = 1; v < p.v; ++v) ProjectRow(p, b, v, d, y, r.taps[v - 1]);
+  std::fill(r.cursor.begin(), r.cursor.end(), 0);
   OutT* o = out + (b * p.c * p.d + d) * p.h * p.w + y * p.w;
-  TransposeRow(sq, p.w, p.c, o, /*stride=*/p.d * p.h * p.w);
+  // Columns in chunks, so the chunk's sums and squares stay in L1 while every view adds into
+  // them (a whole row's are 2 x w x C floats, 100 KB at DTU size).
+  for (int64_t x0 = 0; x0 < p.w; x0 += kRowChunk) {
+    const int64_t x1 = std::min(p.w, x0 + kRowChunk);
+    for (int64_t i = x0 * p.c; i < x1 * p.c; ++i) {
+      sum[i] = Widen(ref[i]);
+      sq[i] = sum[i] * sum[i];
+    }
+    for (int64_t v = 1; v < p.v; ++v) {
+      const RowTaps<T>& taps = r.taps[v - 1];
+      int64_t& j = r.cursor[v - 1];  // taps are in column order
+      for (; j < taps.n && taps.xs[j] < x1; ++j) SamplePixel<true>(p.feat, taps, j, p.c, sum, sq);
+    }
+    for (int64_t i = x0 * p.c; i < x1 * p.c; ++i) {
+      const T mean = sum[i] * inv_v;
+      sq[i] = sq[i] * inv_v - mean * mean;
+    }
+    TransposeRow(sq + x0 * p.c, x1 - x0, p.c, o + x0, /*stride=*/p.d * p.h * p.w);
+  }
 }
 
 // Backward of row (b, d, y): recomputes the samples; d var / d w_v = (2 / V)(w_v - mean) times the

@@ -7,6 +7,8 @@
 
 #include <cmath>
 #include <iostream>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include "m3vs/geometry/camera.h"
@@ -136,11 +138,12 @@ TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat64) {
 }
 
 // 16 channels: rows of the output are transposed in 8 x 8 tiles (plus the columns left over in
-// the 14-wide sub-window); 12 channels: element by element.
+// the 14-wide sub-window); 12 channels: element by element. 72 columns: rows run in chunks of
+// 32 columns (32 + 32 + 8).
 TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat32) {
- for (int64_t channels : {12, 16}) {
-  SCOPED_TRACE(channels);
-  auto rig = MakeRig(2, channels, 20, 24);
+ for (auto [channels, width] : {std::pair<int64_t, int64_t>{12, 24}, {16, 24}, {16, 72}}) {
+  SCOPED_TRACE(std::to_string(channels) + " channels, width " + std::to_string(width));
+  auto rig = MakeRig(2, channels, 20, width);
   auto features = rig.features.to(at::kFloat);
   for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
     auto fused = Volume(rig, features, CostVolumeKernel::kFused, win);
