@@ -62,7 +62,7 @@ at::Tensor Inverse4x4(const at::Tensor& m) {
   const auto c = m.narrow(-2, 3, 1).narrow(-1, 0, 3), d = m.narrow(-2, 3, 1).narrow(-1, 3, 1);
   const auto ai = Inverse3x3(a);
   const auto ai_b = at::matmul(ai, b), c_ai = at::matmul(c, ai);  // (..., 3, 1), (..., 1, 3)
-  const auto s_inv = 1.0 / (d - at::matmul(c, ai_b));              // (..., 1, 1)
+  const auto s_inv = 1.0 / (d - at::matmul(c, ai_b));             // (..., 1, 1)
   const auto top = at::cat({ai + at::matmul(ai_b * s_inv, c_ai), -ai_b * s_inv}, -1);
   const auto bottom = at::cat({-s_inv * c_ai, s_inv}, -1);
   return at::cat({top, bottom}, -2);

@@ -58,7 +58,8 @@ TEST(CameraTest, ScaleIntrinsicsReturnsScaledCopy) {
 // Cofactor inverses equal LU inverses, batched, in values and gradients; the 4x4 one also for
 // matrices that are not rigid (a scaled, sheared rotation and a non-affine last row).
 TEST(CameraTest, SmallInversesEqualAtenInverse) {
-  auto m3 = at::eye(3, at::kDouble).expand({2, 4, 3, 3}) + 0.3 * at::randn({2, 4, 3, 3}, at::kDouble);
+  auto m3 =
+      at::eye(3, at::kDouble).expand({2, 4, 3, 3}) + 0.3 * at::randn({2, 4, 3, 3}, at::kDouble);
   EXPECT_ALLCLOSE(Inverse3x3(m3), at::inverse(m3), 1e-10, 1e-12);
   auto m4 = at::eye(4, at::kDouble).expand({5, 4, 4}) + 0.3 * at::randn({5, 4, 4}, at::kDouble);
   EXPECT_ALLCLOSE(Inverse4x4(m4), at::inverse(m4), 1e-10, 1e-12);

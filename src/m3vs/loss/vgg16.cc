@@ -169,10 +169,9 @@ at::Tensor MaxPool2x2(const at::Tensor& x) {
     return at::max_pool2d(x, /*kernel_size=*/{2, 2}, /*stride=*/{2, 2});  // its tie-breaking
   }
   const int64_t h = x.size(-2) / 2 * 2, w = x.size(-1) / 2 * 2;  // floor, as ceil_mode = false
-  auto corner = [&](int64_t dy, int64_t dx) {
-    return x.slice(-2, dy, h, 2).slice(-1, dx, w, 2);
-  };
-  return at::maximum(at::maximum(corner(0, 0), corner(0, 1)), at::maximum(corner(1, 0), corner(1, 1)));
+  auto corner = [&](int64_t dy, int64_t dx) { return x.slice(-2, dy, h, 2).slice(-1, dx, w, 2); };
+  return at::maximum(at::maximum(corner(0, 0), corner(0, 1)),
+                     at::maximum(corner(1, 0), corner(1, 1)));
 }
 
 std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,

@@ -74,7 +74,8 @@ TEST(Vgg16, MaxPool2x2EqualsAtenMaxPool) {
     for (auto shape : {std::vector<int64_t>{2, 3, 8, 10}, std::vector<int64_t>{1, 2, 7, 9}}) {
       auto x = at::randn(shape).to(dtype);
       x.view(-1)[3] = std::nanf("");  // propagated as max_pool2d does
-      EXPECT_TRUE(at::equal(MaxPool2x2(x).nan_to_num(-7), at::max_pool2d(x, {2, 2}, {2, 2}).nan_to_num(-7)));
+      EXPECT_TRUE(at::equal(MaxPool2x2(x).nan_to_num(-7),
+                            at::max_pool2d(x, {2, 2}, {2, 2}).nan_to_num(-7)));
     }
   }
   torch::AutoGradMode grad(true);

@@ -150,7 +150,8 @@ M3VS_ALWAYS_INLINE void SamplePixel(const S* feat,
   sq += t.xs[j] * c;
   M3VS_IVDEP for (int64_t i = 0; i < c; ++i) {
     // grid_sample's order
-    const T v = w[0] * Widen(p0[i]) + w[1] * Widen(p1[i]) + w[2] * Widen(p2[i]) + w[3] * Widen(p3[i]);
+    const T v =
+        w[0] * Widen(p0[i]) + w[1] * Widen(p1[i]) + w[2] * Widen(p2[i]) + w[3] * Widen(p3[i]);
     if (kAccumulate) {
       out[i] += v;
       sq[i] += v * v;
@@ -360,10 +361,10 @@ at::Tensor ChannelsLast(const at::Tensor& t, at::ScalarType dtype) {
 
 template <typename T, typename S = T>
 Problem<T, S> MakeProblem(const at::Tensor& feat_cl,
-                       const at::Tensor& features,
-                       const at::Tensor& hom,
-                       const at::Tensor& depths,
-                       const geometry::PixelWindow& win) {
+                          const at::Tensor& features,
+                          const at::Tensor& hom,
+                          const at::Tensor& depths,
+                          const geometry::PixelWindow& win) {
   return {feat_cl.data_ptr<S>(),
           hom.data_ptr<double>(),
           depths.data_ptr<double>(),
@@ -504,16 +505,19 @@ bool FusedCostVolumeSupports(const at::Tensor& features) {
 
 namespace {
 
+void CheckFeatures(const at::Tensor& features, const char* caller) {
+  CheckShape(features, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "features");
+  CheckArg(
+      FusedCostVolumeSupports(features),
+      std::string(caller) + ": features must be a CPU float32, float64 or bfloat16 tensor, got " +
+          std::string(c10::toString(features.scalar_type())) + " on " + features.device().str());
+}
+
 void CheckInputs(const at::Tensor& features,
                  const at::Tensor& intrinsics,
                  const at::Tensor& extrinsics,
                  const at::Tensor& depth_values) {
-  CheckShape(features, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "features");
-  CheckArg(FusedCostVolumeSupports(features),
-           "FusedVarianceCostVolume: features must be a CPU float32, float64 or bfloat16 "
-           "tensor, got " +
-               std::string(c10::toString(features.scalar_type())) + " on " +
-               features.device().str());
+  CheckFeatures(features, "FusedVarianceCostVolume");
   const int64_t b = features.size(0), v = features.size(1), c = features.size(2);
   CheckArg(v >= 2, "FusedVarianceCostVolume: need at least 2 views, got " + std::to_string(v));
   CheckArg(c >= 1, "FusedVarianceCostVolume: features need at least one channel");
@@ -552,9 +556,7 @@ at::Tensor FusedVarianceCostVolume(const at::Tensor& features,
 }
 
 FusedFeatures PrepareFusedFeatures(const at::Tensor& features) {
-  CheckShape(features, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "features");
-  CheckArg(FusedCostVolumeSupports(features),
-           "PrepareFusedFeatures: features must be a CPU float32, float64 or bfloat16 tensor");
+  CheckFeatures(features, "PrepareFusedFeatures");
   c10::NoGradGuard no_grad;
   auto feat = features.contiguous();
   return {feat, ChannelsLast(feat, feat.scalar_type())};

@@ -141,21 +141,21 @@ TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat64) {
 // the 14-wide sub-window); 12 channels: element by element. 72 columns: rows run in chunks of
 // 32 columns (32 + 32 + 8).
 TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat32) {
- for (auto [channels, width] : {std::pair<int64_t, int64_t>{12, 24}, {16, 24}, {16, 72}}) {
-  SCOPED_TRACE(std::to_string(channels) + " channels, width " + std::to_string(width));
-  auto rig = MakeRig(2, channels, 20, width);
-  auto features = rig.features.to(at::kFloat);
-  for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
-    auto fused = Volume(rig, features, CostVolumeKernel::kFused, win);
-    ASSERT_EQ(fused.scalar_type(), at::kFloat);
-    // The ATen path computes its geometry in float32, the fused kernel in double.
-    EXPECT_ALLCLOSE(fused, Volume(rig, features, CostVolumeKernel::kAten, win), 1e-5, 1e-5);
-    EXPECT_ALLCLOSE(fused, Volume(rig, rig.features, CostVolumeKernel::kAten, win), 1e-5, 2e-6);
+  for (auto [channels, width] : {std::pair<int64_t, int64_t>{12, 24}, {16, 24}, {16, 72}}) {
+    SCOPED_TRACE(std::to_string(channels) + " channels, width " + std::to_string(width));
+    auto rig = MakeRig(2, channels, 20, width);
+    auto features = rig.features.to(at::kFloat);
+    for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
+      auto fused = Volume(rig, features, CostVolumeKernel::kFused, win);
+      ASSERT_EQ(fused.scalar_type(), at::kFloat);
+      // The ATen path computes its geometry in float32, the fused kernel in double.
+      EXPECT_ALLCLOSE(fused, Volume(rig, features, CostVolumeKernel::kAten, win), 1e-5, 1e-5);
+      EXPECT_ALLCLOSE(fused, Volume(rig, rig.features, CostVolumeKernel::kAten, win), 1e-5, 2e-6);
+    }
+    // kAuto picks the fused kernel for CPU float tensors.
+    EXPECT_TRUE(at::equal(Volume(rig, features, CostVolumeKernel::kAuto),
+                          Volume(rig, features, CostVolumeKernel::kFused)));
   }
-  // kAuto picks the fused kernel for CPU float tensors.
-  EXPECT_TRUE(at::equal(Volume(rig, features, CostVolumeKernel::kAuto),
-                        Volume(rig, features, CostVolumeKernel::kFused)));
- }
 }
 
 TEST(FusedCostVolumeTest, ForwardBFloat16MatchesFloatOfTheSameInputs) {

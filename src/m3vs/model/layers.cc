@@ -80,11 +80,24 @@ void ForEachParity(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b
     for (int64_t p = 0; p < 2; ++p) {
       for (int64_t q = 0; q < 2; ++q) {
         auto k = kernel.index_select(2, taps[a]).index_select(3, taps[p]).index_select(4, taps[q]);
-        emit(a, p, q, at::conv3d(padded, k.contiguous(), b).narrow(2, 0, d).narrow(3, 0, h).narrow(
-                          4, 0, wd));
+        emit(
+            a,
+            p,
+            q,
+            at::conv3d(padded, k.contiguous(), b).narrow(2, 0, d).narrow(3, 0, h).narrow(4, 0, wd));
       }
     }
   }
+}
+
+// Checks x (B, Cin, D, H, W) and weight (Cin, Cout, 3, 3, 3); returns weight and bias in x's
+// dtype (bias may be undefined).
+std::pair<at::Tensor, at::Tensor> TransposedConvWeights(const at::Tensor& x,
+                                                        const at::Tensor& weight,
+                                                        const at::Tensor& bias) {
+  CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
+  CheckShape(weight, {x.size(1), kAnyDim, 3, 3, 3}, "weight");
+  return {weight.to(x.scalar_type()), bias.defined() ? bias.to(x.scalar_type()) : bias};
 }
 
 // (B, C, 2D, 2H, 2W) viewed as (B, C, D, 2, H, 2, W, 2), parity (a, p, q) selected.
@@ -99,13 +112,10 @@ at::Tensor ParityView(const at::Tensor& full, int64_t a, int64_t p, int64_t q) {
 at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
                                   const at::Tensor& weight,
                                   const at::Tensor& bias) {
-  CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
-  CheckShape(weight, {x.size(1), kAnyDim, 3, 3, 3}, "weight");
-  const auto w = weight.to(x.scalar_type());
-  const auto b = bias.defined() ? bias.to(x.scalar_type()) : bias;
+  const auto [w, b] = TransposedConvWeights(x, weight, bias);
   if (x.is_cuda()) return at::conv_transpose3d(x, w, b, 2, 1, 1);
-  auto out = at::empty({x.size(0), w.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)},
-                       x.options());
+  auto out =
+      at::empty({x.size(0), w.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)}, x.options());
   ForEachParity(x, w, b, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
     ParityView(out, a, p, q).copy_(y);
   });
@@ -116,13 +126,10 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
                                    const at::Tensor& weight,
                                    const at::Tensor& bias,
                                    at::Tensor& sum) {
-  CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
-  CheckShape(weight, {x.size(1), kAnyDim, 3, 3, 3}, "weight");
+  const auto [w, b] = TransposedConvWeights(x, weight, bias);
   CheckShape(sum, {x.size(0), weight.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)}, "sum");
   CheckArg(!c10::GradMode::is_enabled() && sum.is_contiguous(),
            "ConvTranspose3dStride2ReluAdd: inference only (no autograd), contiguous sum");
-  const auto w = weight.to(x.scalar_type());
-  const auto b = bias.defined() ? bias.to(x.scalar_type()) : bias;
   if (x.is_cuda()) {
     sum.add_(at::conv_transpose3d(x, w, b, 2, 1, 1).relu_());
     return;
@@ -137,7 +144,8 @@ at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const 
   const auto t = x.scalar_type();
   if (x.device().is_cpu() && at::hasMKLDNN() && !c10::GradMode::is_enabled() &&
       (t == at::kFloat || t == at::kBFloat16)) {
-    return at::mkldnn_convolution(x.contiguous(), weight.contiguous(), bias, padding, ones, ones, 1);
+    return at::mkldnn_convolution(
+        x.contiguous(), weight.contiguous(), bias, padding, ones, ones, 1);
   }
   return at::conv3d(x, weight, bias, /*stride=*/1, padding);
 }

@@ -19,7 +19,6 @@
 #include "m3vs/geometry/camera.h"
 #include "m3vs/loss/multi_metric_loss.h"
 #include "m3vs/loss/vgg16.h"
-#include "m3vs/model/cost_volume.h"
 #include "m3vs/model/normal_depth.h"
 #include "m3vs/train/train_options.h"
 #include "m3vs/util/errors.h"

@@ -20,7 +20,7 @@ namespace m3vs {
 namespace {
 
 constexpr size_t kHugePage = size_t{2} << 20;  // blocks are 2 MiB multiples, 2 MiB aligned
-constexpr size_t kSmallAlignment = 64;          // c10::gAlignment on x86
+constexpr size_t kSmallAlignment = 64;         // c10::gAlignment on x86
 
 size_t RoundUp(size_t n, size_t to) { return (n + to - 1) / to * to; }
 
@@ -189,8 +189,11 @@ c10::DataPtr CachingCpuAllocator::Allocate(size_t bytes) const {
   if (bytes == 0) return c10::DataPtr(nullptr, nullptr, &Free, cpu);
   if (bytes < static_cast<size_t>(options_.min_cached_bytes)) {
     void* p = nullptr;
-    TORCH_CHECK(posix_memalign(&p, kSmallAlignment, bytes) == 0, "CachingCpuAllocator: cannot ",
-                "allocate ", bytes, " bytes");
+    TORCH_CHECK(posix_memalign(&p, kSmallAlignment, bytes) == 0,
+                "CachingCpuAllocator: cannot ",
+                "allocate ",
+                bytes,
+                " bytes");
     return c10::DataPtr(p, p, &Free, cpu);
   }
   const size_t need = RoundUp(bytes, kHugePage);

@@ -34,9 +34,12 @@ MemoryMode g_memory_mode = MemoryMode::kSystem;
 
 const char* ToString(MemoryMode mode) {
   switch (mode) {
-    case MemoryMode::kCache: return "cache";
-    case MemoryMode::kHeap: return "heap";
-    case MemoryMode::kSystem: return "system";
+    case MemoryMode::kCache:
+      return "cache";
+    case MemoryMode::kHeap:
+      return "heap";
+    case MemoryMode::kSystem:
+      return "system";
   }
   return "?";
 }
