@@ -340,6 +340,14 @@ TEST(MatFileTest, ObsMaskAndPlaneRoundTripInV5AndV7) {
     const Eigen::Vector4d plane(0.1, -0.2, 0.97, -512.5);
     WritePlane(plane_path, plane, version);
     EXPECT_EQ(ReadPlane(plane_path), plane);
+    // The 116-byte text header is fixed, not matio's default with the creation time, so the same
+    // data always gives the same bytes.
+    std::ifstream in(plane_path, std::ios::binary);
+    std::string header(116, '\0');
+    in.read(header.data(), 116);
+    EXPECT_EQ(header.rfind("MATLAB 5.0 MAT-file, Platform: any, Created by: m3vs", 0), 0u)
+        << header;
+    EXPECT_EQ(header.find("20"), std::string::npos) << "a date in the header: " << header;
   }
   EXPECT_TRUE(mask.mask[0]);
   EXPECT_TRUE(ObsMask(mask).At(0, 0, 0));

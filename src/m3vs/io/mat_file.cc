@@ -242,7 +242,10 @@ std::vector<double> ReadMatrix(mat_t* mat,
 MatPtr CreateForWriting(const fs::path& tmp) {
   InstallMatioLogger();
   last_matio_message.clear();
-  MatPtr mat(Mat_CreateVer(tmp.c_str(), nullptr, MAT_FT_MAT5));
+  // A fixed header: matio's default carries the creation time, so the same data written a second
+  // later would differ in its bytes and reproducible outputs (synth, eval) would not be.
+  static constexpr char kHeader[] = "MATLAB 5.0 MAT-file, Platform: any, Created by: m3vs";
+  MatPtr mat(Mat_CreateVer(tmp.c_str(), kHeader, MAT_FT_MAT5));
   if (!mat) throw IoError(tmp, "cannot create the .mat file" + MatioDetail());
   return mat;
 }
