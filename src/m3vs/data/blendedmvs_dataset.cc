@@ -1,11 +1,10 @@
-#include "m3vs/io/layout.h"
 #include "m3vs/data/blendedmvs_dataset.h"
 
 #include <cstdio>
 #include <set>
 #include <sstream>
 
-#include "m3vs/io/pfm.h"
+#include "m3vs/io/layout.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -87,26 +86,20 @@ MvsSample BlendedMvsDataset::Get(int64_t index) const {
   CheckArg(index >= 0 && index < size(), "BlendedMvsDataset: index out of range");
   const Item& item = items_[index];
   const std::string& scene = scenes_[item.scene];
-  std::vector<int> views = {item.ref};
-  views.insert(views.end(), item.sources.begin(), item.sources.end());
-  std::vector<fs::path> paths;
-  std::vector<io::MvsCamera> cams;
-  std::vector<Eigen::Matrix3d> image_K;
-  for (int v : views) {
-    paths.push_back(ImagePath(scene, v));
-    cams.push_back(cams_[item.scene].at(v));
-    image_K.push_back(cams.back().K);
-  }
   ViewTransform ref_transform;
-  MvsSample sample = AssembleSample(paths, cams, image_K, options_.views, &ref_transform);
+  MvsSample sample = AssembleSample(
+      item.ref,
+      item.sources,
+      [&](int v) {
+        const io::MvsCamera& cam = cams_[item.scene].at(v);
+        return StoredView{ImagePath(scene, v), cam, cam.K};
+      },
+      options_.views,
+      &ref_transform);
   sample.scan = scene;
-  sample.ref_view = item.ref;
-  sample.src_views = item.sources;
   if (options_.views.load_depth_gt) {
-    const fs::path path = DepthPath(scene, item.ref);
-    const cv::Mat depth = io::ReadPfm(path);
-    if (depth.channels() != 1) throw DataError(path.string() + ": expected a 1-channel PFM");
-    AttachDepthGt(depth, ref_transform, options_.mask_rule, &sample);
+    AttachDepthGt(
+        ReadDepthPfm(DepthPath(scene, item.ref)), ref_transform, options_.mask_rule, &sample);
   }
   return sample;
 }

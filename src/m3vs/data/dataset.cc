@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "m3vs/io/image.h"
+#include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -68,36 +69,48 @@ LoadedView LoadView(const std::filesystem::path& image_path,
   return view;
 }
 
-MvsSample AssembleSample(const std::vector<std::filesystem::path>& image_paths,
-                         const std::vector<io::MvsCamera>& cams,
-                         const std::vector<Eigen::Matrix3d>& image_K,
+MvsSample AssembleSample(int ref,
+                         const std::vector<int>& sources,
+                         const std::function<StoredView(int)>& view,
                          const ViewOptions& options,
                          ViewTransform* ref_transform) {
-  CheckArg(
-      !image_paths.empty() && image_paths.size() == cams.size() && cams.size() == image_K.size(),
-      "AssembleSample: need one image, cam and K per view");
+  std::vector<int> views = {ref};
+  views.insert(views.end(), sources.begin(), sources.end());
   std::vector<at::Tensor> images, intrinsics, extrinsics;
-  for (size_t v = 0; v < image_paths.size(); ++v) {
-    LoadedView view = LoadView(image_paths[v], image_K[v], options.resolution);
+  fs::path ref_image;
+  at::Tensor depth_values;
+  for (size_t v = 0; v < views.size(); ++v) {
+    const StoredView stored = view(views[v]);
+    LoadedView loaded = LoadView(stored.image, stored.K_image, options.resolution);
     if (v == 0) {
-      if (ref_transform) *ref_transform = view.transform;
-    } else if (!view.image.sizes().equals(images.front().sizes())) {
-      throw DataError(image_paths[v].string() + ": image gives " +
-                      std::to_string(view.image.size(2)) + "x" +
-                      std::to_string(view.image.size(1)) + " after resizing, the reference " +
-                      image_paths[0].string() + " gives " + std::to_string(images[0].size(2)) +
-                      "x" + std::to_string(images[0].size(1)));
+      ref_image = stored.image;
+      depth_values = DepthValuesFor(stored.cam, options);
+      if (ref_transform) *ref_transform = loaded.transform;
+    } else if (!loaded.image.sizes().equals(images.front().sizes())) {
+      throw DataError(stored.image.string() + ": image gives " +
+                      std::to_string(loaded.image.size(2)) + "x" +
+                      std::to_string(loaded.image.size(1)) + " after resizing, the reference " +
+                      ref_image.string() + " gives " + std::to_string(images[0].size(2)) + "x" +
+                      std::to_string(images[0].size(1)));
     }
-    images.push_back(view.image);
-    intrinsics.push_back(MatrixToTensor(view.K));
-    extrinsics.push_back(MatrixToTensor(cams[v].cam_from_world));
+    images.push_back(loaded.image);
+    intrinsics.push_back(MatrixToTensor(loaded.K));
+    extrinsics.push_back(MatrixToTensor(stored.cam.cam_from_world));
   }
   MvsSample sample;
   sample.images = at::stack(images, 0);          // (V, 3, H, W)
   sample.intrinsics = at::stack(intrinsics, 0);  // (V, 3, 3)
   sample.extrinsics = at::stack(extrinsics, 0);  // (V, 4, 4)
-  sample.depth_values = DepthValuesFor(cams[0], options);
+  sample.depth_values = depth_values;            // (D)
+  sample.ref_view = ref;
+  sample.src_views = sources;
   return sample;
+}
+
+cv::Mat ReadDepthPfm(const fs::path& path) {
+  cv::Mat depth = io::ReadPfm(path);
+  if (depth.channels() != 1) throw DataError(path.string() + ": expected a 1-channel PFM");
+  return depth;
 }
 
 void AttachDepthGt(const cv::Mat& depth,

@@ -6,6 +6,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -79,15 +80,27 @@ LoadedView LoadView(const std::filesystem::path& image_path,
                     const Eigen::Matrix3d& K_image,
                     const ResolutionOptions& resolution);
 
-// Assembles a sample from the reference (index 0) and source views: loads and transforms each
-// image, checks that every view has the same output size (DataError naming the image), stacks
-// images, K and E, and sets depth_values from the reference cam. `ref_transform`, if given,
-// receives the reference view's ViewTransform (for AttachDepthGt).
-MvsSample AssembleSample(const std::vector<std::filesystem::path>& image_paths,
-                         const std::vector<io::MvsCamera>& cams,
-                         const std::vector<Eigen::Matrix3d>& image_K,
+// One view as stored: its image, cam, and the intrinsics for the stored image (which differ from
+// cam.K where the cam is for another grid, as DTU's 1/4-scale training cams are).
+struct StoredView {
+  std::filesystem::path image;
+  io::MvsCamera cam;
+  Eigen::Matrix3d K_image;
+};
+
+// Assembles the sample of `ref` and its `sources`: `view(v)` gives each stored view; loads and
+// transforms each image, checks that every view has the same output size (DataError naming the
+// image), stacks images, K and E, sets depth_values from the reference cam and ref_view /
+// src_views. `ref_transform`, if given, receives the reference view's ViewTransform (for
+// AttachDepthGt).
+MvsSample AssembleSample(int ref,
+                         const std::vector<int>& sources,
+                         const std::function<StoredView(int)>& view,
                          const ViewOptions& options,
                          ViewTransform* ref_transform = nullptr);
+
+// A GT depth map: a PFM that must have one channel (DataError naming the file otherwise).
+cv::Mat ReadDepthPfm(const std::filesystem::path& path);
 
 // GT depth (CV_32FC1 covering the stored reference image) resampled to (H/4, W/4) of the
 // sample's images by TransformDepth; sets depth_gt and mask by `rule` (kPositive: d > 0;

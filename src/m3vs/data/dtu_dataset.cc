@@ -4,7 +4,6 @@
 #include <sstream>
 
 #include "m3vs/io/image.h"
-#include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -73,30 +72,23 @@ MvsSample DtuTrainingDataset::Get(int64_t index) const {
   CheckArg(index >= 0 && index < size(), "DtuTrainingDataset: index out of range");
   const Item& item = items_[index];
   const std::string& scan = scans_[item.scan];
-  std::vector<int> views = {item.ref};
-  views.insert(views.end(), item.sources.begin(), item.sources.end());
-  std::vector<fs::path> paths;
-  std::vector<io::MvsCamera> cams;
-  std::vector<Eigen::Matrix3d> image_K;
-  for (int v : views) {
-    paths.push_back(layout_.ImagePath(scan, v, item.light));
-    cams.push_back(cams_.at(v));
-    Eigen::Matrix3d K = cams.back().K;  // for the 1/4 grid: x4 for the 640x512 images
-    K.row(0) *= 4.0;
-    K.row(1) *= 4.0;
-    image_K.push_back(K);
-  }
   ViewTransform ref_transform;
-  MvsSample sample = AssembleSample(paths, cams, image_K, options_.views, &ref_transform);
+  MvsSample sample = AssembleSample(
+      item.ref,
+      item.sources,
+      [&](int v) {
+        const io::MvsCamera& cam = cams_.at(v);
+        Eigen::Matrix3d K = cam.K;  // for the 1/4 grid: x4 for the 640x512 images
+        K.row(0) *= 4.0;
+        K.row(1) *= 4.0;
+        return StoredView{layout_.ImagePath(scan, v, item.light), cam, K};
+      },
+      options_.views,
+      &ref_transform);
   sample.scan = scan;
-  sample.ref_view = item.ref;
-  sample.src_views = item.sources;
   sample.light = item.light;
   if (options_.views.load_depth_gt) {
-    const cv::Mat depth = io::ReadPfm(layout_.DepthPath(scan, item.ref));
-    if (depth.channels() != 1) {
-      throw DataError(layout_.DepthPath(scan, item.ref).string() + ": expected a 1-channel PFM");
-    }
+    const cv::Mat depth = ReadDepthPfm(layout_.DepthPath(scan, item.ref));
     cv::Mat visual;
     if (options_.mask_rule == MaskRule::kDepthVisual) {
       const cv::Mat png =

@@ -3,7 +3,6 @@
 #include <set>
 #include <sstream>
 
-#include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -67,27 +66,21 @@ MvsSample ScanDataset::Get(int64_t index) const {
   CheckArg(index >= 0 && index < size(), "ScanDataset: index out of range");
   const Item& item = items_[index];
   const io::ScanLayout layout{scan_dirs_[item.scan]};
-  std::vector<int> views = {item.ref};
-  views.insert(views.end(), item.sources.begin(), item.sources.end());
-  std::vector<fs::path> paths;
-  std::vector<io::MvsCamera> cams;
-  std::vector<Eigen::Matrix3d> image_K;
-  for (int v : views) {
-    paths.push_back(layout.ImagePath(v));
-    cams.push_back(cams_[item.scan].at(v));
-    image_K.push_back(cams.back().K);
-  }
   ViewTransform ref_transform;
-  MvsSample sample = AssembleSample(paths, cams, image_K, options_.views, &ref_transform);
+  MvsSample sample = AssembleSample(
+      item.ref,
+      item.sources,
+      [&](int v) {
+        const io::MvsCamera& cam = cams_[item.scan].at(v);
+        return StoredView{layout.ImagePath(v), cam, cam.K};
+      },
+      options_.views,
+      &ref_transform);
   sample.scan = scan_dirs_[item.scan].filename().string();
-  sample.ref_view = item.ref;
-  sample.src_views = item.sources;
   const fs::path gt = layout.GtDepthPath(item.ref);
   std::error_code ec;
   if (options_.views.load_depth_gt && fs::is_regular_file(gt, ec)) {
-    const cv::Mat depth = io::ReadPfm(gt);
-    if (depth.channels() != 1) throw DataError(gt.string() + ": expected a 1-channel PFM");
-    AttachDepthGt(depth, ref_transform, options_.mask_rule, &sample);
+    AttachDepthGt(ReadDepthPfm(gt), ref_transform, options_.mask_rule, &sample);
   }
   return sample;
 }
