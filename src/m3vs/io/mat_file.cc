@@ -139,59 +139,36 @@ size_t ElementBytes(matio_classes c) {
   }
 }
 
+template <typename T>
+double Load(const char* p) {
+  T v;
+  std::memcpy(&v, p, sizeof(T));  // MAT data need not be aligned for T
+  return static_cast<double>(v);
+}
+
 double ElementAt(const matvar_t& var, size_t i) {
   const char* p = static_cast<const char*>(var.data) + i * ElementBytes(var.class_type);
   switch (var.class_type) {
-    case MAT_C_DOUBLE: {
-      double v;
-      std::memcpy(&v, p, 8);
-      return v;
-    }
-    case MAT_C_SINGLE: {
-      float v;
-      std::memcpy(&v, p, 4);
-      return v;
-    }
-    case MAT_C_INT64: {
-      int64_t v;
-      std::memcpy(&v, p, 8);
-      return static_cast<double>(v);
-    }
-    case MAT_C_UINT64: {
-      uint64_t v;
-      std::memcpy(&v, p, 8);
-      return static_cast<double>(v);
-    }
-    case MAT_C_INT32: {
-      int32_t v;
-      std::memcpy(&v, p, 4);
-      return v;
-    }
-    case MAT_C_UINT32: {
-      uint32_t v;
-      std::memcpy(&v, p, 4);
-      return v;
-    }
-    case MAT_C_INT16: {
-      int16_t v;
-      std::memcpy(&v, p, 2);
-      return v;
-    }
-    case MAT_C_UINT16: {
-      uint16_t v;
-      std::memcpy(&v, p, 2);
-      return v;
-    }
-    case MAT_C_INT8: {
-      int8_t v;
-      std::memcpy(&v, p, 1);
-      return v;
-    }
-    case MAT_C_UINT8: {
-      uint8_t v;
-      std::memcpy(&v, p, 1);
-      return v;
-    }
+    case MAT_C_DOUBLE:
+      return Load<double>(p);
+    case MAT_C_SINGLE:
+      return Load<float>(p);
+    case MAT_C_INT64:
+      return Load<int64_t>(p);
+    case MAT_C_UINT64:
+      return Load<uint64_t>(p);
+    case MAT_C_INT32:
+      return Load<int32_t>(p);
+    case MAT_C_UINT32:
+      return Load<uint32_t>(p);
+    case MAT_C_INT16:
+      return Load<int16_t>(p);
+    case MAT_C_UINT16:
+      return Load<uint16_t>(p);
+    case MAT_C_INT8:
+      return Load<int8_t>(p);
+    case MAT_C_UINT8:
+      return Load<uint8_t>(p);
     default:
       return 0.0;
   }

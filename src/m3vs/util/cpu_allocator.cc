@@ -194,7 +194,7 @@ c10::DataPtr CachingCpuAllocator::Allocate(size_t bytes) const {
                 "allocate ",
                 bytes,
                 " bytes");
-    return c10::DataPtr(p, p, &Free, cpu);
+    return c10::DataPtr(p, p, &FreeSmall, cpu);
   }
   const size_t need = RoundUp(bytes, kHugePage);
   State& s = *state_;
@@ -242,6 +242,8 @@ void CachingCpuAllocator::Free(void* ptr) {
   }
   std::free(ptr);  // a small block
 }
+
+void CachingCpuAllocator::FreeSmall(void* ptr) { std::free(ptr); }
 
 CpuAllocatorStats CachingCpuAllocator::Stats() const {
   std::lock_guard<std::mutex> lock(state_->mutex);

@@ -70,7 +70,11 @@ class CachingCpuAllocator final : public c10::Allocator {
  private:
   struct State;
   c10::DataPtr Allocate(size_t bytes) const;
+  // The shared deleter (the raw interface has one for every block): looks the block up in each
+  // allocator, else frees it as a small block.
   static void Free(void* ptr);
+  // Small blocks' DataPtr deleter: straight to free(), without the registry lock and lookups.
+  static void FreeSmall(void* ptr);
 
   CpuAllocatorOptions options_;
   std::unique_ptr<State> state_;

@@ -115,6 +115,9 @@ TEST(CpuAllocator, SmallBlocksAndTheRawInterface) {
   auto small = a.allocate(100);
   EXPECT_EQ(reinterpret_cast<uintptr_t>(small.get()) % 64, 0u);
   EXPECT_EQ(a.Stats().live_bytes, 0);  // small blocks are malloc's
+  // ...freed straight to free(), not through the shared deleter's lookups; cached blocks need it.
+  EXPECT_NE(small.get_deleter(), a.raw_deleter());
+  EXPECT_EQ(a.allocate(2 * kMiB).get_deleter(), a.raw_deleter());
   EXPECT_EQ(a.allocate(0).get(), nullptr);
   // ideep allocates oneDNN scratch memory this way.
   void* raw = a.raw_allocate(3 * kMiB);
@@ -187,6 +190,34 @@ TEST(CpuAllocator, InstalledItServesLibTorchTensors) {
     EXPECT_FLOAT_EQ(t.sum().item<float>(), 16.0f * (1 << 20));
   }
   EXPECT_EQ(a->Stats().live_bytes, live);
+}
+
+// M3VS_MALLOC=heap keeps freed blocks in glibc's heap: a 64 MiB block (above glibc's largest
+// mmap threshold, so by default it is unmapped on free) comes back without page faults.
+TEST(MemoryMode, HeapModeReusesFreedBlocksWithoutPageFaults) {
+  if (const char* m = std::getenv("M3VS_MALLOC"); m && std::strcmp(m, "heap") != 0) {
+    GTEST_SKIP() << "M3VS_MALLOC=" << m;
+  }
+#if !defined(__GLIBC__)
+  GTEST_SKIP() << "heap mode needs glibc";
+#endif
+  setenv("M3VS_MALLOC", "heap", 1);
+  const MemoryMode mode = ReuseFreedMemory();
+  unsetenv("M3VS_MALLOC");
+  ASSERT_EQ(mode, MemoryMode::kHeap);
+  EXPECT_EQ(CurrentMemoryMode(), MemoryMode::kHeap);
+  constexpr size_t kBytes = 64 * kMiB;
+  void* first = std::malloc(kBytes);
+  ASSERT_NE(first, nullptr);
+  Touch(first, kBytes);
+  std::free(first);
+  const long before = MinorFaults();
+  void* again = std::malloc(kBytes);
+  ASSERT_NE(again, nullptr);
+  Touch(again, kBytes);
+  const long faults = MinorFaults() - before;
+  std::free(again);
+  EXPECT_LT(faults, static_cast<long>(kBytes / 4096 / 100)) << "the freed block was unmapped";
 }
 
 }  // namespace
