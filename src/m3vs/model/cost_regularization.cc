@@ -97,9 +97,8 @@ at::Tensor CostRegNetImpl::Decode(at::Tensor x0, int64_t slab) {
   x = skip(conv11, x, x0);
   const int64_t depth = x.size(2);
   const bool slabs = slab > 0 && slab < depth && Inference(*this);
-  if (!slabs && x.scalar_type() == prob->weight.scalar_type()) return prob(x).squeeze(1);
   const auto w = prob->weight.to(x.scalar_type()), b = prob->bias.to(x.scalar_type());
-  if (!slabs) return at::conv3d(x, w, b, /*stride=*/1, /*padding=*/1).squeeze(1);
+  if (!slabs) return Conv3d(x, w, b, /*stride=*/1, {1, 1, 1}).squeeze(1);
   auto out = at::empty({x.size(0), 1, depth, x.size(3), x.size(4)}, x.options());
   const VolumePlanes planes = [&x](int64_t d0, int64_t n) { return x.narrow(2, d0, n); };
   for (int64_t d0 = 0; d0 < depth; d0 += slab) {

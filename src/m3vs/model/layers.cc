@@ -16,6 +16,8 @@ namespace {
 
 namespace nn = torch::nn;
 
+constexpr std::array<int64_t, 3> kNoPadding{0, 0, 0}, kPadOne{1, 1, 1};
+
 at::Tensor Cast(const at::Tensor& t, const at::Tensor& like) {
   return t.defined() ? t.to(like.scalar_type()) : t;
 }
@@ -80,11 +82,10 @@ void ForEachParity(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b
     for (int64_t p = 0; p < 2; ++p) {
       for (int64_t q = 0; q < 2; ++q) {
         auto k = kernel.index_select(2, taps[a]).index_select(3, taps[p]).index_select(4, taps[q]);
-        emit(
-            a,
-            p,
-            q,
-            at::conv3d(padded, k.contiguous(), b).narrow(2, 0, d).narrow(3, 0, h).narrow(4, 0, wd));
+        emit(a,
+             p,
+             q,
+             Conv3d(padded, k, b, 1, kNoPadding).narrow(2, 0, d).narrow(3, 0, h).narrow(4, 0, wd));
       }
     }
   }
@@ -139,15 +140,47 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
   });
 }
 
-at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias) {
-  const std::array<int64_t, 3> padding{0, 1, 1}, ones{1, 1, 1};  // owned: IntArrayRef only views
+namespace {
+
+// ATen's rule (Convolution.cpp, use_mkldnn) for an ungrouped fp32 CPU convolution: B > 1 or
+// B * Cin * D * H > 20480 goes to oneDNN, the rest to slow_conv3d.
+bool AtenUsesReferenceConv(const at::Tensor& x) {
+  return x.device().is_cpu() && x.scalar_type() == at::kFloat && !x.is_mkldnn() && x.size(0) == 1 &&
+         x.size(1) * x.size(2) * x.size(3) <= 20480;
+}
+
+}  // namespace
+
+at::Tensor Conv3d(const at::Tensor& x,
+                  const at::Tensor& weight,
+                  const at::Tensor& bias,
+                  int64_t stride,
+                  at::IntArrayRef padding) {
+  CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
+  CheckShape(weight, {kAnyDim, x.size(1), kAnyDim, kAnyDim, kAnyDim}, "weight");
+  CheckArg(padding.size() == 3, "Conv3d: padding needs 3 values");
+  const std::array<int64_t, 3> strides{stride, stride, stride}, ones{1, 1, 1};
   const auto t = x.scalar_type();
-  if (x.device().is_cpu() && at::hasMKLDNN() && !c10::GradMode::is_enabled() &&
-      (t == at::kFloat || t == at::kBFloat16)) {
+  const bool mkldnn = x.device().is_cpu() && at::hasMKLDNN();
+  if (mkldnn && !c10::GradMode::is_enabled() && (t == at::kFloat || t == at::kBFloat16)) {
     return at::mkldnn_convolution(
-        x.contiguous(), weight.contiguous(), bias, padding, ones, ones, 1);
+        x.contiguous(), weight.contiguous(), bias, padding, strides, ones, 1);
   }
-  return at::conv3d(x, weight, bias, /*stride=*/1, padding);
+  const int64_t cin = x.size(1), cout = weight.size(0), half = cin / 2;
+  if (!mkldnn || !AtenUsesReferenceConv(x) || cin % 2 != 0) {
+    return at::conv3d(x, weight, bias, strides, padding);
+  }
+  // Group g convolves input channels [g * half, (g + 1) * half) into outputs [g * cout, ...).
+  const auto grouped = at::cat({weight.narrow(1, 0, half), weight.narrow(1, half, half)}, 0);
+  const auto y = at::conv3d(x, grouped, {}, strides, padding, ones, /*groups=*/2);
+  auto out = y.narrow(1, 0, cout) + y.narrow(1, cout, cout);
+  if (bias.defined()) out = out + bias.view({1, cout, 1, 1, 1});
+  return out;
+}
+
+at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias) {
+  const std::array<int64_t, 3> padding{0, 1, 1};  // owned: IntArrayRef only views
+  return Conv3d(x, weight, bias, 1, padding);
 }
 
 ConvBnReLU2dImpl::ConvBnReLU2dImpl(int64_t in_channels,
@@ -196,11 +229,10 @@ ConvBnReLU3dImpl::ConvBnReLU3dImpl(int64_t in_channels, int64_t out_channels, in
 at::Tensor ConvBnReLU3dImpl::forward(const at::Tensor& x) {
   if (Inference(*this)) {
     auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
-    return at::conv3d(x, w, b, stride_, /*padding=*/1).relu_();
+    return Conv3d(x, w, b, stride_, kPadOne).relu_();
   }
-  if (x.scalar_type() == conv->weight.scalar_type()) return bn(conv(x)).relu_();
-  auto y = at::conv3d(x, Cast(conv->weight, x), {}, stride_, /*padding=*/1);
-  return BatchNormCast(y, bn).relu_();
+  auto y = Conv3d(x, Cast(conv->weight, x), {}, stride_, kPadOne);
+  return (x.scalar_type() == conv->weight.scalar_type() ? bn(y) : BatchNormCast(y, bn)).relu_();
 }
 
 at::Tensor ConvBnReLU3dImpl::ForwardDepthSlab(const at::Tensor& x) {

@@ -37,12 +37,25 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
                                    const at::Tensor& bias,
                                    at::Tensor& sum);
 
+// at::conv3d(x, weight, bias, stride, padding) that keeps CPU work in oneDNN. ATen (1.13 and 2.x)
+// sends a 5-D fp32 CPU convolution to oneDNN only when B > 1 or B * Cin * D * H > 20480;
+// otherwise it runs its reference slow_conv3d, forward and backward, 3-7x slower here (the
+// U-Net's small levels and prob in training, thin depth slabs in inference). Without autograd
+// this calls oneDNN directly. Under autograd such a convolution runs as two input-channel groups
+// whose outputs are summed, which ATen always sends to oneDNN: the same products, summed in
+// another order. Other devices and dtypes call at::conv3d.
+//   x (B, Cin, D, H, W), weight (Cout, Cin, kD, kH, kW), bias (Cout) or undefined, padding 3
+//   values -> (B, Cout, D', H', W')
+at::Tensor Conv3d(const at::Tensor& x,
+                  const at::Tensor& weight,
+                  const at::Tensor& bias,
+                  int64_t stride,
+                  at::IntArrayRef padding);
+
 // A k3 stride-1 convolution of a depth slab that carries its own halo planes: no padding along D,
 // 1 along H and W. x (B, Cin, n + 2, H, W), weight (Cout, Cin, 3, 3, 3) -> (B, Cout, n, H, W).
-// ATen sends a 5-D CPU convolution to oneDNN only when B * Cin * D * H > 20480, which a thin
-// slab of few channels misses although the whole tensor qualifies (it then runs slow_conv3d,
-// 6x slower here for prob's 8 -> 1 channels at 640x512), so without autograd this calls oneDNN
-// directly.
+// A thin slab of few channels misses ATen's oneDNN rule although the whole tensor meets it (6x
+// slower for prob's 8 -> 1 channels at 640x512): this is Conv3d with padding (0, 1, 1).
 at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias);
 
 // Conv2d(bias=false) -> BatchNorm2d -> ReLU (or no ReLU when relu = false).

@@ -3,7 +3,10 @@
 #include <ATen/ATen.h>
 #include <torch/csrc/autograd/grad_mode.h>
 
+#include <array>
+
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::model {
@@ -69,11 +72,45 @@ TEST(ConvTranspose3dStride2, ReluAddEqualsSumOfTheParts) {
 TEST(Conv3dDepthSlab, EqualsAtenWithoutDepthPadding) {
   auto x = at::randn({1, 8, 6, 10, 12}), w = at::randn({1, 8, 3, 3, 3}), b = at::randn({1});
   auto expected = at::conv3d(x, w, b, 1, at::IntArrayRef{0, 1, 1});
-  EXPECT_ALLCLOSE(Conv3dDepthSlab(x, w, b), expected, 1e-5, 1e-5);  // autograd on: ATen
+  EXPECT_ALLCLOSE(Conv3dDepthSlab(x, w, b), expected, 1e-5, 1e-5);  // autograd on: grouped
   torch::NoGradGuard no_grad;
   auto y = Conv3dDepthSlab(x.narrow(2, 1, 5), w, {});  // non-contiguous, no bias
   EXPECT_ALLCLOSE(y, at::conv3d(x.narrow(2, 1, 5), w, {}, 1, at::IntArrayRef{0, 1, 1}), 1e-5, 1e-5);
   EXPECT_EQ(y.sizes(), (at::IntArrayRef{1, 1, 3, 10, 12}));
+}
+
+// fp32, a batch of 1 and few values: the shapes ATen would send to slow_conv3d. Under autograd
+// Conv3d runs them as two channel groups (even Cin) or through at::conv3d (odd Cin), without it
+// through oneDNN directly; values and every gradient must equal the float64 convolution's.
+TEST(Conv3d, EqualsAtenInValuesAndGradients) {
+  for (int64_t cin : {16, 3}) {
+    for (int64_t stride : {1, 2}) {
+      auto x = at::randn({1, cin, 6, 5, 7}).requires_grad_();
+      auto w = (at::randn({4, cin, 3, 3, 3}) * 0.2).requires_grad_();
+      auto b = at::randn({4}).requires_grad_();
+      auto x64 = x.detach().to(at::kDouble).requires_grad_();
+      auto w64 = w.detach().to(at::kDouble).requires_grad_();
+      auto b64 = b.detach().to(at::kDouble).requires_grad_();
+      const std::array<int64_t, 3> pad{1, 0, 1};
+      auto y = Conv3d(x, w, b, stride, pad);
+      auto expected = at::conv3d(x64, w64, b64, stride, pad);
+      ASSERT_EQ(y.sizes(), expected.sizes());
+      EXPECT_ALLCLOSE(y.to(at::kDouble), expected, 1e-4, 1e-4);
+      auto upstream = at::randn(expected.sizes(), at::kDouble);
+      (y * upstream.to(at::kFloat)).sum().backward();
+      (expected * upstream).sum().backward();
+      EXPECT_ALLCLOSE(x.grad().to(at::kDouble), x64.grad(), 1e-4, 1e-4) << "cin " << cin;
+      EXPECT_ALLCLOSE(w.grad().to(at::kDouble), w64.grad(), 1e-4, 1e-4) << "cin " << cin;
+      EXPECT_ALLCLOSE(b.grad().to(at::kDouble), b64.grad(), 1e-4, 1e-4) << "cin " << cin;
+      torch::NoGradGuard no_grad;
+      EXPECT_ALLCLOSE(Conv3d(x.detach(), w.detach(), {}, stride, pad).to(at::kDouble),
+                      at::conv3d(x64, w64, {}, stride, pad),
+                      1e-4,
+                      1e-4);
+    }
+  }
+  EXPECT_THROW(Conv3d(at::zeros({1, 4, 3, 3, 3}), at::zeros({2, 3, 3, 3, 3}), {}, 1, {1, 1, 1}),
+               InvalidArgument);
 }
 
 // In eval mode without autograd the BatchNorm is folded into the convolution; the result must
