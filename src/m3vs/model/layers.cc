@@ -201,6 +201,11 @@ ConvBnReLU2dImpl::ConvBnReLU2dImpl(int64_t in_channels,
 at::Tensor ConvBnReLU2dImpl::forward(const at::Tensor& x, int64_t views) {
   CheckArg(views >= 1 && x.size(0) % views == 0,
            "ConvBnReLU2d: the batch must hold `views` equal groups");
+  if (Inference(*this)) {  // eval statistics: one pass less over every activation
+    auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
+    auto y = at::conv2d(x, w, b, stride_, padding_);
+    return relu_ ? y.relu_() : y;
+  }
   const bool same = x.scalar_type() == conv->weight.scalar_type();
   const auto y = same ? conv(x) : at::conv2d(x, Cast(conv->weight, x), {}, stride_, padding_);
   auto normalise = [&](const at::Tensor& t) { return same ? bn(t) : BatchNormCast(t, bn); };

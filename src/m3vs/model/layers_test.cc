@@ -115,6 +115,20 @@ TEST(Conv3d, EqualsAtenInValuesAndGradients) {
 
 // In eval mode without autograd the BatchNorm is folded into the convolution; the result must
 // equal the eval-mode module run with autograd on (unfolded).
+TEST(ConvBnReLU2d, FoldedInferenceEqualsUnfolded) {
+  for (bool relu : {true, false}) {
+    ConvBnReLU2d conv(3, 5, 5, 2, 2, relu);
+    RandomizeBatchNorm(conv->bn);
+    conv->eval();
+    auto x = at::randn({4, 3, 9, 10});
+    auto unfolded = conv->forward(x, 2).detach();
+    EXPECT_EQ(relu, unfolded.min().item<float>() >= 0.0f);
+    torch::NoGradGuard no_grad;
+    EXPECT_ALLCLOSE(conv->forward(x, 2), unfolded, 1e-5, 1e-5);
+    EXPECT_ALLCLOSE(conv->forward(x.to(at::kBFloat16), 2).to(at::kFloat), unfolded, 3e-2, 6e-2);
+  }
+}
+
 TEST(ConvBnReLU3d, FoldedInferenceEqualsUnfolded) {
   ConvBnReLU3d conv(4, 6, 2);
   RandomizeBatchNorm(conv->bn);

@@ -3,11 +3,11 @@
 // Every training step and every inferred view allocates the same large tensors again. Served by
 // the system allocator, each is a fresh mmap whose pages fault in on first touch (0.4-1.2 s/GiB
 // on a VM); served from a never-trimmed glibc heap, the heap fragments and holds up to twice the
-// live memory. This allocator maps large blocks in segments of at least 256 MiB, keeps freed
-// blocks, serves a request from the smallest free block that holds it (splitting off the rest)
-// and merges neighbouring free blocks, as LibTorch's CUDA caching allocator does. After the first
-// step no large block faults in, and the mapped memory stays near the live peak (1.3x at DTU
-// size, against 3.4x for the glibc heap). Small blocks go to malloc.
+// live memory. This allocator maps large blocks in segments of at least 512 MiB, keeps freed
+// blocks, serves a request from the first free block that holds it (oldest segment first, then
+// by address; splitting off the rest) and merges neighbouring free blocks. After the first step
+// no large block faults in, and the mapped memory stays near the live peak (1.1x at DTU size in
+// fp32, against 3.4x for the glibc heap). Small blocks go to malloc.
 #pragma once
 
 #include <c10/core/Allocator.h>
@@ -23,7 +23,8 @@ struct CpuAllocatorOptions {
   int64_t min_cached_bytes = 1 << 20;
   // A fresh mapping is at least this large (rounded to 2 MiB); its rest serves later requests.
   // Pages never touched cost no memory.
-  int64_t segment_bytes = int64_t{256} << 20;
+  // 512 MiB mapped least in replayed traces (256: up to 1.8x more; 1024: more again).
+  int64_t segment_bytes = int64_t{512} << 20;
   // Free bytes kept mapped at most; beyond it, wholly free segments are unmapped, least
   // recently freed first. < 0: no limit (the mapped memory is bounded by the workload's own
   // high-water mark; EmptyCache() returns it).

@@ -38,7 +38,7 @@ CpuAllocatorOptions ExactSegments() {
 }
 
 TEST(CpuAllocator, ReusesAFreedBlockWithoutPageFaults) {
-  CachingCpuAllocator a;
+  CachingCpuAllocator a(ExactSegments());
   constexpr size_t kBytes = 256 * kMiB;
   void* first = nullptr;
   long first_faults = MinorFaults();
@@ -72,7 +72,7 @@ TEST(CpuAllocator, SplitsAndMergesFreeBlocks) {
   EXPECT_EQ(d60.get(), base + 40 * kMiB);
   EXPECT_EQ(a.Stats().misses, 1);
   d40.clear();
-  auto d20 = a.allocate(20 * kMiB);  // best fit: the 40 MiB hole, not a new segment
+  auto d20 = a.allocate(20 * kMiB);  // the 40 MiB hole, not a new segment
   EXPECT_EQ(d20.get(), base);
   d20.clear();
   d60.clear();  // 20 + 20 + 60 merge back into one block of 100
@@ -87,12 +87,30 @@ TEST(CpuAllocator, SplitsAndMergesFreeBlocks) {
   EXPECT_EQ(s.peak_live_bytes, static_cast<int64_t>(110 * kMiB));
 }
 
+// First fit, oldest segment first: a request goes to the earliest hole that holds it, not the
+// smallest (best fit would take the 4 MiB segment here).
+TEST(CpuAllocator, FirstFitTakesTheOldestSegmentFirst) {
+  CachingCpuAllocator a(ExactSegments());
+  auto old8 = a.allocate(8 * kMiB);
+  auto new4 = a.allocate(4 * kMiB);
+  auto* old_base = static_cast<char*>(old8.get());
+  old8.clear();
+  new4.clear();
+  auto d2 = a.allocate(2 * kMiB);
+  EXPECT_EQ(d2.get(), old_base);
+  auto d2b = a.allocate(2 * kMiB);  // the next 2 MiB of the same hole
+  EXPECT_EQ(d2b.get(), old_base + 2 * kMiB);
+  auto d6 = a.allocate(6 * kMiB);  // 4 MiB left in the old segment: the new one is too small
+  EXPECT_EQ(a.Stats().misses, 3);
+  EXPECT_EQ(a.Stats().hits, 2);
+}
+
 TEST(CpuAllocator, SegmentsServeLaterRequestsAndBoundTheCache) {
-  CachingCpuAllocator a;  // 256 MiB segments
+  CachingCpuAllocator a;  // 512 MiB segments
   auto x = a.allocate(3 * kMiB);
   auto y = a.allocate(5 * kMiB);  // from the first segment's tail
   EXPECT_EQ(static_cast<char*>(y.get()), static_cast<char*>(x.get()) + 4 * kMiB);
-  EXPECT_EQ(a.Stats().mapped_bytes, static_cast<int64_t>(256 * kMiB));
+  EXPECT_EQ(a.Stats().mapped_bytes, static_cast<int64_t>(512 * kMiB));
   EXPECT_EQ(a.Stats().misses, 1);
 
   CpuAllocatorOptions o = ExactSegments();
@@ -125,7 +143,7 @@ TEST(CpuAllocator, SmallBlocksAndTheRawInterface) {
   EXPECT_EQ(a.Stats().live_bytes, static_cast<int64_t>(4 * kMiB));
   a.raw_deallocate(raw);
   EXPECT_EQ(a.Stats().live_bytes, 0);
-  EXPECT_EQ(a.Stats().mapped_bytes, static_cast<int64_t>(256 * kMiB));
+  EXPECT_EQ(a.Stats().mapped_bytes, a.options().segment_bytes);
   void* copy_src = a.raw_allocate(16);
   std::memset(copy_src, 3, 16);
   char dst[16] = {};
