@@ -5,6 +5,7 @@
 #include <sys/mman.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <map>
@@ -62,6 +63,7 @@ std::string CpuAllocatorOptions::ToString() const {
   std::ostringstream os;
   os << "min_cached_bytes=" << min_cached_bytes << " segment_bytes=" << segment_bytes
      << " max_cached_bytes=" << max_cached_bytes;
+  if (!trace_path.empty()) os << " trace_path=" << trace_path;
   return os.str();
 }
 
@@ -90,6 +92,7 @@ struct CachingCpuAllocator::State {
   using FreeKey = std::pair<uint64_t, char*>;  // (segment, address)
 
   mutable std::mutex mutex;
+  std::FILE* trace = nullptr;  // line-buffered: the installed allocator is never destroyed
   std::unordered_map<void*, Block*> live;
   std::map<FreeKey, Block*> free_blocks;
   uint64_t clock = 0;
@@ -97,6 +100,7 @@ struct CachingCpuAllocator::State {
   CpuAllocatorStats stats;
 
   ~State() {
+    if (trace) std::fclose(trace);
     for (auto& [key, b] : free_blocks) delete b;
     for (auto& [ptr, b] : live) delete b;
   }
@@ -177,6 +181,11 @@ struct CachingCpuAllocator::State {
 CachingCpuAllocator::CachingCpuAllocator(const CpuAllocatorOptions& options)
     : options_(options), state_(std::make_unique<State>()) {
   options_.Check();
+  if (!options_.trace_path.empty()) {
+    state_->trace = std::fopen(options_.trace_path.c_str(), "w");
+    if (!state_->trace) throw IoError(options_.trace_path, "cannot write the allocation trace");
+    std::setvbuf(state_->trace, nullptr, _IOLBF, 0);
+  }
   std::lock_guard<std::mutex> lock(RegistryMutex());
   Registry().push_back(this);
 }
@@ -215,7 +224,8 @@ c10::DataPtr CachingCpuAllocator::Allocate(size_t bytes) const {
   State& s = *state_;
   std::lock_guard<std::mutex> lock(s.mutex);
   State::Block* block = s.FirstFit(need);
-  if (block) {
+  const bool hit = block != nullptr;
+  if (hit) {
     block = s.Take(block, need);
     ++s.stats.hits;
   } else {
@@ -234,6 +244,10 @@ c10::DataPtr CachingCpuAllocator::Allocate(size_t bytes) const {
     block = s.Take(segment, need);
     ++s.stats.misses;
   }
+  if (s.trace) {
+    std::fprintf(
+        s.trace, "A %p %zu %s\n", static_cast<void*>(block->ptr), need, hit ? "hit" : "miss");
+  }
   s.live.emplace(block->ptr, block);
   s.stats.live_bytes += static_cast<int64_t>(need);
   s.NotePeak();
@@ -250,6 +264,7 @@ void CachingCpuAllocator::Free(void* ptr) {
     if (it == s.live.end()) continue;
     State::Block* b = it->second;
     s.live.erase(it);
+    if (s.trace) std::fprintf(s.trace, "F %p %zu\n", ptr, b->size);
     s.stats.live_bytes -= static_cast<int64_t>(b->size);
     s.Release(b);
     if (a->options_.max_cached_bytes >= 0) s.Trim(a->options_.max_cached_bytes);
@@ -288,7 +303,7 @@ bool InstallCachingCpuAllocator(const CpuAllocatorOptions& options) {
     const auto& o = g_installed->options();
     return o.min_cached_bytes == options.min_cached_bytes &&
            o.segment_bytes == options.segment_bytes &&
-           o.max_cached_bytes == options.max_cached_bytes;
+           o.max_cached_bytes == options.max_cached_bytes && o.trace_path == options.trace_path;
   }
   // Never destroyed: tensors may outlive static destructors.
   g_installed = new CachingCpuAllocator(options);

@@ -29,6 +29,10 @@ struct CpuAllocatorOptions {
   // recently freed first. < 0: no limit (the mapped memory is bounded by the workload's own
   // high-water mark; EmptyCache() returns it).
   int64_t max_cached_bytes = -1;
+  // If set, every large allocation and free is appended to this file, one line each:
+  // "A <address> <bytes> hit|miss" and "F <address> <bytes>" (tools/alloc_replay.py replays a
+  // trace under other placement rules). An unwritable path throws IoError.
+  std::string trace_path;
 
   void Check() const;
   std::string ToString() const;

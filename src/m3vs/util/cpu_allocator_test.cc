@@ -12,7 +12,10 @@
 #include <vector>
 
 #include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
 #include "m3vs/util/system.h"
+
+#include "tests/testing.h"
 
 namespace m3vs {
 namespace {
@@ -208,6 +211,50 @@ TEST(CpuAllocator, InstalledItServesLibTorchTensors) {
     EXPECT_FLOAT_EQ(t.sum().item<float>(), 16.0f * (1 << 20));
   }
   EXPECT_EQ(a->Stats().live_bytes, live);
+}
+
+// The trace records every large block, and tools/alloc_replay.py, replaying it, reproduces the
+// allocator's mapped peak under first fit. The pattern is one where best fit maps more: holes of
+// 12 and 10 MiB, then 6 + 6 + 10 MiB (best fit puts the first 6 into the 10 MiB hole).
+TEST(CpuAllocator, TraceReplaysToTheSameMappedPeak) {
+  const auto dir = testing::CreateTestDir();
+  CpuAllocatorOptions o = ExactSegments();
+  o.trace_path = (dir / "trace.txt").string();
+  {
+    CachingCpuAllocator a(o);
+    a.allocate(12 * kMiB);  // freed at once: two free segments
+    auto keep = a.allocate(12 * kMiB);
+    a.allocate(10 * kMiB);
+    keep.clear();
+    auto x = a.allocate(6 * kMiB), y = a.allocate(6 * kMiB), z = a.allocate(10 * kMiB);
+    EXPECT_EQ(a.Stats().peak_mapped_bytes, static_cast<int64_t>(22 * kMiB));
+    EXPECT_EQ(a.Stats().misses, 2);
+  }
+  const std::string trace = ReadFileToString(dir / "trace.txt");
+  EXPECT_EQ(trace.rfind("A ", 0), 0u) << trace;
+  EXPECT_NE(trace.find(" 12582912 miss\n"), std::string::npos) << trace;
+  EXPECT_NE(trace.find(" 6291456 hit\n"), std::string::npos) << trace;
+  EXPECT_NE(trace.find("F "), std::string::npos) << trace;
+  o.trace_path = (dir / "no-such-dir" / "trace.txt").string();
+  EXPECT_THROW(CachingCpuAllocator{o}, IoError);
+
+  if (std::system("/usr/bin/python3 -c pass >/dev/null 2>&1") != 0) {
+    GTEST_SKIP() << "no /usr/bin/python3 for tools/alloc_replay.py";
+  }
+  const auto json = dir / "replay.json";
+  const std::string cmd =
+      "/usr/bin/python3 -B " + (testing::SourceDir() / "tools" / "alloc_replay.py").string() + " " +
+      (dir / "trace.txt").string() + " --segment-mib 0 --json " + json.string() + " >/dev/null";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  const std::string out = ReadFileToString(json);
+  EXPECT_NE(out.find("\"peak_live_bytes\": 23068672"), std::string::npos) << out;  // 12 + 10
+  const auto peak_of = [&out](const std::string& rule) {
+    const size_t at = out.find("\"" + rule + "\"");
+    const size_t key = out.find("\"peak_mapped_bytes\": ", at);
+    return at == std::string::npos ? -1 : std::stoll(out.substr(key + 21));
+  };
+  EXPECT_EQ(peak_of("first-fit"), static_cast<int64_t>(22 * kMiB));
+  EXPECT_EQ(peak_of("best-fit"), static_cast<int64_t>(32 * kMiB));
 }
 
 // M3VS_MALLOC=heap keeps freed blocks in glibc's heap: a 64 MiB block (above glibc's largest

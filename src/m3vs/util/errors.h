@@ -35,7 +35,8 @@ class IoError : public Error {
 class FormatError : public Error {
  public:
   FormatError(const std::filesystem::path& path, int line, const std::string& expected);
-  static FormatError AtOffset(const std::filesystem::path& path, long long offset,
+  static FormatError AtOffset(const std::filesystem::path& path,
+                              long long offset,
                               const std::string& expected);
   const std::filesystem::path& path() const { return path_; }
   int line() const { return line_; }

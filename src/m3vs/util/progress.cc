@@ -72,13 +72,24 @@ void ProgressBar::Print(bool final_line) {
   char counts[160];
   if (total_ > 0) {
     const double eta = rate > 0 ? (total_ - done_) / rate : NAN;
-    std::snprintf(counts, sizeof(counts), "%lld/%lld %s, %.2f %s/s, %s %s",
-                  static_cast<long long>(done_), static_cast<long long>(total_), unit_.c_str(),
-                  rate, unit_.c_str(), final_line ? "took" : "ETA",
+    std::snprintf(counts,
+                  sizeof(counts),
+                  "%lld/%lld %s, %.2f %s/s, %s %s",
+                  static_cast<long long>(done_),
+                  static_cast<long long>(total_),
+                  unit_.c_str(),
+                  rate,
+                  unit_.c_str(),
+                  final_line ? "took" : "ETA",
                   FormatDuration(final_line ? elapsed : eta).c_str());
   } else {
-    std::snprintf(counts, sizeof(counts), "%lld %s, %.2f %s/s, %s",
-                  static_cast<long long>(done_), unit_.c_str(), rate, unit_.c_str(),
+    std::snprintf(counts,
+                  sizeof(counts),
+                  "%lld %s, %.2f %s/s, %s",
+                  static_cast<long long>(done_),
+                  unit_.c_str(),
+                  rate,
+                  unit_.c_str(),
                   FormatDuration(elapsed).c_str());
   }
   const std::string line = label_ + " " + bar + counts + (status_.empty() ? "" : "  " + status_);

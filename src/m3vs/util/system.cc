@@ -57,7 +57,11 @@ MemoryMode ReuseFreedMemory() {
     }
   }
   if (want == MemoryMode::kCache) {
-    InstallCachingCpuAllocator();
+    CpuAllocatorOptions options;
+    if (const char* trace = std::getenv("M3VS_ALLOC_TRACE"); trace && *trace) {
+      options.trace_path = trace;
+    }
+    InstallCachingCpuAllocator(options);
   } else if (want == MemoryMode::kHeap) {
 #if defined(__GLIBC__)
     // Serve every block from the heap (mmap'd blocks are unmapped on free) and never trim it.

@@ -23,6 +23,7 @@ enum class MemoryMode {
 const char* ToString(MemoryMode mode);
 
 // Applies M3VS_MALLOC=cache|heap|system (default cache; an unknown value warns and uses cache).
+// In cache mode M3VS_ALLOC_TRACE=<file> writes the allocation trace (CpuAllocatorOptions).
 // Call once at startup, before large allocations. Returns the mode in effect: kSystem where the
 // chosen one is unsupported (kHeap needs glibc).
 MemoryMode ReuseFreedMemory();

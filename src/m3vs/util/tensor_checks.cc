@@ -24,7 +24,8 @@ void CheckDefined(const at::Tensor& t, const std::string& name) {
   if (!t.defined()) throw InvalidArgument(name + ": tensor is undefined");
 }
 
-void CheckShape(const at::Tensor& t, std::initializer_list<int64_t> expected,
+void CheckShape(const at::Tensor& t,
+                std::initializer_list<int64_t> expected,
                 const std::string& name) {
   CheckDefined(t, name);
   const std::vector<int64_t> want(expected);

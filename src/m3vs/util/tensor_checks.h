@@ -12,7 +12,8 @@ namespace m3vs {
 
 constexpr int64_t kAnyDim = -1;
 
-void CheckShape(const at::Tensor& t, std::initializer_list<int64_t> expected,
+void CheckShape(const at::Tensor& t,
+                std::initializer_list<int64_t> expected,
                 const std::string& name);
 void CheckDefined(const at::Tensor& t, const std::string& name);
 void CheckFloating(const at::Tensor& t, const std::string& name);
