@@ -41,15 +41,12 @@ at::Tensor CostRegNetImpl::forward(at::Tensor volume) {
 
 namespace {
 
-// Planes [d0 - 1, d0 + n + 1) of a volume of `depth` planes, with zero planes standing in beyond
-// its ends (a k3 convolution's zero padding along D): (B, C, n + 2, H, W).
-at::Tensor HaloSlab(const CostRegNetImpl::VolumePlanes& planes,
-                    int64_t depth,
-                    int64_t d0,
-                    int64_t n) {
+// Planes [d0 - 1, d0 + n + 1) of x (B, C, D, H, W), with zero planes standing in beyond its
+// ends (a k3 convolution's zero padding along D): (B, C, n + 2, H, W), a view where it can be.
+at::Tensor HaloSlab(const at::Tensor& x, int64_t d0, int64_t n) {
+  const int64_t depth = x.size(2);
   const int64_t lo = std::max<int64_t>(0, d0 - 1), hi = std::min(depth, d0 + n + 1);
-  auto v = planes(lo, hi - lo);
-  CheckShape(v, {kAnyDim, kAnyDim, hi - lo, kAnyDim, kAnyDim}, "volume slab");
+  auto v = x.narrow(2, lo, hi - lo);
   const int64_t front = d0 == lo ? 1 : 0, back = hi == d0 + n ? 1 : 0;
   if (front || back) v = at::constant_pad_nd(v, {0, 0, 0, 0, front, back});
   return v;
@@ -57,19 +54,41 @@ at::Tensor HaloSlab(const CostRegNetImpl::VolumePlanes& planes,
 
 }  // namespace
 
-at::Tensor CostRegNetImpl::ForwardInSlabs(const VolumePlanes& planes, int64_t depth, int64_t slab) {
+at::Tensor CostRegNetImpl::ForwardInSlabs(const VolumePlanes& planes,
+                                          at::IntArrayRef sizes,
+                                          const at::TensorOptions& options,
+                                          int64_t slab) {
+  CheckArg(sizes.size() == 5 && sizes[1] == 32,
+           "CostRegNet::ForwardInSlabs: sizes (B, 32, D, H, W)");
+  const int64_t depth = sizes[2];
   CheckArg(depth > 0 && depth % 8 == 0, "CostRegNet: D must be a positive multiple of 8");
   CheckArg(slab > 0, "CostRegNet::ForwardInSlabs: slab must be > 0");
+  slab = std::min(slab, depth);
+  // Plane i of a slab starting at d0 is volume plane d0 - 1 + i.
+  auto buffer = at::empty({sizes[0], 32, slab + 2, sizes[3], sizes[4]}, options);
   at::Tensor x0;  // (B, 8, D, H, W)
+  int64_t prev_n = 0;
   for (int64_t d0 = 0; d0 < depth; d0 += slab) {
     const int64_t n = std::min(slab, depth - d0);
-    auto v = HaloSlab(planes, depth, d0, n);
-    CheckShape(v, {kAnyDim, 32, n + 2, kAnyDim, kAnyDim}, "cost volume slab");
-    auto y = conv0->ForwardDepthSlab(v);  // (B, 8, n, H, W)
+    // Built planes: [1, n + 2) of the first slab, [2, n + 2) of later ones (0 and 1 are moved
+    // from the previous slab's n and n + 1), fewer where the volume ends.
+    const int64_t first = d0 == 0 ? 1 : 2;
+    const int64_t built = std::min(n + 2, depth - d0 + 1) - first;
+    if (d0 == 0) {
+      buffer.narrow(2, 0, 1).zero_();
+    } else {
+      auto tail = buffer.narrow(2, prev_n, 2);
+      buffer.narrow(2, 0, 2).copy_(prev_n >= 2 ? tail : tail.clone());
+    }
+    if (built > 0) planes(d0 - 1 + first, buffer.narrow(2, first, built));
+    if (first + built < n + 2) buffer.narrow(2, first + built, n + 2 - first - built).zero_();
+    auto y = conv0->ForwardDepthSlab(buffer.narrow(2, 0, n + 2));  // (B, 8, n, H, W)
     if (!x0.defined())
       x0 = at::empty({y.size(0), y.size(1), depth, y.size(3), y.size(4)}, y.options());
     x0.narrow(2, d0, n).copy_(y);
+    prev_n = n;
   }
+  buffer = at::Tensor();  // not held through the decoder
   return Decode(std::move(x0), slab);
 }
 
@@ -100,10 +119,9 @@ at::Tensor CostRegNetImpl::Decode(at::Tensor x0, int64_t slab) {
   const auto w = prob->weight.to(x.scalar_type()), b = prob->bias.to(x.scalar_type());
   if (!slabs) return Conv3d(x, w, b, /*stride=*/1, {1, 1, 1}).squeeze(1);
   auto out = at::empty({x.size(0), 1, depth, x.size(3), x.size(4)}, x.options());
-  const VolumePlanes planes = [&x](int64_t d0, int64_t n) { return x.narrow(2, d0, n); };
   for (int64_t d0 = 0; d0 < depth; d0 += slab) {
     const int64_t n = std::min(slab, depth - d0);
-    out.narrow(2, d0, n).copy_(Conv3dDepthSlab(HaloSlab(planes, depth, d0, n), w, b));
+    out.narrow(2, d0, n).copy_(Conv3dDepthSlab(HaloSlab(x, d0, n), w, b));
   }
   return out.squeeze(1);
 }

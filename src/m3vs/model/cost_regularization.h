@@ -21,14 +21,20 @@ class CostRegNetImpl : public torch::nn::Module {
   // moves its volume in lets it be freed after conv0 (the largest tensor of the forward).
   at::Tensor forward(at::Tensor volume);
 
-  // Inference (eval mode, no autograd) without ever holding the whole volume: `planes(d0, n)`
-  // returns the volume's planes [d0, d0 + n) as (B, 32, n, H, W), and conv0 (the only layer
-  // that reads the volume) runs on slabs of `slab` planes with one halo plane on each side.
-  // Equal to forward() of the whole volume; the volume's peak memory drops from D planes to
-  // slab + 2, and the halo planes are built twice. The prob layer runs in slabs too: oneDNN pads
-  // its 8 input channels to 16 and would otherwise hold twice conv0's output at once.
-  using VolumePlanes = std::function<at::Tensor(int64_t d0, int64_t n)>;
-  at::Tensor ForwardInSlabs(const VolumePlanes& planes, int64_t depth, int64_t slab);
+  // Inference (eval mode, no autograd) without ever holding the whole volume: conv0 (the only
+  // layer that reads the volume) runs on slabs of `slab` planes with one halo plane on each
+  // side, and `planes(d0, out)` writes the volume's planes [d0, d0 + n) into out
+  // (B, 32, n, H, W), a view of the slab buffer whose rows are contiguous. Every plane is built
+  // once: a slab's two halo planes at its start are the previous slab's last two, moved. `sizes`
+  // is the whole volume's (B, 32, D, H, W) and `options` its dtype and device. Equal to
+  // forward() of the whole volume; the volume's peak memory drops from D planes to slab + 2.
+  // The prob layer runs in slabs too: oneDNN pads its 8 input channels to 16 and would
+  // otherwise hold twice conv0's output at once.
+  using VolumePlanes = std::function<void(int64_t d0, const at::Tensor& out)>;
+  at::Tensor ForwardInSlabs(const VolumePlanes& planes,
+                            at::IntArrayRef sizes,
+                            const at::TensorOptions& options,
+                            int64_t slab);
 
   // Half-width, in voxels, of the U-Net's receptive field: an output voxel depends only on the
   // input voxels within this distance along each axis. In level-0 voxels: conv0 1, conv1 +1,

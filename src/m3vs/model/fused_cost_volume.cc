@@ -54,6 +54,9 @@ struct Problem {
   const double* hom;
   const double* depths;
   int64_t b, v, c, hs, ws, d, h, w, x0, y0;
+  // Forward output strides in elements (rows of w values are contiguous); 0 = contiguous
+  // (B, C, D, h, w).
+  int64_t out_batch = 0, out_channel = 0, out_plane = 0;
   int64_t Plane() const { return hs * ws * c; }
   int64_t Sink() const { return b * v * Plane(); }
   int64_t Rows() const { return b * d * h; }
@@ -269,7 +272,7 @@ M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T, S>& p,
   T* __restrict__ sq = r.sq.data();
   for (int64_t v = 1; v < p.v; ++v) ProjectRow(p, b, v, d, y, r.taps[v - 1]);
   std::fill(r.cursor.begin(), r.cursor.end(), 0);
-  OutT* o = out + (b * p.c * p.d + d) * p.h * p.w + y * p.w;
+  OutT* o = out + b * p.out_batch + d * p.out_plane + y * p.w;
   // Columns in chunks, so the chunk's sums and squares stay in L1 while every view adds into
   // them (a whole row's are 2 x w x C floats, 100 KB at DTU size).
   for (int64_t x0 = 0; x0 < p.w; x0 += kRowChunk) {
@@ -287,7 +290,7 @@ M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T, S>& p,
       const T mean = sum[i] * inv_v;
       sq[i] = sq[i] * inv_v - mean * mean;
     }
-    TransposeRow(sq + x0 * p.c, x1 - x0, p.c, o + x0, /*stride=*/p.d * p.h * p.w);
+    TransposeRow(sq + x0 * p.c, x1 - x0, p.c, o + x0, /*stride=*/p.out_channel);
   }
 }
 
@@ -384,37 +387,62 @@ Problem<T, S> MakeProblem(const at::Tensor& feat_cl,
 // c10::BFloat16 with T = float). Parallel over output rows.
 // feat: ChannelsLast(features) in S.
 template <typename T, typename S, typename OutT>
-at::Tensor RunForwardAs(const at::Tensor& features,
-                        const at::Tensor& feat,
-                        const at::Tensor& hom,
-                        const at::Tensor& depths,
-                        const geometry::PixelWindow& win) {
-  const auto p = MakeProblem<T, S>(feat, features, hom, depths, win);
-  at::Tensor out = at::empty({p.b, p.c, p.d, p.h, p.w}, features.options());
+void RunForwardAs(const at::Tensor& features,
+                  const at::Tensor& feat,
+                  const at::Tensor& hom,
+                  const at::Tensor& depths,
+                  const geometry::PixelWindow& win,
+                  const at::Tensor& out) {
+  auto p = MakeProblem<T, S>(feat, features, hom, depths, win);
+  p.out_batch = out.stride(0);
+  p.out_channel = out.stride(1);
+  p.out_plane = out.stride(2);
   OutT* o = out.data_ptr<OutT>();
   at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
     RowScratch<T> scratch(p);
     for (int64_t row = begin; row < end; ++row) ForwardRow(p, row, scratch, o);
   });
-  return out;
+}
+
+// out: (B, C, D, h, w) in the features' dtype, rows contiguous (CheckOut).
+void CheckOut(const at::Tensor& features,
+              const at::Tensor& depth_values,
+              const geometry::PixelWindow& win,
+              const at::Tensor& out) {
+  CheckShape(out,
+             {features.size(0), features.size(2), depth_values.size(1), win.height, win.width},
+             "out");
+  CheckArg(out.device().is_cpu() && out.scalar_type() == features.scalar_type(),
+           "FusedVarianceCostVolume: out must be a CPU tensor of the features' dtype");
+  CheckArg(out.stride(4) == 1 && out.stride(3) == win.width,
+           "FusedVarianceCostVolume: out's rows must be contiguous (strides 1 and w)");
 }
 
 // hom (B, V, 12) double, depths (B, D) double; both contiguous.
 // feat: ChannelsLast(features) in the features' own dtype, or undefined (made here).
+// out: (B, C, D, h, w) checked by CheckOut, or undefined (allocated contiguous here).
 at::Tensor RunForward(const at::Tensor& features,
                       at::Tensor feat,
                       const at::Tensor& hom,
                       const at::Tensor& depths,
-                      const geometry::PixelWindow& win) {
+                      const geometry::PixelWindow& win,
+                      at::Tensor out = {}) {
   if (!feat.defined()) feat = ChannelsLast(features, features.scalar_type());
+  if (!out.defined()) {
+    out = at::empty({features.size(0), features.size(2), depths.size(1), win.height, win.width},
+                    features.options());
+  }
   switch (features.scalar_type()) {
     case at::kDouble:
-      return RunForwardAs<double, double, double>(features, feat, hom, depths, win);
+      RunForwardAs<double, double, double>(features, feat, hom, depths, win, out);
+      break;
     case at::kBFloat16:
-      return RunForwardAs<float, c10::BFloat16, c10::BFloat16>(features, feat, hom, depths, win);
+      RunForwardAs<float, c10::BFloat16, c10::BFloat16>(features, feat, hom, depths, win, out);
+      break;
     default:
-      return RunForwardAs<float, float, float>(features, feat, hom, depths, win);
+      RunForwardAs<float, float, float>(features, feat, hom, depths, win, out);
   }
+  return out;
 }
 
 // The rows are split into `chunks` contiguous ranges, each with its own zeroed gradient buffer
@@ -574,6 +602,22 @@ at::Tensor FusedVarianceCostVolume(const FusedFeatures& prepared,
   const auto win = window.Resolve(features.size(3), features.size(4));
   const auto [hom, depths] = Geometry(intrinsics, extrinsics, depth_values);
   return RunForward(features, prepared.channels_last, hom, depths, win);
+}
+
+void FusedVarianceCostVolumeInto(const FusedFeatures& prepared,
+                                 const at::Tensor& intrinsics,
+                                 const at::Tensor& extrinsics,
+                                 const at::Tensor& depth_values,
+                                 const geometry::PixelWindow& window,
+                                 const at::Tensor& out) {
+  const at::Tensor& features = prepared.features;
+  CheckInputs(features, intrinsics, extrinsics, depth_values);
+  CheckArg(!c10::GradMode::is_enabled() || (!features.requires_grad() && !out.requires_grad()),
+           "FusedVarianceCostVolumeInto: inference only (no autograd)");
+  const auto win = window.Resolve(features.size(3), features.size(4));
+  CheckOut(features, depth_values, win, out);
+  const auto [hom, depths] = Geometry(intrinsics, extrinsics, depth_values);
+  RunForward(features, prepared.channels_last, hom, depths, win, out);
 }
 
 }  // namespace m3vs::model

@@ -46,6 +46,16 @@ at::Tensor FusedVarianceCostVolume(const FusedFeatures& prepared,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window = {});
 
+// As above, written into `out` (B, C, D, h, w) of the features' dtype: a view whose rows of w
+// values are contiguous (a depth slab of a larger buffer, say); nothing else of out's storage is
+// touched. Inference only.
+void FusedVarianceCostVolumeInto(const FusedFeatures& prepared,
+                                 const at::Tensor& intrinsics,
+                                 const at::Tensor& extrinsics,
+                                 const at::Tensor& depth_values,
+                                 const geometry::PixelWindow& window,
+                                 const at::Tensor& out);
+
 // True when FusedVarianceCostVolume accepts these features: CPU, float32 / float64 / bfloat16.
 bool FusedCostVolumeSupports(const at::Tensor& features);
 

@@ -217,6 +217,36 @@ TEST(FusedCostVolumeTest, PreparedFeaturesGiveTheSameSlabs) {
                InvalidArgument);
 }
 
+// Into a depth slab of a larger buffer (a view with strided channels and planes): the same
+// values as the allocating call, and nothing outside the view changes.
+TEST(FusedCostVolumeTest, IntoAViewEqualsTheAllocatingCall) {
+  auto rig = MakeRig(1, 16, 20, 24);
+  for (auto dtype : {at::kDouble, at::kFloat, at::kBFloat16}) {
+    auto features = rig.features.to(dtype);
+    const auto t = dtype == at::kDouble ? at::kDouble : at::kFloat;
+    auto k = rig.intrinsics.to(t), e = rig.extrinsics.to(t), dv = rig.depth_values.to(t);
+    const auto prepared = PrepareFusedFeatures(features);
+    const auto win = kSubWindow.Resolve(features.size(3), features.size(4));
+    const int64_t c = features.size(2), d = dv.size(1);
+    auto buffer = at::full({1, c, d + 3, win.height, win.width}, 7.0, features.options());
+    auto out = buffer.narrow(2, 2, d);
+    ASSERT_FALSE(out.is_contiguous());
+    c10::NoGradGuard no_grad;
+    FusedVarianceCostVolumeInto(prepared, k, e, dv, kSubWindow, out);
+    EXPECT_TRUE(at::equal(out, FusedVarianceCostVolume(prepared, k, e, dv, kSubWindow)))
+        << c10::toString(dtype);
+    EXPECT_TRUE(at::equal(buffer.narrow(2, 0, 2), at::full_like(buffer.narrow(2, 0, 2), 7.0)));
+    EXPECT_TRUE(at::equal(buffer.narrow(2, d + 2, 1), at::full_like(buffer.narrow(2, 0, 1), 7.0)));
+    auto wrong_rows = at::empty({1, c, d, win.width, win.height}, features.options())
+                          .transpose(3, 4);  // (h, w) sizes, rows not contiguous
+    EXPECT_THROW(FusedVarianceCostVolumeInto(prepared, k, e, dv, kSubWindow, wrong_rows),
+                 InvalidArgument);
+    auto wrong_dtype = at::empty_like(out, out.options().dtype(at::kHalf));
+    EXPECT_THROW(FusedVarianceCostVolumeInto(prepared, k, e, dv, kSubWindow, wrong_dtype),
+                 InvalidArgument);
+  }
+}
+
 // Gradient of sum(volume * upstream) w.r.t. the features.
 at::Tensor FeatureGradient(const Rig& rig,
                            const at::Tensor& features,

@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 
 #include <algorithm>
+#include <array>
 #include <optional>
 #include <sstream>
 #include <utility>
@@ -216,8 +217,28 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
   };
   const int64_t d = depth_values.size(1), slab = options_.depth_chunk;
   if (Inference(*this) && slab > 0 && slab < d) {
-    // The whole volume is never held: conv0 consumes it slab by slab.
-    return cost_regularization->ForwardInSlabs(planes, d, slab).to(at::kFloat);
+    // The whole volume is never held: conv0 consumes it slab by slab, each plane built once
+    // straight into the slab buffer (the fused kernel writes there; other paths copy).
+    const auto dtype = UNetDtype(options_.precision);
+    const auto win = window.Resolve(features.size(3), features.size(4));
+    const bool into = prepared && prepared->features.scalar_type() == dtype;
+    auto fill = [&](int64_t d0, const at::Tensor& out) {
+      const int64_t n = out.size(2);
+      if (!into) {
+        out.copy_(planes(d0, n));
+        return;
+      }
+      auto build = [&] {
+        FusedVarianceCostVolumeInto(
+            *prepared, intrinsics_quarter, extrinsics, depth_values.narrow(1, d0, n), window, out);
+        return out;
+      };
+      hook ? hook(build) : build();
+    };
+    const std::array<int64_t, 5> sizes{
+        features.size(0), features.size(2), d, win.height, win.width};
+    return cost_regularization->ForwardInSlabs(fill, sizes, features.options().dtype(dtype), slab)
+        .to(at::kFloat);
   }
   return cost_regularization(planes(0, d)).to(at::kFloat);  // (B, D, h, w)
 }

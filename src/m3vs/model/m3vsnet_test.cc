@@ -201,16 +201,19 @@ TEST(M3vsNetTest, UNetOnDepthSlabsEqualsWholeVolume) {
   torch::NoGradGuard no_grad;
   auto volume = at::rand({1, 32, 16, 8, 16});
   auto whole = unet->forward(volume);
-  for (int64_t slab : {1, 5, 8, 15}) {
-    int64_t planes_built = 0;
-    auto planes = [&](int64_t d0, int64_t n) {
-      planes_built += n;
-      return volume.narrow(2, d0, n);
+  for (int64_t slab : {1, 2, 5, 8, 15, 16}) {
+    std::vector<int64_t> built(16, 0);
+    auto planes = [&](int64_t d0, const at::Tensor& out) {
+      for (int64_t i = 0; i < out.size(2); ++i) ++built.at(d0 + i);
+      out.copy_(volume.narrow(2, d0, out.size(2)));
     };
-    EXPECT_ALLCLOSE(unet->ForwardInSlabs(planes, 16, slab), whole, 1e-5, 1e-5) << slab;
-    // Each slab reads one halo plane per inner boundary.
-    EXPECT_EQ(planes_built, 16 + 2 * ((16 + slab - 1) / slab - 1)) << slab;
+    EXPECT_ALLCLOSE(
+        unet->ForwardInSlabs(planes, volume.sizes(), volume.options(), slab), whole, 1e-5, 1e-5)
+        << slab;
+    // Each plane is built once: the halo planes are moved from slab to slab.
+    EXPECT_EQ(built, std::vector<int64_t>(16, 1)) << slab;
   }
+  EXPECT_THROW(unet->ForwardInSlabs({}, {1, 16, 16, 8, 16}, volume.options(), 4), InvalidArgument);
 }
 
 TEST(M3vsNetTest, DepthChunkedCostVolumeEqualsWhole) {
@@ -294,8 +297,9 @@ TEST(M3vsNetTest, CostVolumeHookSeesEveryBuild) {
   auto plain = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values);
   auto hooked = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values, hook);
   EXPECT_TRUE(at::equal(hooked, plain));
-  // Slabs of 5, 5, 5 and 1 planes, each with its halo planes inside the volume.
-  EXPECT_EQ(planes, (std::vector<int64_t>{6, 7, 7, 2}));
+  // Slabs of 5, 5, 5 and 1 planes: the first builds its planes and the next one, the others
+  // take their two halo planes from the slab before; the last has nothing left to build.
+  EXPECT_EQ(planes, (std::vector<int64_t>{6, 5, 5}));
   planes.clear();
   torch::AutoGradMode grad(true);  // not inference: the whole volume at once
   net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values, hook);
