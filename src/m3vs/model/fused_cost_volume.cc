@@ -590,18 +590,34 @@ FusedFeatures PrepareFusedFeatures(const at::Tensor& features) {
   return {feat, ChannelsLast(feat, feat.scalar_type())};
 }
 
+namespace {
+
+// Both prepared entry points: allocates out when it is undefined, else checks and fills it.
+at::Tensor RunPrepared(const FusedFeatures& prepared,
+                       const at::Tensor& intrinsics,
+                       const at::Tensor& extrinsics,
+                       const at::Tensor& depth_values,
+                       const geometry::PixelWindow& window,
+                       const at::Tensor& out) {
+  const at::Tensor& features = prepared.features;
+  CheckInputs(features, intrinsics, extrinsics, depth_values);
+  CheckArg(!c10::GradMode::is_enabled() ||
+               (!features.requires_grad() && !(out.defined() && out.requires_grad())),
+           "FusedVarianceCostVolume: prepared features are for inference (no autograd)");
+  const auto win = window.Resolve(features.size(3), features.size(4));
+  if (out.defined()) CheckOut(features, depth_values, win, out);
+  const auto [hom, depths] = Geometry(intrinsics, extrinsics, depth_values);
+  return RunForward(features, prepared.channels_last, hom, depths, win, out);
+}
+
+}  // namespace
+
 at::Tensor FusedVarianceCostVolume(const FusedFeatures& prepared,
                                    const at::Tensor& intrinsics,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window) {
-  const at::Tensor& features = prepared.features;
-  CheckInputs(features, intrinsics, extrinsics, depth_values);
-  CheckArg(!(c10::GradMode::is_enabled() && features.requires_grad()),
-           "FusedVarianceCostVolume: prepared features are for inference (no autograd)");
-  const auto win = window.Resolve(features.size(3), features.size(4));
-  const auto [hom, depths] = Geometry(intrinsics, extrinsics, depth_values);
-  return RunForward(features, prepared.channels_last, hom, depths, win);
+  return RunPrepared(prepared, intrinsics, extrinsics, depth_values, window, {});
 }
 
 void FusedVarianceCostVolumeInto(const FusedFeatures& prepared,
@@ -610,14 +626,8 @@ void FusedVarianceCostVolumeInto(const FusedFeatures& prepared,
                                  const at::Tensor& depth_values,
                                  const geometry::PixelWindow& window,
                                  const at::Tensor& out) {
-  const at::Tensor& features = prepared.features;
-  CheckInputs(features, intrinsics, extrinsics, depth_values);
-  CheckArg(!c10::GradMode::is_enabled() || (!features.requires_grad() && !out.requires_grad()),
-           "FusedVarianceCostVolumeInto: inference only (no autograd)");
-  const auto win = window.Resolve(features.size(3), features.size(4));
-  CheckOut(features, depth_values, win, out);
-  const auto [hom, depths] = Geometry(intrinsics, extrinsics, depth_values);
-  RunForward(features, prepared.channels_last, hom, depths, win, out);
+  CheckArg(out.defined(), "FusedVarianceCostVolumeInto: out is undefined");
+  RunPrepared(prepared, intrinsics, extrinsics, depth_values, window, out);
 }
 
 }  // namespace m3vs::model

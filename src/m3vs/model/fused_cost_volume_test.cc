@@ -194,7 +194,9 @@ TEST(FusedCostVolumeTest, ForwardBFloat16MatchesFloatOfTheSameInputs) {
 }
 
 // Prepared once, the features give every depth slab exactly what the plain call gives.
-TEST(FusedCostVolumeTest, PreparedFeaturesGiveTheSameSlabs) {
+// Prepared features give the same slabs; written into a depth slab of a larger buffer (a view
+// with strided channels and planes) the same values again, and nothing outside the view changes.
+TEST(FusedCostVolumeTest, PreparedFeaturesGiveTheSameSlabsAlsoIntoAView) {
   auto rig = MakeRig(1, 16, 20, 24);
   for (auto dtype : {at::kDouble, at::kFloat, at::kBFloat16}) {
     auto features = rig.features.to(dtype);
@@ -207,25 +209,6 @@ TEST(FusedCostVolumeTest, PreparedFeaturesGiveTheSameSlabs) {
                             FusedVarianceCostVolume(features, k, e, slab, kSubWindow)))
           << c10::toString(dtype) << " plane " << d0;
     }
-  }
-  auto x = rig.features.to(at::kFloat).requires_grad_();
-  const auto prepared = PrepareFusedFeatures(x);
-  EXPECT_THROW(FusedVarianceCostVolume(prepared,
-                                       rig.intrinsics.to(at::kFloat),
-                                       rig.extrinsics.to(at::kFloat),
-                                       rig.depth_values.to(at::kFloat)),
-               InvalidArgument);
-}
-
-// Into a depth slab of a larger buffer (a view with strided channels and planes): the same
-// values as the allocating call, and nothing outside the view changes.
-TEST(FusedCostVolumeTest, IntoAViewEqualsTheAllocatingCall) {
-  auto rig = MakeRig(1, 16, 20, 24);
-  for (auto dtype : {at::kDouble, at::kFloat, at::kBFloat16}) {
-    auto features = rig.features.to(dtype);
-    const auto t = dtype == at::kDouble ? at::kDouble : at::kFloat;
-    auto k = rig.intrinsics.to(t), e = rig.extrinsics.to(t), dv = rig.depth_values.to(t);
-    const auto prepared = PrepareFusedFeatures(features);
     const auto win = kSubWindow.Resolve(features.size(3), features.size(4));
     const int64_t c = features.size(2), d = dv.size(1);
     auto buffer = at::full({1, c, d + 3, win.height, win.width}, 7.0, features.options());
@@ -245,6 +228,13 @@ TEST(FusedCostVolumeTest, IntoAViewEqualsTheAllocatingCall) {
     EXPECT_THROW(FusedVarianceCostVolumeInto(prepared, k, e, dv, kSubWindow, wrong_dtype),
                  InvalidArgument);
   }
+  auto x = rig.features.to(at::kFloat).requires_grad_();
+  const auto prepared = PrepareFusedFeatures(x);
+  EXPECT_THROW(FusedVarianceCostVolume(prepared,
+                                       rig.intrinsics.to(at::kFloat),
+                                       rig.extrinsics.to(at::kFloat),
+                                       rig.depth_values.to(at::kFloat)),
+               InvalidArgument);
 }
 
 // Gradient of sum(volume * upstream) w.r.t. the features.
