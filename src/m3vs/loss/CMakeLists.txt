@@ -5,6 +5,7 @@ m3vs_add_module(loss TORCH SRCS
   loss_options.cc
   multi_metric_loss.cc
   pixel_loss.cc
+  pixel_sampler.cc
   reproject.cc
   vgg16.cc
   DEPS m3vs_geometry m3vs_util
@@ -12,6 +13,7 @@ m3vs_add_module(loss TORCH SRCS
 m3vs_add_test(loss_test TORCH SRCS
   loss_config_test.cc
   loss_test.cc
+  pixel_sampler_test.cc
   vgg16_test.cc
   DEPS m3vs_loss
 )

@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 
 #include "m3vs/geometry/camera.h"
+#include "m3vs/loss/pixel_sampler.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
@@ -65,7 +66,8 @@ Reprojection ProjectToSource(const at::Tensor& depth,
   const auto t = src_from_ref.to(at::kDouble);
   const auto rot = t.narrow(1, 0, 3).narrow(2, 0, 3);
   const auto trans = t.narrow(1, 0, 3).narrow(2, 3, 1);
-  const auto m_rot = at::matmul(at::matmul(k_src, rot), geometry::Inverse3x3(k_ref)).to(depth.dtype());
+  const auto m_rot =
+      at::matmul(at::matmul(k_src, rot), geometry::Inverse3x3(k_ref)).to(depth.dtype());
   const auto m_trans = at::matmul(k_src, trans).to(depth.dtype());  // (B, 3, 1)
 
   const auto opts = depth.options().requires_grad(false);
@@ -91,6 +93,7 @@ Reprojection ProjectToSource(const at::Tensor& depth,
 
 at::Tensor SampleAtPixels(const at::Tensor& source, const at::Tensor& x, const at::Tensor& y) {
   CheckShape(source, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "source");
+  if (PixelSamplerSupports(source)) return SampleAtPixelsCpu(source, x, y);
   const auto grid =
       NormalisedGrid(x.to(source.dtype()), y.to(source.dtype()), source.size(2), source.size(3));
   return at::grid_sampler(source, grid, kBilinear, kZerosPadding, /*align_corners=*/true);

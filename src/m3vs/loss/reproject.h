@@ -40,7 +40,9 @@ Reprojection ProjectToSource(const at::Tensor& depth,
                              double min_depth);
 
 // Bilinear samples of `source` (B, C, hs, ws) at pixel positions x, y (B, h, w), zeros outside:
-// -> (B, C, h, w). Differentiable in `source` and in x, y.
+// -> (B, C, h, w). Differentiable in `source` and in x, y. A float CPU source that needs no
+// gradient (the loss's images and VGG16 features) goes to SampleAtPixelsCpu (pixel_sampler.h),
+// anything else to grid_sample.
 at::Tensor SampleAtPixels(const at::Tensor& source, const at::Tensor& x, const at::Tensor& y);
 
 // Bilinear resampling of a map (B, C, h, w) to (B, C, out_h, out_w) where output pixel (i, j)
