@@ -2,6 +2,7 @@
 // crash, hang or allocate what a lying header declares).
 #include <matio.h>
 #include <opencv2/core.hpp>
+#include <unistd.h>
 
 #include <fstream>
 #include <functional>
@@ -51,8 +52,15 @@ std::string ReplaceFirst(std::string s, const std::string& from, const std::stri
 
 std::string Floats(int n) { return std::string(n * sizeof(float), '\0'); }
 
+// A scratch file of this process: ctest runs the table's cases as parallel processes, which
+// shared one fixed name and raced (one case read another's half-written file).
+fs::path ScratchPath(const std::string& name) {
+  return fs::temp_directory_path() /
+         ("m3vs_io_malformed_" + std::to_string(::getpid()) + "_" + name);
+}
+
 std::string ValidPng() {
-  const fs::path path = fs::temp_directory_path() / "m3vs_io_malformed_valid.png";
+  const fs::path path = ScratchPath("valid.png");
   cv::Mat image(32, 32, CV_8UC3, cv::Scalar(10, 20, 30));
   cv::randu(image, 0, 255);
   WriteImage(path, image);
@@ -62,7 +70,7 @@ std::string ValidPng() {
 }
 
 std::string ValidObsMaskFile() {
-  const fs::path path = fs::temp_directory_path() / "m3vs_io_malformed_valid.mat";
+  const fs::path path = ScratchPath("valid.mat");
   ObsMask mask;
   mask.dims = {20, 20, 20};
   mask.mask.assign(8000, 1);
@@ -76,7 +84,7 @@ std::string ValidObsMaskFile() {
 // A .mat file with the given double variables (name, rows, cols) and optionally a logical mask.
 std::string MatFileWith(const std::vector<std::tuple<std::string, size_t, size_t>>& vars,
                         matio_classes mask_class = MAT_C_EMPTY) {
-  const fs::path path = fs::temp_directory_path() / "m3vs_io_malformed_custom.mat";
+  const fs::path path = ScratchPath("custom.mat");
   mat_t* mat = Mat_CreateVer(path.c_str(), nullptr, MAT_FT_MAT5);
   for (const auto& [name, rows, cols] : vars) {
     std::vector<double> data(rows * cols, 1.0);

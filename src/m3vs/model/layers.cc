@@ -69,23 +69,37 @@ namespace {
 // (B, Cout, D, H, W), to emit(a, p, q, y): y holds outputs 2m + (a, p, q) along (D, H, W).
 template <typename Emit>
 void ForEachParity(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b, Emit emit) {
-  const int64_t d = x.size(2), h = x.size(3), wd = x.size(4);
-  // Taps of the (Cout, Cin, 3, 3, 3) correlation kernel read by parity 0 and parity 1.
+  const int64_t size[3] = {x.size(2), x.size(3), x.size(4)};
+  // Taps of the (Cout, Cin, 3, 3, 3) correlation kernel read by parity 0 ({1}) and parity 1
+  // ({2, 0}) along each axis, as indices into its 27 taps: one gather per parity (and one
+  // backward node under autograd) instead of one per axis.
+  const std::vector<int64_t> axis_taps[2] = {{1}, {2, 0}};
+  const auto kernel = w.transpose(0, 1).reshape({w.size(1), w.size(0), 27});
   const auto opts = at::TensorOptions().dtype(at::kLong).device(x.device());
-  const at::Tensor taps[2] = {at::tensor({1}, opts), at::tensor({2, 0}, opts)};
-  const auto kernel = w.transpose(0, 1);
-  // x[m + 1] = 0 past the end. Every parity reads this one contiguous tensor: parity 0 (one tap)
-  // computes one plane, row and column too many, which are dropped; a narrowed input would be
-  // copied by every convolution instead.
+  // x[m + 1] = 0 past the end. Every parity reads this one contiguous tensor: along an axis of
+  // one tap it computes one plane, row or column too many, which is dropped; a narrowed input
+  // would be copied by every convolution instead.
   const auto padded = at::constant_pad_nd(x, {0, 1, 0, 1, 0, 1});
   for (int64_t a = 0; a < 2; ++a) {
     for (int64_t p = 0; p < 2; ++p) {
       for (int64_t q = 0; q < 2; ++q) {
-        auto k = kernel.index_select(2, taps[a]).index_select(3, taps[p]).index_select(4, taps[q]);
-        emit(a,
-             p,
-             q,
-             Conv3d(padded, k, b, 1, kNoPadding).narrow(2, 0, d).narrow(3, 0, h).narrow(4, 0, wd));
+        std::vector<int64_t> index;
+        for (int64_t ka : axis_taps[a]) {
+          for (int64_t kp : axis_taps[p]) {
+            for (int64_t kq : axis_taps[q]) index.push_back(ka * 9 + kp * 3 + kq);
+          }
+        }
+        const auto k = kernel.index_select(2, at::tensor(index, opts))
+                           .view({w.size(1),
+                                  w.size(0),
+                                  static_cast<int64_t>(axis_taps[a].size()),
+                                  static_cast<int64_t>(axis_taps[p].size()),
+                                  static_cast<int64_t>(axis_taps[q].size())});
+        auto y = Conv3d(padded, k, b, 1, kNoPadding);
+        for (int64_t axis = 0; axis < 3; ++axis) {
+          if (y.size(2 + axis) != size[axis]) y = y.narrow(2 + axis, 0, size[axis]);
+        }
+        emit(a, p, q, y);
       }
     }
   }
