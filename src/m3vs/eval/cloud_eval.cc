@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <cmath>
 #include <sstream>
-#include <thread>
 
 #include "m3vs/eval/nearest_neighbor.h"
 #include "m3vs/eval/point_sampling.h"
@@ -99,14 +98,7 @@ CloudEvalResult EvaluateClouds(const std::vector<Eigen::Vector3f>& pred,
     p.swap(reduced);
   }
   r.pred_evaluated = static_cast<int64_t>(p.size());
-  std::unique_ptr<PointKdTree> gt_tree, pred_tree;
-  {
-    std::thread build([&] { gt_tree = std::make_unique<PointKdTree>(&g); });
-    pred_tree = std::make_unique<PointKdTree>(&p);
-    build.join();
-  }
-  std::vector<float> acc = NearestDistances(*gt_tree, p, nullptr, options.threads);
-  std::vector<float> comp = NearestDistances(*pred_tree, g, nullptr, options.threads);
+  auto [acc, comp] = NearestDistancesBothWays(p, g, options.threads);
   r.accuracy = ComputeDistanceStats(acc, options.max_dist);
   r.completeness = ComputeDistanceStats(comp, options.max_dist);
   r.overall = 0.5 * (r.accuracy.mean + r.completeness.mean);

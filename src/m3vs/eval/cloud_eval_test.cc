@@ -114,6 +114,15 @@ TEST(NearestNeighbor, MatchesBruteForce) {
   const Points empty;
   const PointKdTree none(&empty);
   EXPECT_TRUE(std::isinf(none.Nearest(Eigen::Vector3f::Zero())));
+  // Both directions at once: queries -> target as above, and target -> queries.
+  const auto both = NearestDistancesBothWays(queries, target, 2);
+  EXPECT_EQ(both.a_to_b, d);
+  ASSERT_EQ(both.b_to_a.size(), target.size());
+  for (size_t i = 0; i < target.size(); i += 97) {
+    float best = 1e9f;
+    for (const auto& q : queries) best = std::min(best, (q - target[i]).norm());
+    ASSERT_NEAR(both.b_to_a[i], best, 1e-6f);
+  }
 }
 
 TEST(FScore, HandComputed) {

@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <thread>
 
 #include "m3vs/util/system.h"
 
@@ -82,6 +83,21 @@ void ParallelForDynamic(int64_t n, int threads, const std::function<void(int64_t
         for (int64_t i = next++; i < n; i = next++) body(i);
       },
       static_cast<int>(std::max<int64_t>(t, 1)));
+}
+
+TwoWayDistances NearestDistancesBothWays(const std::vector<Eigen::Vector3f>& a,
+                                         const std::vector<Eigen::Vector3f>& b,
+                                         int threads) {
+  std::unique_ptr<PointKdTree> a_tree, b_tree;
+  {
+    std::thread build([&] { b_tree = std::make_unique<PointKdTree>(&b); });
+    a_tree = std::make_unique<PointKdTree>(&a);
+    build.join();
+  }
+  TwoWayDistances d;
+  d.a_to_b = NearestDistances(*b_tree, a, nullptr, threads);
+  d.b_to_a = NearestDistances(*a_tree, b, nullptr, threads);
+  return d;
 }
 
 std::vector<float> NearestDistances(const PointKdTree& tree,

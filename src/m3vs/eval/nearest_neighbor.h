@@ -37,6 +37,16 @@ std::vector<float> NearestDistances(const PointKdTree& tree,
                                     const std::vector<int64_t>* indices = nullptr,
                                     int threads = 0);
 
+// Both directions between two clouds: a's nearest distances to b and b's to a (accuracy and
+// completeness, precision and recall). The two trees are built concurrently.
+struct TwoWayDistances {
+  std::vector<float> a_to_b;  // (|a|)
+  std::vector<float> b_to_a;  // (|b|)
+};
+TwoWayDistances NearestDistancesBothWays(const std::vector<Eigen::Vector3f>& a,
+                                         const std::vector<Eigen::Vector3f>& b,
+                                         int threads = 0);
+
 // Runs body(i) for i in [0, n) on `threads` threads with dynamic scheduling (threads <= 0: every
 // core). Exceptions are rethrown on the caller.
 void ParallelForDynamic(int64_t n, int threads, const std::function<void(int64_t)>& body);

@@ -4,9 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
-#include <memory>
 #include <sstream>
-#include <thread>
 
 #include "m3vs/eval/nearest_neighbor.h"
 #include "m3vs/eval/point_sampling.h"
@@ -162,14 +160,7 @@ TntResult EvaluateTnt(const std::vector<Eigen::Vector3f>& pred,
   }
   r.pred_evaluated = static_cast<int64_t>(p.size());
   r.gt_evaluated = static_cast<int64_t>(g.size());
-  std::unique_ptr<PointKdTree> g_tree, p_tree;
-  {
-    std::thread build([&] { g_tree = std::make_unique<PointKdTree>(&g); });
-    p_tree = std::make_unique<PointKdTree>(&p);
-    build.join();
-  }
-  std::vector<float> d1 = NearestDistances(*g_tree, p, nullptr, options.threads);
-  std::vector<float> d2 = NearestDistances(*p_tree, g, nullptr, options.threads);
+  auto [d1, d2] = NearestDistancesBothWays(p, g, options.threads);
   r.score = ComputeFScore(d1, d2, options.tau);
   r.precision_distances = ComputeDistanceStats(d1);
   r.recall_distances = ComputeDistanceStats(d2);
