@@ -30,3 +30,14 @@ add_test(NAME cli_bench_smoke
 add_test(NAME cli_bench_bf16_training
     COMMAND m3vs_cli bench --mode train --precision bf16 --width 64 --height 64 --num-depths 8
             --warmup 0 --iters 1 --json ${PROJECT_BINARY_DIR}/cli_bench_bf16.json)
+# An unwritable allocation trace is a clear error naming the path, exit 1 (not an abort).
+add_test(NAME cli_unwritable_alloc_trace
+    COMMAND ${CMAKE_COMMAND} -E env M3VS_ALLOC_TRACE=${PROJECT_BINARY_DIR}/no-such-dir/trace.txt
+            $<TARGET_FILE:m3vs_cli> bench --width 64 --height 64 --num-depths 8 --warmup 0 --iters 1)
+set_tests_properties(cli_unwritable_alloc_trace PROPERTIES WILL_FAIL TRUE)
+add_test(NAME cli_unwritable_alloc_trace_message
+    COMMAND ${CMAKE_COMMAND} -E env M3VS_ALLOC_TRACE=${PROJECT_BINARY_DIR}/no-such-dir/trace.txt
+            $<TARGET_FILE:m3vs_cli> bench --width 64 --height 64 --num-depths 8 --warmup 0 --iters 1)
+set_tests_properties(cli_unwritable_alloc_trace_message PROPERTIES
+    PASS_REGULAR_EXPRESSION "ERROR\\] [^\n]*no-such-dir/trace.txt: cannot write the allocation trace"
+    FAIL_REGULAR_EXPRESSION "terminate called")

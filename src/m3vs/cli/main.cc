@@ -65,10 +65,12 @@ int main(int argc, char** argv) {
     std::printf("m3vs %s\n", M3VS_VERSION);
     return 0;
   }
-  m3vs::ReuseFreedMemory();  // before the first large tensor (see util/system.h)
   for (const auto& c : Commands()) {
     if (std::string(argv[1]) != c.name) continue;
     try {
+      // Before the first large tensor (util/system.h); inside the try: an unwritable
+      // M3VS_ALLOC_TRACE is an IoError like any other.
+      m3vs::ReuseFreedMemory();
       return c.run(argc - 1, argv + 1);
     } catch (const m3vs::Error& e) {
       m3vs::LogError(e.what());
