@@ -180,10 +180,17 @@ at::Tensor M3vsNetImpl::CostVolume(const at::Tensor& features,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window,
-                                   const FusedFeatures* prepared) {
+                                   const FusedFeatures* prepared,
+                                   const at::Tensor& out) {
   const bool inference = Inference(*this);
+  const auto dtype = UNetDtype(options_.precision);
   at::Tensor volume;
   if (prepared && inference) {
+    if (out.defined() && prepared->features.scalar_type() == dtype) {  // straight into out
+      FusedVarianceCostVolumeInto(
+          *prepared, intrinsics_quarter, extrinsics, depth_values, window, out);
+      return out;
+    }
     volume =
         FusedVarianceCostVolume(*prepared, intrinsics_quarter, extrinsics, depth_values, window);
   } else {
@@ -192,9 +199,10 @@ at::Tensor M3vsNetImpl::CostVolume(const at::Tensor& features,
     cv.depth_chunk = inference ? options_.depth_chunk : 0;
     volume = VarianceCostVolume(features, intrinsics_quarter, extrinsics, depth_values, cv);
   }
-  const auto dtype = UNetDtype(options_.precision);
   if (volume.scalar_type() != dtype) volume = volume.to(dtype);
-  return volume;
+  if (!out.defined()) return volume;
+  out.copy_(volume);
+  return out;
 }
 
 at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
@@ -204,43 +212,35 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
                                    const geometry::PixelWindow& window,
                                    const FusedFeatures* prepared,
                                    const CostVolumeHook& hook) {
-  auto planes = [&](int64_t d0, int64_t n) {
+  // Planes [d0, d0 + n) of the volume, each build through the hook; into `out` when defined.
+  auto planes = [&](int64_t d0, int64_t n, const at::Tensor& out) {
     auto build = [&] {
       return CostVolume(features,
                         intrinsics_quarter,
                         extrinsics,
                         depth_values.narrow(1, d0, n),
                         window,
-                        prepared);
+                        prepared,
+                        out);
     };
     return hook ? hook(build) : build();
   };
   const int64_t d = depth_values.size(1), slab = options_.depth_chunk;
   if (Inference(*this) && slab > 0 && slab < d) {
     // The whole volume is never held: conv0 consumes it slab by slab, each plane built once
-    // straight into the slab buffer (the fused kernel writes there; other paths copy).
-    const auto dtype = UNetDtype(options_.precision);
+    // straight into the slab buffer.
     const auto win = window.Resolve(features.size(3), features.size(4));
-    const bool into = prepared && prepared->features.scalar_type() == dtype;
-    auto fill = [&](int64_t d0, const at::Tensor& out) {
-      const int64_t n = out.size(2);
-      if (!into) {
-        out.copy_(planes(d0, n));
-        return;
-      }
-      auto build = [&] {
-        FusedVarianceCostVolumeInto(
-            *prepared, intrinsics_quarter, extrinsics, depth_values.narrow(1, d0, n), window, out);
-        return out;
-      };
-      hook ? hook(build) : build();
-    };
     const std::array<int64_t, 5> sizes{
         features.size(0), features.size(2), d, win.height, win.width};
-    return cost_regularization->ForwardInSlabs(fill, sizes, features.options().dtype(dtype), slab)
+    const auto volume_options = features.options().dtype(UNetDtype(options_.precision));
+    return cost_regularization
+        ->ForwardInSlabs([&](int64_t d0, const at::Tensor& out) { planes(d0, out.size(2), out); },
+                         sizes,
+                         volume_options,
+                         slab)
         .to(at::kFloat);
   }
-  return cost_regularization(planes(0, d)).to(at::kFloat);  // (B, D, h, w)
+  return cost_regularization(planes(0, d, {})).to(at::kFloat);  // (B, D, h, w)
 }
 
 at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,

@@ -89,13 +89,16 @@ class M3vsNetImpl : public torch::nn::Module {
   at::Tensor ViewFeatures(const at::Tensor& images);
   // the variance volume (B, 32, D, h, w) of `window` (default: all) in the U-Net's dtype; depth
   // chunks apply in inference (no autograd, eval mode). The U-Net is cost_regularization.
-  // `prepared`: the same features laid out for the fused kernel (inference), or nullptr.
+  // `prepared`: the same features laid out for the fused kernel (inference), or nullptr. `out`,
+  // if defined, (B, 32, D, h, w) in the U-Net's dtype with contiguous rows (a slab of a larger
+  // buffer, say), receives the volume and is returned: the fused kernel writes there directly.
   at::Tensor CostVolume(const at::Tensor& features,
                         const at::Tensor& intrinsics_quarter,
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values,
                         const geometry::PixelWindow& window = {},
-                        const FusedFeatures* prepared = nullptr);
+                        const FusedFeatures* prepared = nullptr,
+                        const at::Tensor& out = {});
   // Builds a cost volume (or one depth slab or tile of it) when called. RegularizedLogits hands
   // every such build to its hook, which must call it and return its result: a profiler times the
   // cost volume on its own this way, although slabs and tiles interleave it with the U-Net.
