@@ -67,18 +67,18 @@ at::Tensor CostRegNetImpl::ForwardInSlabs(const VolumePlanes& planes,
   // Plane i of a slab starting at d0 is volume plane d0 - 1 + i.
   auto buffer = at::empty({sizes[0], 32, slab + 2, sizes[3], sizes[4]}, options);
   at::Tensor x0;  // (B, 8, D, H, W)
-  int64_t prev_n = 0;
   for (int64_t d0 = 0; d0 < depth; d0 += slab) {
     const int64_t n = std::min(slab, depth - d0);
     // Built planes: [1, n + 2) of the first slab, [2, n + 2) of later ones (0 and 1 are moved
-    // from the previous slab's n and n + 1), fewer where the volume ends.
+    // from the previous slab's slab and slab + 1: every slab but the last is full), fewer where
+    // the volume ends.
     const int64_t first = d0 == 0 ? 1 : 2;
     const int64_t built = std::min(n + 2, depth - d0 + 1) - first;
     if (d0 == 0) {
       buffer.narrow(2, 0, 1).zero_();
     } else {
-      auto tail = buffer.narrow(2, prev_n, 2);
-      buffer.narrow(2, 0, 2).copy_(prev_n >= 2 ? tail : tail.clone());
+      auto tail = buffer.narrow(2, slab, 2);
+      buffer.narrow(2, 0, 2).copy_(slab >= 2 ? tail : tail.clone());  // slab 1: they overlap
     }
     if (built > 0) planes(d0 - 1 + first, buffer.narrow(2, first, built));
     if (first + built < n + 2) buffer.narrow(2, first + built, n + 2 - first - built).zero_();
@@ -86,7 +86,6 @@ at::Tensor CostRegNetImpl::ForwardInSlabs(const VolumePlanes& planes,
     if (!x0.defined())
       x0 = at::empty({y.size(0), y.size(1), depth, y.size(3), y.size(4)}, y.options());
     x0.narrow(2, d0, n).copy_(y);
-    prev_n = n;
   }
   buffer = at::Tensor();  // not held through the decoder
   return Decode(std::move(x0), slab);

@@ -54,8 +54,8 @@ struct Problem {
   const double* hom;
   const double* depths;
   int64_t b, v, c, hs, ws, d, h, w, x0, y0;
-  // Forward output strides in elements (rows of w values are contiguous); 0 = contiguous
-  // (B, C, D, h, w).
+  // Forward output strides in elements, set by RunForwardAs from out (rows of w values are
+  // contiguous); the backward reads a contiguous gradient and ignores them.
   int64_t out_batch = 0, out_channel = 0, out_plane = 0;
   int64_t Plane() const { return hs * ws * c; }
   int64_t Sink() const { return b * v * Plane(); }
