@@ -1,10 +1,11 @@
 # make demo  -- install missing packages, configure, build, then run `m3vs demo`
 # make test  -- install missing packages, configure, build, then run every test (ctest)
+# make demo-real -- the same set-up, then `m3vs demo --real` (a real scan, the real model)
 BUILD ?= build
 JOBS ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps configure build test demo bench format clean
+.PHONY: all deps configure build test demo demo-real bench format clean
 
 all: build
 
@@ -22,8 +23,14 @@ build: configure
 test: build
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 1200
 
-demo: build
+# The demos build only the CLI (not the tests).
+demo: configure
+	cmake --build $(BUILD) -j $(JOBS) --target m3vs_cli
 	$(BUILD)/m3vs demo
+
+demo-real: configure
+	cmake --build $(BUILD) -j $(JOBS) --target m3vs_cli
+	$(BUILD)/m3vs demo --real
 
 bench: build
 	@echo "benchmarks: see BENCHMARKS.md for the commands"

@@ -8,6 +8,7 @@ if(NOT M3VS_TORCH_ONLY)
   m3vs_add_test(integration_test TORCH SRCS
     learning_test.cc
     precision_test.cc
-    DEPS m3vs_train m3vs_infer m3vs_synth m3vs_data
+    real_scan_test.cc
+    DEPS m3vs_train m3vs_infer m3vs_eval m3vs_synth m3vs_data
   )
 endif()

@@ -3,6 +3,8 @@ add_executable(m3vs_cli
   main.cc
   eval_cloud_command.cc
   eval_depth_command.cc
+  eval_sparse_command.cc
+  adapt_command.cc
   eval_dtu_command.cc
   eval_tnt_command.cc
   fuse_command.cc

@@ -8,6 +8,8 @@ int RunImportColmapCommand(int argc, char** argv);
 int RunInferCommand(int argc, char** argv);
 int RunEvalCloudCommand(int argc, char** argv);
 int RunEvalDepthCommand(int argc, char** argv);
+int RunEvalSparseCommand(int argc, char** argv);
+int RunAdaptCommand(int argc, char** argv);
 int RunEvalDtuCommand(int argc, char** argv);
 int RunEvalTntCommand(int argc, char** argv);
 int RunFuseCommand(int argc, char** argv);

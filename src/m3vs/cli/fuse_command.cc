@@ -20,6 +20,10 @@ void AddFusionFlags(CLI::App& app, fusion::FusionOptions* o, std::string* method
       ->capture_default_str();
   app.add_option("--conf", o->confidence_threshold, "photometric mask: confidence > CONF")
       ->capture_default_str();
+  app.add_option("--conf-quantile",
+                 o->confidence_quantile,
+                 "per-scene rule: CONF = min(CONF, this quantile of the scene's confidences); 0 = off")
+      ->capture_default_str();
   app.add_option("--num-sources", o->num_sources, "pair.txt sources checked per view (<= 0: all)")
       ->capture_default_str();
   app.add_option("--reproj", o->max_reproj_error, "mvsnet: reprojection error < REPROJ px")

@@ -5,6 +5,7 @@
 #include <memory>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/default_model.h"
 #include "m3vs/data/scan_dataset.h"
 #include "m3vs/infer/depth_inference.h"
 #include "m3vs/io/layout.h"
@@ -16,7 +17,8 @@ namespace m3vs::cli {
 
 int RunInferCommand(int argc, char** argv) {
   CLI::App app{"Depth, confidence and normal maps for a scan folder (or a folder of scans)."};
-  std::string scan, checkpoint, out, depth_output = "initial", precision = "fp32";
+  std::string scan, checkpoint = DefaultModel().string(), out, depth_output = "initial",
+                    precision = "fp32";
   std::string feature_net = "pyramid";
   infer::InferOptions o;
   data::ScanDatasetOptions d;
@@ -27,8 +29,8 @@ int RunInferCommand(int argc, char** argv) {
   app.add_option("--checkpoint",
                  checkpoint,
                  "m3vs model/training checkpoint, or a release state dict "
-                 "(tools/export_release_state_dict.py)")
-      ->required()
+                 "(tools/export_release_state_dict.py); default: the shipped model")
+      ->capture_default_str()
       ->check(CLI::ExistingFile);
   app.add_option("--out", out, "output folder (DEPTHS layout; per scan for a collection)")
       ->required();

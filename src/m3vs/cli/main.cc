@@ -34,6 +34,8 @@ const std::vector<Command>& Commands() {
       {"infer", RunInferCommand, "depth, confidence and normal maps of scans with a checkpoint"},
       {"fuse", RunFuseCommand, "filter and fuse depth maps into a point cloud (mvsnet, dypcd)"},
       {"eval-depth", RunEvalDepthCommand, "depth-map metrics against GT depths (JSON, error maps)"},
+      {"eval-sparse", RunEvalSparseCommand, "depth maps and clouds vs sparse points (sparse_gt, COLMAP)"},
+      {"adapt", RunAdaptCommand, "self-supervised fine-tuning on one scan (no ground truth)"},
       {"eval-dtu",
        RunEvalDtuCommand,
        "DTU accuracy / completeness / overall (one scan or a batch)"},

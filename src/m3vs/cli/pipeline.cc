@@ -65,6 +65,21 @@ ReconstructReport Reconstruct(const fs::path& scan,
   ReconstructReport report;
   report.scan = scan;
   report.out = out;
+  report.checkpoint = checkpoint;
+
+  // 0. Optional adaptation to this scene (no ground truth involved).
+  if (options.adapt_steps > 0) {
+    train::AdaptOptions a = options.adapt;
+    a.steps = options.adapt_steps;
+    a.views = options.views;
+    a.num_depth = options.num_depth;
+    a.interval_scale = options.interval_scale;
+    a.threads = options.threads;
+    if (a.work_dir.empty()) a.work_dir = out / "adapt";
+    Timer adapt_timer;
+    report.checkpoint = train::AdaptToScan(scan, checkpoint, out / "adapted.ckpt", a).checkpoint;
+    report.adapt_seconds = adapt_timer.Seconds();
+  }
 
   // 1. Depth maps.
   data::ScanDatasetOptions d;
@@ -77,7 +92,7 @@ ReconstructReport Reconstruct(const fs::path& scan,
   d.views.resolution.max_height = options.max_height;
   d.views.load_depth_gt = false;
   const data::ScanDataset dataset(d);
-  model::M3vsNet net = infer::LoadInferenceModel(checkpoint);
+  model::M3vsNet net = infer::LoadInferenceModel(report.checkpoint);
   LogInfo("model " + net->options().ToString() + "; " + std::to_string(dataset.size()) + " views");
   const infer::InferSummary inferred = infer::InferDataset(net, dataset, out, options.infer);
   report.views = inferred.views;
@@ -96,6 +111,7 @@ ReconstructReport Reconstruct(const fs::path& scan,
   fusion::WriteFusionMasks(out / "masks", fused.masks);
   report.points = static_cast<int64_t>(fused.cloud.size());
   report.fusion_seconds = fused.seconds;
+  report.fusion_confidence = fused.confidence_threshold;
   if (!inputs.views.empty()) {
     const auto& v0 = inputs.views.front();
     io::WriteImage(out / "preview" / "cloud.png",
@@ -138,11 +154,35 @@ ReconstructReport Reconstruct(const fs::path& scan,
     report.depth = eval::EvaluateDepthFolder(out, scan, out / "eval", mo);
     metrics["depth"] = eval::ToJson(*report.depth);
   }
+  if (options.evaluate) {
+    fs::path points = options.sparse_points;
+    if (points.empty() && options.colmap_model.empty()) {
+      for (const char* name : {"sparse_gt_tracks.txt", "sparse_gt.txt"}) {
+        if (fs::exists(scan / name)) {
+          points = scan / name;
+          break;
+        }
+      }
+    }
+    if (!points.empty() || !options.colmap_model.empty()) {
+      const eval::SparsePoints sparse =
+          options.colmap_model.empty() ? eval::SparseFromFile(points, eval::ReadScanCams(scan))
+                                       : eval::SparseFromColmap(options.colmap_model, scan);
+      eval::SparseEvalOptions so;
+      so.threads = options.threads;
+      report.sparse = eval::EvaluateSparse(sparse, scan, out, &fused.cloud.points, so);
+      metrics["sparse"] = eval::ToJson(*report.sparse);
+    }
+  }
   report.eval_seconds = eval_timer.Seconds();
   report.peak_rss = PeakRssBytes();
   metrics["views"] = report.views;
   metrics["points"] = report.points;
-  metrics["seconds"] = {{"infer", report.infer_seconds},
+  metrics["fusion"] = {{"confidence_threshold", report.fusion_confidence},
+                       {"options", options.fusion.ToString()}};
+  metrics["checkpoint"] = report.checkpoint.string();
+  metrics["seconds"] = {{"adapt", report.adapt_seconds},
+                        {"infer", report.infer_seconds},
                         {"fusion", report.fusion_seconds},
                         {"eval", report.eval_seconds}};
   metrics["peak_rss_bytes"] = report.peak_rss;
@@ -165,7 +205,11 @@ std::string SummaryTable(const ReconstructReport& r) {
   };
   os << "m3vs reconstruct: " << r.scan.string() << "\n";
   row("views", std::to_string(r.views));
-  row("fused points", std::to_string(r.points));
+  char fused[96];
+  std::snprintf(fused, sizeof(fused), "%lld (confidence > %.3f)", static_cast<long long>(r.points),
+                r.fusion_confidence);
+  row("fused points", fused);
+  if (r.adapt_seconds > 0) row("time adapt", num(r.adapt_seconds, " s"));
   row("time infer / fuse / eval",
       num(r.infer_seconds, " s / ") + num(r.fusion_seconds, " s / ") + num(r.eval_seconds, " s"));
   row("peak memory", num(r.peak_rss / double(1 << 30), " GiB"));
@@ -182,6 +226,21 @@ std::string SummaryTable(const ReconstructReport& r) {
       row(label, num(100 * r.depth->within_mean[k], " %"));  // within is a fraction
     }
   }
+  if (r.sparse) {
+    for (const auto& d : r.sparse->depth) {
+      char label[64], value[96];
+      std::snprintf(label, sizeof(label), "sparse: coverage, conf > %.2f", d.confidence);
+      std::snprintf(value, sizeof(value), "%.1f %%, median rel. error %.3f %%", 100 * d.coverage,
+                    100 * d.median_rel);
+      row(label, value);
+    }
+    for (size_t k = 0; k < r.sparse->tau.size(); ++k) {
+      char label[64];
+      std::snprintf(label, sizeof(label), "sparse points within %.4g of cloud", r.sparse->tau[k]);
+      row(label, num(100 * r.sparse->within_tau[k], " %"));
+    }
+  }
+  row("model", r.checkpoint.string());
   row("point cloud", r.cloud.string());
   return os.str();
 }
@@ -201,7 +260,7 @@ void WriteSummaryPages(const ReconstructReport& r,
   md << "![fused cloud](preview/cloud.png)\n\n| view | depth | confidence | error "
         "|\n|---|---|---|---|\n";
   html << "<!doctype html><html><head><meta charset=\"utf-8\"><title>" << title
-       << "</title><style>body{font-family:sans-serif;margin:2em}img{width:300px;margin:4px}"
+       << "</title><style>body{font-family:sans-serif;margin:2em}img{width:400px;margin:4px}"
           "pre{background:#f4f4f4;padding:1em}</style></head><body><h1>"
        << title << "</h1><p>" << notes << "</p><pre>" << table
        << "</pre><h2>Fused point cloud (seen from the first camera)</h2>"

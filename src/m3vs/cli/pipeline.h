@@ -10,8 +10,10 @@
 #include "m3vs/eval/cloud_eval.h"
 #include "m3vs/eval/depth_metrics.h"
 #include "m3vs/eval/dtu_eval.h"
+#include "m3vs/eval/sparse_eval.h"
 #include "m3vs/fusion/depth_fusion.h"
 #include "m3vs/infer/depth_inference.h"
+#include "m3vs/train/adapt.h"
 
 namespace m3vs::cli {
 
@@ -23,8 +25,14 @@ struct ReconstructOptions {
   int max_width = 0, max_height = 0;
   infer::InferOptions infer;     // device, precision, tiles; depth_output refined by default
   fusion::FusionOptions fusion;  // MVSNet filter: conf > 0.8, < 1 px, < 0.01, >= 3 sources
-  bool evaluate = true;          // when the scan has gt/ (synthetic scans) or depth_gt/
+  bool evaluate = true;          // when the scan has gt/ (synthetic scans), depth_gt/ or sparse
+                                 // points (sparse_gt_tracks.txt / sparse_gt.txt)
+  std::filesystem::path sparse_points;  // sparse points file (default: the scan's own)
+  std::filesystem::path colmap_model;   // or a COLMAP model's points (eval-sparse --colmap)
   int threads = 0;
+  // Self-supervised adaptation to the scan before inference (0: none): OUT/adapted.ckpt.
+  int64_t adapt_steps = 0;
+  train::AdaptOptions adapt;
 
   void Check() const;
 };
@@ -32,10 +40,13 @@ struct ReconstructOptions {
 struct ReconstructReport {
   std::filesystem::path scan, out, cloud;
   int64_t views = 0, points = 0;
-  double infer_seconds = 0, fusion_seconds = 0, eval_seconds = 0;
+  double fusion_confidence = 0;  // the photometric threshold the fusion used
+  double adapt_seconds = 0, infer_seconds = 0, fusion_seconds = 0, eval_seconds = 0;
+  std::filesystem::path checkpoint;  // the model used (the adapted one after adaptation)
   int64_t peak_rss = 0;
   std::optional<eval::DtuResult> dtu;            // DTU protocol with the scan's ObsMask/Plane
   std::optional<eval::DepthMetrics> depth;       // depth maps vs depth_gt
+  std::optional<eval::SparseEvalResult> sparse;  // depth maps and cloud vs sparse points
 };
 
 // SCAN -> OUT/{depth_est, confidence, normal, preview}/, OUT/cloud.ply, OUT/masks/,

@@ -8,6 +8,7 @@
 
 #include "m3vs/cli/commands.h"
 #include "m3vs/data/dtu_dataset.h"
+#include "m3vs/data/mixed_dataset.h"
 #include "m3vs/data/scan_dataset.h"
 #include "m3vs/io/config_file.h"
 #include "m3vs/io/image.h"
@@ -25,17 +26,11 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// A DTU-training-layout dataset for one split ("train.txt" -> split "train"), or a scan
-// collection (every scan folder under root) when the root is not a training layout.
-std::shared_ptr<data::MvsDataset> MakeDataset(const train::TrainConfig& c,
-                                              const std::string& list,
-                                              int views) {
-  data::ViewOptions v;
-  v.num_views = views;
-  v.num_depths = static_cast<int>(c.data.num_depth);
-  v.interval_scale = c.data.interval_scale;
-  v.resolution.max_width = static_cast<int>(c.data.max_width);
-  v.resolution.max_height = static_cast<int>(c.data.max_height);
+// The samples of data.root for one split ("train.txt" -> split "train"): a DTU training layout,
+// or a scan folder or collection.
+std::shared_ptr<data::MvsDataset> OpenRoot(const train::TrainConfig& c,
+                                           const data::ViewOptions& v,
+                                           const std::string& list) {
   const fs::path root = c.data.root;
   const io::LayoutKind kind = io::DetectLayout(root);
   if (kind == io::LayoutKind::kTraining) {
@@ -54,6 +49,52 @@ std::shared_ptr<data::MvsDataset> MakeDataset(const train::TrainConfig& c,
   throw DataError(root.string() +
                   ": not a DTU training layout nor a scan folder (m3vs inspect "
                   "tells what is wrong)");
+}
+
+struct TrainData {
+  std::shared_ptr<data::MvsDataset> dataset;
+  std::string description;  // recorded in the checkpoints
+};
+
+// data.root and/or data.scans (crops of the scans' images when data.crop_* are set), mixed with
+// data.scans_weight when both are given.
+TrainData MakeDataset(const train::TrainConfig& c, const std::string& list, int views) {
+  data::ViewOptions v;
+  v.num_views = views;
+  v.num_depths = static_cast<int>(c.data.num_depth);
+  v.interval_scale = c.data.interval_scale;
+  v.resolution.max_width = static_cast<int>(c.data.max_width);
+  v.resolution.max_height = static_cast<int>(c.data.max_height);
+  TrainData out;
+  std::shared_ptr<data::MvsDataset> root;
+  if (!c.data.root.empty()) {
+    root = OpenRoot(c, v, list);
+    out.description = c.data.root + ": " + std::to_string(root->size()) + " samples\n";
+  }
+  if (c.data.scans.empty()) {
+    out.dataset = root;
+    return out;
+  }
+  data::ScanDatasetOptions o;
+  for (const auto& s : c.data.scans) o.scans.push_back(s);
+  o.views = v;
+  o.views.load_depth_gt = false;  // unsupervised: the scans need no GT
+  o.views.resolution.crop_width = static_cast<int>(c.data.crop_width);
+  o.views.resolution.crop_height = static_cast<int>(c.data.crop_height);
+  o.crops_per_view = static_cast<int>(c.data.crops_per_view);
+  o.crop_seed = c.train.seed;
+  auto scans = std::make_shared<data::ScanDataset>(o);
+  out.description += scans->DescribeData();
+  if (!root) {
+    out.dataset = scans;
+    return out;
+  }
+  auto mixed = std::make_shared<data::MixedDataset>(std::vector<data::MixedDataset::Part>{
+      {root, 1.0 - c.data.scans_weight}, {scans, c.data.scans_weight}});
+  out.description += "mixed: " + std::to_string(mixed->CountOf(0)) + " + " +
+                     std::to_string(mixed->CountOf(1)) + " samples per epoch\n";
+  out.dataset = mixed;
+  return out;
 }
 
 void WriteLossCurve(const train::TrainSummary& s, const fs::path& path) {
@@ -103,7 +144,9 @@ int RunTrainCommand(int argc, char** argv) {
   }
 
   LogInfo("config:\n" + config.ToString());
-  auto train_set = MakeDataset(config, config.data.train_list, static_cast<int>(config.data.views));
+  const TrainData train_data =
+      MakeDataset(config, config.data.train_list, static_cast<int>(config.data.views));
+  const auto& train_set = train_data.dataset;
   train::DatasetSourceOptions so;
   so.batch_size = config.data.batch_size;
   so.shuffle = config.data.shuffle;
@@ -117,9 +160,12 @@ int RunTrainCommand(int argc, char** argv) {
 
   std::unique_ptr<train::DatasetSource> val_source;
   const fs::path val_list = fs::path(config.data.root) / config.data.val_list;
-  if (!config.data.val_list.empty() && fs::exists(val_list)) {
+  if (!config.data.root.empty() && !config.data.val_list.empty() && fs::exists(val_list)) {
+    train::TrainConfig val_config = config;
+    val_config.data.scans.clear();  // validation needs GT depth: data.root's val split only
     auto val_set =
-        MakeDataset(config, config.data.val_list, static_cast<int>(config.data.val_views));
+        MakeDataset(val_config, config.data.val_list, static_cast<int>(config.data.val_views))
+            .dataset;
     train::DatasetSourceOptions vo = so;
     vo.batch_size = 1;
     vo.rank = 0;
@@ -131,6 +177,7 @@ int RunTrainCommand(int argc, char** argv) {
 
   train::Trainer trainer(config, dist.get());
   if (!resume.empty()) trainer.Resume(resume);
+  trainer.SetDataDescription(train_data.description);
   train::Trainer::InstallSignalHandlers();
   const train::TrainSummary s = trainer.Run(train_source, val_source.get());
   if (!dist || dist->is_main()) {

@@ -5,6 +5,7 @@ m3vs_add_module(data TORCH SRCS
   dataset.cc
   dtu_dataset.cc
   loader.cc
+  mixed_dataset.cc
   sample.cc
   scan_dataset.cc
   transforms.cc

@@ -2,12 +2,15 @@
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <set>
 #include <string>
 
 #include "m3vs/data/blendedmvs_dataset.h"
 #include "m3vs/data/dtu_dataset.h"
+#include "m3vs/data/mixed_dataset.h"
 #include "m3vs/data/scan_dataset.h"
 #include "m3vs/io/colmap_import.h"
 #include "m3vs/io/colmap_test_scene.h"
@@ -228,6 +231,98 @@ TEST(ScanDataset, EveryViewIsAReferenceWithCropAndOptionalGt) {
   options.views.num_depths = 16;
   const MvsSample fit = ScanDataset(options).Get(0);
   EXPECT_FLOAT_EQ(fit.depth_values[15].item<float>(), 500.0f);
+}
+
+TEST(ScanDataset, CropsPerViewAreSeededWindowsAtTheImagesScale) {
+  const fs::path root = m3vs::testing::CreateTestDir();
+  WriteScan(root / "scan1");
+  ScanDatasetOptions options;
+  options.scans = {root / "scan1"};
+  options.views.resolution.crop_width = 64;
+  options.views.resolution.crop_height = 32;
+  options.crops_per_view = 3;
+  const ScanDataset dataset(options);
+  ASSERT_EQ(dataset.size(), 12);  // 4 references x 3 windows
+  EXPECT_NE(dataset.DescribeData().find("scan1: 12 samples"), std::string::npos);
+  const cv::Mat image = io::ReadImage(io::ScanLayout{root / "scan1"}.ImagePath(1));
+  std::set<std::pair<float, float>> windows;
+  for (int k = 0; k < 3; ++k) {
+    const MvsSample s = dataset.Get(k + 3);  // reference 1, window k
+    ASSERT_EQ(s.ref_view, 1);
+    ASSERT_EQ(s.images.sizes(), (at::IntArrayRef{3, 3, 32, 64}));
+    // No resize: K only shifts by the window's offset, and pixel (0, 0) is image (y0, x0).
+    const float cx = s.intrinsics[0][0][2].item<float>(), cy = s.intrinsics[0][1][2].item<float>();
+    EXPECT_FLOAT_EQ(s.intrinsics[0][0][0].item<float>(), 120.0f);
+    const int x0 = static_cast<int>(std::lround(50.0f - cx)), y0 = static_cast<int>(std::lround(35.0f - cy));
+    ASSERT_GE(x0, 0);
+    ASSERT_LE(x0, 100 - 64);
+    ASSERT_GE(y0, 0);
+    ASSERT_LE(y0, 70 - 32);
+    EXPECT_FLOAT_EQ(s.images[0][1][0][0].item<float>(), image.at<cv::Vec3b>(y0, x0)[1] / 255.0f);
+    // Every view of the sample uses the same window.
+    EXPECT_FLOAT_EQ(s.intrinsics[2][0][2].item<float>(), cx);
+    windows.insert({cx, cy});
+  }
+  EXPECT_EQ(windows.size(), 3u);  // three different windows
+  // The same seed gives the same samples; another seed other windows.
+  EXPECT_TRUE(ScanDataset(options).Get(4).intrinsics.equal(dataset.Get(4).intrinsics));
+  options.crop_seed = 2;
+  EXPECT_FALSE(ScanDataset(options).Get(4).intrinsics.equal(dataset.Get(4).intrinsics));
+}
+
+TEST(ScanDataset, EmptyDepthRangeAndNoSourcesNameTheScanAndView) {
+  const fs::path root = m3vs::testing::CreateTestDir();
+  WriteScan(root / "scanA");
+  const io::ScanLayout layout{root / "scanA"};
+  io::MvsCamera cam = io::ReadMvsCamera(layout.CameraPath(2));
+  cam.depth_max = cam.depth_min;  // empty range
+  io::WriteMvsCamera(layout.CameraPath(2), cam);
+  ScanDatasetOptions options;
+  options.scans = {root / "scanA"};
+  try {
+    ScanDataset{options};
+    FAIL() << "expected a DataError";
+  } catch (const DataError& e) {
+    EXPECT_NE(std::string(e.what()).find("scan scanA view 2 has an empty depth range"),
+              std::string::npos)
+        << e.what();
+  }
+  WriteScan(root / "scanB");
+  io::PairFile lonely;
+  for (int i = 0; i < 4; ++i) lonely.views.push_back({i, {}});
+  io::WritePairFile(io::ScanLayout{root / "scanB"}.PairPath(), lonely);
+  options.scans = {root / "scanB"};
+  try {
+    ScanDataset{options};
+    FAIL() << "expected a DataError";
+  } catch (const DataError& e) {
+    EXPECT_NE(std::string(e.what()).find("scan scanB has no reference view with a source"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+TEST(MixedDataset, WeightsSetEachPartsShareOfAnEpoch) {
+  const fs::path root = m3vs::testing::CreateTestDir();
+  WriteScan(root / "scan1");
+  WriteScan(root / "scan2");
+  ScanDatasetOptions a, b;
+  a.scans = {root / "scan1"};
+  b.scans = {root / "scan2"};
+  b.views.resolution.crop_width = 64;
+  b.crops_per_view = 2;  // 8 samples
+  auto da = std::make_shared<ScanDataset>(a);
+  auto db = std::make_shared<ScanDataset>(b);
+  const MixedDataset mixed({{da, 0.25}, {db, 0.75}});
+  ASSERT_EQ(mixed.size(), 12);  // 4 + 8 samples, shared 1 : 3
+  EXPECT_EQ(mixed.CountOf(0), 3);
+  EXPECT_EQ(mixed.CountOf(1), 9);
+  EXPECT_EQ(mixed.Describe(0), "scan1 ref 0");
+  EXPECT_EQ(mixed.Describe(3), "scan2 ref 0");
+  EXPECT_EQ(mixed.Describe(11), "scan2 ref 0");  // the 9th of 8 samples cycles
+  EXPECT_EQ(mixed.Get(5).scan, "scan2");
+  EXPECT_THROW(MixedDataset({{da, 0.0}}), InvalidArgument);
+  EXPECT_THROW(MixedDataset({}), InvalidArgument);
 }
 
 TEST(ScanDataset, DtuTestBottomCropAndErrors) {

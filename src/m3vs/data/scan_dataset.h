@@ -21,6 +21,11 @@ struct ScanDatasetOptions {
   std::vector<std::filesystem::path> scans;
   MaskRule mask_rule = MaskRule::kPositive;  // kPositive or kDepthRange
   ViewOptions views;  // V = 3 (M3VSNet eval.py), D = 192, interval_scale = 1.06
+  // Training on crops (views.resolution.crop_width/height > 0): every reference gives this many
+  // samples, each with its own crop window (the same window in all V views), drawn uniformly
+  // from a generator seeded by (crop_seed, scan, reference, k): the same samples on every run.
+  int crops_per_view = 1;
+  uint64_t crop_seed = 1;
 
   void Check() const;
   std::string ToString() const;
@@ -28,7 +33,9 @@ struct ScanDatasetOptions {
 
 class ScanDataset : public MvsDataset {
  public:
-  // Reads every scan's pair.txt and cams (IoError/FormatError naming the file).
+  // Reads every scan's pair.txt and cams (IoError/FormatError naming the file). DataError naming
+  // the scan (and view) for a scan with no reference that has a source, or a reference or source
+  // cam whose depth range is empty (interval <= 0 or depth_max <= depth_min).
   explicit ScanDataset(ScanDatasetOptions options);
 
   int64_t size() const override { return static_cast<int64_t>(items_.size()); }
@@ -38,12 +45,15 @@ class ScanDataset : public MvsDataset {
   // The scan folders after expansion, and each sample's (scan index, reference view).
   const std::vector<std::filesystem::path>& scan_dirs() const { return scan_dirs_; }
   int ScanOf(int64_t index) const { return items_.at(index).scan; }
+  // "castle-p30: 30 references (/data/castle-p30)" lines: what a checkpoint records.
+  std::string DescribeData() const;
 
  private:
   struct Item {
     int scan;
     int ref;
     std::vector<int> sources;
+    double crop_u = 0.5, crop_v = 0.5;
   };
 
   const ScanDatasetOptions options_;

@@ -16,12 +16,21 @@ void ResolutionOptions::Check() const {
   CheckArg(max_width >= 0 && max_height >= 0,
            "ResolutionOptions: max_width and max_height must be >= 0 (0 = no limit)");
   CheckArg(multiple >= 1, "ResolutionOptions: multiple must be >= 1");
+  CheckArg(crop_width >= 0 && crop_height >= 0,
+           "ResolutionOptions: crop_width and crop_height must be >= 0 (0 = no crop)");
+  CheckArg(crop_u >= 0 && crop_u <= 1 && crop_v >= 0 && crop_v <= 1,
+           "ResolutionOptions: crop_u and crop_v must lie in [0, 1]");
 }
 
 std::string ResolutionOptions::ToString() const {
   std::ostringstream ss;
   ss << "ResolutionOptions{bottom_crop=" << bottom_crop << ", max_width=" << max_width
-     << ", max_height=" << max_height << ", multiple=" << multiple << "}";
+     << ", max_height=" << max_height << ", multiple=" << multiple;
+  if (crop_width > 0 || crop_height > 0) {
+    ss << ", crop=" << crop_width << "x" << crop_height << " at (" << crop_u << ", " << crop_v
+       << ")";
+  }
+  ss << "}";
   return ss.str();
 }
 
@@ -60,14 +69,23 @@ ViewTransform PlanViewTransform(int width, int height, const ResolutionOptions& 
   if (options.max_height > 0) t.resized_height = std::min(t.resized_height, options.max_height);
   t.sx = static_cast<double>(t.resized_width) / width;
   t.sy = static_cast<double>(t.resized_height) / h;
-  t.width = t.resized_width / options.multiple * options.multiple;
-  t.height = t.resized_height / options.multiple * options.multiple;
+  const int max_w = options.crop_width > 0 ? std::min(options.crop_width, t.resized_width)
+                                            : t.resized_width;
+  const int max_h = options.crop_height > 0 ? std::min(options.crop_height, t.resized_height)
+                                             : t.resized_height;
+  t.width = max_w / options.multiple * options.multiple;
+  t.height = max_h / options.multiple * options.multiple;
   CheckArg(t.width > 0 && t.height > 0,
            "PlanViewTransform: a " + std::to_string(t.resized_width) + "x" +
                std::to_string(t.resized_height) + " image has no multiple-of-" +
                std::to_string(options.multiple) + " crop");
-  t.x0 = (t.resized_width - t.width + 1) / 2;  // ceil((old - new) / 2)
-  t.y0 = (t.resized_height - t.height + 1) / 2;
+  if (options.crop_width > 0 || options.crop_height > 0) {
+    t.x0 = static_cast<int>(std::lround(options.crop_u * (t.resized_width - t.width)));
+    t.y0 = static_cast<int>(std::lround(options.crop_v * (t.resized_height - t.height)));
+  } else {
+    t.x0 = (t.resized_width - t.width + 1) / 2;  // ceil((old - new) / 2)
+    t.y0 = (t.resized_height - t.height + 1) / 2;
+  }
   return t;
 }
 

@@ -25,6 +25,14 @@ struct ResolutionOptions {
   // Then a centre crop to multiples of this (start = ceil((old - new) / 2), as MVSNet's
   // crop_mvs_input); 1 = no crop. The network needs multiples of 32 (four stride-2 stages + 1/4).
   int multiple = 32;
+  // Optional crop window of at most crop_width x crop_height pixels of the resized image (0 = the
+  // whole image), also rounded down to `multiple`, placed at the relative position (crop_u, crop_v)
+  // in [0, 1] of the free range (0.5 = centred; 0 = left/top). Training on crops keeps the
+  // images' own pixel scale (real photographs, data.crop_*).
+  int crop_width = 0;
+  int crop_height = 0;
+  double crop_u = 0.5;
+  double crop_v = 0.5;
 
   void Check() const;
   std::string ToString() const;

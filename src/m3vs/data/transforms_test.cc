@@ -93,6 +93,29 @@ TEST(Transforms, ProjectionsFollowThePixelMap) {
   EXPECT_NEAR(q.y() / q.z(), t.sy * p.y() / p.z() - t.y0, 1e-9);
 }
 
+TEST(Transforms, CropWindowAtARelativePosition) {
+  ResolutionOptions o;
+  o.crop_width = 70;  // -> 64 (multiple of 32)
+  o.crop_height = 40;  // -> 32
+  o.crop_u = 0.0;
+  o.crop_v = 1.0;
+  const ViewTransform t = PlanViewTransform(100, 70, o);
+  EXPECT_EQ(t.width, 64);
+  EXPECT_EQ(t.height, 32);
+  EXPECT_EQ(t.x0, 0);
+  EXPECT_EQ(t.y0, 70 - 32);
+  o.crop_u = 0.5;
+  EXPECT_EQ(PlanViewTransform(100, 70, o).x0, 18);
+  o.crop_width = 1000;  // larger than the image: the whole (multiple-of-32) width
+  EXPECT_EQ(PlanViewTransform(100, 70, o).width, 96);
+  cv::Mat image(70, 100, CV_8UC3);
+  cv::randu(image, 0, 255);
+  const cv::Mat out = TransformImage(image, t);
+  EXPECT_EQ(out.at<cv::Vec3b>(5, 7), image.at<cv::Vec3b>(5 + 38, 7));
+  o.crop_u = 1.5;
+  EXPECT_THROW(o.Check(), InvalidArgument);
+}
+
 TEST(Transforms, DepthResamplingIsExactNearestNeighbour) {
   // DTU training: a 160x128 depth for a 640x512 image; no transform -> the same map at 1/4.
   cv::Mat depth(128, 160, CV_32FC1);

@@ -7,6 +7,7 @@ m3vs_add_module(eval SRCS
   error_cloud.cc
   nearest_neighbor.cc
   point_sampling.cc
+  sparse_eval.cc
   tnt_eval.cc
   DEPS m3vs_io m3vs_util Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json
 )
@@ -14,5 +15,6 @@ target_include_directories(m3vs_eval PRIVATE ${NANOFLANN_INCLUDE_DIR})
 m3vs_add_test(eval_test TORCH SRCS
   cloud_eval_test.cc
   depth_metrics_test.cc
+  sparse_eval_test.cc
   DEPS m3vs_eval
 )

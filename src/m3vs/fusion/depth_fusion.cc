@@ -252,6 +252,8 @@ FusionMethod ParseFusionMethod(const std::string& name) {
 
 void FusionOptions::Check() const {
   CheckArg(std::isfinite(confidence_threshold), "confidence_threshold must be finite");
+  CheckArg(confidence_quantile >= 0 && confidence_quantile < 1,
+           "confidence_quantile must lie in [0, 1)");
   CheckArg(max_reproj_error > 0 && std::isfinite(max_reproj_error), "max_reproj_error must be > 0");
   CheckArg(max_relative_depth_diff > 0 && std::isfinite(max_relative_depth_diff),
            "max_relative_depth_diff must be > 0");
@@ -269,7 +271,9 @@ void FusionOptions::Check() const {
 std::string FusionOptions::ToString() const {
   std::ostringstream s;
   s << "FusionOptions(method=" << fusion::ToString(method)
-    << ", confidence_threshold=" << confidence_threshold << ", num_sources=" << num_sources;
+    << ", confidence_threshold=" << confidence_threshold;
+  if (confidence_quantile > 0) s << ", confidence_quantile=" << confidence_quantile;
+  s << ", num_sources=" << num_sources;
   if (method == FusionMethod::kMvsnet) {
     s << ", max_reproj_error=" << max_reproj_error
       << ", max_relative_depth_diff=" << max_relative_depth_diff
@@ -284,10 +288,33 @@ std::string FusionOptions::ToString() const {
   return s.str();
 }
 
+double SceneConfidenceThreshold(const std::vector<FusionView>& views,
+                                const FusionOptions& options) {
+  if (options.confidence_quantile <= 0) return options.confidence_threshold;
+  std::vector<float> values;
+  for (const FusionView& v : views) {
+    if (v.confidence.empty() || v.confidence.size() != v.depth.size()) continue;
+    for (int y = 0; y < v.depth.rows; ++y) {
+      const float* d = v.depth.ptr<float>(y);
+      const float* c = v.confidence.ptr<float>(y);
+      for (int x = 0; x < v.depth.cols; ++x) {
+        if (std::isfinite(d[x]) && d[x] > 0 && std::isfinite(c[x])) values.push_back(c[x]);
+      }
+    }
+  }
+  if (values.empty()) return options.confidence_threshold;
+  const size_t k = std::min(values.size() - 1,
+                            static_cast<size_t>(options.confidence_quantile * values.size()));
+  std::nth_element(values.begin(), values.begin() + k, values.end());
+  return std::min(options.confidence_threshold, static_cast<double>(values[k]));
+}
+
 FusionResult FuseDepthMaps(const std::vector<FusionView>& views,
                            const io::PairFile& pairs,
-                           const FusionOptions& options) {
-  options.Check();
+                           const FusionOptions& options_in) {
+  options_in.Check();
+  FusionOptions options = options_in;
+  options.confidence_threshold = SceneConfidenceThreshold(views, options_in);
   Timer timer;
   std::map<int, int> index_of;
   for (size_t i = 0; i < views.size(); ++i) {
@@ -381,6 +408,7 @@ FusionResult FuseDepthMaps(const std::vector<FusionView>& views,
 
   // Count, then back-project in parallel into disjoint ranges of the cloud.
   FusionResult result;
+  result.confidence_threshold = options.confidence_threshold;
   result.stats.resize(tasks.size());
   std::vector<int64_t> offsets(tasks.size() + 1, 0);
   for (size_t t = 0; t < tasks.size(); ++t) {

@@ -46,6 +46,11 @@ struct FusionOptions {
   FusionMethod method = FusionMethod::kMvsnet;
   // Photometric mask: confidence > threshold (strict). Views without a confidence map skip it.
   double confidence_threshold = 0.8;
+  // Per-scene rule (0 = off): the threshold is min(confidence_threshold, the q-quantile of the
+  // confidences of every valid depth pixel of the fused views), so a scene whose network is
+  // less confident (real photographs) keeps its best (1 - q) share of pixels for the
+  // geometric check, while a confident one keeps confidence_threshold.
+  double confidence_quantile = 0.0;
   // Sources per reference view: the first num_sources of its pair.txt list (<= 0: all of them).
   int num_sources = 10;
   // kMvsnet thresholds (strict "<"), at depth-map resolution.
@@ -101,7 +106,11 @@ struct FusionResult {
   std::vector<ViewFusionStats> stats;  // one per fused (reference) view, in pair.txt order
   std::vector<ViewMasks> masks;        // same order; empty unless keep_masks
   double seconds = 0.0;                // wall time of the filtering and back-projection
+  double confidence_threshold = 0.0;   // the photometric threshold used (after the scene rule)
 };
+
+// The photometric threshold of `options` for these views (see confidence_quantile).
+double SceneConfidenceThreshold(const std::vector<FusionView>& views, const FusionOptions& options);
 
 // Fuses every view listed in `pairs` (ref ids) using its listed sources. Every referenced id must
 // be in `views`; depth/confidence/normal sizes must agree within a view and the sources may have

@@ -192,6 +192,31 @@ TEST(DepthFusion, ConfidenceThresholdIsStrict) {
   EXPECT_EQ(r.stats[4].photo, kDepthW * kDepthH - low.area() - equal.area());
 }
 
+// The per-scene rule: threshold = min(fixed, q-quantile of the valid pixels' confidences).
+TEST(DepthFusion, SceneConfidenceQuantileLowersTheThresholdOfUnsureScenes) {
+  Scene s = MakeScene();
+  FusionOptions o = QuietOptions();
+  o.keep_masks = true;
+  // Every confidence 0.3 except a top-left block of 0.6 in each view: nothing passes 0.8.
+  for (auto& v : s.views) {
+    v.confidence.setTo(0.3f);
+    v.confidence(cv::Rect(0, 0, 32, 24)).setTo(0.6f);  // a quarter of the pixels
+  }
+  EXPECT_EQ(CountFused(FuseDepthMaps(s.views, s.pairs, o)), 0);
+  o.confidence_quantile = 0.8;  // the 80 % quantile: 0.6 (top quarter), but "> 0.6" is strict
+  EXPECT_FLOAT_EQ(static_cast<float>(SceneConfidenceThreshold(s.views, o)), 0.6f);
+  o.confidence_quantile = 0.5;  // the median: 0.3, so the 0.6 block passes
+  const FusionResult r = FuseDepthMaps(s.views, s.pairs, o);
+  EXPECT_FLOAT_EQ(static_cast<float>(r.confidence_threshold), 0.3f);
+  EXPECT_EQ(r.stats[4].photo, 32 * 24);
+  EXPECT_GT(CountFused(r), 0);
+  // A confident scene keeps the fixed threshold.
+  for (auto& v : s.views) v.confidence.setTo(0.95f);
+  EXPECT_DOUBLE_EQ(SceneConfidenceThreshold(s.views, o), 0.8);
+  o.confidence_quantile = 1.0;
+  EXPECT_THROW(o.Check(), InvalidArgument);
+}
+
 TEST(DepthFusion, MinConsistentViewsCounts) {
   const Scene s = MakeScene(false, 4);
   FusionOptions o = QuietOptions();

@@ -78,32 +78,7 @@ std::string InferSummary::ToString() const {
 }
 
 model::M3vsNet LoadInferenceModel(const fs::path& path, const model::M3vsNetOptions& fallback) {
-  RequireFile(path);
-  // A training checkpoint carries its model options in the train state.
-  bool is_training_checkpoint = false;
-  train::TrainState state;
-  try {
-    state = train::ReadTrainState(path);
-    is_training_checkpoint = true;
-  } catch (const Error&) {
-  } catch (const c10::Error&) {
-  }
-  if (is_training_checkpoint) {
-    model::M3vsNetOptions options = fallback;
-    try {
-      const auto stored = model::M3vsNetOptions::Parse(state.model_options);
-      options.feature_net = stored.feature_net;
-      options.normal_depth = stored.normal_depth;
-      options.alpha1 = stored.alpha1;
-    } catch (const InvalidArgument& e) {
-      throw CheckpointError(path.string() + ": model options '" + state.model_options +
-                            "': " + e.what());
-    }
-    model::M3vsNet net(options);
-    train::LoadCheckpointWeights(path, *net);
-    return net;
-  }
-  return model::LoadModel(path, fallback);
+  return train::LoadAnyModel(path, fallback);
 }
 
 InferSummary InferDataset(model::M3vsNet& net,
@@ -146,9 +121,13 @@ InferSummary InferDataset(model::M3vsNet& net,
     if (options.write_previews) {
       const double lo = sample.depth_values[0].item<double>();
       const double hi = sample.depth_values[-1].item<double>();
-      io::WriteImage(dir / "preview" / (name + "_depth.png"), io::ColorizeMap(depth_mat, lo, hi));
+      // Previews at least 384 px wide: a 1/4-scale map of a 768x512 photo is only 192 px.
+      constexpr int kPreviewWidth = 384;
+      io::WriteImage(dir / "preview" / (name + "_depth.png"),
+                     io::UpscaleToWidth(io::ColorizeMap(depth_mat, lo, hi), kPreviewWidth));
       io::WriteImage(dir / "preview" / (name + "_confidence.png"),
-                     io::ColorizeMap(confidence_mat, 0.0, 1.0, /*zero_is_invalid=*/false));
+                     io::UpscaleToWidth(io::ColorizeMap(confidence_mat, 0.0, 1.0, false),
+                                        kPreviewWidth));
     }
     ++summary.views;
     progress.Tick(1, dataset.Describe(i));

@@ -124,4 +124,12 @@ cv::Mat DrawLineChart(const std::vector<ChartSeries>& series, const ChartOptions
   return img;
 }
 
+cv::Mat UpscaleToWidth(const cv::Mat& image, int min_width) {
+  if (image.empty() || image.cols >= min_width) return image;
+  const int f = (min_width + image.cols - 1) / image.cols;
+  cv::Mat out;
+  cv::resize(image, out, cv::Size(image.cols * f, image.rows * f), 0, 0, cv::INTER_NEAREST);
+  return out;
+}
+
 }  // namespace m3vs::io

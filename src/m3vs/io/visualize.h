@@ -12,6 +12,9 @@ namespace m3vs::io {
 // Maps a CV_32FC1 map to colour (turbo colour map) over [lo, hi]; pixels that are not finite,
 // or <= 0 when `zero_is_invalid`, are black. lo >= hi: the 2nd/98th percentiles of valid pixels.
 cv::Mat ColorizeMap(const cv::Mat& map, double lo = 0, double hi = 0, bool zero_is_invalid = true);
+// `image` enlarged by the smallest integer factor that makes it at least `min_width` wide
+// (nearest neighbour, so every depth pixel stays a visible block); unchanged if already wide.
+cv::Mat UpscaleToWidth(const cv::Mat& image, int min_width);
 
 struct ChartSeries {
   std::string name;

@@ -16,7 +16,19 @@ namespace m3vs::model {
 namespace {
 
 constexpr const char* kOptionsKey = "m3vs_options";
+constexpr const char* kProvenanceKey = "m3vs_provenance";
 constexpr const char* kModulePrefix = "module.";
+
+// A native archive; CheckpointError when `path` is not one.
+void LoadArchive(const std::filesystem::path& path, torch::serialize::InputArchive& archive) {
+  RequireFile(path);
+  try {
+    archive.load_from(path.string());
+  } catch (const c10::Error& e) {
+    throw CheckpointError(path.string() + ": not an m3vs checkpoint (" +
+                          e.what_without_backtrace() + ")");
+  }
+}
 
 std::string ShapeString(at::IntArrayRef s) {
   std::ostringstream os;
@@ -119,22 +131,19 @@ void LoadStateDict(torch::nn::Module& module, const StateDict& state_dict) {
   for (auto& [name, tensor] : own) tensor.copy_(given[name].to(tensor.device(), tensor.dtype()));
 }
 
-void SaveCheckpoint(const std::filesystem::path& path, M3vsNet& model) {
+void SaveCheckpoint(const std::filesystem::path& path,
+                    M3vsNet& model,
+                    const std::string& provenance) {
   torch::serialize::OutputArchive archive;
   archive.write(kOptionsKey, c10::IValue(model->options().ToString()));
+  if (!provenance.empty()) archive.write(kProvenanceKey, c10::IValue(provenance));
   model->save(archive);
   WriteAtomically(path, [&](const std::filesystem::path& tmp) { archive.save_to(tmp.string()); });
 }
 
 M3vsNet LoadCheckpoint(const std::filesystem::path& path) {
-  RequireFile(path);
   torch::serialize::InputArchive archive;
-  try {
-    archive.load_from(path.string());
-  } catch (const c10::Error& e) {
-    throw CheckpointError(path.string() + ": not an m3vs checkpoint (" +
-                          e.what_without_backtrace() + ")");
-  }
+  LoadArchive(path, archive);
   c10::IValue options_value;
   if (!archive.try_read(kOptionsKey, options_value) || !options_value.isString()) {
     throw CheckpointError(path.string() + ": no '" + std::string(kOptionsKey) +
@@ -154,6 +163,14 @@ M3vsNet LoadCheckpoint(const std::filesystem::path& path) {
                           e.what_without_backtrace() + ")");
   }
   return model;
+}
+
+std::string ReadCheckpointProvenance(const std::filesystem::path& path) {
+  torch::serialize::InputArchive archive;
+  LoadArchive(path, archive);
+  c10::IValue v;
+  if (archive.try_read(kProvenanceKey, v) && v.isString()) return v.toStringRef();
+  return "";
 }
 
 M3vsNet LoadModel(const std::filesystem::path& path, const M3vsNetOptions& options_for_state_dict) {

@@ -39,8 +39,13 @@ void WriteStateDict(const std::filesystem::path& path, const StateDict& state_di
 // module's dtype and device.
 void LoadStateDict(torch::nn::Module& module, const StateDict& state_dict);
 
-// Native checkpoints with options (atomic write).
-void SaveCheckpoint(const std::filesystem::path& path, M3vsNet& model);
+// Native checkpoints with options (atomic write). `provenance` (optional) says how the weights
+// were made: the training config and data, stored under "m3vs_provenance".
+void SaveCheckpoint(const std::filesystem::path& path,
+                    M3vsNet& model,
+                    const std::string& provenance = "");
+// The provenance text of a native checkpoint ("" when it has none). Throws CheckpointError.
+std::string ReadCheckpointProvenance(const std::filesystem::path& path);
 // Rebuilds a model with the stored options and weights, on CPU. Throws IoError / CheckpointError.
 M3vsNet LoadCheckpoint(const std::filesystem::path& path);
 // Loads either format: a native checkpoint (options from the file) or a release-style state dict

@@ -12,7 +12,7 @@ m3vs_add_module(train TORCH SRCS
 )
 # The dataset adapter needs the data module (OpenCV), absent from the LibTorch-only build.
 if(NOT M3VS_TORCH_ONLY)
-  target_sources(m3vs_train PRIVATE dataset_source.cc)
+  target_sources(m3vs_train PRIVATE adapt.cc dataset_source.cc)
   target_link_libraries(m3vs_train PUBLIC m3vs_data)
 endif()
 if(TARGET gloo)

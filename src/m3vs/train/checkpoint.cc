@@ -9,6 +9,7 @@
 #include <mutex>
 #include <sstream>
 
+#include "m3vs/model/checkpoint.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -26,6 +27,7 @@ void WriteState(torch::serialize::OutputArchive& ar, const TrainState& s) {
   ar.write("config", c10::IValue(s.config));
   ar.write("model_options", c10::IValue(s.model_options));
   ar.write("vgg_source", c10::IValue(s.vgg_source));
+  ar.write("data", c10::IValue(s.data));
   if (s.rng_state.defined()) ar.write("rng_state", s.rng_state, /*is_buffer=*/true);
 }
 
@@ -55,6 +57,7 @@ TrainState ReadState(torch::serialize::InputArchive& ar, const std::filesystem::
   s.config = read_str("config");
   s.model_options = read_str("model_options");
   s.vgg_source = read_str("vgg_source");
+  s.data = read_str("data");  // absent in checkpoints written before it was recorded
   at::Tensor rng;
   if (ar.try_read("rng_state", rng, /*is_buffer=*/true)) s.rng_state = rng;
   return s;
@@ -181,6 +184,36 @@ std::filesystem::path LatestCheckpoint(const std::filesystem::path& dir) {
     }
   }
   return best;
+}
+
+model::M3vsNet LoadAnyModel(const std::filesystem::path& path,
+                            const model::M3vsNetOptions& fallback) {
+  RequireFile(path);
+  // A training checkpoint carries its model options in the train state.
+  bool is_training_checkpoint = false;
+  train::TrainState state;
+  try {
+    state = ReadTrainState(path);
+    is_training_checkpoint = true;
+  } catch (const Error&) {
+  } catch (const c10::Error&) {
+  }
+  if (is_training_checkpoint) {
+    model::M3vsNetOptions options = fallback;
+    try {
+      const auto stored = model::M3vsNetOptions::Parse(state.model_options);
+      options.feature_net = stored.feature_net;
+      options.normal_depth = stored.normal_depth;
+      options.alpha1 = stored.alpha1;
+    } catch (const InvalidArgument& e) {
+      throw CheckpointError(path.string() + ": model options '" + state.model_options +
+                            "': " + e.what());
+    }
+    model::M3vsNet net(options);
+    LoadCheckpointWeights(path, *net);
+    return net;
+  }
+  return model::LoadModel(path, fallback);
 }
 
 }  // namespace m3vs::train

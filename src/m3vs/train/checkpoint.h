@@ -10,6 +10,8 @@
 #include <filesystem>
 #include <string>
 
+#include "m3vs/model/m3vsnet.h"
+
 namespace m3vs::train {
 
 // Everything besides the weights that `--resume` needs to continue exactly.
@@ -21,6 +23,7 @@ struct TrainState {
   std::string config;              // the full resolved config, "key=value" lines
   std::string model_options;       // model options (ToString()): must match on resume
   std::string vgg_source;          // which VGG16 weights the feature loss used
+  std::string data;                // the training data: one "scan: N samples (path)" line each
   at::Tensor rng_state;            // CPU generator state (uint8)
 };
 
@@ -46,6 +49,12 @@ TrainState LoadCheckpoint(const std::filesystem::path& path,
 
 // Loads only the model weights of a training checkpoint (for inference). Returns its state.
 TrainState LoadCheckpointWeights(const std::filesystem::path& path, torch::nn::Module& model);
+
+// A model from any weights file: an m3vs model checkpoint (model::SaveCheckpoint), a training
+// checkpoint (SaveCheckpoint; options from its model options, runtime knobs from `fallback`),
+// or a release-style state dict (options = `fallback`). Throws CheckpointError / IoError.
+model::M3vsNet LoadAnyModel(const std::filesystem::path& path,
+                            const model::M3vsNetOptions& fallback = {});
 
 // The newest "step_%08d.ckpt"/"epoch_%04d.ckpt" in `dir` by global step, or empty.
 std::filesystem::path LatestCheckpoint(const std::filesystem::path& dir);

@@ -79,6 +79,25 @@ const std::map<std::string, Setter>& Setters() {
        [](TrainConfig* c, auto&, auto& v) { c->train.vgg_weights = TrimSpaces(v); }},
       {"train.device", [](TrainConfig* c, auto&, auto& v) { c->train.device = TrimSpaces(v); }},
       {"data.root", [](TrainConfig* c, auto&, auto& v) { c->data.root = TrimSpaces(v); }},
+      {"data.scans",
+       [](TrainConfig* c, auto&, auto& v) {
+         c->data.scans.clear();
+         for (const auto& s : SplitConfigList(v)) {
+           if (!TrimSpaces(s).empty()) c->data.scans.push_back(TrimSpaces(s));
+         }
+       }},
+      {"data.scans_weight",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.scans_weight = ParseConfigDouble(k, v); }},
+      {"data.crop_width",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.crop_width = ParseConfigInt(k, v); }},
+      {"data.crop_height",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.crop_height = ParseConfigInt(k, v); }},
+      {"data.crops_per_view",
+       [](TrainConfig* c, auto& k, auto& v) { c->data.crops_per_view = ParseConfigInt(k, v); }},
+      {"train.max_minutes",
+       [](TrainConfig* c, auto& k, auto& v) { c->train.max_minutes = ParseConfigDouble(k, v); }},
+      {"train.init_weights",
+       [](TrainConfig* c, auto&, auto& v) { c->train.init_weights = TrimSpaces(v); }},
       {"data.train_list",
        [](TrainConfig* c, auto&, auto& v) { c->data.train_list = TrimSpaces(v); }},
       {"data.val_list", [](TrainConfig* c, auto&, auto& v) { c->data.val_list = TrimSpaces(v); }},

@@ -21,6 +21,7 @@ void TrainOptions::Check() const {
   CheckArg(weight_decay >= 0, "train.weight_decay must be non-negative");
   CheckArg(checkpoint_every >= 0, "train.checkpoint_every must be non-negative");
   CheckArg(max_steps >= 0, "train.max_steps must be non-negative");
+  CheckArg(max_minutes >= 0, "train.max_minutes must be non-negative");
   CheckArg(max_consecutive_nonfinite > 0, "train.max_consecutive_nonfinite must be positive");
   CheckArg(log_every > 0, "train.log_every must be positive");
   CheckArg(!out_dir.empty(), "train.out_dir must be set");
@@ -33,11 +34,18 @@ std::string TrainOptions::ToString() const {
      << " adam(" << adam_beta1 << "," << adam_beta2 << "," << adam_eps << ") wd=" << weight_decay
      << " loss_depth=" << train::ToString(loss_depth) << " seed=" << seed << " device=" << device
      << " out=" << out_dir << " vgg=" << (vgg_weights.empty() ? "random" : vgg_weights);
+  if (!init_weights.empty()) os << " init=" << init_weights;
+  if (max_steps > 0) os << " max_steps=" << max_steps;
+  if (max_minutes > 0) os << " max_minutes=" << max_minutes;
   return os.str();
 }
 
 void DataOptions::Check() const {
-  CheckArg(!root.empty(), "data.root must be set (a DTU training layout folder)");
+  CheckArg(!root.empty() || !scans.empty(),
+           "data.root or data.scans must be set (a DTU training layout, or scan folders)");
+  CheckArg(scans_weight > 0 && scans_weight < 1, "data.scans_weight must lie in (0, 1)");
+  CheckArg(crop_width >= 0 && crop_height >= 0 && crops_per_view >= 1,
+           "data.crop_width/crop_height must be >= 0 and data.crops_per_view >= 1");
   CheckArg(batch_size > 0, "data.batch_size must be positive");
   CheckArg(views >= 2 && val_views >= 2, "data.views must be at least 2 (reference + source)");
   CheckArg(num_depth >= 8 && num_depth % 8 == 0,
@@ -51,6 +59,15 @@ std::string DataOptions::ToString() const {
   std::ostringstream os;
   os << "root=" << root << " train=" << train_list << " val=" << val_list << " B=" << batch_size
      << " V=" << views << " D=" << num_depth << " interval_scale=" << interval_scale;
+  if (max_width > 0 || max_height > 0) os << " max=" << max_width << "x" << max_height;
+  if (!scans.empty()) {
+    os << " scans=";
+    for (size_t i = 0; i < scans.size(); ++i) os << (i ? "," : "") << scans[i];
+    if (!root.empty()) os << " scans_weight=" << scans_weight;
+  }
+  if (crop_width > 0 || crop_height > 0) {
+    os << " crop=" << crop_width << "x" << crop_height << "x" << crops_per_view;
+  }
   return os.str();
 }
 

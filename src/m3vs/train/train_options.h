@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "m3vs/train/lr_schedule.h"
 
@@ -35,6 +36,10 @@ struct TrainOptions {
   uint64_t seed = 1;                 // release: torch.manual_seed(1)
   int64_t checkpoint_every = 1000;   // optimiser steps between step checkpoints (0: epochs only)
   int64_t max_steps = 0;             // stop after this many steps in total (0: full schedule)
+  double max_minutes = 0;            // stop (with a checkpoint) after this much wall time in this
+                                     // run (0: no limit); `m3vs adapt --minutes`
+  std::string init_weights;          // start from these model weights (a model or training
+                                     // checkpoint, or a release state dict); empty: random init
   int64_t max_consecutive_nonfinite = 20;  // NaN/Inf losses in a row before training stops
   int64_t log_every = 1;             // steps between metric rows (JSONL/CSV)
   LossDepth loss_depth = LossDepth::kRefined;  // needs model.normal_depth; else initial is used
@@ -49,7 +54,14 @@ struct TrainOptions {
 
 // Where and how to read training data (interpreted by the caller that builds the BatchSource).
 struct DataOptions {
-  std::string root;                  // DTU training layout folder (or a scan collection)
+  std::string root;                  // DTU training layout folder (or a scan collection);
+                                     // may be empty when `scans` is set
+  std::vector<std::string> scans;    // scan folders or collections (real photographs, imports),
+                                     // mixed with `root`'s samples
+  double scans_weight = 0.5;         // share of each epoch drawn from `scans` when both are set
+  int64_t crop_width = 0;            // train on crops of the scans' images (0 = whole images)
+  int64_t crop_height = 0;
+  int64_t crops_per_view = 1;        // crop windows per reference view (seeded by train.seed)
   std::string train_list = "train.txt";  // relative to root unless absolute
   std::string val_list = "val.txt";      // empty: no validation
   int64_t batch_size = 4;            // paper: 4 (over 4 GPUs); global batch under DDP

@@ -83,6 +83,12 @@ Trainer::Trainer(TrainConfig config, Distributed* distributed)
   SetNumThreads(static_cast<int>(config_.train.threads));
   torch::manual_seed(config_.train.seed);
   model_ = model::M3vsNet(config_.model);
+  if (!config_.train.init_weights.empty()) {
+    // Fine-tuning (m3vs adapt, real scans after synthetic ones): the weights, not the optimiser.
+    model::M3vsNet init = LoadAnyModel(config_.train.init_weights, config_.model);
+    model::LoadStateDict(*model_, model::GetStateDict(*init));
+    LogInfo("initial weights from " + config_.train.init_weights);
+  }
   model_->to(device_);
   const loss::LossOptions loss_options = EffectiveLossOptions(config_);
   loss_ = std::make_unique<loss::MultiMetricLoss>(loss_options);
@@ -131,7 +137,20 @@ void Trainer::WriteCheckpoint(const std::string& name) {
       std::filesystem::path(config_.train.out_dir) / "checkpoints" / (name + ".ckpt");
   SaveCheckpoint(last_checkpoint_, *model_, *optimizer_, state_);
   // The latest weights as a native model checkpoint, for `m3vs infer --checkpoint`.
-  model::SaveCheckpoint(std::filesystem::path(config_.train.out_dir) / "model.ckpt", model_);
+  model::SaveCheckpoint(std::filesystem::path(config_.train.out_dir) / "model.ckpt",
+                        model_,
+                        Provenance());
+}
+
+void Trainer::SetDataDescription(std::string data) { state_.data = std::move(data); }
+
+std::string Trainer::Provenance() const {
+  std::ostringstream os;
+  os << "trained by m3vs train: " << state_.global_step << " steps";
+  if (!config_.train.init_weights.empty()) os << " from " << config_.train.init_weights;
+  os << "\nvgg16: " << (state_.vgg_source.empty() ? "(not used)" : state_.vgg_source)
+     << "\nconfig:\n" << state_.config << "data:\n" << state_.data;
+  return os.str();
 }
 
 void Trainer::LogStep(const StepRecord& r) {
@@ -238,6 +257,8 @@ StepRecord Trainer::Step(const TrainBatch& b, int64_t epoch, int64_t index) {
 TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
   TrainSummary summary;
   if (IsMain()) std::filesystem::create_directories(config_.train.out_dir);
+  const Timer run_timer;
+  const double max_seconds = config_.train.max_minutes * 60.0;
   for (int64_t epoch = state_.epoch; epoch < config_.train.epochs; ++epoch) {
     const double lr = LearningRateAt(config_.train.lr, static_cast<int>(epoch));
     for (auto& group : optimizer_->param_groups()) {
@@ -267,7 +288,8 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
       bar.Tick(1, status);
       summary.steps.push_back(std::move(rec));
       const int64_t step = state_.global_step;
-      const bool at_max = config_.train.max_steps > 0 && step >= config_.train.max_steps;
+      const bool at_max = (config_.train.max_steps > 0 && step >= config_.train.max_steps) ||
+                          (max_seconds > 0 && run_timer.Seconds() >= max_seconds);
       if (g_stop_requested.load() || at_max) {
         char name[32];
         std::snprintf(name, sizeof(name), "step_%08lld", static_cast<long long>(step));

@@ -89,6 +89,11 @@ class Trainer {
   // Depth metrics of the current model over `val` (every batch must carry depth_gt).
   ValidationRecord Validate(BatchSource& val, int64_t epoch);
 
+  // What the run trains on (ScanDataset::DescribeData lines): stored in every checkpoint.
+  void SetDataDescription(std::string data);
+  // The config, data and step count, as stored in model.ckpt (model::ReadCheckpointProvenance).
+  std::string Provenance() const;
+
   model::M3vsNet& model() { return model_; }
   const TrainConfig& config() const { return config_; }
   const TrainState& state() const { return state_; }

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <fstream>
 
+#include "m3vs/model/checkpoint.h"
 #include "m3vs/train/train_config.h"
 #include "m3vs/train/trainer.h"
 #include "m3vs/util/errors.h"
@@ -170,6 +171,47 @@ TEST(Trainer, StopRequestWritesACheckpoint) {
   EXPECT_EQ(state.global_step, 2);
   EXPECT_EQ(state.step_in_epoch, 2);
   EXPECT_NE(state.vgg_source.find("random"), std::string::npos);
+}
+
+// init_weights starts from another run's weights (not its optimiser), and the model checkpoint
+// records the config, the data and where the weights came from; max_minutes bounds a run.
+TEST(Trainer, InitWeightsProvenanceAndTimeBound) {
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(3, 64);
+  TrainConfig a = SmallConfig(dir / "a");
+  a.train.max_steps = 2;
+  Trainer first(a);
+  first.SetDataDescription("plane: 3 samples (analytic)\n");
+  first.Run(source);
+  const auto first_ckpt = dir / "a" / "model.ckpt";
+  const std::string provenance = model::ReadCheckpointProvenance(first_ckpt);
+  EXPECT_NE(provenance.find("2 steps"), std::string::npos) << provenance;
+  EXPECT_NE(provenance.find("plane: 3 samples"), std::string::npos) << provenance;
+  EXPECT_NE(provenance.find("epochs=2"), std::string::npos) << provenance;
+  EXPECT_EQ(ReadTrainState(dir / "a" / "checkpoints" / "step_00000002.ckpt").data,
+            "plane: 3 samples (analytic)\n");
+
+  TrainConfig b = SmallConfig(dir / "b");
+  b.train.init_weights = first_ckpt.string();
+  b.train.max_minutes = 1e-9;  // stops after its first step
+  Trainer second(b);
+  const auto sa = model::GetStateDict(*first.model()), sb = model::GetStateDict(*second.model());
+  ASSERT_EQ(sa.size(), sb.size());
+  for (size_t k = 0; k < sa.size(); ++k) EXPECT_TRUE(sa[k].second.equal(sb[k].second)) << sa[k].first;
+  const TrainSummary s = second.Run(source);
+  EXPECT_EQ(s.steps_taken, 1);
+  EXPECT_FALSE(s.interrupted);
+  EXPECT_NE(model::ReadCheckpointProvenance(dir / "b" / "model.ckpt").find(first_ckpt.string()),
+            std::string::npos);
+  // A fresh model differs from the loaded one (the load was not a no-op).
+  Trainer fresh(SmallConfig(dir / "c"));
+  const auto sc = model::GetStateDict(*fresh.model());
+  bool differs = false;
+  for (size_t k = 0; k < sa.size(); ++k) differs = differs || !sa[k].second.equal(sc[k].second);
+  EXPECT_TRUE(differs);
+  TrainConfig bad = SmallConfig(dir / "d");
+  bad.train.init_weights = (dir / "missing.ckpt").string();
+  EXPECT_THROW(Trainer{bad}, Error);
 }
 
 }  // namespace

@@ -1,0 +1,62 @@
+// m3vs adapt SCAN --checkpoint CK --out ADAPTED.ckpt [--steps N] [--minutes M]: self-supervised
+// fine-tuning on the user's own scene (train/adapt.h).
+#include <CLI/CLI.hpp>
+
+#include <cstdio>
+
+#include "m3vs/cli/commands.h"
+#include "m3vs/cli/default_model.h"
+#include "m3vs/train/adapt.h"
+#include "m3vs/train/trainer.h"
+
+namespace m3vs::cli {
+
+int RunAdaptCommand(int argc, char** argv) {
+  CLI::App app(
+      "Self-supervised fine-tuning on one scan: the multi-metric loss over the scan's own views, "
+      "no ground truth. Resumable (rerun the same command); Ctrl-C stops after the current "
+      "step and keeps what was learnt.\n"
+      "Example: m3vs adapt data/herz-jesus-p8 --out herz-adapted.ckpt --steps 150",
+      "m3vs adapt");
+  std::string scan, checkpoint = DefaultModel().string(), out, precision = "bf16", work;
+  train::AdaptOptions o;
+  bool fresh = false;
+  app.add_option("SCAN", scan, "scan folder: images/, cams/, pair.txt")->required();
+  app.add_option("--checkpoint", checkpoint, "the model to start from (default: shipped model)")
+      ->capture_default_str()
+      ->check(CLI::ExistingFile);
+  app.add_option("--out", out, "the adapted model")->required();
+  app.add_option("--steps", o.steps, "steps in total (0: --minutes only)")->capture_default_str();
+  app.add_option("--minutes", o.minutes, "wall-time bound of this run (0: none)")
+      ->capture_default_str();
+  app.add_option("--views", o.views, "V: reference + sources")->capture_default_str();
+  app.add_option("--num-depth", o.num_depth, "D")->capture_default_str();
+  app.add_option("--interval-scale", o.interval_scale, "scale of the cams' interval")
+      ->capture_default_str();
+  app.add_option("--crop-width", o.crop_width, "training crop (0: whole images)")
+      ->capture_default_str();
+  app.add_option("--crop-height", o.crop_height, "training crop")->capture_default_str();
+  app.add_option("--lr", o.lr, "Adam learning rate")->capture_default_str();
+  app.add_option("--precision", precision, "bf16 or fp32")->capture_default_str();
+  app.add_option("--vgg-weights", o.vgg_weights, "VGG16 weights: adds the feature-wise loss");
+  app.add_option("--work", work, "checkpoints and metrics (default: OUT.work)");
+  app.add_flag("--fresh", fresh, "ignore checkpoints left in the work folder");
+  app.add_option("--threads", o.threads, "CPU threads (0 = every core)");
+  CLI11_PARSE(app, argc, argv);
+  o.precision = model::ParsePrecision(precision);
+  o.work_dir = work;
+  o.resume = !fresh;
+  train::Trainer::InstallSignalHandlers();
+  const train::AdaptReport r = train::AdaptToScan(scan, checkpoint, out, o);
+  std::printf("adapted %lld steps (%lld in total) in %.1f s; loss %.4f -> %.4f%s\n  model: %s\n",
+              static_cast<long long>(r.steps),
+              static_cast<long long>(r.total_steps),
+              r.seconds,
+              r.first_loss,
+              r.last_loss,
+              r.interrupted ? " (interrupted: rerun to continue)" : "",
+              r.checkpoint.c_str());
+  return r.interrupted ? 130 : 0;
+}
+
+}  // namespace m3vs::cli

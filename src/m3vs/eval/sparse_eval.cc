@@ -1,0 +1,395 @@
+#include "m3vs/eval/sparse_eval.h"
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <set>
+#include <sstream>
+
+#include "m3vs/eval/nearest_neighbor.h"
+#include "m3vs/io/colmap_model.h"
+#include "m3vs/io/image.h"
+#include "m3vs/io/layout.h"
+#include "m3vs/io/pfm.h"
+#include "m3vs/io/text_tokens.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
+#include "m3vs/util/logging.h"
+
+namespace m3vs::eval {
+namespace {
+
+namespace fs = std::filesystem;
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + mid, v.end());
+  if (v.size() % 2 == 1) return v[mid];
+  const double hi = v[mid];
+  return 0.5 * (hi + *std::max_element(v.begin(), v.begin() + mid));
+}
+
+Eigen::Vector3d BackProject(const io::MvsCamera& cam, double u, double v, double z) {
+  const Eigen::Vector3d x = cam.K.inverse() * Eigen::Vector3d(u * z, v * z, z);
+  const Eigen::Matrix3d R = cam.cam_from_world.topLeftCorner<3, 3>();
+  const Eigen::Vector3d t = cam.cam_from_world.topRightCorner<3, 1>();
+  return R.transpose() * (x - t);
+}
+
+std::string Where(const SparseObservation& o, const std::string& source) {
+  return source + (o.line > 0 ? ":" + std::to_string(o.line) : "") + " (view " +
+         std::to_string(o.view) + ", pixel " + io::FormatDouble(o.u) + " " +
+         io::FormatDouble(o.v) + ")";
+}
+
+}  // namespace
+
+std::map<int, io::MvsCamera> ReadScanCams(const fs::path& scan_dir) {
+  const io::ScanLayout layout{scan_dir};
+  RequireDirectory(scan_dir / "cams");
+  std::map<int, io::MvsCamera> cams;
+  for (const auto& e : fs::directory_iterator(scan_dir / "cams")) {
+    const std::string name = e.path().filename().string();
+    const size_t us = name.find("_cam.txt");
+    if (us == std::string::npos || us + 8 != name.size()) continue;
+    int64_t id = 0;
+    if (!io::ParseInt64(name.substr(0, us), &id) || id < 0) continue;
+    cams[static_cast<int>(id)] = io::ReadMvsCamera(e.path());
+  }
+  if (cams.empty()) throw DataError(scan_dir.string() + ": no cams/%08d_cam.txt");
+  return cams;
+}
+
+std::vector<SparseObservation> ReadSparseObservations(const fs::path& path) {
+  const std::string text = ReadFileToString(path);
+  std::vector<SparseObservation> out;
+  std::istringstream in(text);
+  std::string line;
+  int number = 0, columns = 0;
+  while (std::getline(in, line)) {
+    ++number;
+    const size_t hash = line.find('#');
+    if (hash != std::string::npos) line.resize(hash);
+    const auto tokens = io::Tokenize(line);
+    if (tokens.empty()) continue;
+    const int n = static_cast<int>(tokens.size());
+    if (n != 4 && n != 5) {
+      throw FormatError(path, number, "expected 'view u v depth' or 'point view u v depth', got " +
+                                  std::to_string(n) + " fields");
+    }
+    if (columns == 0) columns = n;
+    if (n != columns) {
+      throw FormatError(path, number, "mixed 4- and 5-column lines");
+    }
+    SparseObservation o;
+    o.line = number;
+    int64_t view = 0, point = -1;
+    const int k = n - 4;
+    bool ok = (k == 0 || (io::ParseInt64(tokens[0].text, &point) && point >= 0)) &&
+              io::ParseInt64(tokens[k].text, &view) && view >= 0 && view < (1 << 30) &&
+              io::ParseFiniteDouble(tokens[k + 1].text, &o.u) &&
+              io::ParseFiniteDouble(tokens[k + 2].text, &o.v) &&
+              io::ParseFiniteDouble(tokens[k + 3].text, &o.depth);
+    if (!ok) throw FormatError(path, number, "expected integers and finite numbers");
+    if (!(o.depth > 0)) throw FormatError(path, number, "depth must be positive");
+    o.view = static_cast<int>(view);
+    o.point = point;
+    out.push_back(o);
+  }
+  if (out.empty()) throw FormatError(path, number, "no observations");
+  return out;
+}
+
+SparsePoints SparseFromFile(const fs::path& path, const std::map<int, io::MvsCamera>& cams) {
+  SparsePoints s;
+  s.source = path.string();
+  s.observations = ReadSparseObservations(path);
+  std::map<int64_t, std::pair<Eigen::Vector3d, int>> tracks;
+  for (const SparseObservation& o : s.observations) {
+    auto it = cams.find(o.view);
+    if (it == cams.end()) continue;  // reported by EvaluateSparse
+    const Eigen::Vector3d X = BackProject(it->second, o.u, o.v, o.depth);
+    if (o.point < 0) {
+      s.points.push_back(X.cast<float>());
+    } else {
+      auto& acc = tracks[o.point];
+      if (acc.second == 0) acc.first.setZero();
+      acc.first += X;
+      ++acc.second;
+    }
+  }
+  for (const auto& [id, acc] : tracks) s.points.push_back((acc.first / acc.second).cast<float>());
+  return s;
+}
+
+SparsePoints SparseFromColmap(const fs::path& model_dir, const fs::path& scan_dir) {
+  const io::ColmapModel model = io::ReadColmapModel(model_dir);
+  std::map<uint32_t, int> view_of;  // COLMAP image id -> scan view
+  const fs::path ids = scan_dir / "image_ids.txt";
+  if (fs::exists(ids)) {
+    std::istringstream in(ReadFileToString(ids));
+    std::string line;
+    int number = 0;
+    while (std::getline(in, line)) {
+      ++number;
+      const auto t = io::Tokenize(line);
+      if (t.empty() || t[0].text[0] == '#') continue;
+      int64_t index = 0, id = 0;
+      if (t.size() < 2 || !io::ParseInt64(t[0].text, &index) || !io::ParseInt64(t[1].text, &id)) {
+        throw FormatError(ids, number, "expected 'index image_id name'");
+      }
+      view_of[static_cast<uint32_t>(id)] = static_cast<int>(index);
+    }
+  } else {
+    int index = 0;
+    for (const auto& [id, image] : model.images) view_of[id] = index++;
+  }
+  SparsePoints s;
+  s.source = model_dir.string();
+  for (const auto& [pid, point] : model.points3d) {
+    bool any = false;
+    for (const io::ColmapTrackElement& e : point.track) {
+      auto img = model.images.find(e.image_id);
+      auto view = view_of.find(e.image_id);
+      if (img == model.images.end() || view == view_of.end()) continue;
+      if (e.point2d_idx >= img->second.points2d.size()) continue;
+      const Eigen::Vector4d x = img->second.CamFromWorld() * point.xyz.homogeneous();
+      if (!(x.z() > 0)) continue;
+      SparseObservation o;
+      o.view = view->second;
+      o.u = img->second.points2d[e.point2d_idx].x;
+      o.v = img->second.points2d[e.point2d_idx].y;
+      o.depth = x.z();
+      o.point = static_cast<int64_t>(pid);
+      s.observations.push_back(o);
+      any = true;
+    }
+    if (any) s.points.push_back(point.xyz.cast<float>());
+  }
+  if (s.observations.empty()) {
+    throw DataError(model_dir.string() + ": the COLMAP model has no observation of a scan view");
+  }
+  return s;
+}
+
+void SparseEvalOptions::Check() const {
+  CheckArg(!confidence_thresholds.empty(), "SparseEvalOptions: no confidence threshold");
+  for (double t : tau_fractions) CheckArg(t > 0, "SparseEvalOptions: tau fractions must be > 0");
+}
+
+std::string SparseEvalOptions::ToString() const {
+  std::ostringstream os;
+  auto list = [&](const char* name, const std::vector<double>& v) {
+    os << name << "=";
+    for (size_t i = 0; i < v.size(); ++i) os << (i ? "," : "") << v[i];
+    os << " ";
+  };
+  list("confidence", confidence_thresholds);
+  list("percent", percent_thresholds);
+  list("intervals", interval_thresholds);
+  list("tau", tau_fractions);
+  return os.str();
+}
+
+SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
+                                const fs::path& scan_dir,
+                                const fs::path& depth_dir,
+                                const std::vector<Eigen::Vector3f>* cloud,
+                                const SparseEvalOptions& options) {
+  options.Check();
+  const std::map<int, io::MvsCamera> cams = ReadScanCams(scan_dir);
+  const io::ScanLayout layout{scan_dir};
+  SparseEvalResult r;
+  r.observations = static_cast<int64_t>(sparse.observations.size());
+  r.sparse_points = static_cast<int64_t>(sparse.points.size());
+  std::vector<double> depths;
+  for (const auto& o : sparse.observations) depths.push_back(o.depth);
+  r.median_depth = Median(depths);
+
+  // Per view: image size, depth map and confidence (loaded once).
+  struct ViewMaps {
+    cv::Size image;
+    cv::Mat depth, confidence;
+  };
+  std::map<int, ViewMaps> maps;
+  auto note = [&](const SparseObservation& o, const std::string& why) {
+    if (r.rejects.first_problem.empty()) r.rejects.first_problem = Where(o, sparse.source) + why;
+  };
+  struct Sample {
+    double rel, intervals, confidence;
+  };
+  std::vector<Sample> samples;  // one per evaluated observation; rel < 0: no valid depth
+  for (const SparseObservation& o : sparse.observations) {
+    auto cam = cams.find(o.view);
+    if (cam == cams.end()) {
+      ++r.rejects.unknown_view;
+      note(o, ": the scan has no such view");
+      continue;
+    }
+    auto it = maps.find(o.view);
+    if (it == maps.end()) {
+      ViewMaps m;
+      m.image = io::ReadImageSize(layout.ImagePath(o.view));
+      if (!depth_dir.empty()) {
+        const fs::path d = depth_dir / "depth_est" / (io::ViewFileStem(o.view) + ".pfm");
+        const fs::path c = depth_dir / "confidence" / (io::ViewFileStem(o.view) + ".pfm");
+        if (fs::exists(d)) m.depth = io::ReadPfm(d);
+        if (!m.depth.empty() && fs::exists(c)) m.confidence = io::ReadPfm(c);
+        if (!m.confidence.empty() && m.confidence.size() != m.depth.size()) {
+          throw DataError(c.string() + ": confidence size differs from the depth map's");
+        }
+      }
+      it = maps.emplace(o.view, std::move(m)).first;
+    }
+    const ViewMaps& m = it->second;
+    if (!(o.u >= -0.5 && o.v >= -0.5 && o.u < m.image.width - 0.5 &&
+          o.v < m.image.height - 0.5)) {
+      ++r.rejects.outside_image;
+      note(o, ": outside the " + std::to_string(m.image.width) + "x" +
+                  std::to_string(m.image.height) + " image");
+      continue;
+    }
+    if (depth_dir.empty()) continue;
+    if (m.depth.empty()) {
+      ++r.rejects.no_depth_map;
+      continue;
+    }
+    ++r.evaluated;
+    const double sx = static_cast<double>(m.depth.cols) / m.image.width;
+    const double sy = static_cast<double>(m.depth.rows) / m.image.height;
+    const int x = std::clamp(static_cast<int>(std::lround(o.u * sx)), 0, m.depth.cols - 1);
+    const int y = std::clamp(static_cast<int>(std::lround(o.v * sy)), 0, m.depth.rows - 1);
+    const double d = m.depth.at<float>(y, x);
+    const double conf = m.confidence.empty() ? 1.0 : m.confidence.at<float>(y, x);
+    Sample s{-1, -1, conf};
+    if (std::isfinite(d) && d > 0) {
+      s.rel = std::abs(d - o.depth) / o.depth;
+      const double interval = cam->second.depth_interval;
+      s.intervals = interval > 0 ? std::abs(d - o.depth) / interval : -1;
+    }
+    samples.push_back(s);
+  }
+  if (r.rejects.unknown_view + r.rejects.outside_image > 0) {
+    LogWarning(std::to_string(r.rejects.unknown_view) + " observations of unknown views and " +
+               std::to_string(r.rejects.outside_image) +
+               " outside their image were not scored; first: " + r.rejects.first_problem);
+  }
+  if (!depth_dir.empty()) {
+    for (double t : options.confidence_thresholds) {
+      SparseDepthRow row;
+      row.confidence = t;
+      std::vector<double> rel, intervals;
+      for (const Sample& s : samples) {
+        if (s.rel < 0 || !(s.confidence > t || (t <= 0 && s.confidence >= 0))) continue;
+        rel.push_back(s.rel);
+        intervals.push_back(s.intervals);
+      }
+      row.covered = static_cast<int64_t>(rel.size());
+      row.coverage = r.evaluated ? static_cast<double>(row.covered) / r.evaluated : 0.0;
+      row.median_rel = Median(rel);
+      for (double p : options.percent_thresholds) {
+        const auto n = std::count_if(rel.begin(), rel.end(), [&](double e) { return e <= p / 100; });
+        row.within_pct.push_back(rel.empty() ? 0.0 : static_cast<double>(n) / rel.size());
+      }
+      for (double k : options.interval_thresholds) {
+        const auto n = std::count_if(
+            intervals.begin(), intervals.end(), [&](double e) { return e >= 0 && e <= k; });
+        row.within_int.push_back(rel.empty() ? 0.0 : static_cast<double>(n) / rel.size());
+      }
+      r.depth.push_back(row);
+    }
+  }
+  if (cloud) {
+    r.cloud_points = static_cast<int64_t>(cloud->size());
+    const PointKdTree tree(cloud);
+    const std::vector<float> dist = NearestDistances(tree, sparse.points, nullptr, options.threads);
+    for (double f : options.tau_fractions) {
+      const double tau = f * r.median_depth;
+      const auto n = std::count_if(dist.begin(), dist.end(), [&](float d) { return d <= tau; });
+      r.tau.push_back(tau);
+      r.within_tau.push_back(dist.empty() ? 0.0 : static_cast<double>(n) / dist.size());
+    }
+  }
+  return r;
+}
+
+nlohmann::json ToJson(const SparseEvalResult& r) {
+  nlohmann::json j;
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+  j["observations"] = r.observations;
+  j["evaluated"] = r.evaluated;
+  j["median_depth"] = num(r.median_depth);
+  j["rejected"] = {{"unknown_view", r.rejects.unknown_view},
+                   {"outside_image", r.rejects.outside_image},
+                   {"no_depth_map", r.rejects.no_depth_map},
+                   {"first_problem", r.rejects.first_problem}};
+  nlohmann::json rows = nlohmann::json::array();
+  for (const auto& row : r.depth) {
+    rows.push_back({{"confidence", row.confidence},
+                    {"covered", row.covered},
+                    {"coverage", row.coverage},
+                    {"median_rel", num(row.median_rel)},
+                    {"within_pct", row.within_pct},
+                    {"within_intervals", row.within_int}});
+  }
+  j["depth"] = rows;
+  if (r.cloud_points >= 0) {
+    nlohmann::json c = {{"points", r.cloud_points}, {"sparse_points", r.sparse_points}};
+    nlohmann::json within = nlohmann::json::array();
+    for (size_t k = 0; k < r.tau.size(); ++k) {
+      within.push_back({{"tau", r.tau[k]}, {"share", r.within_tau[k]}});
+    }
+    c["within_tau"] = within;
+    j["cloud"] = c;
+  }
+  return j;
+}
+
+std::string SparseTable(const SparseEvalResult& r) {
+  std::ostringstream os;
+  char line[256];
+  std::snprintf(line, sizeof(line), "sparse points: %lld observations, %lld scored, median depth %.4g\n",
+                static_cast<long long>(r.observations), static_cast<long long>(r.evaluated),
+                r.median_depth);
+  os << line;
+  if (!r.depth.empty()) {
+    os << "  conf >   coverage  median rel   <=0.5%    <=1%    <=2%    <=5%   <=1int  <=2int  <=4int\n";
+    for (const auto& row : r.depth) {
+      std::snprintf(line, sizeof(line), "  %6.2f   %7.1f%%  %9.3f%%", row.confidence,
+                    100 * row.coverage, 100 * row.median_rel);
+      os << line;
+      for (double v : row.within_pct) {
+        std::snprintf(line, sizeof(line), " %6.1f%%", 100 * v);
+        os << line;
+      }
+      for (double v : row.within_int) {
+        std::snprintf(line, sizeof(line), " %6.1f%%", 100 * v);
+        os << line;
+      }
+      os << "\n";
+    }
+  }
+  if (r.cloud_points >= 0) {
+    std::snprintf(line, sizeof(line), "  cloud: %lld points; of %lld sparse points", 
+                  static_cast<long long>(r.cloud_points), static_cast<long long>(r.sparse_points));
+    os << line;
+    for (size_t k = 0; k < r.tau.size(); ++k) {
+      std::snprintf(line, sizeof(line), ", %.1f%% within %.4g", 100 * r.within_tau[k], r.tau[k]);
+      os << line;
+    }
+    os << "\n";
+  }
+  if (r.rejects.unknown_view + r.rejects.outside_image > 0) {
+    os << "  NOT SCORED: " << r.rejects.unknown_view << " of unknown views, "
+       << r.rejects.outside_image << " outside their image; first: " << r.rejects.first_problem
+       << "\n";
+  }
+  return os.str();
+}
+
+}  // namespace m3vs::eval
