@@ -15,14 +15,14 @@ def row_at(depth_rows, conf):
     return None
 
 
-def pct(v):
-    return "—" if v is None else f"{100 * v:.1f}"
+def pct(v, digits=1):
+    return "—" if v is None else f"{100 * v:.{digits}f}"
 
 
 def main(paths):
     print("| scan | views | cov. > 0.5 | med. rel. > 0.5 | cov. > 0.8 | med. rel. > 0.8 | "
-          "fused points | within 0.5 % | within 1 % | adapt / infer / fuse s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "fused points | fused med. rel. | within 0.5 % | within 1 % | adapt / infer / fuse s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for p in paths:
         m = json.load(open(p))
         scan = os.path.basename(os.path.dirname(p))
@@ -32,8 +32,9 @@ def main(paths):
                   for w in s.get("cloud", {}).get("within_tau", [])} if s else {}
         t = m["seconds"]
         print(f"| {scan} | {m['views']} | {pct(d5 and d5['coverage'])} % | "
-              f"{pct(d5 and d5['median_rel'])} % | {pct(d8 and d8['coverage'])} % | "
-              f"{pct(d8 and d8['median_rel'])} % | {m['points']} | {pct(within.get(0.005))} % | "
+              f"{pct(d5 and d5['median_rel'], 2)} % | {pct(d8 and d8['coverage'])} % | "
+              f"{pct(d8 and d8['median_rel'], 2)} % | {m['points']} | "
+              f"{pct(s.get('fused', {}).get('median_rel'), 2)} % | {pct(within.get(0.005))} % | "
               f"{pct(within.get(0.01))} % | {t.get('adapt', 0):.0f} / {t['infer']:.0f} / "
               f"{t['fusion']:.0f} |")
 

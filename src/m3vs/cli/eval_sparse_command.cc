@@ -37,6 +37,8 @@ int RunEvalSparseCommand(int argc, char** argv) {
   app.add_option("--colmap", colmap, "COLMAP model folder (text or binary)")->excludes(p);
   app.add_option("--cloud", cloud, "fused point cloud (PLY) to score");
   app.add_option("--json", json, "write the figures as JSON");
+  std::string masks;
+  app.add_option("--masks", masks, "fusion masks (fuse --masks DIR): score the kept depths too");
   app.add_option("--confidence", o.confidence_thresholds, "confidence thresholds (> t)")
       ->capture_default_str();
   app.add_option("--tau", o.tau_fractions, "cloud distance thresholds, fractions of the median "
@@ -49,6 +51,10 @@ int RunEvalSparseCommand(int argc, char** argv) {
     return app.exit(e);
   }
   RequireDirectory(scan);
+  if (!masks.empty()) {
+    RequireDirectory(masks);
+    o.fusion_masks = masks;
+  }
   eval::SparsePoints sparse;
   if (!colmap.empty()) {
     sparse = eval::SparseFromColmap(colmap, scan);

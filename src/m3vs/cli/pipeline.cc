@@ -170,6 +170,7 @@ ReconstructReport Reconstruct(const fs::path& scan,
                                        : eval::SparseFromColmap(options.colmap_model, scan);
       eval::SparseEvalOptions so;
       so.threads = options.threads;
+      so.fusion_masks = out / "masks";
       report.sparse = eval::EvaluateSparse(sparse, scan, out, &fused.cloud.points, so);
       metrics["sparse"] = eval::ToJson(*report.sparse);
     }
@@ -233,6 +234,12 @@ std::string SummaryTable(const ReconstructReport& r) {
       std::snprintf(value, sizeof(value), "%.1f %%, median rel. error %.3f %%", 100 * d.coverage,
                     100 * d.median_rel);
       row(label, value);
+    }
+    if (r.sparse->fused) {
+      char value[96];
+      std::snprintf(value, sizeof(value), "%.1f %% kept, median rel. error %.3f %%",
+                    100 * r.sparse->fused->coverage, 100 * r.sparse->fused->median_rel);
+      row("sparse: fused depths", value);
     }
     for (size_t k = 0; k < r.sparse->tau.size(); ++k) {
       char label[64];

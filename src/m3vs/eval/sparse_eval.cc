@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <limits>
 #include <set>
 #include <sstream>
@@ -214,7 +215,7 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
   // Per view: image size, depth map and confidence (loaded once).
   struct ViewMaps {
     cv::Size image;
-    cv::Mat depth, confidence;
+    cv::Mat depth, confidence, kept;
   };
   std::map<int, ViewMaps> maps;
   auto note = [&](const SparseObservation& o, const std::string& why) {
@@ -222,6 +223,7 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
   };
   struct Sample {
     double rel, intervals, confidence;
+    bool kept;
   };
   std::vector<Sample> samples;  // one per evaluated observation; rel < 0: no valid depth
   for (const SparseObservation& o : sparse.observations) {
@@ -242,6 +244,13 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
         if (!m.depth.empty() && fs::exists(c)) m.confidence = io::ReadPfm(c);
         if (!m.confidence.empty() && m.confidence.size() != m.depth.size()) {
           throw DataError(c.string() + ": confidence size differs from the depth map's");
+        }
+        if (!m.depth.empty() && !options.fusion_masks.empty()) {
+          const fs::path k = options.fusion_masks / (io::ViewFileStem(o.view) + "_final.png");
+          if (fs::exists(k)) m.kept = io::ReadImage(k, io::ImageColor::kGray);
+          if (!m.kept.empty() && m.kept.size() != m.depth.size()) {
+            throw DataError(k.string() + ": mask size differs from the depth map's");
+          }
         }
       }
       it = maps.emplace(o.view, std::move(m)).first;
@@ -266,7 +275,7 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
     const int y = std::clamp(static_cast<int>(std::lround(o.v * sy)), 0, m.depth.rows - 1);
     const double d = m.depth.at<float>(y, x);
     const double conf = m.confidence.empty() ? 1.0 : m.confidence.at<float>(y, x);
-    Sample s{-1, -1, conf};
+    Sample s{-1, -1, conf, !m.kept.empty() && m.kept.at<uint8_t>(y, x) > 0};
     if (std::isfinite(d) && d > 0) {
       s.rel = std::abs(d - o.depth) / o.depth;
       const double interval = cam->second.depth_interval;
@@ -279,29 +288,38 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
                std::to_string(r.rejects.outside_image) +
                " outside their image were not scored; first: " + r.rejects.first_problem);
   }
+  // One row over the samples that `pass` selects.
+  auto make_row = [&](double label, const std::function<bool(const Sample&)>& pass) {
+    SparseDepthRow row;
+    row.confidence = label;
+    std::vector<double> rel, intervals;
+    for (const Sample& s : samples) {
+      if (s.rel < 0 || !pass(s)) continue;
+      rel.push_back(s.rel);
+      intervals.push_back(s.intervals);
+    }
+    row.covered = static_cast<int64_t>(rel.size());
+    row.coverage = r.evaluated ? static_cast<double>(row.covered) / r.evaluated : 0.0;
+    row.median_rel = Median(rel);
+    for (double p : options.percent_thresholds) {
+      const auto n = std::count_if(rel.begin(), rel.end(), [&](double e) { return e <= p / 100; });
+      row.within_pct.push_back(rel.empty() ? 0.0 : static_cast<double>(n) / rel.size());
+    }
+    for (double k : options.interval_thresholds) {
+      const auto n = std::count_if(
+          intervals.begin(), intervals.end(), [&](double e) { return e >= 0 && e <= k; });
+      row.within_int.push_back(rel.empty() ? 0.0 : static_cast<double>(n) / rel.size());
+    }
+    return row;
+  };
   if (!depth_dir.empty()) {
     for (double t : options.confidence_thresholds) {
-      SparseDepthRow row;
-      row.confidence = t;
-      std::vector<double> rel, intervals;
-      for (const Sample& s : samples) {
-        if (s.rel < 0 || !(s.confidence > t || (t <= 0 && s.confidence >= 0))) continue;
-        rel.push_back(s.rel);
-        intervals.push_back(s.intervals);
-      }
-      row.covered = static_cast<int64_t>(rel.size());
-      row.coverage = r.evaluated ? static_cast<double>(row.covered) / r.evaluated : 0.0;
-      row.median_rel = Median(rel);
-      for (double p : options.percent_thresholds) {
-        const auto n = std::count_if(rel.begin(), rel.end(), [&](double e) { return e <= p / 100; });
-        row.within_pct.push_back(rel.empty() ? 0.0 : static_cast<double>(n) / rel.size());
-      }
-      for (double k : options.interval_thresholds) {
-        const auto n = std::count_if(
-            intervals.begin(), intervals.end(), [&](double e) { return e >= 0 && e <= k; });
-        row.within_int.push_back(rel.empty() ? 0.0 : static_cast<double>(n) / rel.size());
-      }
-      r.depth.push_back(row);
+      r.depth.push_back(make_row(t, [t](const Sample& s) {
+        return s.confidence > t || (t <= 0 && s.confidence >= 0);
+      }));
+    }
+    if (!options.fusion_masks.empty()) {
+      r.fused = make_row(-1, [](const Sample& s) { return s.kept; });
     }
   }
   if (cloud) {
@@ -338,6 +356,14 @@ nlohmann::json ToJson(const SparseEvalResult& r) {
                     {"within_intervals", row.within_int}});
   }
   j["depth"] = rows;
+  if (r.fused) {
+    const auto& f = *r.fused;
+    j["fused"] = {{"kept", f.covered},
+                  {"kept_share", f.coverage},
+                  {"median_rel", num(f.median_rel)},
+                  {"within_pct", f.within_pct},
+                  {"within_intervals", f.within_int}};
+  }
   if (r.cloud_points >= 0) {
     nlohmann::json c = {{"points", r.cloud_points}, {"sparse_points", r.sparse_points}};
     nlohmann::json within = nlohmann::json::array();
@@ -373,6 +399,16 @@ std::string SparseTable(const SparseEvalResult& r) {
       }
       os << "\n";
     }
+  }
+  if (r.fused) {
+    std::snprintf(line, sizeof(line), "  fused: %.1f%% of the observations kept, median rel %.3f%%",
+                  100 * r.fused->coverage, 100 * r.fused->median_rel);
+    os << line;
+    for (double v : r.fused->within_pct) {
+      std::snprintf(line, sizeof(line), " %6.1f%%", 100 * v);
+      os << line;
+    }
+    os << "\n";
   }
   if (r.cloud_points >= 0) {
     std::snprintf(line, sizeof(line), "  cloud: %lld points; of %lld sparse points", 

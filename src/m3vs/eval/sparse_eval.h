@@ -24,6 +24,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -66,6 +67,9 @@ struct SparseEvalOptions {
   std::vector<double> percent_thresholds = {0.5, 1.0, 2.0, 5.0};
   std::vector<double> interval_thresholds = {1.0, 2.0, 4.0};
   std::vector<double> tau_fractions = {0.005, 0.01};  // of the median depth, for clouds
+  // Fusion masks (DIR/%08d_final.png, m3vs fuse --masks, reconstruct's masks/): also score the
+  // observations whose depth pixel the fusion kept, i.e. the fused cloud's own depths.
+  std::filesystem::path fusion_masks;
   int threads = 0;
 
   void Check() const;
@@ -93,6 +97,9 @@ struct SparseEvalResult {
   double median_depth = 0;   // of all observations
   SparseRejects rejects;
   std::vector<SparseDepthRow> depth;  // one per confidence threshold (empty without DEPTHS)
+  // With fusion_masks: the observations at pixels the fusion kept (confidence = -1; coverage =
+  // the kept share of the evaluated observations).
+  std::optional<SparseDepthRow> fused;
   // Cloud: points, and per tau fraction the tau and the share of sparse points within it.
   int64_t cloud_points = -1;  // -1: no cloud given
   int64_t sparse_points = 0;

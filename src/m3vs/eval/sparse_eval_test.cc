@@ -95,7 +95,19 @@ TEST(SparseEval, CoverageErrorsAndRejectsPerConfidence) {
   EXPECT_NEAR(half.coverage, 1.0 / 3, 1e-12);
   EXPECT_DOUBLE_EQ(half.median_rel, 0.0);
   EXPECT_EQ(r.depth[2].covered, 1);  // 0.9 > 0.8
-  const nlohmann::json j = ToJson(r);
+  EXPECT_FALSE(r.fused.has_value());
+  // With fusion masks: only the kept pixel (1, 1) counts for the fused depths.
+  cv::Mat kept(12, 16, CV_8UC1, cv::Scalar(0));
+  kept.at<uint8_t>(1, 1) = 255;
+  io::WriteImage(s.depths / "masks" / "00000000_final.png", kept);
+  o.fusion_masks = s.depths / "masks";
+  const SparseEvalResult f = EvaluateSparse(sparse, s.scan, s.depths, nullptr, o);
+  ASSERT_TRUE(f.fused.has_value());
+  EXPECT_EQ(f.fused->covered, 1);
+  EXPECT_NEAR(f.fused->coverage, 1.0 / 3, 1e-12);
+  EXPECT_DOUBLE_EQ(f.fused->median_rel, 0.0);
+  const nlohmann::json j = ToJson(f);
+  EXPECT_EQ(j["fused"]["kept"], 1);
   EXPECT_EQ(j["rejected"]["outside_image"], 1);
   EXPECT_EQ(j["depth"][1]["covered"], 1);
 }

@@ -46,11 +46,12 @@ struct FusionOptions {
   FusionMethod method = FusionMethod::kMvsnet;
   // Photometric mask: confidence > threshold (strict). Views without a confidence map skip it.
   double confidence_threshold = 0.8;
-  // Per-scene rule (0 = off): the threshold is min(confidence_threshold, the q-quantile of the
-  // confidences of every valid depth pixel of the fused views), so a scene whose network is
-  // less confident (real photographs) keeps its best (1 - q) share of pixels for the
-  // geometric check, while a confident one keeps confidence_threshold.
-  double confidence_quantile = 0.0;
+  // Per-scene rule (0 = off, MVSNet's fixed filter): the threshold is min(confidence_threshold,
+  // the q-quantile of the confidences of every valid depth pixel of the fused views), so a scene
+  // whose network is less confident (real photographs) keeps its best (1 - q) share of pixels
+  // for the geometric check, while a confident one (DTU-style, synthetic) keeps
+  // confidence_threshold. docs/real-scenes.md has the measurements behind the default.
+  double confidence_quantile = 0.5;
   // Sources per reference view: the first num_sources of its pair.txt list (<= 0: all of them).
   int num_sources = 10;
   // kMvsnet thresholds (strict "<"), at depth-map resolution.

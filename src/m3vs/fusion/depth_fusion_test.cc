@@ -197,6 +197,7 @@ TEST(DepthFusion, SceneConfidenceQuantileLowersTheThresholdOfUnsureScenes) {
   Scene s = MakeScene();
   FusionOptions o = QuietOptions();
   o.keep_masks = true;
+  o.confidence_quantile = 0;  // MVSNet's fixed filter
   // Every confidence 0.3 except a top-left block of 0.6 in each view: nothing passes 0.8.
   for (auto& v : s.views) {
     v.confidence.setTo(0.3f);
