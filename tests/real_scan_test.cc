@@ -54,6 +54,18 @@ TEST(RealScan, AdaptResumesAndTheAdaptedModelScoresOnSparsePoints) {
   const train::AdaptReport resumed = train::AdaptToScan(RealScan(), start, dir / "a.ckpt", o);
   EXPECT_EQ(resumed.steps, 1);
   EXPECT_EQ(resumed.total_steps, 3);
+  // ... exactly: one fresh 3-step run gives the same weights as 2 steps then 1 more.
+  train::AdaptOptions once = TinyAdapt(dir / "work-once");
+  once.steps = 3;
+  train::AdaptToScan(RealScan(), start, dir / "once.ckpt", once);
+  {
+    const auto x = model::GetStateDict(*train::LoadAnyModel(dir / "a.ckpt"));
+    const auto y = model::GetStateDict(*train::LoadAnyModel(dir / "once.ckpt"));
+    ASSERT_EQ(x.size(), y.size());
+    for (size_t k = 0; k < x.size(); ++k) {
+      EXPECT_ALLCLOSE(x[k].second, y[k].second, 1e-5, 1e-6) << x[k].first;
+    }
+  }
   // The adapted weights differ from the start and produce depth maps that eval-sparse scores.
   model::M3vsNet adapted = train::LoadAnyModel(dir / "a.ckpt");
   model::M3vsNet original = train::LoadAnyModel(start);

@@ -43,3 +43,15 @@ add_test(NAME cli_unwritable_alloc_trace_message
 set_tests_properties(cli_unwritable_alloc_trace_message PROPERTIES
     PASS_REGULAR_EXPRESSION "ERROR\\] [^\n]*no-such-dir/trace.txt: cannot write the allocation trace"
     FAIL_REGULAR_EXPRESSION "terminate called")
+# eval-sparse reads the shipped real scan's sparse points (no depth maps: '-') and reports them.
+add_test(NAME cli_eval_sparse_points
+    COMMAND m3vs_cli eval-sparse - ${PROJECT_SOURCE_DIR}/data/real/herz-jesus-p8
+            --json ${PROJECT_BINARY_DIR}/cli_eval_sparse.json)
+set_tests_properties(cli_eval_sparse_points PROPERTIES
+    PASS_REGULAR_EXPRESSION "sparse points: 5303 observations")
+# adapt on a folder that is no scan: a clear error and exit 1, no model written.
+add_test(NAME cli_adapt_not_a_scan
+    COMMAND m3vs_cli adapt ${PROJECT_SOURCE_DIR}/docs --out ${PROJECT_BINARY_DIR}/cli_adapt.ckpt
+            --steps 1)
+set_tests_properties(cli_adapt_not_a_scan PROPERTIES
+    PASS_REGULAR_EXPRESSION "ERROR\\] [^\n]*docs[^\n]*not a scan folder")

@@ -24,7 +24,8 @@ struct ReconstructOptions {
   int bottom_crop = 0;
   int max_width = 0, max_height = 0;
   infer::InferOptions infer;     // device, precision, tiles; depth_output refined by default
-  fusion::FusionOptions fusion;  // MVSNet filter: conf > 0.8, < 1 px, < 0.01, >= 3 sources
+  fusion::FusionOptions fusion;  // MVSNet filter: conf > min(0.8, scene median), < 1 px,
+                                 // < 0.01, >= 3 sources
   bool evaluate = true;          // when the scan has gt/ (synthetic scans), depth_gt/ or sparse
                                  // points (sparse_gt_tracks.txt / sparse_gt.txt)
   std::filesystem::path sparse_points;  // sparse points file (default: the scan's own)

@@ -19,6 +19,10 @@ namespace m3vs::train {
 
 namespace fs = std::filesystem;
 
+namespace {
+constexpr int kAdaptCropsPerView = 64;  // an epoch: 64 windows of every reference view
+}  // namespace
+
 void AdaptOptions::Check() const {
   CheckArg(steps >= 0 && minutes >= 0, "adapt: --steps and --minutes must be >= 0");
   CheckArg(steps > 0 || minutes > 0, "adapt: give --steps or --minutes (or both)");
@@ -89,14 +93,12 @@ AdaptReport AdaptToScan(const fs::path& scan,
   d.views.resolution.crop_width = options.crop_width;
   d.views.resolution.crop_height = options.crop_height;
   d.crop_seed = options.seed;
-  // One epoch covers every step of a step-bounded run (one progress bar); a time-bounded run
-  // gets long epochs too.
-  const int64_t refs = data::ScanDataset(d).size();
-  const int64_t planned = options.steps > 0 ? options.steps : 100000;
-  d.crops_per_view = static_cast<int>(std::max<int64_t>(1, (planned + refs - 1) / refs));
+  // A fixed number of windows per view, independent of --steps, so that a rerun with a larger
+  // bound continues exactly the run a single longer one would have made.
+  d.crops_per_view = kAdaptCropsPerView;
   c.data.crops_per_view = d.crops_per_view;
   auto dataset = std::make_shared<data::ScanDataset>(d);
-  c.train.epochs = std::max<int64_t>(1, (planned + dataset->size() - 1) / dataset->size()) + 1;
+  c.train.epochs = 1000000;  // bounded by steps / minutes
   c.Check();
 
   DatasetSourceOptions so;

@@ -3,8 +3,9 @@
 // method: it can learn from the very scene the user wants reconstructed.
 //
 // Each step is one reference view and its first V - 1 pair.txt sources, cropped to
-// crop_width x crop_height at the images' own scale (the same window in every view; windows
-// drawn from a generator seeded by `seed`). Adam at a constant `lr`. Bounded by `steps` (total,
+// crop_width x crop_height at the images' own scale (the same window in every view; 64 windows
+// per view an epoch, drawn from a generator seeded by `seed`, whatever the bound, so a rerun
+// with a larger --steps continues exactly what one longer run would have done). Adam at a constant `lr`. Bounded by `steps` (total,
 // counting a resumed run's) and/or `minutes` (this run). Checkpoints go to `work_dir`; a run
 // finds the newest one there and continues it, so an interrupted adaptation (Ctrl-C, SIGTERM:
 // the current step finishes and a checkpoint is written) resumes where it stopped.

@@ -4,6 +4,7 @@
 #include <torch/optim/adam.h>
 #include <torch/utils.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <csignal>
@@ -22,6 +23,9 @@ namespace m3vs::train {
 namespace {
 
 std::atomic<bool> g_stop_requested{false};
+
+// Runs with this many epochs or more are bounded by steps or time only (no "/E" in the bar).
+constexpr int64_t kOpenEndedEpochs = 1000000;
 
 extern "C" void HandleStopSignal(int) { g_stop_requested.store(true); }
 
@@ -266,11 +270,17 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
     }
     const int64_t first = state_.step_in_epoch;
     train.StartEpoch(epoch, first);
-    ProgressBar bar(
-        "epoch " + std::to_string(epoch + 1) + "/" + std::to_string(config_.train.epochs),
-        train.BatchesPerEpoch() - first,
-        "it",
-        IsMain());
+    // The bar counts what this epoch will run: up to train.max_steps when that comes first.
+    int64_t total = train.BatchesPerEpoch() - first;
+    if (config_.train.max_steps > 0) {
+      total = std::min(total, std::max<int64_t>(0, config_.train.max_steps - state_.global_step));
+    }
+    const bool open_ended = config_.train.epochs >= kOpenEndedEpochs;  // m3vs adapt
+    ProgressBar bar("epoch " + std::to_string(epoch + 1) +
+                        (open_ended ? "" : "/" + std::to_string(config_.train.epochs)),
+                    total,
+                    "it",
+                    IsMain());
     int64_t index = first;
     while (auto batch = train.Next()) {
       StepRecord rec = Step(*batch, epoch, index++);
