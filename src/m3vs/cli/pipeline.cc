@@ -243,7 +243,8 @@ std::string SummaryTable(const ReconstructReport& r) {
     }
     for (size_t k = 0; k < r.sparse->tau.size(); ++k) {
       char label[64];
-      std::snprintf(label, sizeof(label), "sparse points within %.4g of cloud", r.sparse->tau[k]);
+      std::snprintf(label, sizeof(label), "sparse within tau %.1f %% (%.4g)",
+                    100 * r.sparse->tau[k] / r.sparse->median_depth, r.sparse->tau[k]);
       row(label, num(100 * r.sparse->within_tau[k], " %"));
     }
   }
