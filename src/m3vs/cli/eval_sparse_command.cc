@@ -55,27 +55,15 @@ int RunEvalSparseCommand(int argc, char** argv) {
     RequireDirectory(masks);
     o.fusion_masks = masks;
   }
-  eval::SparsePoints sparse;
-  if (!colmap.empty()) {
-    sparse = eval::SparseFromColmap(colmap, scan);
-  } else {
-    if (points.empty()) {
-      for (const char* name : {"sparse_gt_tracks.txt", "sparse_gt.txt"}) {
-        if (fs::exists(fs::path(scan) / name)) {
-          points = (fs::path(scan) / name).string();
-          break;
-        }
-      }
-      if (points.empty()) {
-        throw InvalidArgument(scan + " has no sparse_gt.txt: give --points FILE or --colmap MODEL");
-      }
-    }
-    sparse = eval::SparseFromFile(points, eval::ReadScanCams(scan));
+  const std::optional<eval::SparsePoints> sparse = eval::LoadSparsePoints(scan, points, colmap);
+  if (!sparse) {
+    throw InvalidArgument(scan + " has no sparse_gt_tracks.txt or sparse_gt.txt: give --points "
+                          "FILE or --colmap MODEL");
   }
   io::PointCloud pc;
   if (!cloud.empty()) pc = io::ReadPly(cloud);
   const eval::SparseEvalResult r = eval::EvaluateSparse(
-      sparse, scan, depths == "-" ? fs::path() : fs::path(depths), cloud.empty() ? nullptr : &pc.points, o);
+      *sparse, scan, depths == "-" ? fs::path() : fs::path(depths), cloud.empty() ? nullptr : &pc.points, o);
   std::printf("%s", eval::SparseTable(r).c_str());
   if (!json.empty()) {
     WriteStreamAtomically(json, [&](std::ostream& out) { out << eval::ToJson(r).dump(2) << "\n"; });

@@ -155,23 +155,12 @@ ReconstructReport Reconstruct(const fs::path& scan,
     metrics["depth"] = eval::ToJson(*report.depth);
   }
   if (options.evaluate) {
-    fs::path points = options.sparse_points;
-    if (points.empty() && options.colmap_model.empty()) {
-      for (const char* name : {"sparse_gt_tracks.txt", "sparse_gt.txt"}) {
-        if (fs::exists(scan / name)) {
-          points = scan / name;
-          break;
-        }
-      }
-    }
-    if (!points.empty() || !options.colmap_model.empty()) {
-      const eval::SparsePoints sparse =
-          options.colmap_model.empty() ? eval::SparseFromFile(points, eval::ReadScanCams(scan))
-                                       : eval::SparseFromColmap(options.colmap_model, scan);
+    if (const auto sparse =
+            eval::LoadSparsePoints(scan, options.sparse_points, options.colmap_model)) {
       eval::SparseEvalOptions so;
       so.threads = options.threads;
       so.fusion_masks = out / "masks";
-      report.sparse = eval::EvaluateSparse(sparse, scan, out, &fused.cloud.points, so);
+      report.sparse = eval::EvaluateSparse(*sparse, scan, out, &fused.cloud.points, so);
       metrics["sparse"] = eval::ToJson(*report.sparse);
     }
   }

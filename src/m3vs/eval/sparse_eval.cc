@@ -178,6 +178,18 @@ SparsePoints SparseFromColmap(const fs::path& model_dir, const fs::path& scan_di
   return s;
 }
 
+std::optional<SparsePoints> LoadSparsePoints(const fs::path& scan_dir,
+                                             const fs::path& points_file,
+                                             const fs::path& colmap_model) {
+  if (!colmap_model.empty()) return SparseFromColmap(colmap_model, scan_dir);
+  fs::path points = points_file;
+  for (const char* name : {"sparse_gt_tracks.txt", "sparse_gt.txt"}) {
+    if (points.empty() && fs::exists(scan_dir / name)) points = scan_dir / name;
+  }
+  if (points.empty()) return std::nullopt;
+  return SparseFromFile(points, ReadScanCams(scan_dir));
+}
+
 void SparseEvalOptions::Check() const {
   CheckArg(!confidence_thresholds.empty(), "SparseEvalOptions: no confidence threshold");
   for (double t : tau_fractions) CheckArg(t > 0, "SparseEvalOptions: tau fractions must be > 0");

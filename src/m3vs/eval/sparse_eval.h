@@ -58,6 +58,11 @@ SparsePoints SparseFromColmap(const std::filesystem::path& model_dir,
                               const std::filesystem::path& scan_dir);
 // Every view's cam in SCAN/cams (DataError when there is none).
 std::map<int, io::MvsCamera> ReadScanCams(const std::filesystem::path& scan_dir);
+// The sparse points of SCAN: `colmap_model` when given, else `points_file`, else the scan's own
+// sparse_gt_tracks.txt or sparse_gt.txt. nullopt when none of these exists.
+std::optional<SparsePoints> LoadSparsePoints(const std::filesystem::path& scan_dir,
+                                             const std::filesystem::path& points_file = {},
+                                             const std::filesystem::path& colmap_model = {});
 // Fills `points` of a sparse_gt file's observations from the scan's cams.
 SparsePoints SparseFromFile(const std::filesystem::path& path,
                             const std::map<int, io::MvsCamera>& cams);

@@ -116,9 +116,12 @@ TEST(SparseEval, TracksAverageAndCloudWithinTau) {
   const Scene s = MakeScene();
   const fs::path tracks = s.scan / "sparse_gt_tracks.txt";
   // Point 3 seen by both views at the same world point (0, 0, 10): view 1 is shifted by x - 1.
+  EXPECT_FALSE(LoadSparsePoints(s.scan).has_value());  // no sparse file yet
   WriteText(tracks, "3 0 32 24 10\n3 1 27 24 10\n8 0 4 4 10\n");
-  const SparsePoints sparse = SparseFromFile(tracks, ReadScanCams(s.scan));
+  WriteText(s.scan / "sparse_gt.txt", "0 32 24 10\n");
+  const SparsePoints sparse = *LoadSparsePoints(s.scan);  // the tracks file comes first
   ASSERT_EQ(sparse.points.size(), 2u);
+  EXPECT_EQ(LoadSparsePoints(s.scan, s.scan / "sparse_gt.txt")->points.size(), 1u);
   EXPECT_NEAR((sparse.points[0] - Eigen::Vector3f(0, 0, 10)).norm(), 0.0f, 1e-5);
   // Median depth 10: tau = 0.05 and 0.1. The cloud has a point 0.07 from point 3 only.
   std::vector<Eigen::Vector3f> cloud = {Eigen::Vector3f(0.07f, 0, 10), Eigen::Vector3f(50, 0, 0)};
