@@ -7,7 +7,8 @@ cd "$(dirname "$0")/.."
 rank() {
   case "$1" in
     util) echo 0 ;; geometry) echo 1 ;; io) echo 2 ;; synth|data) echo 3 ;;
-    model|loss) echo 4 ;; train) echo 5 ;; infer) echo 6 ;; fusion|eval) echo 7 ;; cli) echo 8 ;;
+    model|loss) echo 4 ;; train) echo 5 ;; infer) echo 6 ;; fusion|eval) echo 7 ;;
+    pipeline) echo 8 ;; cli) echo 9 ;;
     *) echo -1 ;;
   esac
 }

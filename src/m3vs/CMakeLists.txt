@@ -1,6 +1,7 @@
 # Layers, bottom to top. A module may include only modules listed before it (see docs/architecture.md;
 # scripts/check-layers.sh enforces it):
-#   util -> geometry -> io -> synth, data -> model, loss -> train -> infer -> fusion, eval -> cli
+#   util -> geometry -> io -> synth, data -> model, loss -> train -> infer -> fusion, eval ->
+#   pipeline -> cli
 # geometry, model, loss and train (and util) need LibTorch only; M3VS_TORCH_ONLY builds just those.
 add_library(m3vs_pch OBJECT pch.cc)
 target_link_libraries(m3vs_pch PUBLIC ${TORCH_LIBRARIES})
@@ -10,7 +11,7 @@ m3vs_set_warnings(m3vs_pch)
 if(M3VS_TORCH_ONLY)
   set(M3VS_LAYERS util geometry model loss train)
 else()
-  set(M3VS_LAYERS util geometry io synth data model loss train infer fusion eval)
+  set(M3VS_LAYERS util geometry io synth data model loss train infer fusion eval pipeline)
 endif()
 
 # tests/ holds the shared gtest main and helpers (testing.h).

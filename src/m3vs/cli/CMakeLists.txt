@@ -16,11 +16,9 @@ add_executable(m3vs_cli
   reconstruct_command.cc
   demo_command.cc
   bench_command.cc
-  pipeline.cc
 )
 set_target_properties(m3vs_cli PROPERTIES OUTPUT_NAME m3vs RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
-target_compile_definitions(m3vs_cli PRIVATE M3VS_VERSION="${PROJECT_VERSION}"
-    M3VS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_compile_definitions(m3vs_cli PRIVATE M3VS_VERSION="${PROJECT_VERSION}")
 target_link_libraries(m3vs_cli PRIVATE m3vs CLI11::CLI11)
 m3vs_set_warnings(m3vs_cli)
 m3vs_use_pch(m3vs_cli)

@@ -5,7 +5,7 @@
 #include <cstdio>
 
 #include "m3vs/cli/commands.h"
-#include "m3vs/cli/default_model.h"
+#include "m3vs/pipeline/default_model.h"
 #include "m3vs/train/adapt.h"
 #include "m3vs/train/trainer.h"
 
@@ -18,7 +18,7 @@ int RunAdaptCommand(int argc, char** argv) {
       "step and keeps what was learnt.\n"
       "Example: m3vs adapt data/herz-jesus-p8 --out herz-adapted.ckpt --steps 150",
       "m3vs adapt");
-  std::string scan, checkpoint = DefaultModel().string(), out, precision = "bf16", work;
+  std::string scan, checkpoint = pipeline::DefaultModel().string(), out, precision = "bf16", work;
   train::AdaptOptions o;
   bool fresh = false;
   app.add_option("SCAN", scan, "scan folder: images/, cams/, pair.txt")->required();

@@ -5,7 +5,7 @@
 #include <memory>
 
 #include "m3vs/cli/commands.h"
-#include "m3vs/cli/default_model.h"
+#include "m3vs/pipeline/default_model.h"
 #include "m3vs/data/scan_dataset.h"
 #include "m3vs/infer/depth_inference.h"
 #include "m3vs/io/layout.h"
@@ -17,7 +17,7 @@ namespace m3vs::cli {
 
 int RunInferCommand(int argc, char** argv) {
   CLI::App app{"Depth, confidence and normal maps for a scan folder (or a folder of scans)."};
-  std::string scan, checkpoint = DefaultModel().string(), out, depth_output = "initial",
+  std::string scan, checkpoint = pipeline::DefaultModel().string(), out, depth_output = "initial",
                     precision = "fp32";
   std::string feature_net = "release";
   infer::InferOptions o;

@@ -6,8 +6,9 @@
 #include "m3vs/train/trainer.h"
 
 #include "m3vs/cli/commands.h"
-#include "m3vs/cli/default_model.h"
-#include "m3vs/cli/pipeline.h"
+#include "m3vs/pipeline/default_model.h"
+#include "m3vs/pipeline/reconstruct.h"
+#include "m3vs/pipeline/summary_page.h"
 
 namespace m3vs::cli {
 
@@ -17,9 +18,9 @@ int RunReconstructCommand(int argc, char** argv) {
       "one go; optionally adapted to the scan first.\n"
       "Example: m3vs reconstruct data/herz-jesus-p8 --out recon --adapt-steps 100",
       "m3vs reconstruct");
-  std::string scan, checkpoint = DefaultModel().string(), out, precision = "fp32",
+  std::string scan, checkpoint = pipeline::DefaultModel().string(), out, precision = "fp32",
                     method = "mvsnet", points, colmap;
-  ReconstructOptions o;
+  pipeline::ReconstructOptions o;
   o.infer.depth_output = infer::DepthOutput::kRefined;
   app.add_option("scan", scan, "scan folder: images/, cams/, pair.txt")->required();
   app.add_option("--checkpoint", checkpoint, "m3vs model checkpoint or release state dict")
@@ -60,9 +61,9 @@ int RunReconstructCommand(int argc, char** argv) {
   o.sparse_points = points;
   o.colmap_model = colmap;
   train::Trainer::InstallSignalHandlers();  // Ctrl-C during adaptation keeps what was learnt
-  const ReconstructReport r = Reconstruct(scan, checkpoint, out, o);
-  WriteSummaryPages(r, "m3vs reconstruct", "Scan " + scan + ", model " + r.checkpoint.string() + ".");
-  std::printf("%s  summary: %s\n", SummaryTable(r).c_str(), (r.out / "summary.html").c_str());
+  const pipeline::ReconstructReport r = Reconstruct(scan, checkpoint, out, o);
+  pipeline::WriteSummaryPages(r, "m3vs reconstruct", "Scan " + scan + ", model " + r.checkpoint.string() + ".");
+  std::printf("%s  summary: %s\n", pipeline::SummaryTable(r).c_str(), (r.out / "summary.html").c_str());
   return 0;
 }
 

@@ -1,5 +1,6 @@
 // The main job of m3vs in one call: inference, fusion and, where ground truth exists, evaluation
-// (`m3vs reconstruct`), and the built-in demo on a synthetic scan (`m3vs demo`).
+// (`m3vs reconstruct`). The top layer of the library, so that applications and tests can call
+// what the CLI calls.
 #pragma once
 
 #include <filesystem>
@@ -15,7 +16,7 @@
 #include "m3vs/infer/depth_inference.h"
 #include "m3vs/train/adapt.h"
 
-namespace m3vs::cli {
+namespace m3vs::pipeline {
 
 struct ReconstructOptions {
   int views = 3;                 // V at inference (M3VSNet eval: 3)
@@ -51,7 +52,7 @@ struct ReconstructReport {
 };
 
 // SCAN -> OUT/{depth_est, confidence, normal, preview}/, OUT/cloud.ply, OUT/masks/,
-// OUT/eval/ (error clouds, error maps, metrics.json) and OUT/summary.md, OUT/summary.html.
+// OUT/eval/ (error clouds, error maps) and OUT/metrics.json. The pages: summary_page.h.
 ReconstructReport Reconstruct(const std::filesystem::path& scan,
                               const std::filesystem::path& checkpoint,
                               const std::filesystem::path& out,
@@ -59,8 +60,5 @@ ReconstructReport Reconstruct(const std::filesystem::path& scan,
 
 // The figures as a terminal table.
 std::string SummaryTable(const ReconstructReport& report);
-// Writes OUT/summary.md and OUT/summary.html (with the preview images of a few views).
-void WriteSummaryPages(const ReconstructReport& report, const std::string& title,
-                       const std::string& notes);
 
-}  // namespace m3vs::cli
+}  // namespace m3vs::pipeline
