@@ -30,3 +30,6 @@ endif()
 
 # The layer rules of docs/architecture.md, checked on every test run.
 add_test(NAME check_layers COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-layers.sh)
+# The formatting of every tracked source (Debian's clang-format 14, .clang-format; `make format`
+# fixes it). Needs the git checkout and clang-format (scripts/install-deps.sh --tests).
+add_test(NAME check_format COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/format.sh --check)

@@ -5,12 +5,16 @@ BUILD ?= build
 JOBS ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps configure build test demo demo-real bench format clean
+.PHONY: all deps deps-test configure build test demo demo-real bench format clean
 
 all: build
 
 deps:
 	bash scripts/install-deps.sh
+
+# The packages only the tests need as well (headless Chromium for the report-page check).
+deps-test:
+	bash scripts/install-deps.sh --tests
 
 $(BUILD)/build.ninja:
 	cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release $(CMAKE_ARGS)
@@ -20,7 +24,9 @@ configure: deps $(BUILD)/build.ninja
 build: configure
 	cmake --build $(BUILD) -j $(JOBS)
 
-test: build
+# deps-test first, then the build (not side by side: two apt-get runs would collide under -j).
+test: deps-test
+	$(MAKE) build
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 1200
 
 # The demos build only the CLI (not the tests).

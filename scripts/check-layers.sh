@@ -44,9 +44,9 @@ for module in util geometry model loss; do
   fi
 done
 for f in src/m3vs/train/*.h src/m3vs/train/*.cc; do
-  case "$f" in *dataset_source*|*adapt.*|*_test.cc) continue ;; esac
+  case "$f" in *dataset_source*|*training_data*|*adapt.*|*_test.cc) continue ;; esac
   if grep -nE '#include <(opencv2|Eigen|fmt|spdlog|nlohmann|CLI|matio|nanoflann)|#include "m3vs/(io|data|synth)/' "$f"; then
-    echo "$f: train must build with LibTorch alone (only dataset_source and adapt, left out of M3VS_TORCH_ONLY, may use data/)"
+    echo "$f: train must build with LibTorch alone (only dataset_source, training_data and adapt, left out of M3VS_TORCH_ONLY, may use data/)"
     status=1
   fi
 done

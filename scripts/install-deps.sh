@@ -1,7 +1,17 @@
 #!/usr/bin/env bash
 # Installs, idempotently, every Debian 12 package m3vs needs to build, test, run and benchmark.
-# Usage: scripts/install-deps.sh   (as root, or with sudo available)
+# Usage: scripts/install-deps.sh [--tests]   (as root, or with sudo available)
+#   --tests  also the packages only the tests use: headless Chromium (the report-page check,
+#            scripts/check-summary-page.sh) and clang-format (scripts/format.sh --check)
 set -euo pipefail
+
+tests=0
+for arg in "$@"; do
+  case "$arg" in
+    --tests) tests=1 ;;
+    *) echo "usage: scripts/install-deps.sh [--tests]" >&2; exit 2 ;;
+  esac
+done
 
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config git
@@ -11,6 +21,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-numpy python3-torch python3-torchvision
 )
+TEST_PACKAGES=(chromium-headless-shell clang-format)
+if ((tests)); then PACKAGES+=("${TEST_PACKAGES[@]}"); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

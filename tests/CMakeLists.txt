@@ -12,3 +12,49 @@ if(NOT M3VS_TORCH_ONLY)
     DEPS m3vs_train m3vs_infer m3vs_eval m3vs_synth m3vs_data
   )
 endif()
+
+# The report page draws its cloud (docs/report.md): `m3vs reconstruct` on the small synthetic
+# scan of the CLI tests, then scripts/check-summary-page.sh screenshots summary.html#viewer-only
+# in headless Chromium (skipped, code 77, without one; `install-deps.sh --tests` installs it).
+# The negative checks run it on copies of the page whose cloud data is missing or empty: it must
+# fail there, or a pass would prove nothing.
+if(NOT M3VS_TORCH_ONLY)
+  set(page_dir ${PROJECT_BINARY_DIR}/summary_page_rec)
+  set(check_page ${PROJECT_SOURCE_DIR}/scripts/check-summary-page.sh)
+  add_test(NAME summary_page_reconstruct
+      COMMAND $<TARGET_FILE:m3vs_cli> reconstruct ${PROJECT_BINARY_DIR}/cli_small/scan1
+              --checkpoint ${PROJECT_SOURCE_DIR}/models/m3vs-synthetic.ckpt
+              --out ${page_dir} --num-depth 48 --interval-scale 4.24)
+  set_tests_properties(summary_page_reconstruct PROPERTIES
+      FIXTURES_REQUIRED cli_small_scan FIXTURES_SETUP summary_page)
+  add_test(NAME summary_page_screenshot
+      COMMAND bash ${check_page} ${page_dir}/summary.html
+              --screenshot ${PROJECT_BINARY_DIR}/summary_page_screenshot.png)
+  set_tests_properties(summary_page_screenshot PROPERTIES
+      FIXTURES_REQUIRED summary_page SKIP_RETURN_CODE 77
+      PASS_REGULAR_EXPRESSION "check-summary-page: OK"
+      SKIP_REGULAR_EXPRESSION "check-summary-page: SKIP")
+  # $1 the page folder, $2 the copy, $3 the check, $4 what to do with cloud.js.
+  set(broken_page [==[set -e
+      rm -rf "$2"
+      mkdir -p "$2/viewer"
+      cp "$1/summary.html" "$2/"
+      cp "$1/viewer/viewer.js" "$2/viewer/"
+      if [ "$4" = empty ]
+      then
+        printf '%s\n' 'window.M3VS_CLOUD = {"format": "m3vs-cloud-1", "count": 0, "total": 0,' \
+            '"min": [0, 0, 0], "max": [0, 0, 0], "colors": null, "positions": ""}' \
+            > "$2/viewer/cloud.js"
+      fi
+      exec bash "$3" "$2/summary.html"]==])
+  foreach(variant missing empty)
+    add_test(NAME summary_page_screenshot_cloud_${variant}
+        COMMAND bash -c "${broken_page}" _ ${page_dir} ${PROJECT_BINARY_DIR}/summary_page_${variant}
+                ${check_page} ${variant})
+    set_tests_properties(summary_page_screenshot_cloud_${variant} PROPERTIES
+        FIXTURES_REQUIRED summary_page
+        PASS_REGULAR_EXPRESSION "check-summary-page: FAIL: no 3D view fills the window"
+        FAIL_REGULAR_EXPRESSION "check-summary-page: OK"
+        SKIP_REGULAR_EXPRESSION "check-summary-page: SKIP")
+  endforeach()
+endif()

@@ -1,6 +1,7 @@
 # The `m3vs` executable: main.cc (the command table) plus one <name>_command.cc per command.
 add_executable(m3vs_cli
   main.cc
+  flags.cc
   eval_cloud_command.cc
   eval_depth_command.cc
   eval_sparse_command.cc
@@ -25,19 +26,19 @@ m3vs_use_pch(m3vs_cli)
 
 # CLI smoke tests: `m3vs bench` at a tiny size writes its JSON, in fp32 and in bf16 training.
 add_test(NAME cli_bench_smoke
-    COMMAND m3vs_cli bench --mode train --width 64 --height 64 --num-depths 8 --warmup 0 --iters 1
+    COMMAND m3vs_cli bench --mode train --width 64 --height 64 --num-depth 8 --warmup 0 --iters 1
             --json ${PROJECT_BINARY_DIR}/cli_bench_smoke.json)
 add_test(NAME cli_bench_bf16_training
-    COMMAND m3vs_cli bench --mode train --precision bf16 --width 64 --height 64 --num-depths 8
+    COMMAND m3vs_cli bench --mode train --precision bf16 --width 64 --height 64 --num-depth 8
             --warmup 0 --iters 1 --json ${PROJECT_BINARY_DIR}/cli_bench_bf16.json)
 # An unwritable allocation trace is a clear error naming the path, exit 1 (not an abort).
 add_test(NAME cli_unwritable_alloc_trace
     COMMAND ${CMAKE_COMMAND} -E env M3VS_ALLOC_TRACE=${PROJECT_BINARY_DIR}/no-such-dir/trace.txt
-            $<TARGET_FILE:m3vs_cli> bench --width 64 --height 64 --num-depths 8 --warmup 0 --iters 1)
+            $<TARGET_FILE:m3vs_cli> bench --width 64 --height 64 --num-depth 8 --warmup 0 --iters 1)
 set_tests_properties(cli_unwritable_alloc_trace PROPERTIES WILL_FAIL TRUE)
 add_test(NAME cli_unwritable_alloc_trace_message
     COMMAND ${CMAKE_COMMAND} -E env M3VS_ALLOC_TRACE=${PROJECT_BINARY_DIR}/no-such-dir/trace.txt
-            $<TARGET_FILE:m3vs_cli> bench --width 64 --height 64 --num-depths 8 --warmup 0 --iters 1)
+            $<TARGET_FILE:m3vs_cli> bench --width 64 --height 64 --num-depth 8 --warmup 0 --iters 1)
 set_tests_properties(cli_unwritable_alloc_trace_message PROPERTIES
     PASS_REGULAR_EXPRESSION "ERROR\\] [^\n]*no-such-dir/trace.txt: cannot write the allocation trace"
     FAIL_REGULAR_EXPRESSION "terminate called")
@@ -73,3 +74,21 @@ add_test(NAME cli_reconstruct_small_scan
             --out ${PROJECT_BINARY_DIR}/cli_small_rec --num-depth 48 --interval-scale 4.24)
 set_tests_properties(cli_reconstruct_small_scan PROPERTIES FIXTURES_REQUIRED cli_small_scan
     PASS_REGULAR_EXPRESSION "DTU overall +[0-9.]+ mm[^\n]*\n[^\n]*depth MAE")
+# Every command as a user runs it (tests/cli_test.py): the happy path on the small synthetic scan,
+# with its outputs' shapes and values checked, and a missing file, a bad flag value and a wrong
+# layout, each of which must exit 1 with a cause naming the path or flag and leave no output.
+foreach(command help synth import-colmap inspect train infer fuse eval-depth eval-sparse adapt
+        eval-dtu eval-tnt reconstruct demo eval-cloud bench)
+  add_test(NAME cli_${command}
+      COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/cli_test.py
+              --m3vs $<TARGET_FILE:m3vs_cli> --scan ${PROJECT_BINARY_DIR}/cli_small/scan1
+              --work ${PROJECT_BINARY_DIR}/cli_test/${command} ${command})
+  set_tests_properties(cli_${command} PROPERTIES FIXTURES_REQUIRED cli_small_scan TIMEOUT 900
+      PASS_REGULAR_EXPRESSION "cli_test ${command}: OK")
+endforeach()
+# The README's command block, run as written (scripts/readme-walkthrough.sh).
+add_test(NAME readme_walkthrough
+    COMMAND ${PROJECT_SOURCE_DIR}/scripts/readme-walkthrough.sh --m3vs $<TARGET_FILE:m3vs_cli>
+            --work ${PROJECT_BINARY_DIR}/readme-walkthrough)
+set_tests_properties(readme_walkthrough PROPERTIES TIMEOUT 1800
+    PASS_REGULAR_EXPRESSION "README walkthrough: all [0-9]+ lines ran")

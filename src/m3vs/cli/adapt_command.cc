@@ -5,6 +5,7 @@
 #include <cstdio>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/pipeline/default_model.h"
 #include "m3vs/train/adapt.h"
 #include "m3vs/train/trainer.h"
@@ -12,19 +13,17 @@
 namespace m3vs::cli {
 
 int RunAdaptCommand(int argc, char** argv) {
-  CLI::App app(
+  CLI::App app = MakeApp(
+      "adapt",
       "Self-supervised fine-tuning on one scan: the multi-metric loss over the scan's own views, "
       "no ground truth. Resumable (rerun the same command); Ctrl-C stops after the current "
-      "step and keeps what was learnt.\n"
-      "Example: m3vs adapt data/herz-jesus-p8 --out herz-adapted.ckpt --steps 150",
-      "m3vs adapt");
-  std::string scan, checkpoint = pipeline::DefaultModel().string(), out, precision = "bf16", work;
+      "step and keeps what was learnt.",
+      "data/real/herz-jesus-p8 --out herz-adapted.ckpt --steps 150");
+  std::string scan, checkpoint, out, precision = "bf16", work;
   train::AdaptOptions o;
   bool fresh = false;
   app.add_option("SCAN", scan, "scan folder: images/, cams/, pair.txt")->required();
-  app.add_option("--checkpoint", checkpoint, "the model to start from (default: shipped model)")
-      ->capture_default_str()
-      ->check(CLI::ExistingFile);
+  AddCheckpointFlag(app, &checkpoint, "the model to start from");
   app.add_option("--out", out, "the adapted model")->required();
   app.add_option("--steps", o.steps, "steps in total (0: --minutes only)")->capture_default_str();
   app.add_option("--minutes", o.minutes, "wall-time bound of this run (0: none)")
@@ -41,9 +40,9 @@ int RunAdaptCommand(int argc, char** argv) {
   app.add_option("--vgg-weights", o.vgg_weights, "VGG16 weights: adds the feature-wise loss");
   app.add_option("--work", work, "checkpoints and metrics (default: OUT.work)");
   app.add_flag("--fresh", fresh, "ignore checkpoints left in the work folder");
-  app.add_option("--threads", o.threads, "CPU threads (0 = every core)");
-  CLI11_PARSE(app, argc, argv);
-  o.precision = model::ParsePrecision(precision);
+  AddThreadsFlag(app, &o.threads);
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
+  o.precision = ParseFlag("--precision", precision, model::ParsePrecision);
   o.work_dir = work;
   o.resume = !fresh;
   train::Trainer::InstallSignalHandlers();

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/train/profile.h"
 #include "m3vs/util/cpu_allocator.h"
 #include "m3vs/util/errors.h"
@@ -111,11 +112,6 @@ const Preset& FindPreset(const std::string& name) {
   throw InvalidArgument("unknown bench preset '" + name + "' (expected one of " + known + ")");
 }
 
-ProfileMode ParseMode(const std::string& name) {
-  if (name == "inference") return ProfileMode::kInference;
-  if (name == "train") return ProfileMode::kTrainStep;
-  throw InvalidArgument("unknown bench mode '" + name + "' (expected inference or train)");
-}
 
 nlohmann::json EnvValue(const char* name) {
   const char* v = std::getenv(name);
@@ -152,11 +148,12 @@ void PrintResult(const std::string& title, const train::ProfileResult& r, const 
 }  // namespace
 
 int RunBenchCommand(int argc, char** argv) {
-  CLI::App app(
+  CLI::App app = MakeApp(
+      "bench",
       "Per-stage time, GFLOP and GFLOP/s of M3VSNet inference or one training step (random "
       "weights, synthetic views), and the peak RSS. Stages run one by one through the model's "
       "sub-API; the real call (model->forward or a whole step) is timed too.",
-      "m3vs bench");
+      "--preset infer-640 --json bench.json");
   std::string command = "m3vs";
   for (int i = 0; i < argc; ++i) command += std::string(" ") + argv[i];
   ProfileOptions o;
@@ -170,7 +167,7 @@ int RunBenchCommand(int argc, char** argv) {
   auto* width_opt = app.add_option("--width", o.width, "image width")->capture_default_str();
   auto* height_opt = app.add_option("--height", o.height, "image height")->capture_default_str();
   auto* depths_opt =
-      app.add_option("--num-depths", o.num_depths, "depth hypotheses D")->capture_default_str();
+      app.add_option("--num-depth", o.num_depths, "depth hypotheses D")->capture_default_str();
   app.add_option("--views", o.views, "views V (reference + sources)")->capture_default_str();
   auto* precision_opt =
       app.add_option(
@@ -189,14 +186,10 @@ int RunBenchCommand(int argc, char** argv) {
   app.add_option("--iters", o.iterations, "measured iterations")->capture_default_str();
   app.add_option("--warmup", o.warmup, "untimed iterations first")->capture_default_str();
   app.add_option("--seed", o.seed, "model and input seed")->capture_default_str();
-  app.add_option("--threads", threads, "intra-op threads (0: every core)")->capture_default_str();
+  AddThreadsFlag(app, &threads);
   app.add_option("--device", o.device, "cpu or cuda[:N]")->capture_default_str();
   app.add_option("--json", json_path, "write the results here (JSON, atomically)");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   CheckArg(!(all && !preset_name.empty()), "bench: --all and --preset exclude each other");
   o.staged = !no_stages;
   SetNumThreads(threads);
@@ -211,7 +204,7 @@ int RunBenchCommand(int argc, char** argv) {
   }
   for (const Preset* p : presets) {
     ProfileOptions po = o;
-    po.mode = mode_opt->count() ? ParseMode(mode) : p->mode;
+    po.mode = mode_opt->count() ? ParseFlag("--mode", mode, train::ParseProfileMode) : p->mode;
     po.width = width_opt->count() ? o.width : p->width;
     po.height = height_opt->count() ? o.height : p->height;
     po.num_depths = depths_opt->count() ? o.num_depths : p->num_depths;
@@ -219,7 +212,7 @@ int RunBenchCommand(int argc, char** argv) {
     runs.emplace_back(po, p);
   }
   if (presets.empty()) {
-    o.mode = ParseMode(mode);
+    o.mode = ParseFlag("--mode", mode, train::ParseProfileMode);
     o.precision = model::ParsePrecision(precision);
     runs.emplace_back(o, nullptr);
   }

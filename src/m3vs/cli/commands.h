@@ -20,5 +20,4 @@ int RunReconstructCommand(int argc, char** argv);
 int RunDemoCommand(int argc, char** argv);
 int RunBenchCommand(int argc, char** argv);
 
-
 }  // namespace m3vs::cli

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/eval/cloud_eval.h"
 #include "m3vs/eval/error_cloud.h"
 #include "m3vs/io/ply.h"
@@ -15,10 +16,11 @@
 namespace m3vs::cli {
 
 int RunEvalCloudCommand(int argc, char** argv) {
-  CLI::App app(
+  CLI::App app = MakeApp(
+      "eval-cloud",
       "Compare a reconstruction with a ground-truth cloud (no masks): mean nearest-neighbour "
       "distances both ways and precision/recall/F at each --tau.",
-      "m3vs eval-cloud");
+      "--pred recon/cloud.ply --gt data/dtu_testing/scan1/gt/points.ply --tau 1,2");
   std::string pred, gt, out, error_cloud;
   eval::CloudEvalOptions o;
   o.taus = {};
@@ -31,14 +33,10 @@ int RunEvalCloudCommand(int argc, char** argv) {
   app.add_option("--max-dist", o.max_dist, "discard distances >= this from acc/comp")
       ->capture_default_str();
   app.add_option("--seed", o.seed, "random order of the reduction")->capture_default_str();
-  app.add_option("--out", out, "write the result as JSON");
+  app.add_option("--json", out, "write the result as JSON");
   app.add_option("--error-cloud", error_cloud, "write <stem>_acc.ply and <stem>_comp.ply");
-  app.add_option("--threads", o.threads, "worker threads (0 = every core)")->capture_default_str();
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  AddThreadsFlag(app, &o.threads);
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   o.keep_errors = !error_cloud.empty();
   o.Check();
   const io::PointCloud g = io::ReadPly(gt);

@@ -6,15 +6,17 @@
 #include <string>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/eval/depth_metrics.h"
 
 namespace m3vs::cli {
 
 int RunEvalDepthCommand(int argc, char** argv) {
-  CLI::App app(
-      "Depth-map metrics. DEPTHS holds depth_est/%08d.pfm (and confidence/); GT is a scan "
-      "folder (depth_gt/%08d.pfm, intervals from cams/) or a folder of %08d.pfm.",
-      "m3vs eval-depth");
+  CLI::App app =
+      MakeApp("eval-depth",
+              "Depth-map metrics. DEPTHS holds depth_est/%08d.pfm (and confidence/); GT is a scan "
+              "folder (depth_gt/%08d.pfm, intervals from cams/) or a folder of %08d.pfm.",
+              "depths data/dtu_testing/scan1 --out eval-depth");
   std::string depths, gt, out;
   eval::DepthMetricsOptions o;
   bool no_maps = false;
@@ -24,21 +26,25 @@ int RunEvalDepthCommand(int argc, char** argv) {
   app.add_option("--thresholds", o.thresholds, "|err| <= t in scene units")->capture_default_str();
   app.add_option("--interval-thresholds", o.interval_thresholds, "|err| / interval <= t")
       ->capture_default_str();
-  app.add_option("--interval", o.interval, "depth interval (0: from the GT scan's cams)")
-      ->capture_default_str();
   app.add_option(
-         "--conf", o.confidence_threshold, "only pixels with confidence > CONF (< 0: all pixels)")
+         "--interval-scale",
+         o.interval_scale,
+         "the cams' interval times this, as inference used it (m3vs infer --interval-scale)")
+      ->capture_default_str();
+  app.add_option("--interval",
+                 o.interval,
+                 "depth interval, already scaled (0: from the GT scan's cams x --interval-scale)")
+      ->capture_default_str();
+  app.add_option("--confidence",
+                 o.confidence_threshold,
+                 "only pixels with confidence > CONF (< 0: all pixels)")
       ->capture_default_str();
   app.add_flag(
       "--range-mask", o.range_mask, "M3VSNet mask: min + interval < gt < min + (D - 2) interval");
   app.add_option("--error-max", o.error_map_max, "colour scale of the error maps (0: max t)")
       ->capture_default_str();
   app.add_flag("--no-error-maps", no_maps, "do not write error_maps/");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   o.write_error_maps = !no_maps;
   o.Check();
   const eval::DepthMetrics m = eval::EvaluateDepthFolder(depths, gt, out, o);

@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/eval/dtu_eval.h"
 #include "m3vs/eval/error_cloud.h"
 #include "m3vs/io/mat_file.h"
@@ -29,8 +30,9 @@ eval::DtuResult EvaluateOne(const std::string& pred,
   eval::DtuResult r =
       eval::EvaluateDtu(p.points, g.points, io::ReadObsMask(obsmask), io::ReadPlane(plane), o);
   r.scan = scan;
-  std::printf("scan %d: acc %.4f  comp %.4f  overall %.4f mm  (%lld -> %lld points, %.1fs)\n",
-              scan,
+  const std::string label = scan >= 0 ? "scan " + std::to_string(scan) : pred;
+  std::printf("%s: acc %.4f  comp %.4f  overall %.4f mm  (%lld -> %lld points, %.1fs)\n",
+              label.c_str(),
               r.accuracy.mean,
               r.completeness.mean,
               r.overall,
@@ -43,13 +45,16 @@ eval::DtuResult EvaluateOne(const std::string& pred,
 }  // namespace
 
 int RunEvalDtuCommand(int argc, char** argv) {
-  CLI::App app(
+  CLI::App app = MakeApp(
+      "eval-dtu",
       "DTU evaluation (0.2 mm reduction, ObsMask, Plane, 20 mm outlier cut). One scan: --pred "
-      "--gt --obsmask --plane. Batch: --pred-dir --dtu --scans (files <method>%03d_l3.ply; "
+      "--gt --obsmask --plane. Batch: --pred-dir --dtu --scans (files <prefix>%03d_l3.ply, or what "
+      "m3vs writes: scanN/cloud.ply, scanN.ply; "
       "DTU 'MVS Data' layout Points/stl/stl%03d_total.ply, ObsMask/ObsMask%d_10.mat, "
       "ObsMask/Plane%d.mat).",
-      "m3vs eval-dtu");
-  std::string pred, gt, obsmask, plane, out, error_cloud, pred_dir, dtu, method = "mvsnet";
+      "--pred recon/cloud.ply --gt scan1/gt/points.ply --obsmask scan1/gt/ObsMask.mat --plane "
+      "scan1/gt/Plane.mat");
+  std::string pred, gt, obsmask, plane, out, error_cloud, pred_dir, dtu, prefix = "mvsnet";
   std::vector<int> scans;
   int scan = -1;
   eval::DtuEvalOptions o;
@@ -61,8 +66,9 @@ int RunEvalDtuCommand(int argc, char** argv) {
   app.add_option("--pred-dir", pred_dir, "batch: folder of <method>%03d_l3.ply");
   app.add_option("--dtu", dtu, "batch: DTU 'MVS Data' folder");
   app.add_option("--scans", scans, "batch: scan numbers")->delimiter(',');
-  app.add_option("--method", method, "batch: file name prefix")->capture_default_str();
-  app.add_option("--out", out, "write the results as JSON");
+  app.add_option("--prefix", prefix, "batch: DTU file name prefix (<prefix>%03d_l3.ply)")
+      ->capture_default_str();
+  app.add_option("--json", out, "write the results as JSON");
   app.add_option("--error-cloud",
                  error_cloud,
                  "write <stem>_acc.ply and <stem>_comp.ply coloured by distance (single scan)");
@@ -72,12 +78,8 @@ int RunEvalDtuCommand(int argc, char** argv) {
   app.add_option("--patch", o.patch_size, "data bounds [BB_min - p, BB_max + 2p)")
       ->capture_default_str();
   app.add_option("--seed", o.seed, "random order of the reduction")->capture_default_str();
-  app.add_option("--threads", o.threads, "worker threads (0 = every core)")->capture_default_str();
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  AddThreadsFlag(app, &o.threads);
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   const bool single = !pred.empty() || !gt.empty() || !obsmask.empty() || !plane.empty();
   const bool batch = !pred_dir.empty() || !dtu.empty() || !scans.empty();
   if (single == batch)
@@ -107,7 +109,7 @@ int RunEvalDtuCommand(int argc, char** argv) {
     std::vector<eval::DtuResult> results;
     for (const int s : scans) {
       const eval::DtuPaths paths = eval::DtuScanPaths(dtu, s);
-      results.push_back(EvaluateOne(eval::DtuReconstructionPath(pred_dir, method, s).string(),
+      results.push_back(EvaluateOne(eval::FindDtuReconstruction(pred_dir, prefix, s).string(),
                                     paths.stl.string(),
                                     paths.obs_mask.string(),
                                     paths.plane.string(),

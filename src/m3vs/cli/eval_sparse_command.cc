@@ -8,6 +8,7 @@
 #include <string>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/eval/sparse_eval.h"
 #include "m3vs/io/layout.h"
 #include "m3vs/io/mvsnet_cam.h"
@@ -20,18 +21,19 @@ namespace m3vs::cli {
 namespace fs = std::filesystem;
 
 int RunEvalSparseCommand(int argc, char** argv) {
-  CLI::App app(
-      "Depth maps and fused clouds scored against sparse points: a sparse_gt.txt (view u v "
-      "depth) or a COLMAP model's points and observations.\n"
-      "Example: m3vs eval-sparse recon data/herz-jesus-p8 --points "
-      "data/herz-jesus-p8/sparse_gt_tracks.txt --cloud recon/cloud.ply --json sparse.json",
-      "m3vs eval-sparse");
+  CLI::App app =
+      MakeApp("eval-sparse",
+              "Depth maps and fused clouds scored against sparse points: a sparse_gt.txt (view u v "
+              "depth) or a COLMAP model's points and observations.",
+              "recon data/real/herz-jesus-p8 --points data/real/herz-jesus-p8/sparse_gt_tracks.txt "
+              "--cloud recon/cloud.ply --json sparse.json");
   std::string depths, scan, points, colmap, cloud, json;
   eval::SparseEvalOptions o;
   app.add_option("DEPTHS", depths, "folder with depth_est/ (and confidence/); '-' for none")
       ->required();
   app.add_option("SCAN", scan, "scan folder: cams/, images/")->required();
-  auto* p = app.add_option("--points", points,
+  auto* p = app.add_option("--points",
+                           points,
                            "sparse_gt.txt or sparse_gt_tracks.txt (default: the scan's own, "
                            "tracks first)");
   app.add_option("--colmap", colmap, "COLMAP model folder (text or binary)")->excludes(p);
@@ -41,15 +43,13 @@ int RunEvalSparseCommand(int argc, char** argv) {
   app.add_option("--masks", masks, "fusion masks (fuse --masks DIR): score the kept depths too");
   app.add_option("--confidence", o.confidence_thresholds, "confidence thresholds (> t)")
       ->capture_default_str();
-  app.add_option("--tau", o.tau_fractions, "cloud distance thresholds, fractions of the median "
-                                           "depth")
+  app.add_option("--tau",
+                 o.tau_fractions,
+                 "cloud distance thresholds, fractions of the median "
+                 "depth")
       ->capture_default_str();
-  app.add_option("--threads", o.threads, "threads (0 = every core)");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  AddThreadsFlag(app, &o.threads);
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   RequireDirectory(scan);
   if (!masks.empty()) {
     RequireDirectory(masks);
@@ -57,13 +57,18 @@ int RunEvalSparseCommand(int argc, char** argv) {
   }
   const std::optional<eval::SparsePoints> sparse = eval::LoadSparsePoints(scan, points, colmap);
   if (!sparse) {
-    throw InvalidArgument(scan + " has no sparse_gt_tracks.txt or sparse_gt.txt: give --points "
+    throw InvalidArgument(scan +
+                          " has no sparse_gt_tracks.txt or sparse_gt.txt: give --points "
                           "FILE or --colmap MODEL");
   }
   io::PointCloud pc;
   if (!cloud.empty()) pc = io::ReadPly(cloud);
-  const eval::SparseEvalResult r = eval::EvaluateSparse(
-      *sparse, scan, depths == "-" ? fs::path() : fs::path(depths), cloud.empty() ? nullptr : &pc.points, o);
+  const eval::SparseEvalResult r =
+      eval::EvaluateSparse(*sparse,
+                           scan,
+                           depths == "-" ? fs::path() : fs::path(depths),
+                           cloud.empty() ? nullptr : &pc.points,
+                           o);
   std::printf("%s", eval::SparseTable(r).c_str());
   if (!json.empty()) {
     WriteStreamAtomically(json, [&](std::ostream& out) { out << eval::ToJson(r).dump(2) << "\n"; });

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/eval/error_cloud.h"
 #include "m3vs/eval/tnt_eval.h"
 #include "m3vs/io/ply.h"
@@ -15,11 +16,13 @@
 namespace m3vs::cli {
 
 int RunEvalTntCommand(int argc, char** argv) {
-  CLI::App app(
+  CLI::App app = MakeApp(
+      "eval-tnt",
       "Tanks and Temples F-score: the reconstruction is transformed by --align (4x4, e.g. "
       "<Scene>_trans.txt for a reconstruction in the reference COLMAP frame), cropped by --crop "
       "(<Scene>.json), both clouds voxel-downsampled at tau/2; precision/recall use d < tau.",
-      "m3vs eval-tnt");
+      "--pred Barn.ply --gt Barn/Barn.ply --crop Barn/Barn.json --align Barn/Barn_trans.txt --tau "
+      "0.01");
   std::string pred, gt, crop, align, out, error_cloud;
   eval::TntEvalOptions o;
   bool no_downsample = false;
@@ -29,16 +32,12 @@ int RunEvalTntCommand(int argc, char** argv) {
   app.add_option("--align", align, "4x4 alignment (reconstruction -> GT frame)")->required();
   app.add_option("--tau", o.tau, "distance threshold in scene units")->capture_default_str();
   app.add_flag("--no-downsample", no_downsample, "skip the tau/2 voxel downsampling");
-  app.add_option("--out", out, "write the result as JSON");
+  app.add_option("--json", out, "write the result as JSON");
   app.add_option("--error-cloud",
                  error_cloud,
                  "write <stem>_precision.ply and <stem>_recall.ply coloured by distance");
-  app.add_option("--threads", o.threads, "worker threads (0 = every core)")->capture_default_str();
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  AddThreadsFlag(app, &o.threads);
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   o.downsample = !no_downsample;
   o.keep_errors = !error_cloud.empty();
   o.Check();

@@ -7,82 +7,46 @@
 #include <string>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/fusion/depth_fusion.h"
 #include "m3vs/fusion/fusion_io.h"
 #include "m3vs/io/ply.h"
 #include "m3vs/util/logging.h"
 
 namespace m3vs::cli {
-namespace {
-
-void AddFusionFlags(CLI::App& app, fusion::FusionOptions* o, std::string* method) {
-  app.add_option("--method", *method, "mvsnet (fixed thresholds) or dypcd (dynamic consistency)")
-      ->capture_default_str();
-  app.add_option("--conf", o->confidence_threshold, "photometric mask: confidence > CONF")
-      ->capture_default_str();
-  app.add_option("--conf-quantile",
-                 o->confidence_quantile,
-                 "per-scene rule: CONF = min(CONF, this quantile of the scene's confidences); 0 = off")
-      ->capture_default_str();
-  app.add_option("--num-sources", o->num_sources, "pair.txt sources checked per view (<= 0: all)")
-      ->capture_default_str();
-  app.add_option("--reproj", o->max_reproj_error, "mvsnet: reprojection error < REPROJ px")
-      ->capture_default_str();
-  app.add_option(
-         "--rel-depth", o->max_relative_depth_diff, "mvsnet: relative depth difference < REL")
-      ->capture_default_str();
-  app.add_option("--min-views", o->min_consistent_views, "mvsnet: consistent sources >= N")
-      ->capture_default_str();
-  app.add_option("--dist-base", o->dynamic_reproj_base, "dypcd: level n allows n * BASE px")
-      ->capture_default_str();
-  app.add_option("--rel-base",
-                 o->dynamic_relative_base,
-                 "dypcd: level n allows n * BASE relative depth difference")
-      ->capture_default_str();
-  app.add_option("--min-level", o->dynamic_min_level, "dypcd: first level")->capture_default_str();
-  app.add_option("--max-level", o->dynamic_max_level, "dypcd: last (loosest) level")
-      ->capture_default_str();
-  app.add_option("--depth-scale",
-                 o->depth_scale,
-                 "depth-map / image scale (0 = auto: exact ratio, or 1/f for a cropped grid)")
-      ->capture_default_str();
-  app.add_option("--threads", o->threads, "worker threads (0 = every core)")->capture_default_str();
-}
-
-}  // namespace
 
 int RunFuseCommand(int argc, char** argv) {
-  CLI::App app(
-      "Fuse depth maps into a point cloud (MVSNet / M3VSNet filter, or dypcd). SCAN holds "
-      "cams/, images/ and pair.txt; DEPTHS holds depth_est/%08d.pfm, confidence/%08d.pfm and "
-      "optionally normal/%08d.pfm.",
-      "m3vs fuse");
+  CLI::App app = MakeApp("fuse",
+                         "Fuse depth maps into a point cloud (MVSNet / M3VSNet filter, or dypcd). "
+                         "SCAN holds cams/, images/ and pair.txt; DEPTHS holds depth_est/%08d.pfm, "
+                         "confidence/%08d.pfm and optionally normal/%08d.pfm (m3vs infer).",
+                         "data/scan1 depths --out cloud.ply --fusion dypcd");
   std::string scan, depths, out, masks, method = "mvsnet";
   fusion::FusionOptions options;
-  bool no_color = false, no_normals = false, quiet = false;
+  bool no_color = false, no_normals = false, no_progress = false;
   app.add_option("SCAN", scan, "scan folder (cams/, images/, pair.txt)")->required();
   app.add_option("DEPTHS", depths, "folder with depth_est/ and confidence/")->required();
   app.add_option("--out", out, "output PLY (binary, x y z [nx ny nz] red green blue)")->required();
   app.add_option("--masks", masks, "also write %08d_photo|geo|final.png masks to this folder");
   app.add_flag("--no-color", no_color, "do not read the images (points get no colour)");
   app.add_flag("--no-normals", no_normals, "ignore normal/ even if present");
-  app.add_flag("--quiet", quiet, "no progress bars");
   AddFusionFlags(app, &options, &method);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
-  options.method = fusion::ParseFusionMethod(method);
+  app.add_option("--depth-scale",
+                 options.depth_scale,
+                 "depth-map / image scale (0 = auto: exact ratio, or 1/f for a cropped grid)")
+      ->capture_default_str();
+  AddThreadsFlag(app, &options.threads);
+  AddNoProgressFlag(app, &no_progress);
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   options.keep_masks = !masks.empty();
-  options.show_progress = !quiet;
-  options.Check();
+  options.show_progress = !no_progress;
+  ApplyFusionFlags(method, &options);
   fusion::FusionLoadOptions load;
   load.load_images = !no_color;
   load.load_normals = !no_normals;
   load.num_sources = options.num_sources;
   load.threads = options.threads;
-  load.show_progress = !quiet;
+  load.show_progress = !no_progress;
   const fusion::FusionInputs inputs = fusion::LoadFusionInputs(scan, depths, load);
   LogInfo(options.ToString());
   const fusion::FusionResult result = fusion::FuseDepthMaps(inputs.views, inputs.pairs, options);

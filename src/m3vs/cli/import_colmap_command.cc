@@ -5,16 +5,18 @@
 #include <string>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/io/colmap_import.h"
 #include "m3vs/util/logging.h"
 
 namespace m3vs::cli {
 
 int RunImportColmapCommand(int argc, char** argv) {
-  CLI::App app(
-      "Convert a COLMAP model (undistorted: run `colmap image_undistorter` first) and its "
-      "images into an m3vs scan folder: images/, cams/, pair.txt, image_ids.txt",
-      "m3vs import-colmap");
+  CLI::App app =
+      MakeApp("import-colmap",
+              "Convert a COLMAP model (undistorted: run `colmap image_undistorter` first) and its "
+              "images into an m3vs scan folder: images/, cams/, pair.txt, image_ids.txt",
+              "dense/sparse dense/images my-scan");
   std::string model_dir, images_dir, out_dir;
   io::ColmapImportOptions options;
   app.add_option("MODEL", model_dir, "COLMAP model folder (cameras/images/points3D .bin or .txt)")
@@ -29,7 +31,7 @@ int RunImportColmapCommand(int argc, char** argv) {
                  options.depth_quantile_high,
                  "depth_max quantile of the observed point depths")
       ->capture_default_str();
-  app.add_option("--depth-num",
+  app.add_option("--num-depth",
                  options.depth_num,
                  "number of depth hypotheses; 0 = inverse-depth rule per image")
       ->capture_default_str();
@@ -45,11 +47,7 @@ int RunImportColmapCommand(int argc, char** argv) {
       ->capture_default_str();
   bool no_images = false;
   app.add_flag("--no-images", no_images, "write cams, pair.txt and image_ids.txt only");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   options.write_images = !no_images;
   options.Check();
   LogInfo(options.ToString());

@@ -7,25 +7,23 @@
 #include <string>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/io/layout_check.h"
 
 namespace m3vs::cli {
 
 int RunInspectCommand(int argc, char** argv) {
-  CLI::App app(
-      "Check a data folder (DTU training layout, a scan folder or a folder of scans): "
-      "missing files, cams that do not parse, pair.txt views without images, empty or "
-      "inverted depth ranges, image sizes that disagree. Exits non-zero when unusable.",
-      "m3vs inspect");
+  CLI::App app =
+      MakeApp("inspect",
+              "Check a data folder (DTU training layout, a scan folder or a folder of scans): "
+              "missing files, cams that do not parse, pair.txt views without images, empty or "
+              "inverted depth ranges, image sizes that disagree. Exits non-zero when unusable.",
+              "data/dtu_testing/scan1");
   std::string path;
   app.add_option("PATH", path, "training root, scan folder or folder of scans")->required();
   bool quick = false;
   app.add_flag("--quick", quick, "read one image size per scan and skip the ground-truth files");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
   io::InspectOptions options;
   options.check_all_image_sizes = !quick;
   options.check_ground_truth = !quick;

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "m3vs/cli/commands.h"
+#include "m3vs/cli/flags.h"
 #include "m3vs/synth/synthesize.h"
 #include "m3vs/util/logging.h"
 #include "m3vs/util/progress.h"
@@ -14,24 +15,23 @@
 namespace m3vs::cli {
 
 int RunSynthCommand(int argc, char** argv) {
-  CLI::App app(
-      "Render synthetic multi-view scenes (spheres, boxes, cylinders on a table) with "
-      "exact GT depth, GT point cloud and DTU evaluation masks, in the DTU training "
-      "and/or scan layouts",
-      "m3vs synth");
+  CLI::App app =
+      MakeApp("synth",
+              "Render synthetic multi-view scenes (spheres, boxes, cylinders on a table) with "
+              "exact GT depth, GT point cloud and DTU evaluation masks, in the DTU training "
+              "and/or scan layouts",
+              "--out data --layout both --scans 3 --seed 1");
   std::string out_dir;
   synth::SynthOptions o;
   app.add_option("--out",
                  out_dir,
                  "output folder (layout both: OUT/dtu_training and OUT/dtu_testing/scanN)")
       ->required();
-  const std::map<std::string, synth::SynthLayout> layouts = {
-      {"scan", synth::SynthLayout::kScan},
-      {"training", synth::SynthLayout::kTraining},
-      {"both", synth::SynthLayout::kBoth}};
-  app.add_option("--layout", o.layout, "scan | training | both")
-      ->transform(CLI::CheckedTransformer(layouts, CLI::ignore_case))
-      ->default_str("both");
+  std::string layout = "both";
+  app.add_option("--layout", layout,
+                 "scan (OUT/scanN), training (the DTU training layout at OUT) or both "
+                 "(OUT/dtu_testing/scanN and OUT/dtu_training)")
+      ->capture_default_str();
   app.add_option("--scans", o.num_scans, "number of scans")->capture_default_str();
   app.add_option("--first-scan", o.first_scan, "number of the first scan (scanN)")
       ->capture_default_str();
@@ -67,16 +67,13 @@ int RunSynthCommand(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--distance", o.rig.distance, "camera distance to the objects, mm")
       ->capture_default_str();
-  app.add_option("--threads", o.threads, "worker threads (<= 0: all cores)")->capture_default_str();
+  AddThreadsFlag(app, &o.threads);
   bool no_depth_gt = false, no_progress = false;
   app.add_flag(
       "--no-depth-gt", no_depth_gt, "scan layout: skip the full-resolution depth_gt/*.pfm (large)");
   app.add_flag("--no-progress", no_progress, "no progress bar");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
-  }
+  if (const int code = Parse(app, argc, argv); code >= 0) return code;
+  o.layout = ParseFlag("--layout", layout, synth::ParseSynthLayout);
   o.write_depth_gt = !no_depth_gt;
   o.progress = !no_progress;
   o.Check();

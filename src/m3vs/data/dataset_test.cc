@@ -78,6 +78,23 @@ fs::path WriteDtuTraining(const fs::path& root) {
   return root;
 }
 
+// A list file outside the root, with a name that is no split name, is read as given (it used to
+// be reduced to its stem and looked for as root/<stem>.txt).
+TEST(DtuTrainingDataset, ReadsAListFileOutsideTheRoot) {
+  const fs::path dir = m3vs::testing::CreateTestDir();
+  const fs::path root = WriteDtuTraining(dir / "dtu");
+  WriteStreamAtomically(dir / "lists" / "my scans.list",
+                        [&](std::ostream& out) { out << "# only one\nscan4\n"; });
+  DtuTrainingOptions options;
+  options.root = root;
+  options.list_file = dir / "lists" / "my scans.list";
+  const DtuTrainingDataset dataset(options);
+  EXPECT_EQ(dataset.scans(), (std::vector<std::string>{"scan4"}));
+  EXPECT_EQ(dataset.size(), kViews * 7);
+  options.list_file = dir / "lists" / "missing.list";
+  EXPECT_THROW(DtuTrainingDataset{options}, IoError);
+}
+
 TEST(DtuTrainingDataset, SamplesShapesSourcesLightsAndScaledK) {
   const fs::path root = WriteDtuTraining(m3vs::testing::CreateTestDir());
   DtuTrainingOptions options;

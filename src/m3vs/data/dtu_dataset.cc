@@ -13,7 +13,7 @@ namespace fs = std::filesystem;
 void DtuTrainingOptions::Check() const {
   CheckArg(!root.empty(), "DtuTrainingOptions: root is empty");
   CheckArg(
-      !scans.empty() || split == "train" || split == "val" || split == "test" || split == "all",
+      !scans.empty() || !list_file.empty() || split == "train" || split == "val" || split == "test" || split == "all",
       "DtuTrainingOptions: split must be train, val, test or all");
   CheckArg(!lights.empty(), "DtuTrainingOptions: no lights");
   for (int l : lights) CheckArg(l >= 0 && l <= 6, "DtuTrainingOptions: lights are 0..6");
@@ -22,8 +22,9 @@ void DtuTrainingOptions::Check() const {
 
 std::string DtuTrainingOptions::ToString() const {
   std::ostringstream ss;
-  ss << "DtuTrainingOptions{root=" << root.string() << ", split=" << split
-     << ", scans=" << scans.size() << ", lights=" << lights.size() << ", mask_rule="
+  ss << "DtuTrainingOptions{root=" << root.string() << ", split=" << split;
+  if (!list_file.empty()) ss << ", list=" << list_file.string();
+  ss << ", scans=" << scans.size() << ", lights=" << lights.size() << ", mask_rule="
      << (mask_rule == MaskRule::kPositive     ? "positive"
          : mask_rule == MaskRule::kDepthRange ? "depth_range"
                                               : "depth_visual")
@@ -37,6 +38,8 @@ DtuTrainingDataset::DtuTrainingDataset(DtuTrainingOptions options)
   RequireDirectory(options_.root);
   if (!options_.scans.empty()) {
     scans_ = options_.scans;
+  } else if (!options_.list_file.empty()) {
+    scans_ = ReadScanList(options_.list_file);
   } else if (options_.split == "all") {
     scans_ = io::ListTrainingScans(layout_);
   } else {

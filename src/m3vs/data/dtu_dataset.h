@@ -21,6 +21,9 @@ struct DtuTrainingOptions {
   std::string split = "train";     // list file root/<split>.txt (train, val, test); "all" = every
                                    // Rectified/<scan>_train folder
   std::vector<std::string> scans;  // if non-empty, used instead of the list file
+  // If non-empty (and `scans` is empty), the scan list read instead of root/<split>.txt: any
+  // name, anywhere (the training config's data.train_list / data.val_list).
+  std::filesystem::path list_file;
   std::vector<int> lights = {0, 1, 2, 3, 4, 5, 6};  // all 7 lighting conditions
   MaskRule mask_rule = MaskRule::kDepthRange;       // M3VSNet's range mask
   ViewOptions views;  // V = 3, D = 192, interval_scale = 1.06; resolution: no resize

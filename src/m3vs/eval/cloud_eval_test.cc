@@ -255,6 +255,36 @@ TEST(DtuEval, BadInputsGiveTypedErrors) {
   EXPECT_EQ(DtuReconstructionPath("/r", "mvsnet", 9), std::filesystem::path("/r/mvsnet009_l3.ply"));
 }
 
+// A batch finds m3vs's own outputs (reconstruct's scanN/cloud.ply, fuse's scanN.ply), the DTU
+// name first when both exist, and names every file it tried when there is none.
+TEST(DtuEval, BatchLookupAcceptsTheNamesM3vsWrites) {
+  const auto dir = m3vs::testing::CreateTestDir();
+  const auto touch = [](const std::filesystem::path& p) {
+    std::filesystem::create_directories(p.parent_path());
+    std::ofstream(p) << "ply\n";
+  };
+  touch(dir / "scan1" / "cloud.ply");
+  touch(dir / "scan4.ply");
+  touch(dir / "scan009" / "cloud.ply");
+  touch(dir / "scan110" / "cloud.ply");
+  touch(dir / "mvsnet024_l3.ply");
+  touch(dir / "scan24" / "cloud.ply");
+  EXPECT_EQ(FindDtuReconstruction(dir, "mvsnet", 1), dir / "scan1" / "cloud.ply");
+  EXPECT_EQ(FindDtuReconstruction(dir, "mvsnet", 4), dir / "scan4.ply");
+  EXPECT_EQ(FindDtuReconstruction(dir, "mvsnet", 9), dir / "scan009" / "cloud.ply");
+  EXPECT_EQ(FindDtuReconstruction(dir, "mvsnet", 110), dir / "scan110" / "cloud.ply");
+  EXPECT_EQ(FindDtuReconstruction(dir, "mvsnet", 24), dir / "mvsnet024_l3.ply");
+  EXPECT_EQ(DtuReconstructionCandidates(dir, "m", 110).size(), 3u);  // scan110 = scan%03d
+  try {
+    FindDtuReconstruction(dir, "mvsnet", 15);
+    FAIL() << "no DataError";
+  } catch (const DataError& e) {
+    const std::string what = e.what();
+    for (const auto& p : DtuReconstructionCandidates(dir, "mvsnet", 15))
+      EXPECT_NE(what.find(p.string()), std::string::npos) << p;
+  }
+}
+
 CropVolume Square() {
   CropVolume c;
   c.orthogonal_axis = 2;

@@ -17,6 +17,7 @@
 #include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+#include "m3vs/util/metrics.h"
 
 namespace m3vs::eval {
 namespace fs = std::filesystem;
@@ -35,6 +36,7 @@ void DepthMetricsOptions::Check() const {
   CheckArg(std::isfinite(confidence_threshold), "confidence_threshold must be finite");
   CheckArg(default_depth_num >= 3, "default_depth_num must be >= 3");
   CheckArg(interval >= 0 && std::isfinite(interval), "interval must be >= 0");
+  CheckArg(interval_scale > 0 && std::isfinite(interval_scale), "interval_scale must be > 0");
   CheckArg(error_map_max >= 0 && std::isfinite(error_map_max), "error_map_max must be >= 0");
 }
 
@@ -46,7 +48,7 @@ std::string DepthMetricsOptions::ToString() const {
   for (size_t i = 0; i < interval_thresholds.size(); ++i)
     s << (i ? ", " : "") << interval_thresholds[i];
   s << "], confidence_threshold=" << confidence_threshold << ", range_mask=" << range_mask
-    << ", interval=" << interval << ")";
+    << ", interval_scale=" << interval_scale << ", interval=" << interval << ")";
   return s.str();
 }
 
@@ -96,10 +98,11 @@ DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& est,
       ++m.pixels;
       m.sum_abs_error += err;
       for (size_t k = 0; k < options.thresholds.size(); ++k)
-        m.within_count[k] += err <= options.thresholds[k];
+        m.within_count[k] += WithinThreshold(err, options.thresholds[k]);
       if (has_interval)
         for (size_t k = 0; k < options.interval_thresholds.size(); ++k)
-          m.within_interval_count[k] += err / interval <= options.interval_thresholds[k];
+          m.within_interval_count[k] +=
+              WithinThreshold(err / interval, options.interval_thresholds[k]);
       if (abs_error) abs_error->at<float>(v, u) = static_cast<float>(err);
     }
   }
@@ -224,7 +227,8 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir,
     int depth_num = options.default_depth_num;
     if (is_scan && fs::is_regular_file(scan.CameraPath(id))) {
       const io::MvsCamera cam = io::ReadMvsCamera(scan.CameraPath(id));
-      if (interval <= 0) interval = cam.depth_interval;
+      // The hypothesis step of inference, not the raw cam.txt value.
+      if (interval <= 0) interval = cam.depth_interval * options.interval_scale;
       depth_min = cam.depth_min;
       if (cam.depth_num) depth_num = static_cast<int>(*cam.depth_num);
     }

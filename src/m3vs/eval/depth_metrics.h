@@ -5,7 +5,8 @@
 //   within[t]    = fraction with |d_est - d_gt| <= t        (thresholds, default 2, 4, 8 units;
 //                  = 1 - MVSNet_pytorch's thres<t>mm_error)
 //   within_interval[t] = fraction with |d_est - d_gt| / interval <= t   (MVSNet TF "< 1", "< 3";
-//                  only when the depth interval is known)
+//                  only when the depth interval is known; interval = cam interval *
+//                  interval_scale, the hypothesis step inference used)
 // Overall: the mean of the per-view values (MVSNet_pytorch's convention) and the pooled value over
 // all pixels of all views. A non-finite estimate counts as depth 0. The estimate and GT must have
 // the same size, or the GT an integer multiple f of it (the GT is then sampled at (f u, f v), the
@@ -31,7 +32,12 @@ struct DepthMetricsOptions {
   // (needs the cameras' depth range; depth_num defaults to 192 when cam.txt lacks it).
   bool range_mask = false;
   int default_depth_num = 192;
-  double interval = 0.0;       // > 0 overrides the cameras' depth interval
+  // The depth interval of the interval metrics and the range mask is the cameras' interval times
+  // interval_scale: the scale inference used for its hypotheses (d_k = min + k * interval * s),
+  // so "1 interval" means one hypothesis step. The default matches `m3vs infer` and
+  // data::ViewOptions (1.06, M3VSNet/MVSNet DTU); 1 gives the raw cam.txt interval.
+  double interval_scale = 1.06;
+  double interval = 0.0;       // > 0: the (already scaled) interval, used as is for every view
   double error_map_max = 0.0;  // colour scale of the error PNGs; 0 = the largest threshold
   bool write_error_maps = true;
 
@@ -50,7 +56,8 @@ struct DepthViewMetrics {
   std::vector<int64_t> within_count, within_interval_count;
 };
 
-// One view. `confidence` may be empty; `interval` <= 0 disables the interval metrics and the
+// One view. `interval` is the interval the metrics use (already scaled); `confidence` may be
+// empty; `interval` <= 0 disables the interval metrics and the
 // range mask. *abs_error (optional) receives (H, W) CV_32FC1 |err|, NaN where not evaluated.
 // Throws DataError for mismatched sizes / types.
 DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& estimate,
@@ -81,7 +88,8 @@ cv::Mat ColorizeError(const cv::Mat& abs_error, double max_error);
 
 // Evaluates DEPTHS/depth_est/%08d.pfm (every file there; confidence/%08d.pfm when the option
 // asks for it) against `gt` = a scan folder (depth_gt/%08d.pfm, intervals from cams/) or a plain
-// folder of %08d.pfm. Writes <out_dir>/depth_metrics.json and, if enabled,
+// folder of %08d.pfm. The interval of view i is options.interval if > 0, else its cam.txt interval
+// times options.interval_scale (a plain GT folder has no cams: no interval metrics). Writes <out_dir>/depth_metrics.json and, if enabled,
 // <out_dir>/error_maps/%08d.png. Throws DataError for missing GT views.
 DepthMetrics EvaluateDepthFolder(const std::filesystem::path& depth_dir,
                                  const std::filesystem::path& gt,

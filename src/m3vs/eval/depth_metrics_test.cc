@@ -7,6 +7,8 @@
 #include <fstream>
 
 #include "m3vs/io/image.h"
+#include "m3vs/io/layout.h"
+#include "m3vs/io/mvsnet_cam.h"
 #include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
 
@@ -123,6 +125,56 @@ TEST(DepthMetrics, FolderEvaluationWritesJsonAndErrorMaps) {
   // A view without GT is a DataError.
   io::WritePfm(dir / "pred" / "depth_est" / "00000004.pfm", est);
   EXPECT_THROW(EvaluateDepthFolder(dir / "pred", dir / "gt", dir / "out", o), DataError);
+}
+
+// The interval of a scan's view is its cam interval times interval_scale (inference's hypothesis
+// step), for the interval metrics and the range mask alike.
+TEST(DepthMetrics, FolderEvaluationScalesTheCamInterval) {
+  const auto dir = m3vs::testing::CreateTestDir();
+  cv::Mat est, gt;
+  MakePair(&est, &gt);
+  gt.at<float>(0, 0) = est.at<float>(0, 0) = 429.f;  // error 0; inside the range only for s = 1
+  const io::ScanLayout scan{dir / "scan"};
+  io::WritePfm(scan.GtDepthPath(0), gt);
+  io::WritePfm(dir / "pred" / "depth_est" / "00000000.pfm", est);
+  io::MvsCamera cam;
+  cam.depth_min = 425;
+  cam.depth_interval = 2.5;
+  io::WriteMvsCamera(scan.CameraPath(0), cam);
+  DepthMetricsOptions o;
+  o.write_error_maps = false;
+  EXPECT_DOUBLE_EQ(o.interval_scale, 1.06);  // `m3vs infer`'s default
+  o.interval_scale = 1.0;
+  const DepthMetrics raw = EvaluateDepthFolder(dir / "pred", scan.root, dir / "out", o);
+  o.interval_scale = 2.0;
+  const DepthMetrics scaled = EvaluateDepthFolder(dir / "pred", scan.root, dir / "out", o);
+  EXPECT_DOUBLE_EQ(raw.views[0].interval, 2.5);
+  EXPECT_DOUBLE_EQ(scaled.views[0].interval, 5.0);
+  // Errors 0, 1, 2, 3, 5, 9, -4, 8.5: <= 1 and 3 intervals of 2.5, then of 5.
+  EXPECT_DOUBLE_EQ(raw.within_interval_mean[0], 3 / 8.0);
+  EXPECT_DOUBLE_EQ(raw.within_interval_mean[1], 6 / 8.0);
+  EXPECT_DOUBLE_EQ(scaled.within_interval_mean[0], 6 / 8.0);
+  EXPECT_DOUBLE_EQ(scaled.within_interval_mean[1], 8 / 8.0);
+  // Scaling the interval by 2 = doubling the interval thresholds at scale 1.
+  o.interval_scale = 1.0;
+  o.interval_thresholds = {2.0, 6.0};
+  const DepthMetrics doubled = EvaluateDepthFolder(dir / "pred", scan.root, dir / "out", o);
+  EXPECT_EQ(doubled.within_interval_mean, scaled.within_interval_mean);
+  // The scale-independent metrics do not change.
+  EXPECT_EQ(raw.within_mean, scaled.within_mean);
+  // Range mask: gt 429 > 425 + 2.5 is kept at s = 1, but not > 425 + 5 at s = 2.
+  o.interval_thresholds = {1.0, 3.0};
+  o.range_mask = true;
+  EXPECT_EQ(EvaluateDepthFolder(dir / "pred", scan.root, dir / "out", o).pixels, 8);
+  o.interval_scale = 2.0;
+  EXPECT_EQ(EvaluateDepthFolder(dir / "pred", scan.root, dir / "out", o).pixels, 7);
+  // An explicit --interval is the scaled interval already.
+  o.range_mask = false;
+  o.interval = 2.5;
+  EXPECT_DOUBLE_EQ(EvaluateDepthFolder(dir / "pred", scan.root, dir / "out", o).views[0].interval,
+                   2.5);
+  o.interval_scale = 0;
+  EXPECT_THROW(o.Check(), InvalidArgument);
 }
 
 }  // namespace

@@ -134,6 +134,34 @@ fs::path DtuReconstructionPath(const fs::path& dir, const std::string& method, i
   return dir / (method + name);
 }
 
+std::vector<fs::path> DtuReconstructionCandidates(const fs::path& dir,
+                                                  const std::string& method,
+                                                  int scan) {
+  char padded[32];
+  std::snprintf(padded, sizeof(padded), "scan%03d", scan);
+  const std::string plain = "scan" + std::to_string(scan);
+  std::vector<fs::path> out = {DtuReconstructionPath(dir, method, scan),
+                               dir / plain / "cloud.ply",
+                               dir / (plain + ".ply")};
+  if (plain != padded) {  // scans >= 100 have one name
+    out.push_back(dir / padded / "cloud.ply");
+    out.push_back(dir / (std::string(padded) + ".ply"));
+  }
+  return out;
+}
+
+fs::path FindDtuReconstruction(const fs::path& dir, const std::string& method, int scan) {
+  const std::vector<fs::path> candidates = DtuReconstructionCandidates(dir, method, scan);
+  std::error_code ec;
+  for (const fs::path& p : candidates) {
+    if (fs::is_regular_file(p, ec)) return p;
+  }
+  std::string tried;
+  for (const fs::path& p : candidates) tried += "\n  " + p.string();
+  throw DataError("no reconstruction of scan " + std::to_string(scan) + " in " + dir.string() +
+                  "; tried:" + tried);
+}
+
 DtuSummary SummarizeDtu(const std::vector<DtuResult>& results) {
   DtuSummary s;
   for (const DtuResult& r : results) {

@@ -83,6 +83,19 @@ std::filesystem::path DtuReconstructionPath(const std::filesystem::path& dir,
                                             const std::string& method,
                                             int scan);
 
+// The files a batch evaluation (eval-dtu --pred-dir DIR) accepts for scan N, in the order they
+// are tried: DIR/<method>%03d_l3.ply (the DTU convention), then what m3vs writes:
+// DIR/scanN/cloud.ply (m3vs reconstruct --out DIR/scanN), DIR/scanN.ply (m3vs fuse --out), and
+// the same with a zero-padded scan%03d name.
+std::vector<std::filesystem::path> DtuReconstructionCandidates(const std::filesystem::path& dir,
+                                                               const std::string& method,
+                                                               int scan);
+// The first existing file of DtuReconstructionCandidates; DataError listing every name tried
+// when there is none.
+std::filesystem::path FindDtuReconstruction(const std::filesystem::path& dir,
+                                            const std::string& method,
+                                            int scan);
+
 // Mean over scans of the per-scan means (the DTU leaderboard numbers).
 struct DtuSummary {
   double accuracy = 0.0, completeness = 0.0, overall = 0.0;

@@ -22,6 +22,16 @@
 #include "m3vs/util/system.h"
 
 namespace m3vs::infer {
+
+DepthOutput ParseDepthOutput(const std::string& name) {
+  if (name == "initial") return DepthOutput::kInitial;
+  if (name == "refined") return DepthOutput::kRefined;
+  throw InvalidArgument("unknown depth output '" + name + "' (initial or refined)");
+}
+
+const char* DepthOutputName(DepthOutput output) {
+  return output == DepthOutput::kInitial ? "initial" : "refined";
+}
 namespace {
 
 namespace fs = std::filesystem;
@@ -64,7 +74,7 @@ std::string InferOptions::ToString() const {
   std::ostringstream os;
   os << "device=" << device << " precision=" << model::ToString(precision)
      << " tile_size=" << tile_size << " depth_chunk=" << depth_chunk
-     << " depth_output=" << (depth_output == DepthOutput::kInitial ? "initial" : "refined")
+     << " depth_output=" << DepthOutputName(depth_output)
      << " write_normals=" << write_normals << " write_previews=" << write_previews;
   return os.str();
 }

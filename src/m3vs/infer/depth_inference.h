@@ -20,6 +20,8 @@ enum class DepthOutput {
   kInitial,  // soft-argmin depth (what the release's eval.py writes)
   kRefined,  // normal-depth refined depth (paper §3.2)
 };
+DepthOutput ParseDepthOutput(const std::string& name);  // "initial" / "refined"
+const char* DepthOutputName(DepthOutput output);
 
 struct InferOptions {
   std::string device = "cpu";                               // "cpu", "cuda", "cuda:1"

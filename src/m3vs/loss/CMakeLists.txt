@@ -14,6 +14,7 @@ m3vs_add_test(loss_test TORCH SRCS
   loss_config_test.cc
   loss_test.cc
   pixel_sampler_test.cc
+  release_loss_test.cc
   vgg16_test.cc
   DEPS m3vs_loss
 )

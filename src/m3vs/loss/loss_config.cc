@@ -141,6 +141,10 @@ const std::map<std::string, Setter>& Setters() {
        [](auto& k, auto& v, auto* o) {
          o->colour_grid = ParseEnum(k, v, {ColourGrid::kOffset0, ColourGrid::kReleaseOffset1});
        }},
+      {"loss.valid_mask",
+       [](auto& k, auto& v, auto* o) {
+         o->valid_mask = ParseEnum(k, v, {ValidMask::kGeometric, ValidMask::kRelease});
+       }},
       {"loss.min_depth", [](auto& k, auto& v, auto* o) { o->min_depth = ParseConfigDouble(k, v); }},
   };
   return *setters;

@@ -26,6 +26,10 @@ std::string ToString(Penalty p) {
   return "?";
 }
 
+std::string ToString(ValidMask m) {
+  return m == ValidMask::kGeometric ? "geometric" : "release";
+}
+
 std::string ToString(ColourGrid g) {
   switch (g) {
     case ColourGrid::kOffset0:
@@ -77,6 +81,7 @@ LossOptions LossOptions::Release() {
   o.feature.depth_resampling = DepthResampling::kRelease;
   o.feature.release_layer22_intrinsics = true;
   o.colour_grid = ColourGrid::kReleaseOffset1;
+  o.valid_mask = ValidMask::kRelease;
   o.min_depth = 0.0;
   return o;
 }
@@ -146,7 +151,8 @@ std::string LossOptions::ToString() const {
      << ", release_layer22_intrinsics=" << Bool(feature.release_layer22_intrinsics)
      << "}, supervised={enabled=" << Bool(supervised.enabled) << ", weight=" << supervised.weight
      << ", penalty=" << loss::ToString(supervised.penalty)
-     << "}, colour_grid=" << loss::ToString(colour_grid) << ", min_depth=" << min_depth << ")";
+     << "}, colour_grid=" << loss::ToString(colour_grid)
+     << ", valid_mask=" << loss::ToString(valid_mask) << ", min_depth=" << min_depth << ")";
   return os.str();
 }
 

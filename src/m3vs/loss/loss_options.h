@@ -31,6 +31,16 @@ enum class DepthResampling {
   kRelease,  // F.interpolate(bilinear, align_corners=False, scale 2 or 1/2), as in the release.
 };
 
+// Which elements the photo, SSIM and feature terms average over.
+enum class ValidMask {
+  kGeometric,  // Reference pixels with depth > min_depth that project inside the source and in
+               // front of it, all channels (paper). Default.
+  kRelease,    // The release: every element whose sampled source value is > 0, per channel
+               // (colour or VGG activation), with no geometric test. Zero padding outside the
+               // source drops out, and so does an exactly-black colour or zero activation.
+               // Gradient term: the first element of each pair (the release's m[..., :-1]).
+};
+
 // SSIM variant.
 enum class SsimMode {
   kWindowed,      // 2-D windowed SSIM whose local statistics are weighted by the valid mask
@@ -108,10 +118,12 @@ struct LossOptions {
   FeatureOptions feature;
   SupervisedOptions supervised;
   ColourGrid colour_grid = ColourGrid::kOffset0;
+  ValidMask valid_mask = ValidMask::kGeometric;
   double min_depth = 1e-6;  // depth (reference and projected source z) must exceed this
 
   // The options that reproduce the released code's loss (SmoothL1 photo and features, 0.0067
-  // smoothness with alpha 1, strip SSIM, offset-1 colour, layer-22 intrinsics bug).
+  // smoothness with alpha 1, strip SSIM, offset-1 colour, layer-22 intrinsics bug, "sampled
+  // value > 0" masks). Which depth it sees is the trainer's train.loss_depth (release: initial).
   static LossOptions Release();
 
   // Distinct VGG layer indices the enabled feature term needs (empty if disabled), ascending.
@@ -126,5 +138,6 @@ std::string ToString(ColourGrid g);       // "offset0", "release_offset1"
 std::string ToString(DepthResampling r);  // "aligned", "release"
 std::string ToString(SsimMode m);         // "windowed", "release_strip"
 std::string ToString(SsimWindow w);       // "gaussian11", "box3"
+std::string ToString(ValidMask m);        // "geometric", "release"
 
 }  // namespace m3vs::loss

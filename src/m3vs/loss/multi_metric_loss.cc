@@ -30,6 +30,13 @@ at::Tensor DepthAtLayer(
   return r.squeeze(1);
 }
 
+// The mask the terms average over: per pixel from the geometry, or (the release) per element
+// where the sampled value is > 0. No gradient flows through either.
+at::Tensor ValidOf(const Reprojection& proj, const at::Tensor& warped, ValidMask rule) {
+  if (rule == ValidMask::kRelease) return (warped.detach() > 0).to(warped.dtype());
+  return proj.valid.unsqueeze(1).to(warped.dtype());
+}
+
 }  // namespace
 
 std::vector<std::pair<std::string, double>> LossResult::Scalars() const {
@@ -131,11 +138,12 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
     if (o.photo.enabled || o.ssim.enabled) {
       const auto proj = ProjectToSource(
           in.depth, k_grid.select(1, 0), k_grid.select(1, src), src_from_ref, h, w, o.min_depth);
-      const auto valid = proj.valid.unsqueeze(1).to(in.depth.dtype());  // (B, 1, h, w)
       const auto warped = SampleAtPixels(colours.select(1, src), proj.x, proj.y);
+      const auto valid = ValidOf(proj, warped, o.valid_mask);  // (B, 1 or 3, h, w)
       r.valid_fraction = r.valid_fraction + valid.mean() / static_cast<double>(v - 1);
       if (o.photo.enabled) {
-        const auto photo = PhotometricLoss(ref_colour, warped, valid, o.photo.penalty);
+        const auto photo =
+            PhotometricLoss(ref_colour, warped, valid, o.photo.penalty, o.valid_mask);
         r.photo_colour = r.photo_colour + photo.colour;
         if (o.photo.gradient_enabled) r.photo_gradient = r.photo_gradient + photo.gradient;
       }
@@ -163,8 +171,8 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
                                           fh,
                                           fw,
                                           o.min_depth);
-        const auto valid = proj.valid.unsqueeze(1).to(in.depth.dtype());
         const auto warped = SampleAtPixels(src_f, proj.x, proj.y);
+        const auto valid = ValidOf(proj, warped, o.valid_mask);
         r.feature_per_layer[l] = r.feature_per_layer[l] +
                                  MaskedMean(ApplyPenalty(ref_f - warped, o.feature.penalty), valid);
       }

@@ -33,7 +33,9 @@ at::Tensor PairY(const at::Tensor& m) {
 void CheckPair(const at::Tensor& ref, const at::Tensor& warped, const at::Tensor& valid) {
   CheckShape(ref, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "ref");
   CheckShape(warped, {ref.size(0), ref.size(1), ref.size(2), ref.size(3)}, "warped");
-  CheckShape(valid, {ref.size(0), 1, ref.size(2), ref.size(3)}, "valid");
+  CheckShape(valid, {ref.size(0), kAnyDim, ref.size(2), ref.size(3)}, "valid");
+  CheckArg(valid.size(1) == 1 || valid.size(1) == ref.size(1),
+           "loss: the valid mask must have 1 channel or as many as the maps");
   CheckArg(ref.size(2) >= 3 && ref.size(3) >= 3, "loss: maps must be at least 3 x 3 pixels");
 }
 
@@ -79,19 +81,25 @@ at::Tensor ApplyPenalty(const at::Tensor& diff, Penalty penalty) {
 }
 
 at::Tensor MaskedMean(const at::Tensor& values, const at::Tensor& mask) {
-  const auto count = mask.sum() * static_cast<double>(values.size(1));
+  // A per-pixel mask counts every channel; a per-element mask counts itself.
+  const auto count = mask.sum() * static_cast<double>(values.size(1) / mask.size(1));
   return (values * mask).sum() / count.clamp_min(1.0);
 }
 
 PhotoTerms PhotometricLoss(const at::Tensor& ref,
                            const at::Tensor& warped,
                            const at::Tensor& valid,
-                           Penalty penalty) {
+                           Penalty penalty,
+                           ValidMask pairs) {
   CheckPair(ref, warped, valid);
   PhotoTerms terms;
   terms.colour = MaskedMean(ApplyPenalty(ref - warped, penalty), valid);
-  terms.gradient = MaskedMean((DiffX(ref) - DiffX(warped)).abs(), PairX(valid)) +
-                   MaskedMean((DiffY(ref) - DiffY(warped)).abs(), PairY(valid));
+  const int64_t h = valid.size(2), w = valid.size(3);
+  const bool first = pairs == ValidMask::kRelease;
+  const auto pair_x = first ? valid.narrow(3, 0, w - 1) : PairX(valid);
+  const auto pair_y = first ? valid.narrow(2, 0, h - 1) : PairY(valid);
+  terms.gradient = MaskedMean((DiffX(ref) - DiffX(warped)).abs(), pair_x) +
+                   MaskedMean((DiffY(ref) - DiffY(warped)).abs(), pair_y);
   return terms;
 }
 

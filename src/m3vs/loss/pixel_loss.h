@@ -13,21 +13,24 @@ namespace m3vs::loss {
 // Elementwise penalty of a difference (kL1: |d|; kSmoothL1: Huber with beta 1).
 at::Tensor ApplyPenalty(const at::Tensor& diff, Penalty penalty);
 
-// sum(values * mask) / max(1, sum(mask) * C). values (B, C, h, w), mask (B, 1, h, w) float
-// {0, 1} -> () scalar.
+// Masks are (B, 1, h, w) per pixel (ValidMask::kGeometric) or (B, C, h, w) per element
+// (ValidMask::kRelease), float {0, 1}.
+// sum(values * mask) / max(1, number of valid elements). values (B, C, h, w) -> () scalar.
 at::Tensor MaskedMean(const at::Tensor& values, const at::Tensor& mask);
 
 struct PhotoTerms {
   at::Tensor colour;    // () mean over valid elements of penalty(I_ref - I'_src)
   at::Tensor gradient;  // () mean|d_x I_ref - d_x I'_src| + mean|d_y I_ref - d_y I'_src| over
-                        // pixel pairs whose both pixels are valid
+                        // pixel pairs whose both pixels are valid (kGeometric), or whose first
+                        // (lower-index) element is valid (kRelease, the release's m[..., :-1])
 };
 
-// ref, warped (B, C, h, w) float; valid (B, 1, h, w) float {0, 1}.
+// ref, warped (B, C, h, w) float; valid (B, 1 or C, h, w) float {0, 1}.
 PhotoTerms PhotometricLoss(const at::Tensor& ref,
                            const at::Tensor& warped,
                            const at::Tensor& valid,
-                           Penalty penalty);
+                           Penalty penalty,
+                           ValidMask pairs = ValidMask::kGeometric);
 
 // The normalised 2-D window: (k, k) float32 summing to 1 (k = 11 or 3).
 at::Tensor SsimWindowKernel(SsimWindow window, const at::TensorOptions& options);

@@ -5,6 +5,7 @@ m3vs_add_module(model TORCH SRCS
   fused_cost_volume.cc
   cost_regularization.cc
   normal_depth.cc
+  normal_depth_release.cc
   m3vsnet.cc
   checkpoint.cc
   DEPS m3vs_geometry m3vs_util

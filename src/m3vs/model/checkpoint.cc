@@ -164,6 +164,7 @@ M3vsNet LoadCheckpoint(const std::filesystem::path& path) {
     throw CheckpointError(path.string() + ": weights do not match the stored options (" +
                           e.what_without_backtrace() + ")");
   }
+  model->eval();  // a fresh module is in training mode; loaded weights are for inference
   return model;
 }
 
@@ -191,6 +192,7 @@ M3vsNet LoadModel(const std::filesystem::path& path, const M3vsNetOptions& optio
   if (native) return LoadCheckpoint(path);
   M3vsNet model(options_for_state_dict);
   LoadStateDict(*model, ReadStateDict(path));
+  model->eval();
   return model;
 }
 

@@ -46,10 +46,12 @@ void SaveCheckpoint(const std::filesystem::path& path,
                     const std::string& provenance = "");
 // The provenance text of a native checkpoint ("" when it has none). Throws CheckpointError.
 std::string ReadCheckpointProvenance(const std::filesystem::path& path);
-// Rebuilds a model with the stored options and weights, on CPU. Throws IoError / CheckpointError.
+// Rebuilds a model with the stored options and weights, on CPU, in eval mode (BatchNorm uses its
+// running statistics): loading is for inference; a caller that trains calls train() itself.
+// Throws IoError / CheckpointError.
 M3vsNet LoadCheckpoint(const std::filesystem::path& path);
 // Loads either format: a native checkpoint (options from the file) or a release-style state dict
-// (options = `options_for_state_dict`).
+// (options = `options_for_state_dict`). Like LoadCheckpoint, the model is in eval mode.
 M3vsNet LoadModel(const std::filesystem::path& path, const M3vsNetOptions& options_for_state_dict);
 
 }  // namespace m3vs::model

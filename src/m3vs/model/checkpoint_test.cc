@@ -133,6 +133,21 @@ TEST(CheckpointTest, NativeCheckpointKeepsOptionsAndWeights) {
   EXPECT_EQ(c->options().feature_net, FeatureNetKind::kPlain);
 }
 
+// Loading is for inference: the model comes back in eval mode (BatchNorm uses running statistics),
+// in both formats, even when it was saved in training mode.
+TEST(CheckpointTest, LoadedModelsAreInEvalMode) {
+  const auto dir = testing::CreateTestDir();
+  M3vsNet a;
+  a->train();
+  SaveCheckpoint(dir / "model.m3vs", a);
+  WriteStateDict(dir / "sd.pt", GetStateDict(*a));
+  EXPECT_FALSE(LoadCheckpoint(dir / "model.m3vs")->is_training());
+  EXPECT_FALSE(LoadModel(dir / "model.m3vs", M3vsNetOptions{})->is_training());
+  EXPECT_FALSE(LoadModel(dir / "sd.pt", M3vsNetOptions{})->is_training());
+  // eval() reaches the submodules too.
+  for (const auto& m : LoadCheckpoint(dir / "model.m3vs")->modules()) EXPECT_FALSE(m->is_training());
+}
+
 // The paper's feature net saves and loads like the others, and its checkpoint names it.
 TEST(CheckpointTest, PaperFeatureNetRoundTrips) {
   const auto dir = testing::CreateTestDir();

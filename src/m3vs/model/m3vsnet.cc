@@ -79,7 +79,9 @@ std::string ShortestDouble(double x) {
 std::string M3vsNetOptions::ToString() const {
   std::ostringstream os;
   os << "feature_net=" << model::ToString(feature_net) << " normal_depth=" << normal_depth
-     << " alpha1=" << ShortestDouble(alpha1) << " return_prob_volume=" << return_prob_volume
+     << " alpha1=" << ShortestDouble(alpha1)
+     << " normal_depth_variant=" << model::ToString(normal_depth_variant)
+     << " return_prob_volume=" << return_prob_volume
      << " precision=" << model::ToString(precision) << " depth_chunk=" << depth_chunk
      << " tile_size=" << tile_size << " tile_margin=" << tile_margin;
   return os.str();
@@ -116,6 +118,8 @@ M3vsNetOptions M3vsNetOptions::Parse(const std::string& text) {
       } catch (const std::exception&) {
         throw InvalidArgument("M3vsNetOptions: alpha1 must be a number, got '" + value + "'");
       }
+    } else if (key == "normal_depth_variant") {
+      o.normal_depth_variant = ParseNormalDepthVariant(value);
     } else if (key == "return_prob_volume") {
       o.return_prob_volume = to_bool(key, value);
     } else if (key == "precision") {
@@ -329,10 +333,16 @@ M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
   prob = at::Tensor();
   if (options_.normal_depth) {
     auto k_ref = k4.select(1, 0);
-    out.normals = DepthToNormals(out.depth, k_ref);
-    // Colours at 1/4 resolution as in the release's loss: pixels 1, 5, 9... (offset 1).
-    auto ref_color = images.select(1, 0).slice(2, 1, h, 4).slice(3, 1, w, 4).to(at::kFloat);
-    out.refined_depth = NormalsToDepth(out.depth, out.normals, k_ref, ref_color, options_.alpha1);
+    if (options_.normal_depth_variant == NormalDepthVariant::kRelease) {
+      out.normals = DepthToNormalsRelease(out.depth, k_ref);
+      out.refined_depth = NormalsToDepthRelease(out.depth, out.normals, k_ref);
+    } else {
+      out.normals = DepthToNormals(out.depth, k_ref);
+      // Colours at 1/4 resolution as in the release's loss: pixels 1, 5, 9... (offset 1).
+      auto ref_color = images.select(1, 0).slice(2, 1, h, 4).slice(3, 1, w, 4).to(at::kFloat);
+      out.refined_depth =
+          NormalsToDepth(out.depth, out.normals, k_ref, ref_color, options_.alpha1);
+    }
   }
   return out;
 }

@@ -12,6 +12,7 @@
 #include "m3vs/geometry/projection.h"
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/feature_net.h"
+#include "m3vs/model/normal_depth.h"
 #include "m3vs/model/fused_cost_volume.h"
 
 namespace m3vs::model {
@@ -40,6 +41,9 @@ struct M3vsNetOptions {
   bool normal_depth = true;
   // Edge-aware weight exp(-alpha1 |grad I|) of the depth refinement (paper: 0.1).
   double alpha1 = 0.1;
+  // Which refinement: the paper's, or the release's code as it runs (normal_depth.h). Does not
+  // change the parameters. The release's loss never sees it (train.loss_depth: initial).
+  NormalDepthVariant normal_depth_variant = NormalDepthVariant::kPaper;
   // Also return the probability volume (B, D, H/4, W/4).
   bool return_prob_volume = false;
   // Compute precision of the feature net and the 3-D U-Net (training and inference).

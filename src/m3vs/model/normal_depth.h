@@ -11,7 +11,17 @@
 
 #include <ATen/core/Tensor.h>
 
+#include <string>
+
 namespace m3vs::model {
+
+// Which normal-depth refinement the model computes (model.normal_depth_variant).
+enum class NormalDepthVariant {
+  kPaper,    // DepthToNormals + NormalsToDepth below (the paper's Eqs. 3-7). Default.
+  kRelease,  // The released code as it runs (DepthToNormalsRelease + NormalsToDepthRelease).
+};
+std::string ToString(NormalDepthVariant v);                        // "paper", "release"
+NormalDepthVariant ParseNormalDepthVariant(const std::string& name);  // InvalidArgument otherwise
 
 // Camera-frame unit normals of a depth map.
 //   depth (B, H, W) (> 0 where valid), intrinsics (B, 3, 3) at the depth map's resolution
@@ -40,5 +50,25 @@ at::Tensor NormalsToDepth(const at::Tensor& depth,
                           const at::Tensor& intrinsics,
                           const at::Tensor& image,
                           double alpha1 = 0.1);
+
+// The release's compute_normal_by_depth (released-code-notes 4.1): with the point map P and the
+// interior differences dx0 = C - L, dx1 = C - R, dy0 = U - C, dy1 = D - C, d(x0y0) = UL - C,
+// d(x0y1) = C - DL, d(x1y0) = UR - C, d(x1y1) = C - DR, n = normalize(sum of the 4 normalised
+// cross products dx1 x dy1, dx0 x dy0, d(x0y1) x d(x0y0), d(x1y0) x d(x1y1)) (normalize: / max(|v|,
+// 1e-12)); border pixels get 0. depth (B, H, W), intrinsics (B, 3, 3) -> (B, 3, H, W).
+at::Tensor DepthToNormalsRelease(const at::Tensor& depth, const at::Tensor& intrinsics);
+
+// The release's compute_depth_by_normal as it runs (released-code-notes 4.2): each interior centre
+// c predicts the depth of its 8 neighbours q from its tangent plane, z = d_c (n_c . r(c)) /
+// (n_c . r(q)) (r(p) = ((x - cx)/fx, (y - cy)/fy, 1); an exact 0 denominator gets +1e-3; the
+// x1 / y1 predictions use the y0 denominator), and the predictions are written, in the order x0,
+// y0, x1, y1, x0y0, x1y0, x0y1, x1y1, into ONE copy of the depth (the release's aliasing). Its
+// edge-aware weights then cancel, so the result is that map: inside, the upper-left neighbour's
+// plane; rows 0-1 the lower-left's, columns 0-1 the upper-right's, the 2x2 corner the lower-
+// right's. The image does not matter. depth (B, H, W), normals (B, 3, H, W) from
+// DepthToNormalsRelease, intrinsics (B, 3, 3) -> (B, H, W).
+at::Tensor NormalsToDepthRelease(const at::Tensor& depth,
+                                 const at::Tensor& normals,
+                                 const at::Tensor& intrinsics);
 
 }  // namespace m3vs::model

@@ -2,10 +2,17 @@
 
 #include <ATen/ATen.h>
 
+#include <torch/serialize.h>
+
 #include <cmath>
+#include <cstdlib>
+#include <string>
+#include <vector>
 
 #include "m3vs/geometry/projection.h"
+#include "m3vs/model/m3vsnet.h"
 #include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
 
 #include "tests/testing.h"
 
@@ -170,6 +177,60 @@ TEST(NormalsToDepthTest, RejectsBadShapes) {
   EXPECT_THROW(NormalsToDepth(depth, normals, TestK(), at::rand({1, 3, kH, kW}), -1.0),
                InvalidArgument);
   EXPECT_THROW(DepthToNormals(at::ones({kH, kW}), TestK()), InvalidArgument);
+}
+
+// The release variant against a Python re-creation of the release's compute_normal_by_depth and
+// compute_depth_by_normal as they run (tools/release_reference_loss.py: aliased writes and the
+// edge-aware weighted sum included), on a slanted, noisy 16 x 20 depth map.
+TEST(NormalDepthRelease, MatchesThePythonRelease) {
+  if (std::system("/usr/bin/python3 -c 'import torch' > /dev/null 2>&1") != 0)
+    GTEST_SKIP() << "/usr/bin/python3 with torch not available";
+  const auto dir = testing::CreateTestDir();
+  const std::string cmd = "/usr/bin/python3 " +
+                          (testing::SourceDir() / "tools" / "release_reference_loss.py").string() +
+                          " " + dir.string() + " > /dev/null 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  const std::string bytes = ReadFileToString(dir / "release_loss.pt");
+  const auto d = torch::pickle_load(std::vector<char>(bytes.begin(), bytes.end())).toGenericDict();
+  const at::Tensor depth = d.at("depth").toTensor();
+  at::Tensor k4 = d.at("intrinsics").toTensor().select(1, 0).clone();
+  k4.narrow(1, 0, 2).div_(4);
+  const at::Tensor normals = DepthToNormalsRelease(depth, k4);
+  EXPECT_ALLCLOSE(normals, d.at("normals_release").toTensor(), 1e-5, 1e-5);
+  const at::Tensor refined = NormalsToDepthRelease(depth, normals, k4);
+  EXPECT_ALLCLOSE(refined, d.at("refined_release").toTensor(), 1e-5, 1e-3);
+  // It differs from the paper's refinement of the same depth (which this test would not pass).
+  const at::Tensor colour = d.at("imgs").toTensor().select(1, 0).slice(2, 1, 64, 4).slice(3, 1, 80, 4);
+  const at::Tensor paper = NormalsToDepth(depth, DepthToNormals(depth, k4), k4, colour, 0.1);
+  EXPECT_GT((paper - refined).abs().max().item<double>(), 0.1);
+}
+
+// The variant is a model option: stored in checkpoints (ToString / Parse), paper by default, and
+// the model's refined depth follows it.
+TEST(NormalDepthRelease, IsAModelOption) {
+  M3vsNetOptions o;
+  EXPECT_EQ(o.normal_depth_variant, NormalDepthVariant::kPaper);
+  o.normal_depth_variant = NormalDepthVariant::kRelease;
+  EXPECT_EQ(M3vsNetOptions::Parse(o.ToString()).normal_depth_variant, NormalDepthVariant::kRelease);
+  // Options written before the key existed read as the paper's.
+  EXPECT_EQ(M3vsNetOptions::Parse("normal_depth=1").normal_depth_variant, NormalDepthVariant::kPaper);
+  EXPECT_THROW(ParseNormalDepthVariant("other"), InvalidArgument);
+  torch::manual_seed(2);
+  M3vsNet net(o);
+  net->eval();
+  const at::Tensor images = at::rand({1, 2, 3, 32, 64});
+  const at::Tensor k = at::tensor({50.0f, 0.0f, 32.0f, 0.0f, 50.0f, 16.0f, 0.0f, 0.0f, 1.0f})
+                           .view({1, 1, 3, 3})
+                           .expand({1, 2, 3, 3});
+  const at::Tensor e = at::eye(4).view({1, 1, 4, 4}).repeat({1, 2, 1, 1});
+  const at::Tensor dv = at::linspace(2.0, 3.0, 8).view({1, 8});
+  torch::NoGradGuard no_grad;
+  const M3vsNetOutput out = net->forward(images, k, e, dv);
+  at::Tensor k_ref = k.select(1, 0).clone();  // K of the 1/4 grid: rows 0 and 1 / 4
+  k_ref.narrow(1, 0, 2).div_(4);
+  const at::Tensor expected =
+      NormalsToDepthRelease(out.depth, DepthToNormalsRelease(out.depth, k_ref), k_ref);
+  EXPECT_ALLCLOSE(out.refined_depth, expected, 1e-5, 1e-5);
 }
 
 }  // namespace

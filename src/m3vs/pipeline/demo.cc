@@ -24,8 +24,8 @@ synth::SynthOptions DemoOptions::DefaultSynth() {
 
 ReconstructOptions DemoOptions::DefaultReconstruct() {
   ReconstructOptions ro;
-  ro.num_depth = 48;
-  ro.interval_scale = 4.24;
+  ro.view.num_depths = 48;
+  ro.view.interval_scale = 4.24;
   ro.infer.depth_output = infer::DepthOutput::kRefined;
   ro.fusion.num_sources = 6;
   return ro;
@@ -63,7 +63,8 @@ DemoReport RunRealDemo(const DemoOptions& o) {
   WriteSummaryPages(report.reconstruction,
                     "m3vs demo --real",
                     "Strecha Herz-Jesus-P8 (8 real photographs, 768x512, ground-truth cameras; "
-                    "CVPR 2008), reconstructed by " + checkpoint.string() +
+                    "CVPR 2008), reconstructed by " +
+                        checkpoint.string() +
                         " and scored against its sparse points (SIFT tracks triangulated with "
                         "the GT cameras). No model was trained on this scan.");
   report.seconds = timer.Seconds();

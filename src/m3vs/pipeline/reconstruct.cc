@@ -48,9 +48,7 @@ cv::Mat RenderCloud(const io::PointCloud& cloud, const io::MvsCamera& cam, cv::S
 }  // namespace
 
 void ReconstructOptions::Check() const {
-  CheckArg(views >= 2, "views must be at least 2");
-  CheckArg(num_depth >= 8 && num_depth % 8 == 0, "num_depth must be a positive multiple of 8");
-  CheckArg(interval_scale > 0, "interval_scale must be positive");
+  view.Check();
   infer.Check();
   fusion.Check();
 }
@@ -71,9 +69,9 @@ ReconstructReport Reconstruct(const fs::path& scan,
   if (options.adapt_steps > 0) {
     train::AdaptOptions a = options.adapt;
     a.steps = options.adapt_steps;
-    a.views = options.views;
-    a.num_depth = options.num_depth;
-    a.interval_scale = options.interval_scale;
+    a.views = options.view.num_views;
+    a.num_depth = options.view.num_depths;
+    a.interval_scale = options.view.interval_scale;
     a.threads = options.threads;
     if (a.work_dir.empty()) a.work_dir = out / "adapt";
     Timer adapt_timer;
@@ -84,12 +82,7 @@ ReconstructReport Reconstruct(const fs::path& scan,
   // 1. Depth maps.
   data::ScanDatasetOptions d;
   d.scans = {scan};
-  d.views.num_views = options.views;
-  d.views.num_depths = options.num_depth;
-  d.views.interval_scale = options.interval_scale;
-  d.views.resolution.bottom_crop = options.bottom_crop;
-  d.views.resolution.max_width = options.max_width;
-  d.views.resolution.max_height = options.max_height;
+  d.views = options.view;
   d.views.load_depth_gt = false;
   const data::ScanDataset dataset(d);
   model::M3vsNet net = infer::LoadInferenceModel(report.checkpoint);
@@ -158,7 +151,8 @@ ReconstructReport Reconstruct(const fs::path& scan,
   }
   if (options.evaluate && fs::is_directory(scan / "depth_gt")) {
     eval::DepthMetricsOptions mo;
-    mo.default_depth_num = options.num_depth;
+    mo.default_depth_num = options.view.num_depths;
+    mo.interval_scale = options.view.interval_scale;
     report.depth = eval::EvaluateDepthFolder(out, scan, out / "eval", mo);
     metrics["depth"] = eval::ToJson(*report.depth);
   }
@@ -189,19 +183,16 @@ ReconstructReport Reconstruct(const fs::path& scan,
   return report;
 }
 
-std::string SummaryTable(const ReconstructReport& r) {
-  std::ostringstream os;
+std::vector<std::pair<std::string, std::string>> SummaryRows(const ReconstructReport& r) {
+  std::vector<std::pair<std::string, std::string>> rows;
   auto row = [&](const std::string& name, const std::string& value) {
-    char line[200];
-    std::snprintf(line, sizeof(line), "  %-34s %s\n", name.c_str(), value.c_str());
-    os << line;
+    rows.emplace_back(name, value);
   };
   auto num = [](double v, const char* unit) {
     char b[64];
     std::snprintf(b, sizeof(b), "%.3f%s", v, unit);
     return std::string(b);
   };
-  os << "m3vs reconstruct: " << r.scan.string() << "\n";
   row("views", std::to_string(r.views));
   char fused[96];
   std::snprintf(fused, sizeof(fused), "%lld (confidence > %.3f)", static_cast<long long>(r.points),
@@ -247,6 +238,17 @@ std::string SummaryTable(const ReconstructReport& r) {
   }
   row("model", r.checkpoint.string());
   row("point cloud", r.cloud.string());
+  return rows;
+}
+
+std::string SummaryTable(const ReconstructReport& r) {
+  std::ostringstream os;
+  os << "m3vs reconstruct: " << r.scan.string() << "\n";
+  for (const auto& [name, value] : SummaryRows(r)) {
+    char line[200];
+    std::snprintf(line, sizeof(line), "  %-34s %s\n", name.c_str(), value.c_str());
+    os << line;
+  }
   return os.str();
 }
 

@@ -6,8 +6,10 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include "m3vs/data/dataset.h"
 #include "m3vs/eval/cloud_eval.h"
 #include "m3vs/eval/depth_metrics.h"
 #include "m3vs/eval/dtu_eval.h"
@@ -19,11 +21,8 @@
 namespace m3vs::pipeline {
 
 struct ReconstructOptions {
-  int views = 3;                 // V at inference (M3VSNet eval: 3)
-  int num_depth = 192;           // D
-  double interval_scale = 1.06;  // the cams' interval times this
-  int bottom_crop = 0;
-  int max_width = 0, max_height = 0;
+  // V = 3 (M3VSNet eval), D = 192, the cams' interval x 1.06, resolution; depth GT never loaded.
+  data::ViewOptions view;
   infer::InferOptions infer;     // device, precision, tiles; depth_output refined by default
   fusion::FusionOptions fusion;  // MVSNet filter: conf > min(0.8, scene median), < 1 px,
                                  // < 0.01, >= 3 sources
@@ -58,6 +57,9 @@ ReconstructReport Reconstruct(const std::filesystem::path& scan,
                               const std::filesystem::path& out,
                               const ReconstructOptions& options);
 
+// The figures as (name, value) rows, in the order of the table: the terminal table and the
+// HTML page show the same rows.
+std::vector<std::pair<std::string, std::string>> SummaryRows(const ReconstructReport& report);
 // The figures as a terminal table.
 std::string SummaryTable(const ReconstructReport& report);
 

@@ -326,4 +326,11 @@ SynthResult Synthesize(const SynthOptions& options, const fs::path& out) {
   return result;
 }
 
+SynthLayout ParseSynthLayout(const std::string& name) {
+  if (name == "scan") return SynthLayout::kScan;
+  if (name == "training") return SynthLayout::kTraining;
+  if (name == "both") return SynthLayout::kBoth;
+  throw InvalidArgument("unknown layout '" + name + "' (expected scan, training or both)");
+}
+
 }  // namespace m3vs::synth

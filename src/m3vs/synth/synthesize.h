@@ -19,6 +19,7 @@
 namespace m3vs::synth {
 
 enum class SynthLayout { kScan, kTraining, kBoth };
+SynthLayout ParseSynthLayout(const std::string& name);  // "scan", "training", "both"
 
 struct SynthOptions {
   SynthLayout layout = SynthLayout::kBoth;

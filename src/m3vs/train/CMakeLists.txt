@@ -12,7 +12,7 @@ m3vs_add_module(train TORCH SRCS
 )
 # The dataset adapter needs the data module (OpenCV), absent from the LibTorch-only build.
 if(NOT M3VS_TORCH_ONLY)
-  target_sources(m3vs_train PRIVATE adapt.cc dataset_source.cc)
+  target_sources(m3vs_train PRIVATE adapt.cc dataset_source.cc training_data.cc)
   target_link_libraries(m3vs_train PUBLIC m3vs_data)
 endif()
 if(TARGET gloo)
@@ -29,6 +29,9 @@ m3vs_add_test(train_test TORCH SRCS
   trainer_test.cc
   DEPS m3vs_train
 )
+if(TARGET train_test AND NOT M3VS_TORCH_ONLY)
+  target_sources(train_test PRIVATE training_data_test.cc)
+endif()
 # The profile test parses ToJson's output when the JSON library is there (not in M3VS_TORCH_ONLY).
 if(TARGET train_test AND TARGET nlohmann_json::nlohmann_json)
   target_link_libraries(train_test PRIVATE nlohmann_json::nlohmann_json)

@@ -211,6 +211,7 @@ model::M3vsNet LoadAnyModel(const std::filesystem::path& path,
     }
     model::M3vsNet net(options);
     LoadCheckpointWeights(path, *net);
+    net->eval();
     return net;
   }
   return model::LoadModel(path, fallback);

@@ -52,7 +52,8 @@ TrainState LoadCheckpointWeights(const std::filesystem::path& path, torch::nn::M
 
 // A model from any weights file: an m3vs model checkpoint (model::SaveCheckpoint), a training
 // checkpoint (SaveCheckpoint; options from its model options, runtime knobs from `fallback`),
-// or a release-style state dict (options = `fallback`). Throws CheckpointError / IoError.
+// or a release-style state dict (options = `fallback`). The model is in eval mode (as
+// model::LoadCheckpoint); callers that train call train(). Throws CheckpointError / IoError.
 model::M3vsNet LoadAnyModel(const std::filesystem::path& path,
                             const model::M3vsNetOptions& fallback = {});
 

@@ -5,6 +5,7 @@
 
 #include <fstream>
 
+#include "m3vs/model/m3vsnet.h"
 #include "m3vs/train/checkpoint.h"
 #include "m3vs/train/lr_schedule.h"
 #include "m3vs/util/errors.h"
@@ -103,6 +104,19 @@ TEST(Checkpoint, IncompatibleOrCorruptGivesClearErrors) {
   }
   EXPECT_THROW(LoadCheckpoint(dir / "trunc.ckpt", *a, opt, ""), CheckpointError);
   EXPECT_THROW(ReadTrainState(dir / "missing.ckpt"), IoError);
+}
+
+// A training checkpoint loads for inference in eval mode, like model::LoadCheckpoint.
+TEST(Checkpoint, LoadAnyModelReturnsEvalMode) {
+  const auto dir = testing::CreateTestDir();
+  model::M3vsNet net;
+  net->train();
+  torch::optim::Adam opt(net->parameters());
+  TrainState s;
+  s.model_options = net->options().ToString();
+  s.rng_state = CaptureRngState();
+  SaveCheckpoint(dir / "step_00000001.ckpt", *net, opt, s);
+  EXPECT_FALSE(LoadAnyModel(dir / "step_00000001.ckpt")->is_training());
 }
 
 }  // namespace

@@ -398,4 +398,10 @@ std::string ToJson(const ProfileResult& r) {
   return js.str();
 }
 
+ProfileMode ParseProfileMode(const std::string& name) {
+  if (name == "inference") return ProfileMode::kInference;
+  if (name == "train") return ProfileMode::kTrainStep;
+  throw InvalidArgument("unknown profile mode '" + name + "' (expected inference or train)");
+}
+
 }  // namespace m3vs::train

@@ -175,12 +175,14 @@ void ApplyModelConfig(const std::map<std::string, std::string>& values,
       options->normal_depth = ParseConfigBool(key, value);
     } else if (key == "model.alpha1") {
       options->alpha1 = ParseConfigDouble(key, value);
+    } else if (key == "model.normal_depth_variant") {
+      options->normal_depth_variant = model::ParseNormalDepthVariant(TrimSpaces(value));
     } else if (key == "model.precision") {
       options->precision = model::ParsePrecision(TrimSpaces(value));
     } else {
       throw InvalidArgument("unknown config key '" + key +
                             "' (model keys: model.feature_net, model.normal_depth, model.alpha1, "
-                            "model.precision)");
+                            "model.normal_depth_variant, model.precision)");
     }
   }
   options->Check();

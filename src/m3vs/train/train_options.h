@@ -62,8 +62,10 @@ struct DataOptions {
   int64_t crop_width = 0;            // train on crops of the scans' images (0 = whole images)
   int64_t crop_height = 0;
   int64_t crops_per_view = 1;        // crop windows per reference view (seeded by train.seed)
-  std::string train_list = "train.txt";  // relative to root unless absolute
-  std::string val_list = "val.txt";      // empty: no validation
+  // Scan lists (train/training_data.h FindListFile): the path as given (absolute, or relative to
+  // the current directory) if it exists, else relative to root; any file name.
+  std::string train_list = "train.txt";
+  std::string val_list = "val.txt";  // empty or not found: no validation
   int64_t batch_size = 4;            // paper: 4 (over 4 GPUs); global batch under DDP
   int64_t views = 3;                 // paper: one reference + two sources
   int64_t val_views = 3;

@@ -16,6 +16,7 @@
 #include "m3vs/train/lr_schedule.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/logging.h"
+#include "m3vs/util/metrics.h"
 #include "m3vs/util/progress.h"
 #include "m3vs/util/system.h"
 
@@ -207,14 +208,11 @@ StepRecord Trainer::Step(const TrainBatch& b, int64_t epoch, int64_t index) {
   model_->train();
   optimizer_->zero_grad();
   const model::M3vsNetOutput out = model_->forward(images, intrinsics, extrinsics, depth_values);
-  const bool supervised = config_.train.mode == TrainMode::kSupervised;
-  const bool use_refined =
-      !supervised && config_.train.loss_depth == LossDepth::kRefined && out.refined_depth.defined();
   loss::LossInputs in;
   in.images = images;
   in.intrinsics = intrinsics;
   in.extrinsics = extrinsics;
-  in.depth = use_refined ? out.refined_depth : out.depth;
+  in.depth = SelectLossDepth(out, config_.train);
   if (vgg_) in.features = &features;
   if (b.depth_gt.defined()) {
     in.depth_gt = b.depth_gt.to(device_);
@@ -345,6 +343,30 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
   return summary;
 }
 
+const at::Tensor& SelectLossDepth(const model::M3vsNetOutput& out, const TrainOptions& train) {
+  const bool use_refined = train.mode != TrainMode::kSupervised &&
+                           train.loss_depth == LossDepth::kRefined && out.refined_depth.defined();
+  return use_refined ? out.refined_depth : out.depth;
+}
+
+void AccumulateValidation(const at::Tensor& depth,
+                          const at::Tensor& gt,
+                          const at::Tensor& mask,
+                          ValidationRecord* v) {
+  const at::Tensor err =
+      (depth.cpu() - gt.cpu()).abs().masked_select(mask.cpu()).to(at::kFloat).contiguous();
+  const int64_t n = err.numel();
+  if (n == 0) return;
+  const float* e = err.data_ptr<float>();
+  // The same boundary as eval-depth: one shared definition of "within t".
+  const auto percent = [&](double t) { return 100.0 * CountWithin(e, n, t) / n; };
+  v->mae += err.to(at::kDouble).mean().item<double>();
+  v->within_2 += percent(2);
+  v->within_4 += percent(4);
+  v->within_8 += percent(8);
+  ++v->samples;
+}
+
 ValidationRecord Trainer::Validate(BatchSource& val, int64_t epoch) {
   ValidationRecord v;
   v.epoch = epoch;
@@ -360,16 +382,7 @@ ValidationRecord Trainer::Validate(BatchSource& val, int64_t epoch) {
     const at::Tensor depth = (out.refined_depth.defined() ? out.refined_depth : out.depth).cpu();
     const at::Tensor gt = b->depth_gt.cpu();
     const at::Tensor mask = (b->mask.defined() ? b->mask.cpu() > 0.5 : gt > 0) & (gt > 0);
-    for (int64_t i = 0; i < depth.size(0); ++i) {
-      const at::Tensor m = mask[i];
-      if (m.sum().item<int64_t>() == 0) continue;
-      const at::Tensor err = (depth[i] - gt[i]).abs().masked_select(m);
-      v.mae += err.mean().item<double>();
-      v.within_2 += (err < 2).to(at::kDouble).mean().item<double>() * 100;
-      v.within_4 += (err < 4).to(at::kDouble).mean().item<double>() * 100;
-      v.within_8 += (err < 8).to(at::kDouble).mean().item<double>() * 100;
-      ++v.samples;
-    }
+    for (int64_t i = 0; i < depth.size(0); ++i) AccumulateValidation(depth[i], gt[i], mask[i], &v);
   }
   if (v.samples > 0) {
     v.mae /= v.samples;

@@ -61,8 +61,20 @@ struct ValidationRecord {
   int64_t epoch = 0;
   int64_t samples = 0;
   double mae = 0;
-  double within_2 = 0, within_4 = 0, within_8 = 0;  // % of pixels with |error| < 2, 4, 8 units
+  // % of pixels with |error| <= 2, 4, 8 units (util/metrics.h WithinThreshold, as eval-depth).
+  double within_2 = 0, within_4 = 0, within_8 = 0;
 };
+
+// The depth the loss sees (train.loss_depth): the normal-refined depth when asked for and the
+// model computes it (unsupervised only), else the initial soft-argmin depth (the release).
+const at::Tensor& SelectLossDepth(const model::M3vsNetOutput& out, const TrainOptions& train);
+
+// Adds one image's metrics to `v` (sums; Validate divides by v->samples): `depth`, `gt` (H, W),
+// `mask` (H, W) bool. Images with no pixel in `mask` are skipped.
+void AccumulateValidation(const at::Tensor& depth,
+                          const at::Tensor& gt,
+                          const at::Tensor& mask,
+                          ValidationRecord* v);
 
 struct TrainSummary {
   int64_t steps_taken = 0;         // in this run (not counting a resumed checkpoint's)

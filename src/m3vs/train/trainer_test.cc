@@ -3,11 +3,14 @@
 
 #include <cmath>
 #include <fstream>
+#include <map>
+#include <regex>
 
 #include "m3vs/model/checkpoint.h"
 #include "m3vs/train/train_config.h"
 #include "m3vs/train/trainer.h"
 #include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
 #include "tests/testing.h"
 
 namespace m3vs::train {
@@ -83,6 +86,48 @@ std::vector<double> Totals(const TrainSummary& s) {
   std::vector<double> t;
   for (const auto& r : s.steps) t.push_back(r.scalars.at(0).second);
   return t;
+}
+
+// Training's "within t" uses the same boundary as eval-depth (|err| <= t, util/metrics.h): errors
+// of exactly 2, 4 and 8 count (the old "<" did not), masked pixels and empty images do not.
+TEST(Validation, WithinIncludesTheThresholdLikeEvalDepth) {
+  const at::Tensor gt = at::full({1, 6}, 500.0f);
+  const at::Tensor depth = gt + at::tensor({0.f, 2.f, -4.f, 8.f, 8.5f, 100.f}).view({1, 6});
+  at::Tensor mask = at::ones({1, 6}, at::kBool);
+  mask[0][5] = false;
+  ValidationRecord v;
+  AccumulateValidation(depth, gt, mask, &v);
+  AccumulateValidation(depth, gt, at::zeros({1, 6}, at::kBool), &v);  // skipped
+  EXPECT_EQ(v.samples, 1);
+  EXPECT_DOUBLE_EQ(v.mae, (0 + 2 + 4 + 8 + 8.5) / 5);
+  EXPECT_DOUBLE_EQ(v.within_2, 100.0 * 2 / 5);
+  EXPECT_DOUBLE_EQ(v.within_4, 100.0 * 3 / 5);
+  EXPECT_DOUBLE_EQ(v.within_8, 100.0 * 4 / 5);
+}
+
+// configs/release.json: the loss sees the initial depth (the release's refinement never reaches
+// its loss) and the release's "sampled value > 0" masks; the paper config sees the refined one.
+TEST(TrainConfig, ReleaseConfigFeedsTheInitialDepthToTheLoss) {
+  const std::string text = ReadFileToString(testing::SourceDir() / "configs" / "release.json");
+  std::map<std::string, std::string> values;  // flat scalars only (release.json has no arrays)
+  const std::regex pair(R"re("([^"]+)"\s*:\s*"?([^",\n]*)"?)re");
+  for (std::sregex_iterator it(text.begin(), text.end(), pair), end; it != end; ++it)
+    values[(*it)[1]] = (*it)[2];
+  TrainConfig release;
+  release.data.root = "unused";
+  ApplyTrainConfig(values, &release);
+  EXPECT_EQ(release.train.loss_depth, LossDepth::kInitial);
+  EXPECT_EQ(release.loss.valid_mask, loss::ValidMask::kRelease);
+  EXPECT_TRUE(release.model.normal_depth);  // computed (and logged), but not what the loss sees
+  EXPECT_EQ(release.model.normal_depth_variant, model::NormalDepthVariant::kRelease);
+  model::M3vsNetOutput out;
+  out.depth = at::full({1, 4, 4}, 500.0f);
+  out.refined_depth = at::full({1, 4, 4}, 510.0f);
+  EXPECT_TRUE(SelectLossDepth(out, release.train).is_same(out.depth));
+  TrainOptions paper;
+  EXPECT_TRUE(SelectLossDepth(out, paper).is_same(out.refined_depth));
+  paper.mode = TrainMode::kSupervised;
+  EXPECT_TRUE(SelectLossDepth(out, paper).is_same(out.depth));
 }
 
 TEST(TrainConfig, AppliesKeysAndRejectsUnknownOnes) {

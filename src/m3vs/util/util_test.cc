@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -9,6 +10,7 @@
 #include "m3vs/util/config_values.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+#include "m3vs/util/metrics.h"
 #include "m3vs/util/progress.h"
 #include "m3vs/util/system.h"
 #include "m3vs/util/tensor_checks.h"
@@ -19,6 +21,18 @@ namespace m3vs {
 namespace {
 
 namespace fs = std::filesystem;
+
+// "Within t" includes t itself (MVSNet TF's <=, 1 - MVSNet_pytorch's thres_error); NaN never.
+TEST(Metrics, WithinThresholdIncludesTheBoundary) {
+  EXPECT_TRUE(WithinThreshold(2.0, 2.0));
+  EXPECT_TRUE(WithinThreshold(1.999, 2.0));
+  EXPECT_FALSE(WithinThreshold(2.001, 2.0));
+  EXPECT_FALSE(WithinThreshold(std::nan(""), 2.0));
+  const float errors[] = {0.f, 2.f, 4.f, 8.f, 8.5f};
+  EXPECT_EQ(CountWithin(errors, 5, 2), 2);
+  EXPECT_EQ(CountWithin(errors, 5, 4), 3);
+  EXPECT_EQ(CountWithin(errors, 5, 8), 4);
+}
 
 TEST(Errors, FormatErrorNamesPathAndLine) {
   FormatError e("/x/cam.txt", 7, "expected 'intrinsic'");
