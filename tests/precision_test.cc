@@ -8,6 +8,7 @@
 #include "m3vs/data/scan_dataset.h"
 #include "m3vs/infer/depth_inference.h"
 #include "m3vs/synth/synthesize.h"
+
 #include "tests/testing.h"
 
 namespace m3vs {
@@ -60,7 +61,9 @@ TEST(Precision, BFloat16DepthWithinHalfAnIntervalOfFloat32) {
     const double initial = ShareWithin(bf16.depth, fp32.depth, 0.5 * interval);
     const double refined = ShareWithin(bf16.refined_depth, fp32.refined_depth, 0.5 * interval);
     std::printf("view %lld: within 0.5 interval: initial %.4f, refined %.4f\n",
-                static_cast<long long>(i), initial, refined);
+                static_cast<long long>(i),
+                initial,
+                refined);
     EXPECT_GE(initial, 0.99);
     EXPECT_GE(refined, 0.99);
   }

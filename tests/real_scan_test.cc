@@ -1,14 +1,14 @@
 // The real scan that ships in data/real (Strecha Herz-Jesus-P8): adaptation runs on it, resumes,
 // and the adapted model scores on its sparse points; bad scans stop with errors naming them.
 #include <gtest/gtest.h>
+#include <opencv2/core.hpp>
 
 #include <filesystem>
 #include <fstream>
-#include <opencv2/core.hpp>
 
+#include "m3vs/data/scan_dataset.h"
 #include "m3vs/eval/sparse_eval.h"
 #include "m3vs/infer/depth_inference.h"
-#include "m3vs/data/scan_dataset.h"
 #include "m3vs/io/image.h"
 #include "m3vs/io/layout.h"
 #include "m3vs/io/mvsnet_cam.h"
@@ -16,6 +16,7 @@
 #include "m3vs/train/adapt.h"
 #include "m3vs/train/checkpoint.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs {
@@ -83,15 +84,15 @@ TEST(RealScan, AdaptResumesAndTheAdaptedModelScoresOnSparsePoints) {
   opts.show_progress = false;
   opts.write_previews = false;
   infer::InferDataset(adapted, dataset, dir / "depths", opts);
-  const eval::SparsePoints sparse = eval::SparseFromFile(
-      RealScan() / "sparse_gt_tracks.txt", eval::ReadScanCams(RealScan()));
+  const eval::SparsePoints sparse =
+      eval::SparseFromFile(RealScan() / "sparse_gt_tracks.txt", eval::ReadScanCams(RealScan()));
   const eval::SparseEvalResult r =
       eval::EvaluateSparse(sparse, RealScan(), dir / "depths", nullptr, {});
   EXPECT_EQ(r.observations, 5303);
   EXPECT_EQ(r.rejects.outside_image + r.rejects.unknown_view + r.rejects.no_depth_map, 0);
   EXPECT_EQ(r.evaluated, 5303);
   ASSERT_EQ(r.depth.size(), 3u);
-  EXPECT_GT(r.depth[0].coverage, 0.99);  // every depth is valid at confidence > 0
+  EXPECT_GT(r.depth[0].coverage, 0.99);   // every depth is valid at confidence > 0
   EXPECT_LT(r.depth[0].median_rel, 0.5);  // within the depth range, so bounded
 }
 
@@ -123,8 +124,7 @@ TEST(RealScan, AdaptRefusesScansWithoutSourcesOrDepthRange) {
     train::AdaptToScan(odd, start, dir / "odd.ckpt", every);
     FAIL() << "expected a DataError";
   } catch (const DataError& e) {
-    EXPECT_NE(std::string(e.what()).find(odd_layout.ImagePath(source).string()),
-              std::string::npos)
+    EXPECT_NE(std::string(e.what()).find(odd_layout.ImagePath(source).string()), std::string::npos)
         << e.what();
   }
   EXPECT_FALSE(fs::exists(dir / "odd.ckpt"));

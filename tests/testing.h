@@ -28,4 +28,5 @@ bool CudaAvailable();
 
 }  // namespace m3vs::testing
 
-#define EXPECT_ALLCLOSE(a, b, rtol, atol) EXPECT_TRUE(::m3vs::testing::AllClose((a), (b), (rtol), (atol)))
+#define EXPECT_ALLCLOSE(a, b, rtol, atol) \
+  EXPECT_TRUE(::m3vs::testing::AllClose((a), (b), (rtol), (atol)))

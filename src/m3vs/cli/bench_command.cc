@@ -112,7 +112,6 @@ const Preset& FindPreset(const std::string& name) {
   throw InvalidArgument("unknown bench preset '" + name + "' (expected one of " + known + ")");
 }
 
-
 nlohmann::json EnvValue(const char* name) {
   const char* v = std::getenv(name);
   return v ? nlohmann::json(v) : nlohmann::json(nullptr);

@@ -63,7 +63,8 @@ int RunEvalDtuCommand(int argc, char** argv) {
   app.add_option("--obsmask", obsmask, "ObsMask%d_10.mat");
   app.add_option("--plane", plane, "Plane%d.mat");
   app.add_option("--scan", scan, "scan number (reported only)");
-  app.add_option("--pred-dir", pred_dir, "batch: folder of <method>%03d_l3.ply");
+  app.add_option(
+      "--pred-dir", pred_dir, "batch: folder of <prefix>%03d_l3.ply, scanN/cloud.ply or scanN.ply");
   app.add_option("--dtu", dtu, "batch: DTU 'MVS Data' folder");
   app.add_option("--scans", scans, "batch: scan numbers")->delimiter(',');
   app.add_option("--prefix", prefix, "batch: DTU file name prefix (<prefix>%03d_l3.ply)")

@@ -28,7 +28,8 @@ int RunSynthCommand(int argc, char** argv) {
                  "output folder (layout both: OUT/dtu_training and OUT/dtu_testing/scanN)")
       ->required();
   std::string layout = "both";
-  app.add_option("--layout", layout,
+  app.add_option("--layout",
+                 layout,
                  "scan (OUT/scanN), training (the DTU training layout at OUT) or both "
                  "(OUT/dtu_testing/scanN and OUT/dtu_training)")
       ->capture_default_str();

@@ -270,7 +270,8 @@ TEST(ScanDataset, CropsPerViewAreSeededWindowsAtTheImagesScale) {
     // No resize: K only shifts by the window's offset, and pixel (0, 0) is image (y0, x0).
     const float cx = s.intrinsics[0][0][2].item<float>(), cy = s.intrinsics[0][1][2].item<float>();
     EXPECT_FLOAT_EQ(s.intrinsics[0][0][0].item<float>(), 120.0f);
-    const int x0 = static_cast<int>(std::lround(50.0f - cx)), y0 = static_cast<int>(std::lround(35.0f - cy));
+    const int x0 = static_cast<int>(std::lround(50.0f - cx)),
+              y0 = static_cast<int>(std::lround(35.0f - cy));
     ASSERT_GE(x0, 0);
     ASSERT_LE(x0, 100 - 64);
     ASSERT_GE(y0, 0);

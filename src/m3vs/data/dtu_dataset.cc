@@ -12,9 +12,9 @@ namespace fs = std::filesystem;
 
 void DtuTrainingOptions::Check() const {
   CheckArg(!root.empty(), "DtuTrainingOptions: root is empty");
-  CheckArg(
-      !scans.empty() || !list_file.empty() || split == "train" || split == "val" || split == "test" || split == "all",
-      "DtuTrainingOptions: split must be train, val, test or all");
+  CheckArg(!scans.empty() || !list_file.empty() || split == "train" || split == "val" ||
+               split == "test" || split == "all",
+           "DtuTrainingOptions: split must be train, val, test or all");
   CheckArg(!lights.empty(), "DtuTrainingOptions: no lights");
   for (int l : lights) CheckArg(l >= 0 && l <= 6, "DtuTrainingOptions: lights are 0..6");
   views.Check();

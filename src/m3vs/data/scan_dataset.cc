@@ -71,8 +71,7 @@ ScanDataset::ScanDataset(ScanDatasetOptions options) : options_(std::move(option
     }
     if (items_.size() == first_item) {
       throw DataError(scan_dirs_[s].string() + ": scan " + name +
-                      " has no reference view with a source view in " +
-                      layout.PairPath().string());
+                      " has no reference view with a source view in " + layout.PairPath().string());
     }
     std::map<int, io::MvsCamera> cams;
     for (int v : needed) {
@@ -80,12 +79,11 @@ ScanDataset::ScanDataset(ScanDatasetOptions options) : options_(std::move(option
       const bool empty_range =
           !(cam.depth_interval > 0) || (cam.depth_max && !(*cam.depth_max > cam.depth_min));
       if (empty_range) {
-        throw DataError(layout.CameraPath(v).string() + ": scan " + name + " view " +
-                        std::to_string(v) + " has an empty depth range (DEPTH_MIN " +
-                        std::to_string(cam.depth_min) + ", DEPTH_INTERVAL " +
-                        std::to_string(cam.depth_interval) +
-                        (cam.depth_max ? ", DEPTH_MAX " + std::to_string(*cam.depth_max) : "") +
-                        ")");
+        throw DataError(
+            layout.CameraPath(v).string() + ": scan " + name + " view " + std::to_string(v) +
+            " has an empty depth range (DEPTH_MIN " + std::to_string(cam.depth_min) +
+            ", DEPTH_INTERVAL " + std::to_string(cam.depth_interval) +
+            (cam.depth_max ? ", DEPTH_MAX " + std::to_string(*cam.depth_max) : "") + ")");
       }
       cams[v] = cam;
     }

@@ -69,10 +69,10 @@ ViewTransform PlanViewTransform(int width, int height, const ResolutionOptions& 
   if (options.max_height > 0) t.resized_height = std::min(t.resized_height, options.max_height);
   t.sx = static_cast<double>(t.resized_width) / width;
   t.sy = static_cast<double>(t.resized_height) / h;
-  const int max_w = options.crop_width > 0 ? std::min(options.crop_width, t.resized_width)
-                                            : t.resized_width;
-  const int max_h = options.crop_height > 0 ? std::min(options.crop_height, t.resized_height)
-                                             : t.resized_height;
+  const int max_w =
+      options.crop_width > 0 ? std::min(options.crop_width, t.resized_width) : t.resized_width;
+  const int max_h =
+      options.crop_height > 0 ? std::min(options.crop_height, t.resized_height) : t.resized_height;
   t.width = max_w / options.multiple * options.multiple;
   t.height = max_h / options.multiple * options.multiple;
   CheckArg(t.width > 0 && t.height > 0,

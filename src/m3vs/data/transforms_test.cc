@@ -95,7 +95,7 @@ TEST(Transforms, ProjectionsFollowThePixelMap) {
 
 TEST(Transforms, CropWindowAtARelativePosition) {
   ResolutionOptions o;
-  o.crop_width = 70;  // -> 64 (multiple of 32)
+  o.crop_width = 70;   // -> 64 (multiple of 32)
   o.crop_height = 40;  // -> 32
   o.crop_u = 0.0;
   o.crop_v = 1.0;

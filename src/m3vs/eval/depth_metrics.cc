@@ -237,7 +237,8 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir,
         ComputeDepthViewMetrics(est, gt_depth, conf, interval, depth_min, depth_num, options, &err);
     m.id = id;
     if (options.write_error_maps)
-      io::WriteImage(out_dir / "error_maps" / (io::ViewFileStem(id) + ".png"), ColorizeError(err, max_error));
+      io::WriteImage(out_dir / "error_maps" / (io::ViewFileStem(id) + ".png"),
+                     ColorizeError(err, max_error));
     views.push_back(std::move(m));
   }
   DepthMetrics metrics = SummarizeDepthMetrics(std::move(views), options);

@@ -89,8 +89,9 @@ cv::Mat ColorizeError(const cv::Mat& abs_error, double max_error);
 // Evaluates DEPTHS/depth_est/%08d.pfm (every file there; confidence/%08d.pfm when the option
 // asks for it) against `gt` = a scan folder (depth_gt/%08d.pfm, intervals from cams/) or a plain
 // folder of %08d.pfm. The interval of view i is options.interval if > 0, else its cam.txt interval
-// times options.interval_scale (a plain GT folder has no cams: no interval metrics). Writes <out_dir>/depth_metrics.json and, if enabled,
-// <out_dir>/error_maps/%08d.png. Throws DataError for missing GT views.
+// times options.interval_scale (a plain GT folder has no cams: no interval metrics). Writes
+// <out_dir>/depth_metrics.json and, if enabled, <out_dir>/error_maps/%08d.png. Throws DataError for
+// missing GT views.
 DepthMetrics EvaluateDepthFolder(const std::filesystem::path& depth_dir,
                                  const std::filesystem::path& gt,
                                  const std::filesystem::path& out_dir,

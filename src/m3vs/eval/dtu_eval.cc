@@ -140,9 +140,8 @@ std::vector<fs::path> DtuReconstructionCandidates(const fs::path& dir,
   char padded[32];
   std::snprintf(padded, sizeof(padded), "scan%03d", scan);
   const std::string plain = "scan" + std::to_string(scan);
-  std::vector<fs::path> out = {DtuReconstructionPath(dir, method, scan),
-                               dir / plain / "cloud.ply",
-                               dir / (plain + ".ply")};
+  std::vector<fs::path> out = {
+      DtuReconstructionPath(dir, method, scan), dir / plain / "cloud.ply", dir / (plain + ".ply")};
   if (plain != padded) {  // scans >= 100 have one name
     out.push_back(dir / padded / "cloud.ply");
     out.push_back(dir / (std::string(padded) + ".ply"));

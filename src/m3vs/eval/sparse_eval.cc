@@ -44,8 +44,8 @@ Eigen::Vector3d BackProject(const io::MvsCamera& cam, double u, double v, double
 
 std::string Where(const SparseObservation& o, const std::string& source) {
   return source + (o.line > 0 ? ":" + std::to_string(o.line) : "") + " (view " +
-         std::to_string(o.view) + ", pixel " + io::FormatDouble(o.u) + " " +
-         io::FormatDouble(o.v) + ")";
+         std::to_string(o.view) + ", pixel " + io::FormatDouble(o.u) + " " + io::FormatDouble(o.v) +
+         ")";
 }
 
 }  // namespace
@@ -80,8 +80,10 @@ std::vector<SparseObservation> ReadSparseObservations(const fs::path& path) {
     if (tokens.empty()) continue;
     const int n = static_cast<int>(tokens.size());
     if (n != 4 && n != 5) {
-      throw FormatError(path, number, "expected 'view u v depth' or 'point view u v depth', got " +
-                                  std::to_string(n) + " fields");
+      throw FormatError(path,
+                        number,
+                        "expected 'view u v depth' or 'point view u v depth', got " +
+                            std::to_string(n) + " fields");
     }
     if (columns == 0) columns = n;
     if (n != columns) {
@@ -268,11 +270,11 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
       it = maps.emplace(o.view, std::move(m)).first;
     }
     const ViewMaps& m = it->second;
-    if (!(o.u >= -0.5 && o.v >= -0.5 && o.u < m.image.width - 0.5 &&
-          o.v < m.image.height - 0.5)) {
+    if (!(o.u >= -0.5 && o.v >= -0.5 && o.u < m.image.width - 0.5 && o.v < m.image.height - 0.5)) {
       ++r.rejects.outside_image;
-      note(o, ": outside the " + std::to_string(m.image.width) + "x" +
-                  std::to_string(m.image.height) + " image");
+      note(o,
+           ": outside the " + std::to_string(m.image.width) + "x" + std::to_string(m.image.height) +
+               " image");
       continue;
     }
     if (depth_dir.empty()) continue;
@@ -326,9 +328,8 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
   };
   if (!depth_dir.empty()) {
     for (double t : options.confidence_thresholds) {
-      r.depth.push_back(make_row(t, [t](const Sample& s) {
-        return s.confidence > t || (t <= 0 && s.confidence >= 0);
-      }));
+      r.depth.push_back(make_row(
+          t, [t](const Sample& s) { return s.confidence > t || (t <= 0 && s.confidence >= 0); }));
     }
     if (!options.fusion_masks.empty()) {
       r.fused = make_row(-1, [](const Sample& s) { return s.kept; });
@@ -391,15 +392,23 @@ nlohmann::json ToJson(const SparseEvalResult& r) {
 std::string SparseTable(const SparseEvalResult& r) {
   std::ostringstream os;
   char line[256];
-  std::snprintf(line, sizeof(line), "sparse points: %lld observations, %lld scored, median depth %.4g\n",
-                static_cast<long long>(r.observations), static_cast<long long>(r.evaluated),
+  std::snprintf(line,
+                sizeof(line),
+                "sparse points: %lld observations, %lld scored, median depth %.4g\n",
+                static_cast<long long>(r.observations),
+                static_cast<long long>(r.evaluated),
                 r.median_depth);
   os << line;
   if (!r.depth.empty()) {
-    os << "  conf >   coverage  median rel   <=0.5%    <=1%    <=2%    <=5%   <=1int  <=2int  <=4int\n";
+    os << "  conf >   coverage  median rel   <=0.5%    <=1%    <=2%    <=5%   <=1int  <=2int  "
+          "<=4int\n";
     for (const auto& row : r.depth) {
-      std::snprintf(line, sizeof(line), "  %6.2f   %7.1f%%  %9.3f%%", row.confidence,
-                    100 * row.coverage, 100 * row.median_rel);
+      std::snprintf(line,
+                    sizeof(line),
+                    "  %6.2f   %7.1f%%  %9.3f%%",
+                    row.confidence,
+                    100 * row.coverage,
+                    100 * row.median_rel);
       os << line;
       for (double v : row.within_pct) {
         std::snprintf(line, sizeof(line), " %6.1f%%", 100 * v);
@@ -413,8 +422,11 @@ std::string SparseTable(const SparseEvalResult& r) {
     }
   }
   if (r.fused) {
-    std::snprintf(line, sizeof(line), "  fused: %.1f%% of the observations kept, median rel %.3f%%",
-                  100 * r.fused->coverage, 100 * r.fused->median_rel);
+    std::snprintf(line,
+                  sizeof(line),
+                  "  fused: %.1f%% of the observations kept, median rel %.3f%%",
+                  100 * r.fused->coverage,
+                  100 * r.fused->median_rel);
     os << line;
     for (double v : r.fused->within_pct) {
       std::snprintf(line, sizeof(line), " %6.1f%%", 100 * v);
@@ -423,8 +435,11 @@ std::string SparseTable(const SparseEvalResult& r) {
     os << "\n";
   }
   if (r.cloud_points >= 0) {
-    std::snprintf(line, sizeof(line), "  cloud: %lld points; of %lld sparse points", 
-                  static_cast<long long>(r.cloud_points), static_cast<long long>(r.sparse_points));
+    std::snprintf(line,
+                  sizeof(line),
+                  "  cloud: %lld points; of %lld sparse points",
+                  static_cast<long long>(r.cloud_points),
+                  static_cast<long long>(r.sparse_points));
     os << line;
     for (size_t k = 0; k < r.tau.size(); ++k) {
       std::snprintf(line, sizeof(line), ", %.1f%% within %.4g", 100 * r.within_tau[k], r.tau[k]);

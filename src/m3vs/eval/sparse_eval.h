@@ -84,16 +84,16 @@ struct SparseEvalOptions {
 struct SparseDepthRow {
   double confidence = 0;  // threshold
   int64_t covered = 0;
-  double coverage = 0;    // covered / evaluated observations
-  double median_rel = 0;  // NaN when nothing is covered
+  double coverage = 0;                         // covered / evaluated observations
+  double median_rel = 0;                       // NaN when nothing is covered
   std::vector<double> within_pct, within_int;  // shares of the covered
 };
 
 struct SparseRejects {
-  int64_t unknown_view = 0;    // view not in the scan's cams
-  int64_t outside_image = 0;   // pixel outside [0, W) x [0, H) of the view's image
-  int64_t no_depth_map = 0;    // view has no depth map in DEPTHS
-  std::string first_problem;   // the first rejected observation, with its line
+  int64_t unknown_view = 0;   // view not in the scan's cams
+  int64_t outside_image = 0;  // pixel outside [0, W) x [0, H) of the view's image
+  int64_t no_depth_map = 0;   // view has no depth map in DEPTHS
+  std::string first_problem;  // the first rejected observation, with its line
 };
 
 struct SparseEvalResult {

@@ -14,6 +14,7 @@
 #include "m3vs/io/mvsnet_cam.h"
 #include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::eval {
@@ -51,9 +52,7 @@ Scene MakeScene() {
   return s;
 }
 
-void WriteText(const fs::path& path, const std::string& text) {
-  std::ofstream(path) << text;
-}
+void WriteText(const fs::path& path, const std::string& text) { std::ofstream(path) << text; }
 
 TEST(SparseEval, CoverageErrorsAndRejectsPerConfidence) {
   const Scene s = MakeScene();
@@ -153,8 +152,7 @@ TEST(SparseEval, ColmapObservationsUseTheImageIdMap) {
   // Each observation's depth is z in its image's camera.
   const auto& o = sparse.observations.front();
   const io::ColmapImage& img = scene.model.images.at(scene.image_ids[o.view]);
-  const Eigen::Vector4d x =
-      img.CamFromWorld() * scene.model.points3d.at(o.point).xyz.homogeneous();
+  const Eigen::Vector4d x = img.CamFromWorld() * scene.model.points3d.at(o.point).xyz.homogeneous();
   EXPECT_NEAR(o.depth, x.z(), 1e-9);
   // COLMAP's xy is taken as stored (import-colmap copies K unchanged, so the cams agree with
   // it); this fixture stores K X + 0.5.

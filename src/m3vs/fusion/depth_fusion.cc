@@ -303,8 +303,8 @@ double SceneConfidenceThreshold(const std::vector<FusionView>& views,
     }
   }
   if (values.empty()) return options.confidence_threshold;
-  const size_t k = std::min(values.size() - 1,
-                            static_cast<size_t>(options.confidence_quantile * values.size()));
+  const size_t k =
+      std::min(values.size() - 1, static_cast<size_t>(options.confidence_quantile * values.size()));
   std::nth_element(values.begin(), values.begin() + k, values.end());
   return std::min(options.confidence_threshold, static_cast<double>(values[k]));
 }

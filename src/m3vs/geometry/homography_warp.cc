@@ -70,7 +70,7 @@ at::Tensor HomographyWarp(const at::Tensor& src_feature,
     auto src_from_ref = RelativeTransform(src_cam_from_world.to(opts), ref_cam_from_world.to(opts));
     auto rot = at::matmul(src_k,
                           at::matmul(src_from_ref.narrow(1, 0, 3).narrow(2, 0, 3),
-                                     Inverse3x3(ref_k)));                         // (B, 3, 3)
+                                     Inverse3x3(ref_k)));                          // (B, 3, 3)
     auto trans = at::matmul(src_k, src_from_ref.narrow(1, 0, 3).narrow(2, 3, 1));  // (B, 3, 1)
     auto rays = at::matmul(rot, PixelGrid(win, opts));                             // (B, 3, hw)
     auto depths = depth_values.to(opts).view({b, 1, d, 1});

@@ -42,7 +42,7 @@ at::Tensor DepthToCameraPoints(const at::Tensor& depth,
   PixelWindow win = window;
   win.width = w;
   win.height = h;
-  auto grid = PixelGrid(win, depth.options());                              // (3, HW)
+  auto grid = PixelGrid(win, depth.options());                             // (3, HW)
   auto rays = at::matmul(Inverse3x3(intrinsics.to(depth.dtype())), grid);  // (B, 3, HW)
   return (rays * depth.reshape({b, 1, h * w})).view({b, 3, h, w});
 }

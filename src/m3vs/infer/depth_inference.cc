@@ -1,4 +1,3 @@
-#include "m3vs/io/layout.h"
 #include "m3vs/infer/depth_inference.h"
 
 #include <ATen/ATen.h>
@@ -11,6 +10,7 @@
 #include <sstream>
 
 #include "m3vs/io/image.h"
+#include "m3vs/io/layout.h"
 #include "m3vs/io/pfm.h"
 #include "m3vs/io/visualize.h"
 #include "m3vs/model/checkpoint.h"
@@ -74,8 +74,8 @@ std::string InferOptions::ToString() const {
   std::ostringstream os;
   os << "device=" << device << " precision=" << model::ToString(precision)
      << " tile_size=" << tile_size << " depth_chunk=" << depth_chunk
-     << " depth_output=" << DepthOutputName(depth_output)
-     << " write_normals=" << write_normals << " write_previews=" << write_previews;
+     << " depth_output=" << DepthOutputName(depth_output) << " write_normals=" << write_normals
+     << " write_previews=" << write_previews;
   return os.str();
 }
 
@@ -135,9 +135,9 @@ InferSummary InferDataset(model::M3vsNet& net,
       constexpr int kPreviewWidth = 384;
       io::WriteImage(dir / "preview" / (name + "_depth.png"),
                      io::UpscaleToWidth(io::ColorizeMap(depth_mat, lo, hi), kPreviewWidth));
-      io::WriteImage(dir / "preview" / (name + "_confidence.png"),
-                     io::UpscaleToWidth(io::ColorizeMap(confidence_mat, 0.0, 1.0, false),
-                                        kPreviewWidth));
+      io::WriteImage(
+          dir / "preview" / (name + "_confidence.png"),
+          io::UpscaleToWidth(io::ColorizeMap(confidence_mat, 0.0, 1.0, false), kPreviewWidth));
     }
     ++summary.views;
     progress.Tick(1, dataset.Describe(i));

@@ -18,7 +18,8 @@ std::string Join(const std::string& prefix, const std::string& key) {
 
 void FlattenJson(const nlohmann::json& j, const std::string& prefix, FlatConfig* out) {
   if (j.is_object()) {
-    for (auto it = j.begin(); it != j.end(); ++it) FlattenJson(it.value(), Join(prefix, it.key()), out);
+    for (auto it = j.begin(); it != j.end(); ++it)
+      FlattenJson(it.value(), Join(prefix, it.key()), out);
   } else if (j.is_array()) {
     std::string s;
     for (size_t i = 0; i < j.size(); ++i) {
@@ -81,7 +82,8 @@ ConfigFormat ConfigFormatFromPath(const std::filesystem::path& path) {
   throw InvalidArgument(path.string() + ": config files must be .json, .yaml/.yml or .toml");
 }
 
-FlatConfig ParseConfig(const std::string& text, ConfigFormat format,
+FlatConfig ParseConfig(const std::string& text,
+                       ConfigFormat format,
                        const std::filesystem::path& path) {
   FlatConfig out;
   switch (format) {
@@ -106,7 +108,8 @@ FlatConfig ParseConfig(const std::string& text, ConfigFormat format,
       try {
         FlattenToml(toml::parse(text, path.string()), "", &out);
       } catch (const toml::parse_error& e) {
-        throw FormatError(path, static_cast<int>(e.source().begin.line),
+        throw FormatError(path,
+                          static_cast<int>(e.source().begin.line),
                           "invalid TOML: " + std::string(e.description()));
       }
       break;

@@ -20,7 +20,8 @@ ConfigFormat ConfigFormatFromPath(const std::filesystem::path& path);
 
 // Reads and flattens; FormatError (with the parser's line) on syntax errors.
 FlatConfig ReadConfigFile(const std::filesystem::path& path);
-FlatConfig ParseConfig(const std::string& text, ConfigFormat format,
+FlatConfig ParseConfig(const std::string& text,
+                       ConfigFormat format,
                        const std::filesystem::path& path_for_errors);
 
 // Applies "key=value" overrides (the CLI's --set), InvalidArgument when '=' is missing.

@@ -1,6 +1,7 @@
+#include "m3vs/io/config_file.h"
+
 #include <gtest/gtest.h>
 
-#include "m3vs/io/config_file.h"
 #include "m3vs/util/errors.h"
 
 namespace m3vs::io {
@@ -11,15 +12,18 @@ TEST(ConfigFile, JsonYamlTomlAgree) {
   const FlatConfig json = ParseConfig(
       R"({"train": {"lr": 0.001, "milestones": [1, 3, 5, 7], "mode": "unsupervised"},
           "loss": {"ssim": {"enabled": false}}})",
-      ConfigFormat::kJson, "a.json");
+      ConfigFormat::kJson,
+      "a.json");
   const FlatConfig yaml = ParseConfig(
       "train:\n  lr: 0.001\n  milestones: [1, 3, 5, 7]\n  mode: unsupervised\n"
       "loss:\n  ssim:\n    enabled: false\n",
-      ConfigFormat::kYaml, "a.yaml");
+      ConfigFormat::kYaml,
+      "a.yaml");
   const FlatConfig toml = ParseConfig(
       "[train]\nlr = 0.001\nmilestones = [1, 3, 5, 7]\nmode = \"unsupervised\"\n"
       "[loss.ssim]\nenabled = false\n",
-      ConfigFormat::kToml, "a.toml");
+      ConfigFormat::kToml,
+      "a.toml");
   EXPECT_EQ(json.at("train.milestones"), "1,3,5,7");
   EXPECT_EQ(json.at("loss.ssim.enabled"), "false");
   EXPECT_EQ(json.at("train.mode"), "unsupervised");

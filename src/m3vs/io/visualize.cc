@@ -16,9 +16,16 @@ bool Valid(float v, bool zero_is_invalid) {
   return std::isfinite(v) && (!zero_is_invalid || v > 0);
 }
 
-const cv::Scalar kPalette[] = {{31, 119, 180},  {255, 127, 14}, {44, 160, 44},  {214, 39, 40},
-                               {148, 103, 189}, {140, 86, 75},  {227, 119, 194}, {127, 127, 127},
-                               {188, 189, 34},  {23, 190, 207}};
+const cv::Scalar kPalette[] = {{31, 119, 180},
+                               {255, 127, 14},
+                               {44, 160, 44},
+                               {214, 39, 40},
+                               {148, 103, 189},
+                               {140, 86, 75},
+                               {227, 119, 194},
+                               {127, 127, 127},
+                               {188, 189, 34},
+                               {23, 190, 207}};
 
 }  // namespace
 
@@ -94,13 +101,25 @@ cv::Mat DrawLineChart(const std::vector<ChartSeries>& series, const ChartOptions
     std::snprintf(label, sizeof(label), "%.3g", o.log_y ? std::pow(10.0, fy) : fy);
     cv::putText(img, label, {5, yy + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, axis, 1, cv::LINE_AA);
     std::snprintf(label, sizeof(label), "%.4g", fx);
-    cv::putText(img, label, {xx - 15, plot.y + plot.height + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
-                axis, 1, cv::LINE_AA);
+    cv::putText(img,
+                label,
+                {xx - 15, plot.y + plot.height + 18},
+                cv::FONT_HERSHEY_SIMPLEX,
+                0.4,
+                axis,
+                1,
+                cv::LINE_AA);
   }
   cv::rectangle(img, plot, axis, 1);
   cv::putText(img, o.title, {left, 25}, cv::FONT_HERSHEY_SIMPLEX, 0.6, axis, 1, cv::LINE_AA);
-  cv::putText(img, o.x_label + "   (y: " + o.y_label + (o.log_y ? ", log" : "") + ")",
-              {left, o.height - 12}, cv::FONT_HERSHEY_SIMPLEX, 0.45, axis, 1, cv::LINE_AA);
+  cv::putText(img,
+              o.x_label + "   (y: " + o.y_label + (o.log_y ? ", log" : "") + ")",
+              {left, o.height - 12},
+              cv::FONT_HERSHEY_SIMPLEX,
+              0.45,
+              axis,
+              1,
+              cv::LINE_AA);
   for (size_t k = 0; k < series.size(); ++k) {
     const cv::Scalar colour = kPalette[k % 10];
     const auto& s = series[k];
@@ -116,10 +135,16 @@ cv::Mat DrawLineChart(const std::vector<ChartSeries>& series, const ChartOptions
       prev = p, have = true;
     }
     const int ly = top + 18 + 18 * static_cast<int>(k);
-    cv::line(img, {plot.x + plot.width - 150, ly - 4}, {plot.x + plot.width - 130, ly - 4}, colour,
-             2);
-    cv::putText(img, s.name, {plot.x + plot.width - 125, ly}, cv::FONT_HERSHEY_SIMPLEX, 0.45,
-                axis, 1, cv::LINE_AA);
+    cv::line(
+        img, {plot.x + plot.width - 150, ly - 4}, {plot.x + plot.width - 130, ly - 4}, colour, 2);
+    cv::putText(img,
+                s.name,
+                {plot.x + plot.width - 125, ly},
+                cv::FONT_HERSHEY_SIMPLEX,
+                0.45,
+                axis,
+                1,
+                cv::LINE_AA);
   }
   return img;
 }

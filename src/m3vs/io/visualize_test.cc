@@ -1,8 +1,9 @@
+#include "m3vs/io/visualize.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 
-#include "m3vs/io/visualize.h"
 #include "m3vs/util/errors.h"
 
 namespace m3vs::io {
@@ -34,7 +35,8 @@ TEST(Visualize, LineChartDrawsSeries) {
   // The first series' colour (31, 119, 180) appears in the plot.
   int coloured = 0;
   for (int r = 0; r < img.rows; ++r) {
-    for (int c = 0; c < img.cols; ++c) coloured += img.at<cv::Vec3b>(r, c) == cv::Vec3b(31, 119, 180);
+    for (int c = 0; c < img.cols; ++c)
+      coloured += img.at<cv::Vec3b>(r, c) == cv::Vec3b(31, 119, 180);
   }
   EXPECT_GT(coloured, 100);
   EXPECT_THROW(DrawLineChart({ChartSeries{"bad", {0, 1}, {1}}}, o), InvalidArgument);

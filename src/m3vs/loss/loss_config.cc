@@ -58,11 +58,13 @@ const std::map<std::string, Setter>& Setters() {
            throw InvalidArgument(k + ": expected paper or release, got '" + v + "'");
          }
        }},
-      {"loss.gamma_pixel", [](auto& k, auto& v, auto* o) { o->gamma_pixel = ParseConfigDouble(k, v); }},
+      {"loss.gamma_pixel",
+       [](auto& k, auto& v, auto* o) { o->gamma_pixel = ParseConfigDouble(k, v); }},
       {"loss.gamma_feature",
        [](auto& k, auto& v, auto* o) { o->gamma_feature = ParseConfigDouble(k, v); }},
       {"loss.photo.enabled", [](auto& k, auto& v, auto* o) { o->photo.enabled = ParseBool(k, v); }},
-      {"loss.photo.weight", [](auto& k, auto& v, auto* o) { o->photo.weight = ParseConfigDouble(k, v); }},
+      {"loss.photo.weight",
+       [](auto& k, auto& v, auto* o) { o->photo.weight = ParseConfigDouble(k, v); }},
       {"loss.photo.penalty",
        [](auto& k, auto& v, auto* o) {
          o->photo.penalty = ParseEnum(k, v, {Penalty::kL1, Penalty::kSmoothL1});
@@ -72,7 +74,8 @@ const std::map<std::string, Setter>& Setters() {
       {"loss.photo.gradient.weight",
        [](auto& k, auto& v, auto* o) { o->photo.gradient_weight = ParseConfigDouble(k, v); }},
       {"loss.ssim.enabled", [](auto& k, auto& v, auto* o) { o->ssim.enabled = ParseBool(k, v); }},
-      {"loss.ssim.weight", [](auto& k, auto& v, auto* o) { o->ssim.weight = ParseConfigDouble(k, v); }},
+      {"loss.ssim.weight",
+       [](auto& k, auto& v, auto* o) { o->ssim.weight = ParseConfigDouble(k, v); }},
       {"loss.ssim.mode",
        [](auto& k, auto& v, auto* o) {
          o->ssim.mode = ParseEnum(k, v, {SsimMode::kWindowed, SsimMode::kReleaseStrip});

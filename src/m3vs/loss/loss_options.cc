@@ -26,9 +26,7 @@ std::string ToString(Penalty p) {
   return "?";
 }
 
-std::string ToString(ValidMask m) {
-  return m == ValidMask::kGeometric ? "geometric" : "release";
-}
+std::string ToString(ValidMask m) { return m == ValidMask::kGeometric ? "geometric" : "release"; }
 
 std::string ToString(ColourGrid g) {
   switch (g) {

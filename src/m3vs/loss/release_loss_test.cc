@@ -60,8 +60,8 @@ TEST(ReleaseLoss, PresetMatchesThePythonReleaseOnOneBatch) {
   ASSERT_EQ(r.feature_per_layer.size(), 3u);
   const char* names[3] = {"feat8_loss", "feat15_loss", "feat22_loss"};
   for (int l = 0; l < 3; ++l) {
-    EXPECT_NEAR(r.feature_per_layer[l].item<double>(), Value(ref, names[l]),
-                near(Value(ref, names[l])))
+    EXPECT_NEAR(
+        r.feature_per_layer[l].item<double>(), Value(ref, names[l]), near(Value(ref, names[l])))
         << names[l];
   }
   EXPECT_NEAR(r.feature.item<double>(), Value(ref, "perceptual"), near(Value(ref, "perceptual")));

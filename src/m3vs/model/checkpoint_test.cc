@@ -145,7 +145,8 @@ TEST(CheckpointTest, LoadedModelsAreInEvalMode) {
   EXPECT_FALSE(LoadModel(dir / "model.m3vs", M3vsNetOptions{})->is_training());
   EXPECT_FALSE(LoadModel(dir / "sd.pt", M3vsNetOptions{})->is_training());
   // eval() reaches the submodules too.
-  for (const auto& m : LoadCheckpoint(dir / "model.m3vs")->modules()) EXPECT_FALSE(m->is_training());
+  for (const auto& m : LoadCheckpoint(dir / "model.m3vs")->modules())
+    EXPECT_FALSE(m->is_training());
 }
 
 // The paper's feature net saves and loads like the others, and its checkpoint names it.

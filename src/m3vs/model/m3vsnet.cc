@@ -81,9 +81,9 @@ std::string M3vsNetOptions::ToString() const {
   os << "feature_net=" << model::ToString(feature_net) << " normal_depth=" << normal_depth
      << " alpha1=" << ShortestDouble(alpha1)
      << " normal_depth_variant=" << model::ToString(normal_depth_variant)
-     << " return_prob_volume=" << return_prob_volume
-     << " precision=" << model::ToString(precision) << " depth_chunk=" << depth_chunk
-     << " tile_size=" << tile_size << " tile_margin=" << tile_margin;
+     << " return_prob_volume=" << return_prob_volume << " precision=" << model::ToString(precision)
+     << " depth_chunk=" << depth_chunk << " tile_size=" << tile_size
+     << " tile_margin=" << tile_margin;
   return os.str();
 }
 
@@ -340,8 +340,7 @@ M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
       out.normals = DepthToNormals(out.depth, k_ref);
       // Colours at 1/4 resolution as in the release's loss: pixels 1, 5, 9... (offset 1).
       auto ref_color = images.select(1, 0).slice(2, 1, h, 4).slice(3, 1, w, 4).to(at::kFloat);
-      out.refined_depth =
-          NormalsToDepth(out.depth, out.normals, k_ref, ref_color, options_.alpha1);
+      out.refined_depth = NormalsToDepth(out.depth, out.normals, k_ref, ref_color, options_.alpha1);
     }
   }
   return out;

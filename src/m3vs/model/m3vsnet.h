@@ -12,8 +12,8 @@
 #include "m3vs/geometry/projection.h"
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/feature_net.h"
-#include "m3vs/model/normal_depth.h"
 #include "m3vs/model/fused_cost_volume.h"
+#include "m3vs/model/normal_depth.h"
 
 namespace m3vs::model {
 

@@ -20,7 +20,7 @@ enum class NormalDepthVariant {
   kPaper,    // DepthToNormals + NormalsToDepth below (the paper's Eqs. 3-7). Default.
   kRelease,  // The released code as it runs (DepthToNormalsRelease + NormalsToDepthRelease).
 };
-std::string ToString(NormalDepthVariant v);                        // "paper", "release"
+std::string ToString(NormalDepthVariant v);                           // "paper", "release"
 NormalDepthVariant ParseNormalDepthVariant(const std::string& name);  // InvalidArgument otherwise
 
 // Camera-frame unit normals of a depth map.

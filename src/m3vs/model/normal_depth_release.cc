@@ -52,9 +52,9 @@ at::Tensor DepthToNormalsRelease(const at::Tensor& depth, const at::Tensor& intr
   const auto dy0 = Window(p, 0, 1) - c, dy1 = Window(p, 2, 1) - c;
   const auto dx0y0 = Window(p, 0, 0) - c, dx0y1 = c - Window(p, 2, 0);
   const auto dx1y0 = Window(p, 0, 2) - c, dx1y1 = c - Window(p, 2, 2);
-  const auto n = Normalize(Normalize(at::cross(dx1, dy1, 1)) + Normalize(at::cross(dx0, dy0, 1)) +
-                           Normalize(at::cross(dx0y1, dx0y0, 1)) +
-                           Normalize(at::cross(dx1y0, dx1y1, 1)));
+  const auto n =
+      Normalize(Normalize(at::cross(dx1, dy1, 1)) + Normalize(at::cross(dx0, dy0, 1)) +
+                Normalize(at::cross(dx0y1, dx0y0, 1)) + Normalize(at::cross(dx1y0, dx1y1, 1)));
   return at::constant_pad_nd(n, {1, 1, 1, 1}, 0.0);
 }
 
@@ -87,9 +87,14 @@ at::Tensor NormalsToDepthRelease(const at::Tensor& depth,
   const auto numerator = ray_dot(0, 0);
   const auto y0 = dot(0, -1);
   // (prediction, row offset, column offset) in the release's write order; x1 and y1 use y0.
-  const std::vector<std::tuple<at::Tensor, int64_t, int64_t>> writes = {
-      {dot(-1, 0), 0, -1}, {y0, -1, 0}, {y0, 0, 1}, {y0, 1, 0},
-      {dot(-1, -1), -1, -1}, {dot(1, -1), -1, 1}, {dot(-1, 1), 1, -1}, {dot(1, 1), 1, 1}};
+  const std::vector<std::tuple<at::Tensor, int64_t, int64_t>> writes = {{dot(-1, 0), 0, -1},
+                                                                        {y0, -1, 0},
+                                                                        {y0, 0, 1},
+                                                                        {y0, 1, 0},
+                                                                        {dot(-1, -1), -1, -1},
+                                                                        {dot(1, -1), -1, 1},
+                                                                        {dot(-1, 1), 1, -1},
+                                                                        {dot(1, 1), 1, 1}};
   at::Tensor out = depth.clone();
   for (const auto& [denominator, dr, dc] : writes) {
     // The centres (1..h-2, 1..w-2) write at (centre + offset).

@@ -1,7 +1,6 @@
 #include "m3vs/model/normal_depth.h"
 
 #include <ATen/ATen.h>
-
 #include <torch/serialize.h>
 
 #include <cmath>
@@ -200,7 +199,8 @@ TEST(NormalDepthRelease, MatchesThePythonRelease) {
   const at::Tensor refined = NormalsToDepthRelease(depth, normals, k4);
   EXPECT_ALLCLOSE(refined, d.at("refined_release").toTensor(), 1e-5, 1e-3);
   // It differs from the paper's refinement of the same depth (which this test would not pass).
-  const at::Tensor colour = d.at("imgs").toTensor().select(1, 0).slice(2, 1, 64, 4).slice(3, 1, 80, 4);
+  const at::Tensor colour =
+      d.at("imgs").toTensor().select(1, 0).slice(2, 1, 64, 4).slice(3, 1, 80, 4);
   const at::Tensor paper = NormalsToDepth(depth, DepthToNormals(depth, k4), k4, colour, 0.1);
   EXPECT_GT((paper - refined).abs().max().item<double>(), 0.1);
 }
@@ -213,7 +213,8 @@ TEST(NormalDepthRelease, IsAModelOption) {
   o.normal_depth_variant = NormalDepthVariant::kRelease;
   EXPECT_EQ(M3vsNetOptions::Parse(o.ToString()).normal_depth_variant, NormalDepthVariant::kRelease);
   // Options written before the key existed read as the paper's.
-  EXPECT_EQ(M3vsNetOptions::Parse("normal_depth=1").normal_depth_variant, NormalDepthVariant::kPaper);
+  EXPECT_EQ(M3vsNetOptions::Parse("normal_depth=1").normal_depth_variant,
+            NormalDepthVariant::kPaper);
   EXPECT_THROW(ParseNormalDepthVariant("other"), InvalidArgument);
   torch::manual_seed(2);
   M3vsNet net(o);

@@ -195,7 +195,10 @@ std::vector<std::pair<std::string, std::string>> SummaryRows(const ReconstructRe
   };
   row("views", std::to_string(r.views));
   char fused[96];
-  std::snprintf(fused, sizeof(fused), "%lld (confidence > %.3f)", static_cast<long long>(r.points),
+  std::snprintf(fused,
+                sizeof(fused),
+                "%lld (confidence > %.3f)",
+                static_cast<long long>(r.points),
                 r.fusion_confidence);
   row("fused points", fused);
   if (r.adapt_seconds > 0) row("time adapt", num(r.adapt_seconds, " s"));
@@ -219,20 +222,29 @@ std::vector<std::pair<std::string, std::string>> SummaryRows(const ReconstructRe
     for (const auto& d : r.sparse->depth) {
       char label[64], value[96];
       std::snprintf(label, sizeof(label), "sparse: coverage, conf > %.2f", d.confidence);
-      std::snprintf(value, sizeof(value), "%.1f %%, median rel. error %.3f %%", 100 * d.coverage,
+      std::snprintf(value,
+                    sizeof(value),
+                    "%.1f %%, median rel. error %.3f %%",
+                    100 * d.coverage,
                     100 * d.median_rel);
       row(label, value);
     }
     if (r.sparse->fused) {
       char value[96];
-      std::snprintf(value, sizeof(value), "%.1f %% kept, median rel. error %.3f %%",
-                    100 * r.sparse->fused->coverage, 100 * r.sparse->fused->median_rel);
+      std::snprintf(value,
+                    sizeof(value),
+                    "%.1f %% kept, median rel. error %.3f %%",
+                    100 * r.sparse->fused->coverage,
+                    100 * r.sparse->fused->median_rel);
       row("sparse: fused depths", value);
     }
     for (size_t k = 0; k < r.sparse->tau.size(); ++k) {
       char label[64];
-      std::snprintf(label, sizeof(label), "sparse within tau %.1f %% (%.4g)",
-                    100 * r.sparse->tau[k] / r.sparse->median_depth, r.sparse->tau[k]);
+      std::snprintf(label,
+                    sizeof(label),
+                    "sparse within tau %.1f %% (%.4g)",
+                    100 * r.sparse->tau[k] / r.sparse->median_depth,
+                    r.sparse->tau[k]);
       row(label, num(100 * r.sparse->within_tau[k], " %"));
     }
   }

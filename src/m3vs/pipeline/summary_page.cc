@@ -34,11 +34,20 @@ std::string Html(const std::string& text) {
   out.reserve(text.size());
   for (char c : text) {
     switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += c;
     }
   }
   return out;
@@ -100,7 +109,8 @@ std::vector<std::string> PreviewViews(const fs::path& out) {
 
 }  // namespace
 
-int64_t WriteCloudViewer(const io::PointCloud& cloud, const fs::path& dir,
+int64_t WriteCloudViewer(const io::PointCloud& cloud,
+                         const fs::path& dir,
                          const CloudViewerOptions& options) {
   options.Check();
   std::vector<size_t> finite;
@@ -172,8 +182,10 @@ int64_t WriteCloudViewer(const io::PointCloud& cloud, const fs::path& dir,
   return n;
 }
 
-void WriteSummaryPages(const ReconstructReport& r, const std::string& title,
-                       const std::string& notes, const SummaryPageOptions& options) {
+void WriteSummaryPages(const ReconstructReport& r,
+                       const std::string& title,
+                       const std::string& notes,
+                       const SummaryPageOptions& options) {
   options.viewer.Check();
   const std::string table = SummaryTable(r);
   const auto rows = SummaryRows(r);

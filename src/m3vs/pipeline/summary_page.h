@@ -31,15 +31,18 @@ struct SummaryPageOptions {
 // Writes DIR/cloud.js (the cloud as `window.M3VS_CLOUD = {...JSON...};`: positions as base64
 // uint16 per axis over the bounding box, colours as base64 uint8 RGB) and DIR/viewer.js.
 // Non-finite points are dropped. Returns the number of points written (0: no viewer to show).
-int64_t WriteCloudViewer(const io::PointCloud& cloud, const std::filesystem::path& dir,
+int64_t WriteCloudViewer(const io::PointCloud& cloud,
+                         const std::filesystem::path& dir,
                          const CloudViewerOptions& options = {});
 
 // Writes OUT/summary.md and OUT/summary.html: the figures (an HTML table), the 3D view of the
 // fused cloud (OUT/viewer/; a "no points" message for an empty cloud), and the depth,
 // confidence and error maps of a few views (OUT/preview/, OUT/eval/error_maps/).
 // summary.html#viewer-only shows the 3D view alone, filling the window.
-void WriteSummaryPages(const ReconstructReport& report, const std::string& title,
-                       const std::string& notes, const SummaryPageOptions& options = {});
+void WriteSummaryPages(const ReconstructReport& report,
+                       const std::string& title,
+                       const std::string& notes,
+                       const SummaryPageOptions& options = {});
 
 // viewer.js, built into the library (generated viewer_js.cc) so that an installed m3vs needs no
 // source tree.

@@ -133,8 +133,9 @@ AdaptReport AdaptToScan(const fs::path& scan,
   const size_t n = s.steps.size(), w = std::min<size_t>(10, n);
   r.first_loss = mean_loss(0, w);
   r.last_loss = mean_loss(n - w, n);
-  model::SaveCheckpoint(out, trainer.model(), "adapted by m3vs adapt to " + scan.string() +
-                                                  "\n" + trainer.Provenance());
+  model::SaveCheckpoint(out,
+                        trainer.model(),
+                        "adapted by m3vs adapt to " + scan.string() + "\n" + trainer.Provenance());
   r.checkpoint = out;
   return r;
 }

@@ -5,11 +5,12 @@
 // Each step is one reference view and its first V - 1 pair.txt sources, cropped to
 // crop_width x crop_height at the images' own scale (the same window in every view; 64 windows
 // per view an epoch, drawn from a generator seeded by `seed`, whatever the bound, so a rerun
-// with a larger --steps continues exactly what one longer run would have done). Adam at a constant `lr`. Bounded by `steps` (total,
-// counting a resumed run's) and/or `minutes` (this run). Checkpoints go to `work_dir`; a run
-// finds the newest one there and continues it, so an interrupted adaptation (Ctrl-C, SIGTERM:
-// the current step finishes and a checkpoint is written) resumes where it stopped.
-// Not part of the LibTorch-only build (it reads scans through the data module).
+// with a larger --steps continues exactly what one longer run would have done). Adam at a constant
+// `lr`. Bounded by `steps` (total, counting a resumed run's) and/or `minutes` (this run).
+// Checkpoints go to `work_dir`; a run finds the newest one there and continues it, so an
+// interrupted adaptation (Ctrl-C, SIGTERM: the current step finishes and a checkpoint is written)
+// resumes where it stopped. Not part of the LibTorch-only build (it reads scans through the data
+// module).
 #pragma once
 
 #include <cstdint>
@@ -22,10 +23,10 @@
 namespace m3vs::train {
 
 struct AdaptOptions {
-  int64_t steps = 150;   // total steps (0: bounded by minutes only)
-  double minutes = 0;    // wall time of this run (0: bounded by steps only)
-  int views = 3;         // V
-  int num_depth = 192;   // D
+  int64_t steps = 150;  // total steps (0: bounded by minutes only)
+  double minutes = 0;   // wall time of this run (0: bounded by steps only)
+  int views = 3;        // V
+  int num_depth = 192;  // D
   double interval_scale = 1.0;
   int crop_width = 384, crop_height = 256;  // 0: whole images
   double lr = 1e-4;

@@ -64,8 +64,10 @@ TrainState ReadState(torch::serialize::InputArchive& ar, const std::filesystem::
 }
 
 // torch::nn::Module::load silently accepts tensors of another shape; this checks every one.
-void LoadModuleChecked(torch::nn::Module& module, torch::serialize::InputArchive& ar,
-                       const std::string& prefix, const std::filesystem::path& path) {
+void LoadModuleChecked(torch::nn::Module& module,
+                       torch::serialize::InputArchive& ar,
+                       const std::string& prefix,
+                       const std::filesystem::path& path) {
   torch::NoGradGuard no_grad;
   auto load = [&](const std::string& name, at::Tensor& target, bool is_buffer) {
     at::Tensor value;

@@ -16,15 +16,15 @@ namespace m3vs::train {
 
 // Everything besides the weights that `--resume` needs to continue exactly.
 struct TrainState {
-  int64_t epoch = 0;               // 0-based epoch the next step belongs to
-  int64_t step_in_epoch = 0;       // batches of `epoch` already consumed
-  int64_t global_step = 0;         // optimiser steps taken (skipped non-finite steps excluded)
-  int64_t nonfinite_skipped = 0;   // steps skipped because the loss was NaN/Inf
-  std::string config;              // the full resolved config, "key=value" lines
-  std::string model_options;       // model options (ToString()): must match on resume
-  std::string vgg_source;          // which VGG16 weights the feature loss used
-  std::string data;                // the training data: one "scan: N samples (path)" line each
-  at::Tensor rng_state;            // CPU generator state (uint8)
+  int64_t epoch = 0;              // 0-based epoch the next step belongs to
+  int64_t step_in_epoch = 0;      // batches of `epoch` already consumed
+  int64_t global_step = 0;        // optimiser steps taken (skipped non-finite steps excluded)
+  int64_t nonfinite_skipped = 0;  // steps skipped because the loss was NaN/Inf
+  std::string config;             // the full resolved config, "key=value" lines
+  std::string model_options;      // model options (ToString()): must match on resume
+  std::string vgg_source;         // which VGG16 weights the feature loss used
+  std::string data;               // the training data: one "scan: N samples (path)" line each
+  at::Tensor rng_state;           // CPU generator state (uint8)
 };
 
 // Current CPU RNG state, and restoring it.

@@ -1,3 +1,5 @@
+#include "m3vs/train/checkpoint.h"
+
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 #include <torch/nn/modules/linear.h>
@@ -6,9 +8,9 @@
 #include <fstream>
 
 #include "m3vs/model/m3vsnet.h"
-#include "m3vs/train/checkpoint.h"
 #include "m3vs/train/lr_schedule.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::train {
@@ -29,8 +31,8 @@ at::Tensor Flat(torch::nn::Linear& m) {
 
 TEST(LrSchedule, PaperScheduleClosedForm) {
   LrScheduleOptions o;
-  const double expected[] = {1e-3, 5e-4, 5e-4, 2.5e-4, 2.5e-4, 1.25e-4, 1.25e-4,
-                             6.25e-5, 6.25e-5, 6.25e-5};
+  const double expected[] = {
+      1e-3, 5e-4, 5e-4, 2.5e-4, 2.5e-4, 1.25e-4, 1.25e-4, 6.25e-5, 6.25e-5, 6.25e-5};
   for (int e = 0; e < 10; ++e) EXPECT_DOUBLE_EQ(LearningRateAt(o, e), expected[e]) << e;
   o.milestones = {3, 1};
   EXPECT_THROW(o.Check(), InvalidArgument);

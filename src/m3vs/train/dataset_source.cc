@@ -69,9 +69,11 @@ TrainBatch DatasetSource::Load(int64_t epoch, int64_t batch) const {
   std::vector<int64_t> mine(global.begin() + options_.rank * per,
                             global.begin() + (options_.rank + 1) * per);
   std::vector<data::MvsSample> samples(mine.size());
-  ParallelFor(0, static_cast<int64_t>(mine.size()),
-              [&](int64_t i) { samples[i] = dataset_->Get(mine[i]); },
-              static_cast<int>(std::max<int64_t>(1, options_.workers)));
+  ParallelFor(
+      0,
+      static_cast<int64_t>(mine.size()),
+      [&](int64_t i) { samples[i] = dataset_->Get(mine[i]); },
+      static_cast<int>(std::max<int64_t>(1, options_.workers)));
   return ToTrainBatch(data::Collate(samples));
 }
 

@@ -15,11 +15,11 @@
 namespace m3vs::train {
 
 struct DatasetSourceOptions {
-  int64_t batch_size = 4;   // global batch size (all ranks together)
+  int64_t batch_size = 4;  // global batch size (all ranks together)
   bool shuffle = true;
   uint64_t seed = 1;
-  int64_t workers = 2;      // threads loading the samples of a batch
-  int rank = 0;             // this process's shard of every global batch
+  int64_t workers = 2;  // threads loading the samples of a batch
+  int rank = 0;         // this process's shard of every global batch
   int world_size = 1;
   int64_t max_samples = 0;  // use only the first N samples of the dataset (0 = all)
 

@@ -103,8 +103,8 @@ Distributed::Distributed(const DistributedEnv& env, const DistributedOptions& op
     if (options_.backend == DistributedBackend::kNccl) {
       auto o = c10d::ProcessGroupNCCL::Options::create();
       o->timeout = timeout;
-      group_->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(group_->store, env_.rank,
-                                                                 env_.world_size, o);
+      group_->nccl =
+          c10::make_intrusive<c10d::ProcessGroupNCCL>(group_->store, env_.rank, env_.world_size, o);
       return;
     }
 #endif
@@ -114,9 +114,8 @@ Distributed::Distributed(const DistributedEnv& env, const DistributedOptions& op
         c10::make_intrusive<c10d::ProcessGroupGloo>(group_->store, env_.rank, env_.world_size, o);
   } catch (const std::exception& e) {
     throw Error("distributed rendezvous at " + env_.master_addr + ":" +
-                std::to_string(env_.master_port) + " failed for rank " +
-                std::to_string(env_.rank) + "/" + std::to_string(env_.world_size) + ": " +
-                e.what());
+                std::to_string(env_.master_port) + " failed for rank " + std::to_string(env_.rank) +
+                "/" + std::to_string(env_.world_size) + ": " + e.what());
   }
 }
 

@@ -1,23 +1,24 @@
 // Two Gloo processes on loopback: the test binary re-executes itself as the ranks.
+#include "m3vs/train/distributed.h"
+
+#include <ATen/ATen.h>
 #include <arpa/inet.h>
+#include <gtest/gtest.h>
 #include <netinet/in.h>
 #include <signal.h>
 #include <sys/socket.h>
 #include <sys/wait.h>
-#include <unistd.h>
-
-#include <ATen/ATen.h>
-#include <gtest/gtest.h>
 #include <torch/nn/modules/linear.h>
 #include <torch/optim/adam.h>
 #include <torch/serialize.h>
+#include <unistd.h>
 
 #include <chrono>
 #include <cstdlib>
 #include <thread>
 
-#include "m3vs/train/distributed.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::train {
@@ -75,8 +76,8 @@ struct Child {
   pid_t pid = -1;
 };
 
-Child Spawn(int rank, int world, int port, const std::string& mode,
-            const std::filesystem::path& out) {
+Child Spawn(
+    int rank, int world, int port, const std::string& mode, const std::filesystem::path& out) {
   const std::string exe = std::filesystem::read_symlink("/proc/self/exe").string();
   Child c;
   c.pid = fork();

@@ -12,8 +12,8 @@
 namespace m3vs::train {
 
 struct LrScheduleOptions {
-  double base_lr = 1e-3;               // paper: 1e-3
-  double gamma = 0.5;                  // paper: "decrease by 0.5"
+  double base_lr = 1e-3;                       // paper: 1e-3
+  double gamma = 0.5;                          // paper: "decrease by 0.5"
   std::vector<int> milestones = {1, 3, 5, 7};  // epochs (0-based) at which lr is multiplied
 
   void Check() const;

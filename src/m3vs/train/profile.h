@@ -18,7 +18,7 @@ enum class ProfileMode {
   kInference,  // eval mode under InferenceMode; one forward = one reference view
   kTrainStep,  // train mode: forward, paper multi-metric loss (VGG16 feature term), backward, Adam
 };
-std::string ToString(ProfileMode mode);               // "inference", "train"
+std::string ToString(ProfileMode mode);                 // "inference", "train"
 ProfileMode ParseProfileMode(const std::string& name);  // the inverse; InvalidArgument
 
 struct ProfileOptions {

@@ -27,8 +27,8 @@ struct TrainConfig {
 // (InvalidArgument names an unknown key). Calls config->Check() at the end.
 void ApplyTrainConfig(const std::map<std::string, std::string>& values, TrainConfig* config);
 
-// Applies the "model.*" keys to the network options: model.feature_net (paper|release|plain; pyramid = release),
-// model.normal_depth (bool), model.alpha1. Unknown keys throw.
+// Applies the "model.*" keys to the network options: model.feature_net (paper|release|plain;
+// pyramid = release), model.normal_depth (bool), model.alpha1. Unknown keys throw.
 void ApplyModelConfig(const std::map<std::string, std::string>& values,
                       model::M3vsNetOptions* options);
 

@@ -30,8 +30,8 @@ void TrainOptions::Check() const {
 
 std::string TrainOptions::ToString() const {
   std::ostringstream os;
-  os << "mode=" << train::ToString(mode) << " epochs=" << epochs << " " << lr.ToString()
-     << " adam(" << adam_beta1 << "," << adam_beta2 << "," << adam_eps << ") wd=" << weight_decay
+  os << "mode=" << train::ToString(mode) << " epochs=" << epochs << " " << lr.ToString() << " adam("
+     << adam_beta1 << "," << adam_beta2 << "," << adam_eps << ") wd=" << weight_decay
      << " loss_depth=" << train::ToString(loss_depth) << " seed=" << seed << " device=" << device
      << " out=" << out_dir << " vgg=" << (vgg_weights.empty() ? "random" : vgg_weights);
   if (!init_weights.empty()) os << " init=" << init_weights;

@@ -142,9 +142,8 @@ void Trainer::WriteCheckpoint(const std::string& name) {
       std::filesystem::path(config_.train.out_dir) / "checkpoints" / (name + ".ckpt");
   SaveCheckpoint(last_checkpoint_, *model_, *optimizer_, state_);
   // The latest weights as a native model checkpoint, for `m3vs infer --checkpoint`.
-  model::SaveCheckpoint(std::filesystem::path(config_.train.out_dir) / "model.ckpt",
-                        model_,
-                        Provenance());
+  model::SaveCheckpoint(
+      std::filesystem::path(config_.train.out_dir) / "model.ckpt", model_, Provenance());
 }
 
 void Trainer::SetDataDescription(std::string data) { state_.data = std::move(data); }
@@ -154,7 +153,9 @@ std::string Trainer::Provenance() const {
   os << "trained by m3vs train: " << state_.global_step << " steps";
   if (!config_.train.init_weights.empty()) os << " from " << config_.train.init_weights;
   os << "\nvgg16: " << (state_.vgg_source.empty() ? "(not used)" : state_.vgg_source)
-     << "\nconfig:\n" << state_.config << "data:\n" << state_.data;
+     << "\nconfig:\n"
+     << state_.config << "data:\n"
+     << state_.data;
   return os.str();
 }
 

@@ -46,12 +46,12 @@ class BatchSource {
 };
 
 struct StepRecord {
-  int64_t step = 0;      // optimiser steps taken after this one (1-based)
+  int64_t step = 0;  // optimiser steps taken after this one (1-based)
   int64_t epoch = 0;
-  int64_t batch = 0;     // index within the epoch
+  int64_t batch = 0;  // index within the epoch
   double lr = 0;
-  double seconds = 0;    // wall time of the step
-  bool skipped = false;  // non-finite loss: no update
+  double seconds = 0;                                   // wall time of the step
+  bool skipped = false;                                 // non-finite loss: no update
   std::vector<std::pair<std::string, double>> scalars;  // "total", "photo", ...
 };
 
@@ -77,10 +77,10 @@ void AccumulateValidation(const at::Tensor& depth,
                           ValidationRecord* v);
 
 struct TrainSummary {
-  int64_t steps_taken = 0;         // in this run (not counting a resumed checkpoint's)
-  int64_t global_step = 0;         // total after this run
-  int64_t nonfinite_skipped = 0;   // total
-  bool interrupted = false;        // stopped by SIGINT/SIGTERM (a checkpoint was written)
+  int64_t steps_taken = 0;        // in this run (not counting a resumed checkpoint's)
+  int64_t global_step = 0;        // total after this run
+  int64_t nonfinite_skipped = 0;  // total
+  bool interrupted = false;       // stopped by SIGINT/SIGTERM (a checkpoint was written)
   std::filesystem::path last_checkpoint;
   std::vector<StepRecord> steps;
   std::vector<ValidationRecord> validations;

@@ -1,3 +1,5 @@
+#include "m3vs/train/trainer.h"
+
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
@@ -8,9 +10,9 @@
 
 #include "m3vs/model/checkpoint.h"
 #include "m3vs/train/train_config.h"
-#include "m3vs/train/trainer.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::train {
@@ -242,7 +244,8 @@ TEST(Trainer, InitWeightsProvenanceAndTimeBound) {
   Trainer second(b);
   const auto sa = model::GetStateDict(*first.model()), sb = model::GetStateDict(*second.model());
   ASSERT_EQ(sa.size(), sb.size());
-  for (size_t k = 0; k < sa.size(); ++k) EXPECT_TRUE(sa[k].second.equal(sb[k].second)) << sa[k].first;
+  for (size_t k = 0; k < sa.size(); ++k)
+    EXPECT_TRUE(sa[k].second.equal(sb[k].second)) << sa[k].first;
   const TrainSummary s = second.Run(source);
   EXPECT_EQ(s.steps_taken, 1);
   EXPECT_FALSE(s.interrupted);

@@ -36,7 +36,8 @@ std::shared_ptr<data::MvsDataset> OpenRoot(const TrainConfig& c,
                                            bool required) {
   const fs::path root = c.data.root;
   std::vector<fs::path> tried;
-  const std::optional<fs::path> file = list.empty() ? std::nullopt : FindListFile(list, root, &tried);
+  const std::optional<fs::path> file =
+      list.empty() ? std::nullopt : FindListFile(list, root, &tried);
   const io::LayoutKind kind = io::DetectLayout(root);
   if (kind == io::LayoutKind::kTraining) {
     data::DtuTrainingOptions o;
@@ -62,10 +63,10 @@ std::shared_ptr<data::MvsDataset> OpenRoot(const TrainConfig& c,
     } else if (required) {
       o.scans = {root};
     } else {
-      LogInfo("no validation: " + (kind == io::LayoutKind::kScan
-                                       ? root.string() + " is a single scan"
-                                       : "scan list '" + list + "' not found (tried " +
-                                             Join(tried) + ")"));
+      LogInfo("no validation: " +
+              (kind == io::LayoutKind::kScan
+                   ? root.string() + " is a single scan"
+                   : "scan list '" + list + "' not found (tried " + Join(tried) + ")"));
       return nullptr;
     }
     return std::make_shared<data::ScanDataset>(o);

@@ -18,9 +18,10 @@ namespace m3vs::train {
 // Where the scan list `list` (data.train_list / data.val_list) is: the path as given (absolute,
 // or relative to the current directory) if that file exists, else `root` / list. nullopt when
 // neither exists; `tried` (optional) receives the paths looked at, in order.
-std::optional<std::filesystem::path> FindListFile(const std::string& list,
-                                                  const std::filesystem::path& root,
-                                                  std::vector<std::filesystem::path>* tried = nullptr);
+std::optional<std::filesystem::path> FindListFile(
+    const std::string& list,
+    const std::filesystem::path& root,
+    std::vector<std::filesystem::path>* tried = nullptr);
 
 struct TrainingData {
   std::shared_ptr<data::MvsDataset> dataset;

@@ -9,6 +9,7 @@
 #include "m3vs/io/layout.h"
 #include "m3vs/io/mvsnet_cam.h"
 #include "m3vs/util/errors.h"
+
 #include "tests/testing.h"
 
 namespace m3vs::train {
