@@ -441,6 +441,30 @@ def test_bench():
     bad(["bench", "--preset", "nope", "--json", w("bad3.json")], r"--preset|nope", [w("bad3.json")])
 
 
+def test_empty():
+    """Every command given an empty folder where it expects data: exit 1, the folder named."""
+    e = w("empty")
+    os.makedirs(e)
+    cases = [
+        (["inspect", e], []),
+        (["infer", e, "--out", w("o1")], [w("o1")]),
+        (["fuse", e, e, "--out", w("o2.ply")], [w("o2.ply")]),
+        (["eval-depth", e, e, "--out", w("o3")], [w("o3")]),
+        (["eval-sparse", e, e, "--json", w("o4.json")], [w("o4.json")]),
+        (["adapt", e, "--out", w("o5.ckpt")], [w("o5.ckpt")]),
+        (["reconstruct", e, "--out", w("o6")], [w("o6")]),
+        (["import-colmap", e, e, w("o7")], [w("o7")]),
+        (["train", "--set", f"data.root={e}", "--set", f"train.out_dir={w('o8')}"], [w("o8")]),
+        (["eval-dtu", "--pred-dir", e, "--dtu", e, "--scans", "1", "--json", w("o9.json")],
+         [w("o9.json")]),
+        (["eval-cloud", "--pred", e, "--gt", e, "--json", w("o10.json")], [w("o10.json")]),
+        (["eval-tnt", "--pred", e, "--gt", e, "--crop", e, "--align", e, "--json", w("o11.json")],
+         [w("o11.json")]),
+    ]
+    for args, outputs in cases:
+        bad(args, re.escape(e), outputs)
+
+
 def test_help():
     """Every command's --help exits 0 and shows an example; unknown commands exit 1."""
     for c in ["synth", "import-colmap", "inspect", "train", "infer", "fuse", "eval-depth",

@@ -77,7 +77,7 @@ set_tests_properties(cli_reconstruct_small_scan PROPERTIES FIXTURES_REQUIRED cli
 # Every command as a user runs it (tests/cli_test.py): the happy path on the small synthetic scan,
 # with its outputs' shapes and values checked, and a missing file, a bad flag value and a wrong
 # layout, each of which must exit 1 with a cause naming the path or flag and leave no output.
-foreach(command help synth import-colmap inspect train infer fuse eval-depth eval-sparse adapt
+foreach(command help empty synth import-colmap inspect train infer fuse eval-depth eval-sparse adapt
         eval-dtu eval-tnt reconstruct demo eval-cloud bench)
   add_test(NAME cli_${command}
       COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/cli_test.py

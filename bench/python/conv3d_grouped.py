@@ -1,6 +1,6 @@
 # Forward + backward of one 3-D convolution at the U-Net sizes of the 160x128 step: ATen as is
 # (batch 1: slow_conv3d below 20480 values) against two input-channel groups summed (oneDNN).
-# /usr/bin/python3 bench/results/issue6-session4/conv3d_grouped.py
+# /usr/bin/python3 bench/python/conv3d_grouped.py
 import torch, time
 import torch.nn.functional as F
 torch.set_num_threads(2)

@@ -1,6 +1,6 @@
 # ATen grid_sample (bilinear, zeros, align_corners) forward and forward+backward at the feature
 # loss sizes of the 160x128 step (images and VGG16 layers 8, 15, 22; 2 sources).
-# /usr/bin/python3 bench/results/issue6-session4/grid_sample_channels.py
+# /usr/bin/python3 bench/python/grid_sample_channels.py
 import torch, time
 import torch.nn.functional as F
 torch.set_num_threads(2)
