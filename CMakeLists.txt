@@ -33,3 +33,13 @@ add_test(NAME check_layers COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-laye
 # The formatting of every tracked source (Debian's clang-format 14, .clang-format; `make format`
 # fixes it). Needs the git checkout and clang-format (scripts/install-deps.sh --tests).
 add_test(NAME check_format COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/format.sh --check)
+
+# Fuzzing (docs/reliability.md, `make fuzz`): libFuzzer harnesses for the file parsers, built with
+# clang and ASan+UBSan. Configure a separate build folder with clang:
+#   cmake -S . -B build-fuzz -G Ninja -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+#         -DM3VS_FUZZ=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo
+# and build the `m3vs_fuzz` target only (the other targets stay defined but are not built).
+option(M3VS_FUZZ "Build the libFuzzer harnesses (fuzz/; needs clang)" OFF)
+if(M3VS_FUZZ)
+  add_subdirectory(fuzz)
+endif()

@@ -5,7 +5,7 @@ BUILD ?= build
 JOBS ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps deps-test configure build test demo demo-real bench format clean
+.PHONY: all deps deps-test configure build test demo demo-real bench format clean fuzz fuzz-ci
 
 all: build
 
@@ -43,6 +43,21 @@ bench: build
 
 format:
 	bash scripts/format.sh
+
+# libFuzzer harnesses of the parsers (fuzz/, docs/reliability.md), built with clang + ASan/UBSan
+# into $(FUZZ_BUILD); `scripts/fuzz.sh SECONDS [HARNESS...]` runs them. fuzz-ci: 20 s each.
+FUZZ_BUILD ?= build-fuzz
+FUZZ_SECONDS ?= 20
+
+fuzz:
+	bash scripts/install-deps.sh --fuzz
+	test -f $(FUZZ_BUILD)/build.ninja || cmake -S . -B $(FUZZ_BUILD) -G Ninja \
+	  -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DM3VS_FUZZ=ON \
+	  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DM3VS_BUILD_TESTS=OFF -DM3VS_BUILD_BENCH=OFF
+	nice -n 10 cmake --build $(FUZZ_BUILD) -j $(JOBS) --target m3vs_fuzz
+
+fuzz-ci: fuzz
+	FUZZ_BUILD=$(FUZZ_BUILD) bash scripts/fuzz.sh $(FUZZ_SECONDS)
 
 clean:
 	rm -rf $(BUILD)

@@ -1,15 +1,18 @@
 #!/usr/bin/env bash
 # Installs, idempotently, every Debian 12 package m3vs needs to build, test, run and benchmark.
-# Usage: scripts/install-deps.sh [--tests]   (as root, or with sudo available)
+# Usage: scripts/install-deps.sh [--tests] [--fuzz]   (as root, or with sudo available)
 #   --tests  also the packages only the tests use: headless Chromium (the report-page check,
 #            scripts/check-summary-page.sh) and clang-format (scripts/format.sh --check)
+#   --fuzz   also clang (libFuzzer, ASan, UBSan) for the fuzz harnesses (make fuzz)
 set -euo pipefail
 
 tests=0
+fuzz=0
 for arg in "$@"; do
   case "$arg" in
     --tests) tests=1 ;;
-    *) echo "usage: scripts/install-deps.sh [--tests]" >&2; exit 2 ;;
+    --fuzz) fuzz=1 ;;
+    *) echo "usage: scripts/install-deps.sh [--tests] [--fuzz]" >&2; exit 2 ;;
   esac
 done
 
@@ -22,7 +25,9 @@ PACKAGES=(
   python3 python3-numpy python3-torch python3-torchvision
 )
 TEST_PACKAGES=(chromium-headless-shell clang-format)
+FUZZ_PACKAGES=(clang)
 if ((tests)); then PACKAGES+=("${TEST_PACKAGES[@]}"); fi
+if ((fuzz)); then PACKAGES+=("${FUZZ_PACKAGES[@]}"); fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do

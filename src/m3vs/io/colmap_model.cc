@@ -210,14 +210,17 @@ std::map<uint32_t, ColmapImage> ReadColmapImagesText(const fs::path& path) {
     // The name is the rest of the line (COLMAP allows no spaces in it, but be lenient).
     t.Str(9, "NAME");
     const std::string& line = lines[i];
+    // The separators of LineTokens (operator>>: isspace), or a \f between fields leaves name_pos
+    // at npos (found by fuzz/fuzz_colmap_text).
+    const char* const ws = " \t\n\v\f\r";
     size_t name_pos = 0;
     for (size_t skipped = 0, p = 0; skipped < 9; ++skipped) {
-      p = line.find_first_not_of(" \t", p);
-      p = line.find_first_of(" \t", p);
-      name_pos = line.find_first_not_of(" \t", p);
+      p = line.find_first_not_of(ws, p);
+      p = line.find_first_of(ws, p);
+      name_pos = line.find_first_not_of(ws, p);
     }
     im.name = line.substr(name_pos);
-    im.name.erase(im.name.find_last_not_of(" \t") + 1);
+    im.name.erase(im.name.find_last_not_of(ws) + 1);
     // Line 2 (possibly empty): X Y POINT3D_ID triplets.
     if (i + 1 >= lines.size()) {
       throw FormatError(

@@ -240,6 +240,11 @@ TEST(ColmapModel, MalformedTextNamesTheLine) {
   EXPECT_EQ(FormatErrorLine([&] { ReadColmapImagesText(images); }), 1);
   WriteBytes(images, "1 1 0 0 0 0 0 0 1 a.jpg\n\n");  // empty POINTS2D line is fine
   EXPECT_TRUE(ReadColmapImagesText(images).at(1).points2d.empty());
+  // Found by fuzz/fuzz_colmap_text: a form feed (or \v, \r) between the fields threw
+  // std::out_of_range from substr; every isspace() character separates fields, as in LineTokens.
+  WriteBytes(images, "1 1 0 0 0 0 0 0\f1 a.jpg\r\n\n2 1 0 0 0 0 0 0\v2\tb c.jpg \n\n");
+  EXPECT_EQ(ReadColmapImagesText(images).at(1).name, "a.jpg");
+  EXPECT_EQ(ReadColmapImagesText(images).at(2).name, "b c.jpg");
 
   const fs::path points = dir / "points3D.txt";
   WriteBytes(points, "1 0 0 0 255 255 255 0.5 1 0 2\n");  // odd track

@@ -95,6 +95,9 @@ FlatConfig ParseConfig(const std::string& text,
         const size_t upto = std::min<size_t>(e.byte, text.size());
         const int line = 1 + static_cast<int>(std::count(text.begin(), text.begin() + upto, '\n'));
         throw FormatError(path, line, std::string("invalid JSON: ") + e.what());
+      } catch (const nlohmann::json::exception& e) {
+        // The other parse failures (out_of_range.406: a number that overflows a double).
+        throw FormatError(path, 0, std::string("invalid JSON: ") + e.what());
       }
       break;
     case ConfigFormat::kYaml:

@@ -50,6 +50,17 @@ TEST(ConfigFile, SyntaxErrorsNameTheLine) {
   EXPECT_THROW(ConfigFormatFromPath("x.ini"), InvalidArgument);
 }
 
+// Found by fuzz/fuzz_config_json: a number that overflows a double escaped as nlohmann's
+// out_of_range (406), not a FormatError (fuzz/regressions/config_json/).
+TEST(ConfigFile, JsonNumberOverflowIsAFormatError) {
+  try {
+    ParseConfig("{\"train\": {\"lr\": 1e3081}}", ConfigFormat::kJson, "big.json");
+    FAIL();
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("number overflow"), std::string::npos) << e.what();
+  }
+}
+
 TEST(ConfigFile, Overrides) {
   FlatConfig c = {{"train.lr", "0.001"}};
   ApplyOverrides({"train.lr=0.01", "model.normal_depth=false"}, &c);

@@ -4,6 +4,7 @@
 #include <opencv2/core.hpp>
 #include <unistd.h>
 
+#include <cstdint>
 #include <fstream>
 #include <functional>
 #include <ostream>
@@ -104,6 +105,24 @@ std::string MatFileWith(const std::vector<std::tuple<std::string, size_t, size_t
   Mat_Close(mat);
   std::string bytes = ReadFileToString(path);
   fs::remove(path);
+  return bytes;
+}
+
+// A valid 2x2x2 ObsMask file whose ObsMask dims are rewritten to claim `claim` (the fuzz
+// regression fuzz/regressions/mat/hostile-dims-*: matio allocated what the dims declared).
+std::string ObsMaskClaiming(int32_t claim) {
+  const fs::path path = ScratchPath("claim.mat");
+  ObsMask mask;
+  mask.dims = {2, 2, 2};
+  mask.mask.assign(8, 1);
+  mask.bb_max = Eigen::Vector3d(1, 1, 1);
+  WriteObsMask(path, mask, MatVersion::kV5);
+  std::string bytes = ReadFileToString(path);
+  fs::remove(path);
+  const int32_t from[3] = {2, 2, 2}, to[3] = {claim, claim, claim};
+  const size_t at = bytes.find(std::string(reinterpret_cast<const char*>(from), 12));
+  if (at == std::string::npos) return bytes;
+  bytes.replace(at, 12, std::string(reinterpret_cast<const char*>(to), 12));
   return bytes;
 }
 
@@ -560,6 +579,112 @@ const std::vector<MalformedCase>& Cases() {
        Expect::kFormatError,
        0,
        "'ObsMask' must be a real numeric or logical array"},
+      // Found by fuzz/fuzz_mat (docs/reliability.md): dims claiming 10^15 elements, or whose
+      // product overflows, in a 300-byte file; matio allocated them before reading.
+      {"mat_dims_claim_1e15",
+       Reader::kObsMask,
+       "a.mat",
+       [] { return ObsMaskClaiming(100000); },
+       Expect::kFormatError,
+       0,
+       "declares dims 100000x100000x100000, more elements than the file"},
+      {"mat_dims_overflow",
+       Reader::kObsMask,
+       "a.mat",
+       [] { return ObsMaskClaiming(0x7fffffff); },
+       Expect::kFormatError,
+       0,
+       "more elements than the file"},
+      {"mat_dims_claim_1e15_compressed",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/hostile-dims-1e15-v7-compressed.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "declares dims 100000x100000x100000, more elements than the file"},
+      // Found by fuzz/fuzz_mat: a dims subelement declaring 1 GB in a 504-byte file; matio
+      // allocated 2 GB for the dims array while it read the variable's header.
+      {"mat_dims_subelement_1gb",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/oom-dims-tag-1gb.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "more than its matrix holds"},
+      {"mat_compressed_dims_subelement_4gb",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/oom-compressed-dims-tag-2gb.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "more than its matrix holds"},
+      // Found by fuzz/fuzz_mat: a header without the "IM" endian mark sent Mat_Open to its
+      // level 4 reader, which allocated 1.7 GB from the first bytes.
+      {"mat_level4_header",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/oom-level4-header.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "not a MATLAB .mat file (no level 5 header"},
+      // Found by fuzz/fuzz_mat: a name subelement claiming 512 MB behind small-format array flags.
+      {"mat_name_subelement_512mb",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/oom-name-length-512mb.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "more than its matrix holds"},
+      // Found by fuzz/fuzz_mat: a compressed matrix whose dims tag has the small-element form;
+      // matio took its second word as the byte count and allocated 2.5 GB. (Its array flags
+      // also name class 38, which the class check now refuses first.)
+      {"mat_compressed_dims_small_tag",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/oom-compressed-dims-small-tag.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "an array of class 38"},
+      // Found by fuzz/fuzz_mat: a 1 x 2.5e9 cell array made matio's header reader run > 10 s.
+      {"mat_huge_cell",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/timeout-huge-cell.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "an array of class 1 (cell, struct, object, sparse or function)"},
+      // Found by fuzz/fuzz_mat: a 4e9 x 1 array of the function class made matio ask for 33 GB.
+      {"mat_huge_function_class",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/oom-function-class-33gb.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "an array of class 16"},
       {"mat_plane_wrong_size",
        Reader::kPlane,
        "p.mat",

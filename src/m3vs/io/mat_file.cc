@@ -1,9 +1,12 @@
 #include "m3vs/io/mat_file.h"
 
 #include <matio.h>
+#include <zlib.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <fstream>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -44,6 +47,60 @@ struct VarFreer {
 using MatPtr = std::unique_ptr<mat_t, MatCloser>;
 using VarPtr = std::unique_ptr<matvar_t, VarFreer>;
 
+uint32_t u32raw(const std::string& bytes, size_t offset, bool swap) {
+  uint32_t v;
+  std::memcpy(&v, bytes.data() + offset, 4);
+  return swap ? __builtin_bswap32(v) : v;
+}
+
+// matio allocates the array dims and the name of a matrix from their subelements' declared byte
+// counts before it reads them, so those subelements (flags, dims, name) must fit in the matrix
+// (found by fuzz/fuzz_mat: a dims tag claiming 1 GB made matio malloc 2 GB, uncompressed or
+// zlib-compressed). `head`: the first bytes of the matrix's content (after its tag), `length`:
+// its declared size; `at`: its file offset, for messages.
+void CheckMatrixHeader(
+    const fs::path& path, const std::string& head, uint64_t length, uint64_t at, bool swap) {
+  // matio reads the array flags as a fixed 16 bytes (tag and two words), whatever their tag
+  // says, then the dims and the name subelements.
+  if (length < 16) {
+    throw FormatError::AtOffset(path, static_cast<long long>(at), "a matrix without array flags");
+  }
+  // m3vs reads numeric and logical arrays only (and reports a char array as the wrong type);
+  // matio allocates a cell's, struct's or function handle's members from dims it has not
+  // checked (found by fuzz/fuzz_mat: a 1 x 2.5e9 cell took over 10 s, a 4e9 x 1 function class
+  // asked for 33 GB), so refuse every other class (cell 1, struct 2, object 3, sparse 5,
+  // function 16, opaque 17, ...) before matio reads it.
+  if (head.size() >= 16) {
+    const uint32_t array_class = u32raw(head, 8, swap) & 0xff;
+    if (array_class != 4 && (array_class < 6 || array_class > 15)) {
+      throw FormatError::AtOffset(path,
+                                  static_cast<long long>(at),
+                                  "an array of class " + std::to_string(array_class) +
+                                      " (cell, struct, object, sparse or function); expected "
+                                      "numeric arrays");
+    }
+  }
+  uint64_t sub = 16;
+  for (int k = 0; k < 2 && sub + 8 <= head.size() && sub + 8 <= length; ++k) {
+    const uint32_t sub_type = u32raw(head, sub, swap);
+    // The dims are always a plain miINT32 element (matio reads their tag's second word as the
+    // byte count even in the small-element form).
+    if (k == 0 && sub_type != 5) {
+      throw FormatError::AtOffset(
+          path, static_cast<long long>(at + sub), "a matrix whose dims are not an int32 element");
+    }
+    const uint64_t sub_length = (sub_type >> 16) != 0 ? 4 : u32raw(head, sub + 4, swap);
+    const uint64_t sub_padded = (sub_type >> 16) != 0 ? 0 : (sub_length + 7) / 8 * 8;
+    if (sub_padded > length - sub - 8) {
+      throw FormatError::AtOffset(path,
+                                  static_cast<long long>(at + sub),
+                                  "a matrix subelement declares " + std::to_string(sub_length) +
+                                      " bytes, more than its matrix holds");
+    }
+    sub += 8 + sub_padded;
+  }
+}
+
 // matio does not notice a v5 file whose last element is cut short (it reads what is there), so
 // walk the top-level element tags (type, byte count) and check that each fits in the file.
 void CheckV5Elements(const fs::path& path) {
@@ -81,6 +138,39 @@ void CheckV5Elements(const fs::path& path) {
                                       std::to_string(length) + " bytes, only " +
                                       std::to_string(bytes.size() - offset - 8) + " remain");
     }
+    if (type == 14) {
+      CheckMatrixHeader(path,
+                        bytes.substr(offset + 8, std::min<uint64_t>(length, 4096)),
+                        length,
+                        offset + 8,
+                        swap);
+    } else if (type == 15) {
+      // Inflate the start of the compressed element: the matrix tag and its first subelements.
+      std::string head(4096, '\0');
+      z_stream z{};
+      size_t got = 0;
+      if (inflateInit(&z) == Z_OK) {
+        z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(bytes.data() + offset + 8));
+        z.avail_in = static_cast<uInt>(length);
+        z.next_out = reinterpret_cast<Bytef*>(head.data());
+        z.avail_out = static_cast<uInt>(head.size());
+        inflate(&z, Z_SYNC_FLUSH);
+        got = head.size() - z.avail_out;
+        inflateEnd(&z);
+      }
+      if (got >= 8 && u32raw(head, 0, swap) == 14) {
+        // Deflate expands at most 1032:1, so a matrix cannot be longer than that.
+        const uint64_t inner = u32raw(head, 4, swap);
+        if (inner > (length + 64) * 1032) {
+          throw FormatError::AtOffset(path,
+                                      static_cast<long long>(offset),
+                                      "a compressed matrix declares " + std::to_string(inner) +
+                                          " bytes, more than its " + std::to_string(length) +
+                                          " compressed bytes can hold");
+        }
+        CheckMatrixHeader(path, head.substr(8, got - 8), inner, offset, swap);
+      }
+    }
     offset += 8 + padded;
   }
 }
@@ -89,27 +179,60 @@ MatPtr OpenForReading(const fs::path& path) {
   InstallMatioLogger();
   RequireFile(path);
   last_matio_message.clear();
+  // Only level 5 / 7 / 7.3 files, whose 128-byte header ends with the endian mark "IM" (or "MI"):
+  // without one, Mat_Open tries the level 4 format, whose reader allocates whatever the first
+  // bytes claim (found by fuzz/fuzz_mat: a 1.7 GB malloc for a 505-byte file).
+  {
+    char header[128] = {};
+    std::ifstream in(path, std::ios::binary);
+    in.read(header, sizeof(header));
+    const std::string mark(header + 126, 2);
+    if (in.gcount() != sizeof(header) || (mark != "IM" && mark != "MI")) {
+      throw FormatError(
+          path, 0, "not a MATLAB .mat file (no level 5 header; level 4 is unsupported)");
+    }
+  }
   MatPtr mat(Mat_Open(path.c_str(), MAT_ACC_RDONLY));
   if (!mat) throw FormatError(path, 0, "not a MATLAB .mat file" + MatioDetail());
   if (Mat_GetVersion(mat.get()) == MAT_FT_MAT5) CheckV5Elements(path);
   return mat;
 }
 
+std::string DimsString(const matvar_t& var) {
+  std::string s;
+  for (int i = 0; i < var.rank; ++i) s += (i ? "x" : "") + std::to_string(var.dims[i]);
+  return s;
+}
+
 VarPtr ReadVariable(mat_t* mat, const char* name, const fs::path& path) {
   last_matio_message.clear();
   VarPtr var(Mat_VarReadInfo(mat, name));
   if (!var) throw FormatError(path, 0, std::string("missing variable '") + name + "'");
+  // matio allocates what the dims declare before it reads the data: refuse dims the file cannot
+  // back (each element takes at least one byte on disk, or 1/1032 of one under zlib, deflate's
+  // largest ratio) or whose product overflows, so a lying header never causes a huge allocation.
+  {
+    std::error_code ec;
+    const uint64_t file_bytes = fs::file_size(path, ec);
+    const uint64_t ratio = var->compression == MAT_COMPRESSION_NONE ? 1 : 1032;
+    uint64_t n = var->rank > 0 ? 1 : 0;
+    bool overflow = var->rank < 0;
+    for (int i = 0; i < var->rank && !overflow; ++i) {
+      overflow = __builtin_mul_overflow(n, static_cast<uint64_t>(var->dims[i]), &n);
+    }
+    if (overflow || ec || n > (file_bytes + 64) * ratio) {
+      throw FormatError(path,
+                        0,
+                        std::string("variable '") + name + "' declares dims " + DimsString(*var) +
+                            ", more elements than the file's " + std::to_string(file_bytes) +
+                            " bytes can hold");
+    }
+  }
   var.reset(Mat_VarRead(mat, name));
   if (!var || (!var->data && var->nbytes > 0)) {
     throw FormatError(path, 0, std::string("cannot read variable '") + name + "'" + MatioDetail());
   }
   return var;
-}
-
-std::string DimsString(const matvar_t& var) {
-  std::string s;
-  for (int i = 0; i < var.rank; ++i) s += (i ? "x" : "") + std::to_string(var.dims[i]);
-  return s;
 }
 
 size_t NumElements(const matvar_t& var) {
