@@ -23,6 +23,8 @@ import sys
 import numpy as np
 
 SRC = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(SRC, "tools"))
+from tnt_standin import read_xyz as read_ply_xyz  # noqa: E402  (the stand-in's PLY reader)
 SYNTH_MODEL = os.path.join(SRC, "models", "m3vs-synthetic.ckpt")
 SYNTH_VIEWS = ["--num-depth", "48", "--interval-scale", "4.24"]  # as the synthetic model trained
 A = None  # the parsed arguments
@@ -77,28 +79,6 @@ def read_pfm(path):
         c = 3 if kind == b"PF" else 1
         data = np.frombuffer(f.read(w * h * c * 4), dtype="<f4" if scale < 0 else ">f4")
     return np.flipud(data.reshape((h, w, c) if c == 3 else (h, w))).astype(np.float64)
-
-
-def read_ply_xyz(path):
-    with open(path, "rb") as f:
-        props, count, fmt, element = [], 0, "", ""
-        while True:
-            line = f.readline().decode("ascii").strip()
-            if line.startswith("format"):
-                fmt = line.split()[1]
-            elif line.startswith("element"):
-                element = line.split()[1]
-                if element == "vertex":
-                    count = int(line.split()[2])
-            elif line.startswith("property") and element == "vertex":
-                props.append(line.split())
-            elif line == "end_header":
-                break
-        types = {"float": "<f4", "double": "<f8", "uchar": "u1", "int": "<i4", "float32": "<f4"}
-        assert fmt == "binary_little_endian", f"{path}: {fmt}"
-        dtype = np.dtype([(p[-1], types[p[1]]) for p in props])
-        data = np.frombuffer(f.read(count * dtype.itemsize), dtype=dtype, count=count)
-    return np.stack([data[c].astype(np.float64) for c in "xyz"], axis=1)
 
 
 def read_cam(path):
