@@ -8,6 +8,15 @@ option(M3VS_TORCH_ONLY "Build only the LibTorch-only modules (util geometry mode
 option(M3VS_BUILD_TESTS "Build the gtest binaries" ON)
 option(M3VS_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(M3VS_WERROR "Treat warnings as errors" OFF)
+# AddressSanitizer + UndefinedBehaviorSanitizer for m3vs's own code (`make test-asan`,
+# scripts/test-asan.sh, docs/reliability.md). The libraries it links (LibTorch, OpenCV) are not
+# instrumented; UBSan's vptr check is off because their RTTI is not visible to it.
+option(M3VS_SANITIZE "Build with -fsanitize=address,undefined" OFF)
+if(M3VS_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize=vptr
+                      -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)

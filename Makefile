@@ -5,7 +5,7 @@ BUILD ?= build
 JOBS ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps deps-test configure build test demo demo-real bench format clean fuzz fuzz-ci
+.PHONY: all deps deps-test configure build test test-asan demo demo-real bench format clean fuzz fuzz-ci
 
 all: build
 
@@ -28,6 +28,13 @@ build: configure
 test: deps-test
 	$(MAKE) build
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 1200
+
+# The library and the tests under ASan + UBSan in build-asan (scripts/test-asan.sh; leaks fail).
+# ASAN_TESTS="io_test util_test" limits it to those test binaries.
+ASAN_TESTS ?=
+test-asan: deps-test
+	$(MAKE) deps
+	bash scripts/test-asan.sh $(ASAN_TESTS)
 
 # The demos build only the CLI (not the tests).
 demo: configure

@@ -6,7 +6,8 @@
 #include <random>
 
 #include "m3vs/fusion/depth_fusion.h"
-#include "m3vs/fusion/fusion_test_scene.h"
+
+#include "tests/fixtures/fusion_test_scene.h"
 
 namespace {
 

@@ -58,3 +58,15 @@ if(NOT M3VS_TORCH_ONLY)
         SKIP_REGULAR_EXPRESSION "check-summary-page: SKIP")
   endforeach()
 endif()
+
+# Training survives faults (scripts/soak-train.sh, docs/reliability.md "Faults"): 4 kill -9 at
+# seeded moments, each resumed with --resume; every checkpoint left resumes like the reference,
+# the logs equal an uninterrupted run's, a second writer is refused, a full disk under a checkpoint
+# exits 1. The full soak is `scripts/soak-train.sh 30`.
+if(NOT M3VS_TORCH_ONLY)
+  add_test(NAME soak_train_short
+      COMMAND env M3VS=$<TARGET_FILE:m3vs_cli> bash ${PROJECT_SOURCE_DIR}/scripts/soak-train.sh 4
+              ${PROJECT_BINARY_DIR}/soak_train_short)
+  set_tests_properties(soak_train_short PROPERTIES TIMEOUT 600
+      PASS_REGULAR_EXPRESSION "soak-train: OK")
+endif()

@@ -415,7 +415,7 @@ def test_bench():
     check({"features", "cost_volume"} <= set(stages) and
           all(s["seconds"] > 0 and s["gflop"] >= 0 for s in stages.values()),
           f"bench: stages {list(stages)}")
-    check(j["runs"][0]["config"]["num_depths"] == 8, "bench: --num-depth not applied")
+    check(j["runs"][0]["config"]["num_depth"] == 8, "bench: --num-depth not applied")
     bad(["bench", "--mode", "fly", "--json", w("bad1.json")], r"--mode|fly", [w("bad1.json")])
     bad(["bench", "--num-depth", "x", "--json", w("bad2.json")], r"--num-depth", [w("bad2.json")])
     bad(["bench", "--preset", "nope", "--json", w("bad3.json")], r"--preset|nope", [w("bad3.json")])

@@ -13,6 +13,7 @@
 #include "m3vs/io/layout.h"
 #include "m3vs/io/mvsnet_cam.h"
 #include "m3vs/model/checkpoint.h"
+#include "m3vs/model/model_file.h"
 #include "m3vs/train/adapt.h"
 #include "m3vs/train/checkpoint.h"
 #include "m3vs/util/errors.h"
@@ -60,16 +61,16 @@ TEST(RealScan, AdaptResumesAndTheAdaptedModelScoresOnSparsePoints) {
   once.steps = 3;
   train::AdaptToScan(RealScan(), start, dir / "once.ckpt", once);
   {
-    const auto x = model::GetStateDict(*train::LoadAnyModel(dir / "a.ckpt"));
-    const auto y = model::GetStateDict(*train::LoadAnyModel(dir / "once.ckpt"));
+    const auto x = model::GetStateDict(*model::LoadAnyModel(dir / "a.ckpt"));
+    const auto y = model::GetStateDict(*model::LoadAnyModel(dir / "once.ckpt"));
     ASSERT_EQ(x.size(), y.size());
     for (size_t k = 0; k < x.size(); ++k) {
       EXPECT_ALLCLOSE(x[k].second, y[k].second, 1e-5, 1e-6) << x[k].first;
     }
   }
   // The adapted weights differ from the start and produce depth maps that eval-sparse scores.
-  model::M3vsNet adapted = train::LoadAnyModel(dir / "a.ckpt");
-  model::M3vsNet original = train::LoadAnyModel(start);
+  model::M3vsNet adapted = model::LoadAnyModel(dir / "a.ckpt");
+  model::M3vsNet original = model::LoadAnyModel(start);
   const auto a = model::GetStateDict(*adapted), b = model::GetStateDict(*original);
   bool differs = false;
   for (size_t k = 0; k < a.size(); ++k) differs = differs || !a[k].second.equal(b[k].second);

@@ -210,7 +210,10 @@ def evaluate(args, s, run_dir, scan, real):
     if args.tables_only:
         return {}
     cmd = [args.m3vs, "reconstruct", scan, "--checkpoint", os.path.join(run_dir, "model.ckpt"),
-           "--out", out, "--threads", str(args.threads)]
+           "--out", out, "--threads", str(args.threads),
+           # Evaluated in fp32 on every CPU (the default, auto, would follow the CPU's bf16
+           # support), so the tables of two machines compare.
+           "--precision", "fp32"]
     if real:
         cmd += ["--max-width", str(s["real_max_width"]), "--num-depth", str(s["real_num_depth"]),
                 "--interval-scale", str(s["real_interval_scale"])]

@@ -19,7 +19,7 @@ int RunAdaptCommand(int argc, char** argv) {
       "no ground truth. Resumable (rerun the same command); Ctrl-C stops after the current "
       "step and keeps what was learnt.",
       "data/real/herz-jesus-p8 --out herz-adapted.ckpt --steps 150");
-  std::string scan, checkpoint, out, precision = "bf16", work;
+  std::string scan, checkpoint, out, precision = "auto", work;
   train::AdaptOptions o;
   bool fresh = false;
   app.add_option("SCAN", scan, "scan folder: images/, cams/, pair.txt")->required();
@@ -36,7 +36,7 @@ int RunAdaptCommand(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--crop-height", o.crop_height, "training crop")->capture_default_str();
   app.add_option("--lr", o.lr, "Adam learning rate")->capture_default_str();
-  app.add_option("--precision", precision, "bf16 or fp32")->capture_default_str();
+  app.add_option("--precision", precision, "auto, bf16 or fp32")->capture_default_str();
   app.add_option("--vgg-weights", o.vgg_weights, "VGG16 weights: adds the feature-wise loss");
   app.add_option("--work", work, "checkpoints and metrics (default: OUT.work)");
   app.add_flag("--fresh", fresh, "ignore checkpoints left in the work folder");

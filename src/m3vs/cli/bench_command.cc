@@ -11,6 +11,7 @@
 
 #include "m3vs/cli/commands.h"
 #include "m3vs/cli/flags.h"
+#include "m3vs/train/machine_peaks.h"
 #include "m3vs/train/profile.h"
 #include "m3vs/util/cpu_allocator.h"
 #include "m3vs/util/errors.h"
@@ -117,25 +118,44 @@ nlohmann::json EnvValue(const char* name) {
   return v ? nlohmann::json(v) : nlohmann::json(nullptr);
 }
 
-void PrintResult(const std::string& title, const train::ProfileResult& r, const Preset* preset) {
+// GFLOP/s as a percentage of this machine's sgemm rate ("" when the peaks were not measured).
+std::string PercentOfPeak(double gflops, double peak) {
+  if (peak <= 0) return "";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%9.0f%%", 100.0 * gflops / peak);
+  return buf;
+}
+
+void PrintResult(const std::string& title,
+                 const train::ProfileResult& r,
+                 const Preset* preset,
+                 double sgemm_gflops) {
   std::printf("\n== %s: %s\n", title.c_str(), r.options.ToString().c_str());
-  std::printf("%-16s %10s %10s %10s\n", "stage", "s", "GFLOP", "GFLOP/s");
+  std::printf("%-16s %10s %10s %10s%s\n",
+              "stage",
+              "s",
+              "GFLOP",
+              "GFLOP/s",
+              sgemm_gflops > 0 ? "   % sgemm" : "");
   for (const auto& s : r.stages) {
-    std::printf("%-16s %10.4f %10.3f %10.2f%s\n",
+    std::printf("%-16s %10.4f %10.3f %10.2f%s%s\n",
                 s.name.c_str(),
                 s.seconds,
                 s.gflop,
                 s.GflopPerSecond(),
+                s.gflop_estimated ? "" : PercentOfPeak(s.GflopPerSecond(), sgemm_gflops).c_str(),
                 s.gflop_estimated ? " *" : "");
   }
   const char* full = r.options.mode == ProfileMode::kInference ? "forward (s/view)" : "full step";
-  std::printf("%-16s %10.4f\n%-16s %10.4f %10.3f %10.2f\n",
+  const double full_rate = r.full_seconds > 0 ? r.full_gflop / r.full_seconds : 0.0;
+  std::printf("%-16s %10.4f\n%-16s %10.4f %10.3f %10.2f%s\n",
               "stage sum",
               r.stage_sum_seconds,
               full,
               r.full_seconds,
               r.full_gflop,
-              r.full_seconds > 0 ? r.full_gflop / r.full_seconds : 0.0);
+              full_rate,
+              PercentOfPeak(full_rate, sgemm_gflops).c_str());
   std::printf("peak RSS %.2f GiB (stages one by one: %.2f GiB), %d threads\n",
               r.peak_rss_bytes / 1073741824.0,
               r.staged_peak_rss_bytes / 1073741824.0,
@@ -150,8 +170,9 @@ int RunBenchCommand(int argc, char** argv) {
   CLI::App app = MakeApp(
       "bench",
       "Per-stage time, GFLOP and GFLOP/s of M3VSNet inference or one training step (random "
-      "weights, synthetic views), and the peak RSS. Stages run one by one through the model's "
-      "sub-API; the real call (model->forward or a whole step) is timed too.",
+      "weights, synthetic views), and the peak RSS. First it measures this machine's own sgemm, "
+      "conv and copy rates (--no-peaks skips them), so each stage shows as a % of sgemm. Stages "
+      "are timed inside the real model->forward (training: each loss term, backward, Adam).",
       "--preset infer-640 --json bench.json");
   std::string command = "m3vs";
   for (int i = 0; i < argc; ++i) command += std::string(" ") + argv[i];
@@ -188,6 +209,10 @@ int RunBenchCommand(int argc, char** argv) {
   AddThreadsFlag(app, &threads);
   app.add_option("--device", o.device, "cpu or cuda[:N]")->capture_default_str();
   app.add_option("--json", json_path, "write the results here (JSON, atomically)");
+  bool no_peaks = false;
+  app.add_flag("--no-peaks",
+               no_peaks,
+               "skip measuring this machine's sgemm, conv and copy rates (about 5 s) first");
   if (const int code = Parse(app, argc, argv); code >= 0) return code;
   CheckArg(!(all && !preset_name.empty()), "bench: --all and --preset exclude each other");
   o.staged = !no_stages;
@@ -218,11 +243,19 @@ int RunBenchCommand(int argc, char** argv) {
   for (const auto& run : runs) run.first.Check();  // fail before hours of measuring
 
   nlohmann::json out = {{"runs", nlohmann::json::array()}};
+  train::MachinePeaks peaks;
+  if (!no_peaks) {
+    train::PeakOptions peak_options;
+    peak_options.device = o.device;
+    peaks = train::MeasureMachinePeaks(peak_options);
+    std::printf("%s\n", peaks.ToString().c_str());
+    out["machine"] = nlohmann::json::parse(peaks.ToJson());
+  }
   for (const auto& [po, preset] : runs) {
     const std::string title = preset ? preset->name : "custom";
     LogInfo("bench " + title + ": " + po.ToString());
     const train::ProfileResult r = train::RunProfile(po);
-    PrintResult(title, r, preset);
+    PrintResult(title, r, preset, peaks.sgemm_gflops);
     nlohmann::json j = nlohmann::json::parse(train::ToJson(r));
     j["preset"] = preset ? nlohmann::json(preset->name) : nlohmann::json(nullptr);
     if (preset) j["reference"] = {{"release", preset->release}, {"goal", preset->goal}};

@@ -19,7 +19,7 @@ int RunDemoCommand(int argc, char** argv) {
       "sparse points.",
       "--real --out m3vs-demo");
   pipeline::DemoOptions o;
-  std::string out = o.out.string(), checkpoint, precision = "fp32";
+  std::string out = o.out.string(), checkpoint, precision = "auto";
   app.add_option("--out", out, "output folder")->capture_default_str();
   app.add_option("--checkpoint",
                  checkpoint,
@@ -39,7 +39,7 @@ int RunDemoCommand(int argc, char** argv) {
                  o.reconstruct.view.resolution.max_height,
                  "downscale the images for inference (0 = keep)")
       ->capture_default_str();
-  app.add_option("--precision", precision, "fp32 or bf16: the 3-D U-Net's precision")
+  app.add_option("--precision", precision, "auto, fp32 or bf16: the 3-D U-Net's precision")
       ->capture_default_str();
   if (const int code = Parse(app, argc, argv); code >= 0) return code;
   o.out = out;

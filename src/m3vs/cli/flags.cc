@@ -60,7 +60,10 @@ void AddViewFlags(CLI::App& app, data::ViewOptions* v, bool resolution) {
 void AddInferFlags(CLI::App& app, infer::InferOptions* o, InferFlags* f) {
   app.add_option("--device", o->device, "cpu, cuda or cuda:N")->capture_default_str();
   app.add_option(
-         "--precision", f->precision, "fp32, bf16 or fp16 (CUDA only): the 3-D U-Net's precision")
+         "--precision",
+         f->precision,
+         "auto (bf16 where the CPU/GPU computes it natively, else fp32), fp32, bf16 or fp16 "
+         "(CUDA only): the 3-D U-Net's precision")
       ->capture_default_str();
   app.add_option("--tile", o->tile_size, "cost-volume tile side in 1/4-res pixels (0 = whole)")
       ->capture_default_str()

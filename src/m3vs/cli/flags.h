@@ -30,7 +30,7 @@ void AddViewFlags(CLI::App& app, data::ViewOptions* views, bool resolution = tru
 // The inference options: --device, --precision, --tile, --depth-chunk, --depth. The mode strings
 // are parsed by the library (model::ParsePrecision, infer::ParseDepthOutput) in ApplyInferFlags.
 struct InferFlags {
-  std::string precision = "fp32";
+  std::string precision = "auto";
   std::string depth = "refined";
 };
 void AddInferFlags(CLI::App& app, infer::InferOptions* options, InferFlags* flags);

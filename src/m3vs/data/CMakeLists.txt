@@ -1,11 +1,11 @@
-# data: MVS samples and batches, the DTU training / scan / BlendedMVS datasets, resolution
-# transforms and the threaded batch loader.
+# data: MVS samples and batches, the DTU training / scan / BlendedMVS datasets, the factory that
+# picks one for a data root (open_dataset.h) and resolution transforms.
 m3vs_add_module(data TORCH SRCS
   blendedmvs_dataset.cc
   dataset.cc
   dtu_dataset.cc
-  loader.cc
   mixed_dataset.cc
+  open_dataset.cc
   sample.cc
   scan_dataset.cc
   transforms.cc
@@ -13,7 +13,7 @@ m3vs_add_module(data TORCH SRCS
 )
 m3vs_add_test(data_test TORCH SRCS
   dataset_test.cc
-  loader_test.cc
+  open_dataset_test.cc
   sample_test.cc
   transforms_test.cc
   DEPS m3vs_data

@@ -1,4 +1,4 @@
-// BlendedMVS (YoYo000/BlendedMVS; formats-and-evaluation.md 2.1):
+// BlendedMVS (YoYo000/BlendedMVS; docs/data.md):
 //   root/<list file> (one PID per line), root/PID/blended_images/%08d.jpg (or %08d_masked.jpg),
 //   root/PID/cams/%08d_cam.txt (K for the images, 4-number depth line), root/PID/cams/pair.txt,
 //   root/PID/rendered_depth_maps/%08d.pfm (image resolution, 0 = empty).

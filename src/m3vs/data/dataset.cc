@@ -79,12 +79,15 @@ MvsSample AssembleSample(int ref,
   std::vector<at::Tensor> images, intrinsics, extrinsics;
   fs::path ref_image;
   at::Tensor depth_values;
+  io::MvsCamera ref_camera;
   for (size_t v = 0; v < views.size(); ++v) {
     const StoredView stored = view(views[v]);
     LoadedView loaded = LoadView(stored.image, stored.K_image, options.resolution);
     if (v == 0) {
       ref_image = stored.image;
       depth_values = DepthValuesFor(stored.cam, options);
+      ref_camera = stored.cam;
+      ref_camera.K = loaded.K;
       if (ref_transform) *ref_transform = loaded.transform;
     } else if (!loaded.image.sizes().equals(images.front().sizes())) {
       throw DataError(stored.image.string() + ": image gives " +
@@ -102,6 +105,7 @@ MvsSample AssembleSample(int ref,
   sample.intrinsics = at::stack(intrinsics, 0);  // (V, 3, 3)
   sample.extrinsics = at::stack(extrinsics, 0);  // (V, 4, 4)
   sample.depth_values = depth_values;            // (D)
+  sample.ref_camera = ref_camera;
   sample.ref_view = ref;
   sample.src_views = sources;
   return sample;

@@ -13,7 +13,6 @@
 #include "m3vs/data/mixed_dataset.h"
 #include "m3vs/data/scan_dataset.h"
 #include "m3vs/io/colmap_import.h"
-#include "m3vs/io/colmap_test_scene.h"
 #include "m3vs/io/image.h"
 #include "m3vs/io/layout.h"
 #include "m3vs/io/mvsnet_cam.h"
@@ -21,6 +20,7 @@
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
+#include "tests/fixtures/colmap_test_scene.h"
 #include "tests/testing.h"
 
 namespace m3vs::data {

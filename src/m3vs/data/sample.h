@@ -1,6 +1,6 @@
 // One multi-view stereo training/inference sample and a batch of them.
 //
-// Conventions (formats-and-evaluation.md): view 0 is the reference; `intrinsics` refer to the
+// Conventions (docs/formats.md): view 0 is the reference; `intrinsics` refer to the
 // pixel grid of `images` (H, W) with integer coordinates at pixel centres and no half-pixel
 // terms; the network's 1/4 feature grid uses K with rows 0 and 1 divided by 4. The DTU training
 // cams are stored for the 1/4 grid (160x128), so DtuTrainingDataset multiplies fx, fy, cx, cy by 4
@@ -12,6 +12,8 @@
 
 #include <string>
 #include <vector>
+
+#include "m3vs/io/mvsnet_cam.h"
 
 namespace m3vs::data {
 
@@ -26,6 +28,9 @@ struct MvsSample {
   int ref_view = 0;         // view id of the reference (as in pair.txt / cam file names)
   std::vector<int> src_views;  // view ids of views 1..V-1
   int light = -1;              // DTU light index 0..6; -1 where not applicable
+  // The reference cam in double: K for the (H, W) grid (intrinsics[0] before the float32 cast),
+  // E and the depth range line as stored; infer writes the depth map's camera from it.
+  io::MvsCamera ref_camera;
 
   bool has_depth_gt() const { return depth_gt.defined(); }
   int64_t num_views() const { return images.size(0); }

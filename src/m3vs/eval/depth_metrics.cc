@@ -8,7 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
-#include <regex>
+#include <optional>
 #include <sstream>
 
 #include "m3vs/io/image.h"
@@ -17,6 +17,7 @@
 #include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+#include "m3vs/util/logging.h"
 #include "m3vs/util/metrics.h"
 
 namespace m3vs::eval {
@@ -25,6 +26,30 @@ namespace {
 
 std::string SizeOf(const cv::Mat& m) {
   return std::to_string(m.cols) + "x" + std::to_string(m.rows);
+}
+
+// View `id`'s map from DEPTHS/cams/ to the GT grid: the scan cam's K, scaled per axis to the GT
+// when its size differs from the image's.
+GtPixelMap MapFromDepthCamera(const io::DepthsLayout& depths,
+                              int id,
+                              const io::MvsCamera& scan_camera,
+                              const io::ScanLayout& scan,
+                              const cv::Size& gt_size) {
+  const fs::path path = depths.CameraPath(id);
+  if (!fs::is_regular_file(path)) throw DataError("missing depth-map camera " + path.string());
+  const io::MvsCamera depth_camera = io::ReadMvsCamera(path);
+  if (!depth_camera.SamePose(scan_camera))
+    throw DataError(path.string() + ": its extrinsic differs from " + scan.CameraPath(id).string() +
+                    " (DEPTHS of another scan?)");
+  io::MvsCamera gt_camera = scan_camera;
+  const fs::path image = scan.ImagePath(id);
+  if (fs::is_regular_file(image)) {
+    const cv::Size image_size = io::ReadImageSize(image);
+    if (image_size != gt_size)
+      gt_camera = gt_camera.Scaled(static_cast<double>(gt_size.width) / image_size.width,
+                                   static_cast<double>(gt_size.height) / image_size.height);
+  }
+  return GtPixelMapFromCameras(depth_camera.K, gt_camera.K);
 }
 
 }  // namespace
@@ -59,12 +84,13 @@ DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& est,
                                          double depth_min,
                                          int depth_num,
                                          const DepthMetricsOptions& options,
-                                         cv::Mat* abs_error) {
+                                         cv::Mat* abs_error,
+                                         const GtPixelMap* gt_map) {
   options.Check();
   if (est.empty() || est.type() != CV_32FC1 || gt.empty() || gt.type() != CV_32FC1)
     throw DataError("depth metrics need non-empty 1-channel float depth maps");
   int f = 1;
-  if (gt.size() != est.size()) {
+  if (!gt_map && gt.size() != est.size()) {
     f = gt.cols / est.cols;
     if (f < 1 || gt.cols != f * est.cols || gt.rows < f * est.rows || gt.rows >= f * (est.rows + 1))
       throw DataError("the ground-truth depth " + SizeOf(gt) + " does not match the estimate " +
@@ -87,9 +113,13 @@ DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& est,
         abs_error->setTo(std::numeric_limits<float>::quiet_NaN());
   for (int v = 0; v < est.rows; ++v) {
     const float* e_row = est.ptr<float>(v);
-    const float* g_row = gt.ptr<float>(v * f);
+    const long gv = gt_map ? std::lround(gt_map->sy * v + gt_map->oy) : v * f;
+    if (gv < 0 || gv >= gt.rows) continue;
+    const float* g_row = gt.ptr<float>(static_cast<int>(gv));
     for (int u = 0; u < est.cols; ++u) {
-      const double g = g_row[u * f];
+      const long gu = gt_map ? std::lround(gt_map->sx * u + gt_map->ox) : u * f;
+      if (gu < 0 || gu >= gt.cols) continue;
+      const double g = g_row[gu];
       if (!(std::isfinite(g) && g > 0)) continue;
       if (use_range && !(g > range_lo && g < range_hi)) continue;
       if (use_conf && !(confidence.at<float>(v, u) > conf_thr)) continue;
@@ -112,6 +142,18 @@ DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& est,
     m.within.push_back(m.pixels ? c / n : std::numeric_limits<double>::quiet_NaN());
   for (const int64_t c : m.within_interval_count)
     m.within_interval.push_back(m.pixels ? c / n : std::numeric_limits<double>::quiet_NaN());
+  return m;
+}
+
+GtPixelMap GtPixelMapFromCameras(const Eigen::Matrix3d& k_depth, const Eigen::Matrix3d& k_gt) {
+  GtPixelMap m;
+  m.sx = k_gt(0, 0) / k_depth(0, 0);
+  m.sy = k_gt(1, 1) / k_depth(1, 1);
+  m.ox = k_gt(0, 2) - m.sx * k_depth(0, 2);
+  m.oy = k_gt(1, 2) - m.sy * k_depth(1, 2);
+  if (!(m.sx > 0 && m.sy > 0 && std::isfinite(m.sx) && std::isfinite(m.sy) && std::isfinite(m.ox) &&
+        std::isfinite(m.oy)))
+    throw DataError("the depth map's and the ground truth's cameras need positive focal lengths");
   return m;
 }
 
@@ -189,20 +231,22 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir,
                                  const fs::path& out_dir,
                                  const DepthMetricsOptions& options) {
   options.Check();
-  RequireDirectory(depth_dir / "depth_est");
+  const io::DepthsLayout depths{depth_dir};
+  RequireDirectory(depths.DepthDir());
   RequireDirectory(gt);
   const bool is_scan =
       io::DetectLayout(gt) == io::LayoutKind::kScan || fs::is_directory(gt / "depth_gt");
   const io::ScanLayout scan{gt};
-  std::vector<int> ids;
-  const std::regex name(R"((\d{8})\.pfm)");
-  for (const auto& entry : fs::directory_iterator(depth_dir / "depth_est")) {
-    std::smatch m;
-    const std::string file = entry.path().filename().string();
-    if (std::regex_match(file, m, name)) ids.push_back(std::stoi(m[1].str()));
-  }
-  std::sort(ids.begin(), ids.end());
+  const std::vector<int> ids = depths.ListViews();
   if (ids.empty()) throw DataError("no depth_est/%08d.pfm files in " + depth_dir.string());
+  // DEPTHS inside the scan folder itself: its cams/ are the scan's, not the depth maps'.
+  std::error_code ec;
+  const bool in_scan = fs::equivalent(gt, depth_dir, ec);
+  const bool use_cameras = is_scan && fs::is_directory(depths.CameraDir()) && !in_scan;
+  if (is_scan && !use_cameras)
+    LogWarning((in_scan ? depth_dir.string() + " is the scan folder, its cams/ are the scan's"
+                        : "no cams/ folder in " + depth_dir.string()) +
+               ": the ground truth is sampled at the integer multiple of the depth-map size");
   const double max_error =
       options.error_map_max > 0
           ? options.error_map_max
@@ -215,26 +259,35 @@ DepthMetrics EvaluateDepthFolder(const fs::path& depth_dir,
     if (!fs::is_regular_file(gt_path))
       throw DataError("view " + std::to_string(id) + " has no ground-truth depth " +
                       gt_path.string());
-    const cv::Mat est = io::ReadPfm(depth_dir / "depth_est" / (io::ViewFileStem(id) + ".pfm"));
+    const cv::Mat est = io::ReadPfm(depths.DepthPath(id));
     const cv::Mat gt_depth = io::ReadPfm(gt_path);
     cv::Mat conf;
     if (options.confidence_threshold >= 0) {
-      const fs::path p = depth_dir / "confidence" / (io::ViewFileStem(id) + ".pfm");
+      const fs::path p = depths.ConfidencePath(id);
       if (!fs::is_regular_file(p)) throw DataError("missing confidence map " + p.string());
       conf = io::ReadPfm(p);
     }
     double interval = options.interval, depth_min = 0.0;
     int depth_num = options.default_depth_num;
+    std::optional<GtPixelMap> gt_map;
     if (is_scan && fs::is_regular_file(scan.CameraPath(id))) {
       const io::MvsCamera cam = io::ReadMvsCamera(scan.CameraPath(id));
       // The hypothesis step of inference, not the raw cam.txt value.
       if (interval <= 0) interval = cam.depth_interval * options.interval_scale;
       depth_min = cam.depth_min;
       if (cam.depth_num) depth_num = static_cast<int>(*cam.depth_num);
+      if (use_cameras) gt_map = MapFromDepthCamera(depths, id, cam, scan, gt_depth.size());
     }
     cv::Mat err;
-    DepthViewMetrics m =
-        ComputeDepthViewMetrics(est, gt_depth, conf, interval, depth_min, depth_num, options, &err);
+    DepthViewMetrics m = ComputeDepthViewMetrics(est,
+                                                 gt_depth,
+                                                 conf,
+                                                 interval,
+                                                 depth_min,
+                                                 depth_num,
+                                                 options,
+                                                 &err,
+                                                 gt_map ? &*gt_map : nullptr);
     m.id = id;
     if (options.write_error_maps)
       io::WriteImage(out_dir / "error_maps" / (io::ViewFileStem(id) + ".png"),

@@ -1,4 +1,4 @@
-// Depth-map metrics (formats-and-evaluation.md 9). Per view, over the pixels with a valid ground
+// Depth-map metrics (docs/fusion-and-evaluation.md). Per view, over the pixels with a valid ground
 // truth (finite, > 0; optionally inside the M3VSNet depth range and with confidence > a
 // threshold):
 //   mae          = mean |d_est - d_gt|                     (scene units, mm for DTU)
@@ -8,14 +8,17 @@
 //                  only when the depth interval is known; interval = cam interval *
 //                  interval_scale, the hypothesis step inference used)
 // Overall: the mean of the per-view values (MVSNet_pytorch's convention) and the pooled value over
-// all pixels of all views. A non-finite estimate counts as depth 0. The estimate and GT must have
-// the same size, or the GT an integer multiple f of it (the GT is then sampled at (f u, f v), the
-// pixel that K/f maps depth pixel (u, v) to; extra GT rows/columns from a crop are ignored).
+// all pixels of all views. A non-finite estimate counts as depth 0. Depth pixel (u, v) is compared
+// with the GT pixel that the cameras map it to (GtPixelMap, from DEPTHS/cams/ and the scan cams);
+// without a map (folders without cams/, plain GT folders) the estimate and GT must have the same
+// size, or the GT an integer multiple f of it (the GT is then sampled at (f u, f v), the pixel
+// that K/f maps depth pixel (u, v) to; extra GT rows/columns from a crop are ignored).
 #pragma once
 
 #include <nlohmann/json_fwd.hpp>
 #include <opencv2/core/mat.hpp>
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <filesystem>
 #include <string>
@@ -56,9 +59,19 @@ struct DepthViewMetrics {
   std::vector<int64_t> within_count, within_interval_count;
 };
 
+// Where estimate pixel (u, v) lies in the GT grid: (round(sx u + ox), round(sy v + oy)).
+struct GtPixelMap {
+  double sx = 1.0, sy = 1.0, ox = 0.0, oy = 0.0;
+};
+// The map K_gt * K_depth^-1 of two cameras of the same view (the depth map's, the GT grid's);
+// skew is ignored. Throws DataError for non-positive or non-finite focal lengths.
+GtPixelMap GtPixelMapFromCameras(const Eigen::Matrix3d& k_depth, const Eigen::Matrix3d& k_gt);
+
 // One view. `interval` is the interval the metrics use (already scaled); `confidence` may be
 // empty; `interval` <= 0 disables the interval metrics and the
 // range mask. *abs_error (optional) receives (H, W) CV_32FC1 |err|, NaN where not evaluated.
+// `gt_map` (optional) places each estimate pixel in the GT (pixels it maps outside the GT are not
+// evaluated); without it the sizes must match as described above.
 // Throws DataError for mismatched sizes / types.
 DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& estimate,
                                          const cv::Mat& ground_truth,
@@ -67,7 +80,8 @@ DepthViewMetrics ComputeDepthViewMetrics(const cv::Mat& estimate,
                                          double depth_min,
                                          int depth_num,
                                          const DepthMetricsOptions& options,
-                                         cv::Mat* abs_error = nullptr);
+                                         cv::Mat* abs_error = nullptr,
+                                         const GtPixelMap* gt_map = nullptr);
 
 struct DepthMetrics {
   std::vector<double> thresholds, interval_thresholds;
@@ -86,9 +100,12 @@ DepthMetrics SummarizeDepthMetrics(std::vector<DepthViewMetrics> views,
 // |err| -> RGB CV_8UC3 (OpenCV's jet colour map from 0 to max_error, black = not evaluated).
 cv::Mat ColorizeError(const cv::Mat& abs_error, double max_error);
 
-// Evaluates DEPTHS/depth_est/%08d.pfm (every file there; confidence/%08d.pfm when the option
-// asks for it) against `gt` = a scan folder (depth_gt/%08d.pfm, intervals from cams/) or a plain
-// folder of %08d.pfm. The interval of view i is options.interval if > 0, else its cam.txt interval
+// Evaluates DEPTHS/depth_est/%08d.pfm (io::DepthsLayout: every file there; confidence/%08d.pfm
+// when the option asks for it) against `gt` = a scan folder (depth_gt/%08d.pfm, intervals from
+// cams/) or a plain folder of %08d.pfm. Against a scan, DEPTHS/cams/%08d_cam.txt (the depth map's
+// camera) and the scan cam (for the GT grid: K scaled by GT size / image size when they differ)
+// give each view's GtPixelMap; DEPTHS without cams/ gets one warning and the size rule. The
+// interval of view i is options.interval if > 0, else its cam.txt interval
 // times options.interval_scale (a plain GT folder has no cams: no interval metrics). Writes
 // <out_dir>/depth_metrics.json and, if enabled, <out_dir>/error_maps/%08d.png. Throws DataError for
 // missing GT views.

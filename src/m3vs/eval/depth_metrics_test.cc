@@ -177,5 +177,91 @@ TEST(DepthMetrics, FolderEvaluationScalesTheCamInterval) {
   EXPECT_THROW(o.Check(), InvalidArgument);
 }
 
+// GT at 4x with the estimate a crop of it: estimate pixel (u, v) is GT pixel (4u + 4, 4v + 2).
+// Every other GT pixel is 1000, so sampling anywhere else changes the numbers.
+cv::Mat CroppedGt(const cv::Mat& gt) {
+  cv::Mat big(12, 40, CV_32FC1, cv::Scalar(1000.f));
+  for (int v = 0; v < gt.rows; ++v)
+    for (int u = 0; u < gt.cols; ++u) big.at<float>(4 * v + 2, 4 * u + 4) = gt.at<float>(v, u);
+  return big;
+}
+
+TEST(DepthMetrics, GtPixelMapFromCamerasPlacesACroppedEstimate) {
+  Eigen::Matrix3d k_gt;
+  k_gt << 100, 0, 20, 0, 100, 6, 0, 0, 1;
+  io::MvsCamera gt_cam;
+  gt_cam.K = k_gt;
+  const GtPixelMap map = GtPixelMapFromCameras(gt_cam.Scaled(0.25, 0.25).Cropped(1, 0.5).K, k_gt);
+  EXPECT_DOUBLE_EQ(map.sx, 4);
+  EXPECT_DOUBLE_EQ(map.sy, 4);
+  EXPECT_DOUBLE_EQ(map.ox, 4);
+  EXPECT_DOUBLE_EQ(map.oy, 2);
+  EXPECT_THROW(GtPixelMapFromCameras(Eigen::Matrix3d::Zero(), k_gt), DataError);
+  cv::Mat est, gt;
+  MakePair(&est, &gt);
+  const cv::Mat big = CroppedGt(gt);
+  DepthMetricsOptions o;
+  const DepthViewMetrics a = ComputeDepthViewMetrics(est, gt, {}, 0, 0, 192, o);
+  const DepthViewMetrics b = ComputeDepthViewMetrics(est, big, {}, 0, 0, 192, o, nullptr, &map);
+  EXPECT_EQ(b.pixels, a.pixels);
+  EXPECT_DOUBLE_EQ(b.mae, a.mae);
+  // The size rule (factor 40 / 8 = 5) samples the wrong pixels.
+  EXPECT_GT(ComputeDepthViewMetrics(est, big, {}, 0, 0, 192, o).mae, 100);
+  // Pixels mapped outside the GT are not evaluated.
+  GtPixelMap shifted = map;
+  shifted.ox = 12;  // column 4u + 12 >= 40 for u = 7
+  shifted.oy = 9;   // row 4v + 9 >= 12 for v = 1
+  EXPECT_EQ(ComputeDepthViewMetrics(est, big, {}, 0, 0, 192, o, nullptr, &shifted).pixels, 7);
+}
+
+TEST(DepthMetrics, FolderEvaluationUsesDepthsCamsAndWarnsWithout) {
+  const auto dir = m3vs::testing::CreateTestDir();
+  cv::Mat est, gt;
+  MakePair(&est, &gt);
+  const io::ScanLayout scan{dir / "scan"};
+  const io::DepthsLayout depths{dir / "pred"};
+  io::WritePfm(scan.GtDepthPath(0), CroppedGt(gt));
+  io::WritePfm(depths.DepthPath(0), est);
+  // The image is 80x24 (the GT at half its resolution), so the scan cam's K is for 80x24.
+  io::WriteImage(scan.ImagePath(0), cv::Mat(24, 80, CV_8UC3, cv::Scalar(0, 0, 0)));
+  io::MvsCamera cam;
+  cam.cam_from_world(0, 3) = 3.0;
+  cam.K << 200, 0, 40, 0, 200, 12, 0, 0, 1;
+  cam.depth_min = 425;
+  cam.depth_interval = 2.5;
+  io::WriteMvsCamera(scan.CameraPath(0), cam);
+  DepthMetricsOptions o;
+  o.write_error_maps = false;
+  cv::Mat small_est, small_gt;
+  MakePair(&small_est, &small_gt);
+  const double expected_mae = ComputeDepthViewMetrics(small_est, small_gt, {}, 0, 0, 192, o).mae;
+
+  // Old folder: one warning naming it, and the size rule.
+  ::testing::internal::CaptureStderr();
+  const DepthMetrics old = EvaluateDepthFolder(depths.root, scan.root, dir / "out", o);
+  const std::string log = ::testing::internal::GetCapturedStderr();
+  const std::string warning = "no cams/ folder in " + depths.root.string();
+  ASSERT_NE(log.find(warning), std::string::npos) << log;
+  EXPECT_EQ(log.find("cams/", log.find(warning) + warning.size()), std::string::npos) << log;
+  EXPECT_GT(old.mae_mean, 100);
+
+  // With the depth map's camera (K/8 of the image grid, cropped by (1, 0.5) depth pixels).
+  io::WriteMvsCamera(depths.CameraPath(0), cam.Scaled(0.125, 0.125).Cropped(1, 0.5));
+  ::testing::internal::CaptureStderr();
+  const DepthMetrics m = EvaluateDepthFolder(depths.root, scan.root, dir / "out", o);
+  EXPECT_EQ(::testing::internal::GetCapturedStderr().find("cams/"), std::string::npos);
+  EXPECT_EQ(m.pixels, 8);
+  EXPECT_DOUBLE_EQ(m.mae_mean, expected_mae);
+  EXPECT_DOUBLE_EQ(m.views[0].interval, 2.5 * 1.06);
+
+  // A camera of another pose, or a missing one, is a DataError.
+  io::MvsCamera other = cam.Scaled(0.125, 0.125);
+  other.cam_from_world(0, 3) = 4.0;
+  io::WriteMvsCamera(depths.CameraPath(0), other);
+  EXPECT_THROW(EvaluateDepthFolder(depths.root, scan.root, dir / "out", o), DataError);
+  std::filesystem::remove(depths.CameraPath(0));
+  EXPECT_THROW(EvaluateDepthFolder(depths.root, scan.root, dir / "out", o), DataError);
+}
+
 }  // namespace
 }  // namespace m3vs::eval

@@ -1,4 +1,4 @@
-// The DTU point-cloud protocol (formats-and-evaluation.md 7; MATLAB BaseEvalMain_web.m /
+// The DTU point-cloud protocol (docs/fusion-and-evaluation.md; MATLAB BaseEvalMain_web.m /
 // PointCompareMain.m / ComputeStat_web.m, as re-implemented by DTUeval-python):
 //   1. reduce the reconstruction to `reduce_spacing` (0.2 mm) with the greedy random-order radius
 //      pass (ReducePoints; seeded, so reproducible);

@@ -8,6 +8,7 @@
 #include <limits>
 #include <thread>
 
+#include "m3vs/util/parallel.h"
 #include "m3vs/util/system.h"
 
 namespace m3vs::eval {
@@ -70,19 +71,6 @@ float PointKdTree::Nearest(const Eigen::Vector3f& query, int64_t* index) const {
   impl_->tree->findNeighbors(result, query.data(), nanoflann::SearchParams(32, 0.f, false));
   if (index) *index = impl_->original[idx];
   return std::sqrt(dist2);
-}
-
-void ParallelForDynamic(int64_t n, int threads, const std::function<void(int64_t)>& body) {
-  if (n <= 0) return;
-  const int64_t t = std::min<int64_t>(n, threads > 0 ? threads : HardwareThreads());
-  std::atomic<int64_t> next{0};
-  ParallelFor(
-      0,
-      std::max<int64_t>(t, 1),
-      [&](int64_t) {
-        for (int64_t i = next++; i < n; i = next++) body(i);
-      },
-      static_cast<int>(std::max<int64_t>(t, 1)));
 }
 
 TwoWayDistances NearestDistancesBothWays(const std::vector<Eigen::Vector3f>& a,

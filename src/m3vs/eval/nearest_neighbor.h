@@ -47,8 +47,4 @@ TwoWayDistances NearestDistancesBothWays(const std::vector<Eigen::Vector3f>& a,
                                          const std::vector<Eigen::Vector3f>& b,
                                          int threads = 0);
 
-// Runs body(i) for i in [0, n) on `threads` threads with dynamic scheduling (threads <= 0: every
-// core). Exceptions are rethrown on the caller.
-void ParallelForDynamic(int64_t n, int threads, const std::function<void(int64_t)>& body);
-
 }  // namespace m3vs::eval

@@ -10,6 +10,7 @@
 
 #include "m3vs/eval/nearest_neighbor.h"
 #include "m3vs/util/errors.h"
+#include "m3vs/util/parallel.h"
 
 namespace m3vs::eval {
 namespace {

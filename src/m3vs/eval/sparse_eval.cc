@@ -252,8 +252,8 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
       ViewMaps m;
       m.image = io::ReadImageSize(layout.ImagePath(o.view));
       if (!depth_dir.empty()) {
-        const fs::path d = depth_dir / "depth_est" / (io::ViewFileStem(o.view) + ".pfm");
-        const fs::path c = depth_dir / "confidence" / (io::ViewFileStem(o.view) + ".pfm");
+        const fs::path d = io::DepthsLayout{depth_dir}.DepthPath(o.view);
+        const fs::path c = io::DepthsLayout{depth_dir}.ConfidencePath(o.view);
         if (fs::exists(d)) m.depth = io::ReadPfm(d);
         if (!m.depth.empty() && fs::exists(c)) m.confidence = io::ReadPfm(c);
         if (!m.confidence.empty() && m.confidence.size() != m.depth.size()) {

@@ -8,13 +8,13 @@
 #include <filesystem>
 #include <fstream>
 
-#include "m3vs/io/colmap_test_scene.h"
 #include "m3vs/io/image.h"
 #include "m3vs/io/layout.h"
 #include "m3vs/io/mvsnet_cam.h"
 #include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
 
+#include "tests/fixtures/colmap_test_scene.h"
 #include "tests/testing.h"
 
 namespace m3vs::eval {

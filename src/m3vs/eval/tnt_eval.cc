@@ -10,6 +10,7 @@
 #include "m3vs/eval/point_sampling.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
+#include "m3vs/util/parallel.h"
 #include "m3vs/util/system.h"
 
 namespace m3vs::eval {

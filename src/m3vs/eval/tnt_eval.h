@@ -1,4 +1,4 @@
-// Tanks and Temples scoring (formats-and-evaluation.md 8.1; isl-org/TanksAndTemples
+// Tanks and Temples scoring (docs/fusion-and-evaluation.md; isl-org/TanksAndTemples
 // python_toolbox/evaluation EvaluateHisto): the reconstruction is transformed by the given 4x4
 // alignment, cropped with the Open3D SelectionPolygonVolume, voxel-downsampled at tau / 2
 // (Open3D semantics); the GT is cropped and downsampled the same way; precision = fraction of

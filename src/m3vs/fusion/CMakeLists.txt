@@ -7,6 +7,7 @@ m3vs_add_module(fusion SRCS
 )
 m3vs_add_test(fusion_test TORCH SRCS
   consistency_test.cc
+  depth_camera_test.cc
   depth_fusion_test.cc
   DEPS m3vs_fusion
 )

@@ -69,13 +69,6 @@ DepthScale ComputeDepthScale(const cv::Size& image_size,
   return scale;
 }
 
-io::MvsCamera ScaleCamera(const io::MvsCamera& camera, const DepthScale& scale) {
-  io::MvsCamera out = camera;
-  out.K.row(0) *= scale.sx;
-  out.K.row(1) *= scale.sy;
-  return out;
-}
-
 RemapSampler::RemapSampler() {
   // OpenCV initInterTab1D/initInterTab2D for INTER_LINEAR, float tables.
   for (int iy = 0; iy < 32; ++iy) {

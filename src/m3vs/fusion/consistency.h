@@ -1,6 +1,6 @@
 // Building blocks of depth-map fusion: the depth-grid scale, bilinear sampling exactly as
 // cv::remap(INTER_LINEAR, BORDER_CONSTANT 0), and the precomputed reference/source geometry of
-// the ref -> src -> ref consistency check (formats-and-evaluation.md 6.1).
+// the ref -> src -> ref consistency check (docs/fusion-and-evaluation.md).
 #pragma once
 
 #include <opencv2/core/mat.hpp>
@@ -26,7 +26,9 @@ struct DepthScale {
   bool cropped = false;  // the depth grid covers only the top-left part of the scaled image
 };
 
-// Chooses the scale for a depth map of `depth_size` whose camera K refers to `image_size`.
+// Chooses the scale for a depth map of `depth_size` whose camera K refers to `image_size`: the
+// guess for depth maps without their own camera (DEPTHS/cams/, io::DepthsLayout). The camera at
+// depth-map resolution is then camera.Scaled(sx, sy).
 //   forced_scale > 0: sx = sy = forced_scale (the depth grid is the top-left crop of the image
 //     scaled by it; MVSNet crops DTU's 1600x1200 to 1600x1184 before K/4).
 //   forced_scale == 0 (auto): if W_img/W_d and H_img/H_d are equal, that ratio, exactly per
@@ -39,9 +41,6 @@ struct DepthScale {
 DepthScale ComputeDepthScale(const cv::Size& image_size,
                              const cv::Size& depth_size,
                              double forced_scale = 0.0);
-
-// `camera` with K rows 0 and 1 scaled by (sx, sy).
-io::MvsCamera ScaleCamera(const io::MvsCamera& camera, const DepthScale& scale);
 
 // A borrowed CV_32FC1 image: pointer, size and row stride in floats.
 struct FloatImageView {

@@ -6,8 +6,9 @@
 
 #include <random>
 
-#include "m3vs/fusion/fusion_test_scene.h"
 #include "m3vs/util/errors.h"
+
+#include "tests/fixtures/fusion_test_scene.h"
 
 namespace m3vs::fusion {
 namespace {

@@ -9,6 +9,7 @@
 
 #include "m3vs/fusion/consistency.h"
 #include "m3vs/util/errors.h"
+#include "m3vs/util/parallel.h"
 #include "m3vs/util/progress.h"
 #include "m3vs/util/system.h"
 
@@ -17,24 +18,11 @@ namespace {
 
 constexpr int kRowsPerItem = 8;
 
-// Runs body(i) for i in [0, n) with dynamic scheduling on `threads` threads.
-template <typename Body>
-void ParallelDynamic(int64_t n, int threads, const Body& body) {
-  std::atomic<int64_t> next{0};
-  const int t = static_cast<int>(std::min<int64_t>(n, threads > 0 ? threads : HardwareThreads()));
-  ParallelFor(
-      0,
-      std::max(t, 1),
-      [&](int64_t) {
-        for (int64_t i = next++; i < n; i = next++) body(i);
-      },
-      std::max(t, 1));
-}
-
 struct PreparedView {
   const FusionView* view = nullptr;
   io::MvsCamera camera;  // at depth-map resolution
-  DepthScale scale;
+  // Depth pixel u = sx * image pixel x + ox (likewise y), for the colour lookup.
+  double sx = 1.0, sy = 1.0, ox = 0.0, oy = 0.0;
   BackProjection back;
 };
 
@@ -339,8 +327,25 @@ FusionResult FuseDepthMaps(const std::vector<FusionView>& views,
     CheckView(v);
     PreparedView& p = prepared[index];
     p.view = &v;
-    p.scale = ComputeDepthScale(v.image_size, v.depth.size(), options.depth_scale);
-    p.camera = ScaleCamera(v.camera, p.scale);
+    if (v.depth_camera) {
+      const std::string name = "view " + std::to_string(v.id);
+      if (!v.depth_camera->SamePose(v.camera))
+        throw DataError(name + ": the depth map's camera has another extrinsic than the view's");
+      p.camera = *v.depth_camera;
+      p.sx = p.camera.K(0, 0) / v.camera.K(0, 0);
+      p.sy = p.camera.K(1, 1) / v.camera.K(1, 1);
+      p.ox = p.camera.K(0, 2) - p.sx * v.camera.K(0, 2);
+      p.oy = p.camera.K(1, 2) - p.sy * v.camera.K(1, 2);
+      if (!(p.sx > 0 && p.sy > 0 && std::isfinite(p.sx) && std::isfinite(p.sy) &&
+            std::isfinite(p.ox) && std::isfinite(p.oy)))
+        throw DataError(name + ": the focal lengths of the depth map's camera and the view's " +
+                        "camera must be positive");
+    } else {
+      const DepthScale scale = ComputeDepthScale(v.image_size, v.depth.size(), options.depth_scale);
+      p.camera = v.camera.Scaled(scale.sx, scale.sy);
+      p.sx = scale.sx;
+      p.sy = scale.sy;
+    }
     try {
       p.back = ComputeBackProjection(p.camera);
     } catch (const InvalidArgument& e) {
@@ -399,7 +404,7 @@ FusionResult FuseDepthMaps(const std::vector<FusionView>& views,
   }
   const RemapSampler sampler;
   ProgressBar progress("fusion", total_rows, "row", options.show_progress);
-  ParallelDynamic(static_cast<int64_t>(items.size()), options.threads, [&](int64_t i) {
+  ParallelForDynamic(static_cast<int64_t>(items.size()), options.threads, [&](int64_t i) {
     RefTask& task = tasks[items[i].first];
     const int r0 = items[i].second, r1 = std::min(r0 + kRowsPerItem, task.fused.rows);
     FilterRows(task, prepared, r0, r1, options, sampler);
@@ -434,15 +439,15 @@ FusionResult FuseDepthMaps(const std::vector<FusionView>& views,
   cloud.points.resize(offsets.back());
   if (all_image) cloud.colors.resize(offsets.back());
   if (all_normal) cloud.normals.resize(offsets.back());
-  ParallelDynamic(static_cast<int64_t>(tasks.size()), options.threads, [&](int64_t t) {
+  ParallelForDynamic(static_cast<int64_t>(tasks.size()), options.threads, [&](int64_t t) {
     const RefTask& task = tasks[t];
     const PreparedView& pv = prepared[task.view];
     const FusionView& view = *pv.view;
     int64_t k = offsets[t];
     for (int v = 0; v < task.fused.rows; ++v) {
       const float* fused = task.fused.ptr<float>(v);
-      const int img_y =
-          std::clamp(static_cast<int>(std::lround(v / pv.scale.sy)), 0, view.image_size.height - 1);
+      const int img_y = std::clamp(
+          static_cast<int>(std::lround((v - pv.oy) / pv.sy)), 0, view.image_size.height - 1);
       for (int u = 0; u < task.fused.cols; ++u) {
         if (fused[u] == 0.f) continue;
         const double d = fused[u];
@@ -451,7 +456,7 @@ FusionResult FuseDepthMaps(const std::vector<FusionView>& views,
         cloud.points[k] = x.cast<float>();
         if (all_image) {
           const int img_x = std::clamp(
-              static_cast<int>(std::lround(u / pv.scale.sx)), 0, view.image_size.width - 1);
+              static_cast<int>(std::lround((u - pv.ox) / pv.sx)), 0, view.image_size.width - 1);
           const cv::Vec3b& c = view.image.at<cv::Vec3b>(img_y, img_x);
           cloud.colors[k] = {c[0], c[1], c[2]};
         }

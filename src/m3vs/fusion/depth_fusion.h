@@ -1,5 +1,5 @@
 // Depth-map fusion: photometric + geometric filtering of per-view depth maps and back-projection
-// of the surviving pixels into one coloured point cloud (formats-and-evaluation.md 6.1 and 6.3).
+// of the surviving pixels into one coloured point cloud (docs/fusion-and-evaluation.md).
 //
 //   kMvsnet  (MVSNet_pytorch / M3VSNet eval.py): keep pixel (u, v) of reference view r iff
 //     confidence > confidence_threshold, and at least min_consistent_views of r's pair.txt sources
@@ -13,19 +13,23 @@
 //     is consistent iff for some n in [dynamic_min_level, min(N_src, dynamic_max_level)] at least
 //     n sources pass level n. d_avg averages the d' of the sources passing the loosest level
 //     (dynamic_max_level).
-// Everything is computed at depth-map resolution with K scaled to it (ComputeDepthScale). A
+// Everything is computed at depth-map resolution: with the depth map's own camera where the view
+// has one (FusionView::depth_camera, DEPTHS/cams/), else with K scaled by ComputeDepthScale. A
 // source projection behind the source camera (z <= 0) counts as inconsistent. Duplicate points
 // seen by several views are all kept (no "used pixel" suppression, as in the release).
 //
-// Colour: image pixel (round(u / sx), round(v / sy)) of the reference image, i.e. the image pixel
-// that the scaled intrinsics map depth pixel (u, v) to: (4u, 4v) for K/4. (The release samples
-// ref_img[1::4, 1::4], i.e. (4u+1, 4v+1), one full-resolution pixel off from its own K/4.)
-// Normal (optional): the reference normal map at (u, v), rotated from camera to world frame.
+// Colour: image pixel (round((u - ox) / sx), round((v - oy) / sy)) of the reference image, i.e.
+// the image pixel that the depth map's intrinsics map depth pixel (u, v) to: (4u, 4v) for K/4
+// (sx = fx_depth / fx, ox = cx_depth - sx cx, likewise y; 0 offsets for a guessed scale). (The
+// release samples ref_img[1::4, 1::4], i.e. (4u+1, 4v+1), one full-resolution pixel off from its
+// own K/4.) Normal (optional): the reference normal map at (u, v), rotated from camera to world
+// frame.
 #pragma once
 
 #include <opencv2/core/mat.hpp>
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -63,7 +67,8 @@ struct FusionOptions {
   double dynamic_relative_base = 1.0 / 1300;  // relative depth difference
   int dynamic_min_level = 2;
   int dynamic_max_level = 10;
-  // Depth-grid scale relative to the camera/image resolution; 0 = auto (see ComputeDepthScale).
+  // Depth-grid scale relative to the camera/image resolution for views without a depth_camera;
+  // 0 = auto (see ComputeDepthScale).
   double depth_scale = 0.0;
   // Keep the per-view photo/geo/final masks in the result (for PNG output).
   bool keep_masks = false;
@@ -82,10 +87,13 @@ struct FusionView {
   int id = 0;            // view id used in pair.txt
   io::MvsCamera camera;  // K refers to image_size
   cv::Size image_size;   // the resolution of camera.K (and of `image` when given)
-  cv::Mat depth;         // (H, W) CV_32FC1; <= 0 or non-finite = no depth
-  cv::Mat confidence;    // (H, W) CV_32FC1 in [0, 1], or empty (no photometric mask)
-  cv::Mat image;         // (H_img, W_img) CV_8UC3 RGB, or empty (no colour)
-  cv::Mat normal;        // (H, W) CV_32FC3 camera-frame normals, or empty
+  // The depth map's camera (K at the depth map's resolution, DEPTHS/cams/); its extrinsic must
+  // equal camera's. Unset: K is camera.K scaled by ComputeDepthScale (a guess from the sizes).
+  std::optional<io::MvsCamera> depth_camera;
+  cv::Mat depth;       // (H, W) CV_32FC1; <= 0 or non-finite = no depth
+  cv::Mat confidence;  // (H, W) CV_32FC1 in [0, 1], or empty (no photometric mask)
+  cv::Mat image;       // (H_img, W_img) CV_8UC3 RGB, or empty (no colour)
+  cv::Mat normal;      // (H, W) CV_32FC3 camera-frame normals, or empty
 };
 
 struct ViewFusionStats {

@@ -9,11 +9,13 @@
 
 #include "m3vs/fusion/consistency.h"
 #include "m3vs/fusion/fusion_io.h"
-#include "m3vs/fusion/fusion_test_scene.h"
 #include "m3vs/io/image.h"
+#include "m3vs/io/layout.h"
+#include "m3vs/io/mvsnet_cam.h"
 #include "m3vs/io/pfm.h"
 #include "m3vs/util/errors.h"
 
+#include "tests/fixtures/fusion_test_scene.h"
 #include "tests/testing.h"
 
 namespace m3vs::fusion {
@@ -94,7 +96,7 @@ TEST(DepthFusion, ExactDepthsFuseOntoTheSurface) {
     const FusionResult rm = FuseDepthMaps(s.views, s.pairs, o);
     const cv::Mat& kept = rm.masks[4].final;
     const FusionView& ref = s.views[4];
-    const io::MvsCamera ref_cam = ScaleCamera(ref.camera, {0.25, 0.25});
+    const io::MvsCamera ref_cam = ref.camera.Scaled(0.25, 0.25);
     const BackProjection back = ComputeBackProjection(ref_cam);
     int expected = 0, agree = 0, extra = 0;
     for (int y = 0; y < kDepthH; ++y) {
@@ -106,7 +108,7 @@ TEST(DepthFusion, ExactDepthsFuseOntoTheSurface) {
         int visible = 0;
         bool ambiguous = false;
         for (const auto& src : s.pairs.views[4].sources) {
-          const io::MvsCamera c = ScaleCamera(s.views[src.first].camera, {0.25, 0.25});
+          const io::MvsCamera c = s.views[src.first].camera.Scaled(0.25, 0.25);
           const Eigen::Matrix3d R = c.cam_from_world.topLeftCorner<3, 3>();
           const Eigen::Vector3d t = c.cam_from_world.topRightCorner<3, 1>();
           const Eigen::Vector3d q = c.K * (R * X + t);
@@ -363,18 +365,21 @@ TEST(DepthFusion, BadInputsGiveTypedErrors) {
   EXPECT_NE(o.ToString().find("mvsnet"), std::string::npos);
 }
 
-// Writes the scene in the scan + DEPTHS layouts that `m3vs fuse` reads.
+// Writes the scene in the scan + DEPTHS layouts that `m3vs fuse` reads; DEPTHS/cams/ holds each
+// view's depth_camera (written only when every view has one, as `m3vs infer` does).
 void WriteScene(const Scene& s,
                 const std::filesystem::path& scan,
                 const std::filesystem::path& depths) {
   io::WritePairFile(scan / "pair.txt", s.pairs);
+  const io::DepthsLayout out{depths};
   for (const FusionView& v : s.views) {
     char name[16];
     std::snprintf(name, sizeof(name), "%08d", v.id);
     io::WriteMvsCamera(scan / "cams" / (std::string(name) + "_cam.txt"), v.camera);
     io::WriteImage(scan / "images" / (std::string(name) + ".png"), v.image);
-    io::WritePfm(DepthEstimatePath(depths, v.id), v.depth);
-    io::WritePfm(ConfidencePath(depths, v.id), v.confidence);
+    io::WritePfm(out.DepthPath(v.id), v.depth);
+    io::WritePfm(out.ConfidencePath(v.id), v.confidence);
+    if (v.depth_camera) io::WriteMvsCamera(out.CameraPath(v.id), *v.depth_camera);
   }
 }
 
@@ -401,9 +406,9 @@ TEST(FusionIo, LoadsTheScanLayoutAndMatchesInMemoryFusion) {
   EXPECT_EQ(cv::countNonZero(m != from_disk.masks[4].geo), 0);
 
   // A missing depth map, a missing confidence map and a missing image are DataErrors.
-  std::filesystem::remove(ConfidencePath(dir / "out", 3));
+  std::filesystem::remove(io::DepthsLayout{dir / "out"}.ConfidencePath(3));
   EXPECT_THROW(LoadFusionInputs(dir / "scan", dir / "out", lo), DataError);
-  std::filesystem::remove(DepthEstimatePath(dir / "out", 5));
+  std::filesystem::remove(io::DepthsLayout{dir / "out"}.DepthPath(5));
   EXPECT_THROW(LoadFusionInputs(dir / "scan", dir / "out", lo), DataError);
   WriteScene(s, dir / "scan", dir / "out");
   std::filesystem::remove(dir / "scan" / "images" / "00000002.png");

@@ -14,6 +14,7 @@
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 #include "m3vs/util/logging.h"
+#include "m3vs/util/parallel.h"
 #include "m3vs/util/progress.h"
 #include "m3vs/util/system.h"
 
@@ -33,16 +34,6 @@ bool IsFile(const fs::path& p) {
 
 }  // namespace
 
-fs::path DepthEstimatePath(const fs::path& depth_dir, int view) {
-  return depth_dir / "depth_est" / (io::ViewFileStem(view) + ".pfm");
-}
-fs::path ConfidencePath(const fs::path& depth_dir, int view) {
-  return depth_dir / "confidence" / (io::ViewFileStem(view) + ".pfm");
-}
-fs::path NormalPath(const fs::path& depth_dir, int view) {
-  return depth_dir / "normal" / (io::ViewFileStem(view) + ".pfm");
-}
-
 // Every value of every field is meaningful (threads <= 0 and num_sources <= 0 mean "all").
 void FusionLoadOptions::Check() const {}
 
@@ -60,15 +51,25 @@ FusionInputs LoadFusionInputs(const fs::path& scan_dir,
   RequireDirectory(scan_dir);
   RequireDirectory(depth_dir);
   const io::ScanLayout scan{scan_dir};
+  const io::DepthsLayout depths{depth_dir};
   FusionInputs inputs;
   inputs.pairs = io::ReadPairFile(scan.PairPath());
-  if (!IsDirectory(depth_dir / "depth_est"))
+  if (!IsDirectory(depths.DepthDir()))
     throw DataError("no depth_est/ folder in " + depth_dir.string());
-  inputs.has_confidence = IsDirectory(depth_dir / "confidence");
+  inputs.has_confidence = IsDirectory(depths.ConfidenceDir());
   if (!inputs.has_confidence)
     LogWarning("no confidence/ folder in " + depth_dir.string() +
                ": the photometric mask is disabled");
-  inputs.has_normals = options.load_normals && IsDirectory(depth_dir / "normal");
+  inputs.has_normals = options.load_normals && IsDirectory(depths.NormalDir());
+  // DEPTHS inside the scan folder itself: its cams/ are the scan's, not the depth maps'.
+  std::error_code ec;
+  const bool in_scan = fs::equivalent(scan_dir, depth_dir, ec);
+  inputs.has_depth_cameras = IsDirectory(depths.CameraDir()) && !in_scan;
+  if (!inputs.has_depth_cameras)
+    LogWarning((in_scan ? depth_dir.string() + " is the scan folder, its cams/ are the scan's"
+                        : "no cams/ folder in " + depth_dir.string()) +
+               ": the depth maps' cameras are guessed from the image and depth-map sizes "
+               "(fusion::ComputeDepthScale)");
 
   std::set<int> ids;
   for (const io::ViewPair& pair : inputs.pairs.views) {
@@ -80,60 +81,59 @@ FusionInputs LoadFusionInputs(const fs::path& scan_dir,
   inputs.views.resize(ids.size());
   const std::vector<int> id_list(ids.begin(), ids.end());
   for (const int id : id_list) {
-    if (!IsFile(DepthEstimatePath(depth_dir, id)))
+    if (!IsFile(depths.DepthPath(id)))
       throw DataError("view " + std::to_string(id) + " is listed in " + scan.PairPath().string() +
-                      " but has no depth map " + DepthEstimatePath(depth_dir, id).string());
+                      " but has no depth map " + depths.DepthPath(id).string());
   }
 
   ProgressBar progress(
       "load views", static_cast<int64_t>(id_list.size()), "view", options.show_progress);
-  std::atomic<int64_t> next{0};
-  const int threads = std::max(1, options.threads > 0 ? options.threads : HardwareThreads());
-  ParallelFor(
-      0,
-      threads,
-      [&](int64_t) {
-        for (int64_t i = next++; i < static_cast<int64_t>(id_list.size()); i = next++) {
-          const int id = id_list[i];
-          FusionView& view = inputs.views[i];
-          view.id = id;
-          view.camera = io::ReadMvsCamera(scan.CameraPath(id));
-          view.depth = io::ReadPfm(DepthEstimatePath(depth_dir, id));
-          if (view.depth.type() != CV_32FC1)
-            throw DataError(DepthEstimatePath(depth_dir, id).string() +
-                            ": a depth map must be a 1-channel (Pf) PFM");
-          if (inputs.has_confidence) {
-            const fs::path p = ConfidencePath(depth_dir, id);
-            if (!IsFile(p)) throw DataError("missing confidence map " + p.string());
-            view.confidence = io::ReadPfm(p);
-            if (view.confidence.type() != CV_32FC1 || view.confidence.size() != view.depth.size())
-              throw DataError(p.string() + ": a confidence map must be a 1-channel PFM of the " +
-                              "depth map's size");
-          }
-          if (inputs.has_normals) {
-            const fs::path p = NormalPath(depth_dir, id);
-            if (!IsFile(p)) throw DataError("missing normal map " + p.string());
-            view.normal = io::ReadPfm(p);
-            if (view.normal.type() != CV_32FC3 || view.normal.size() != view.depth.size())
-              throw DataError(p.string() + ": a normal map must be a 3-channel (PF) PFM of " +
-                              "the depth map's size");
-          }
-          const fs::path image_path = scan.ImagePath(id);
-          // The image is needed even without colours: its size is the resolution of K.
-          if (!IsFile(image_path))
-            throw DataError("view " + std::to_string(id) + " has no image " + image_path.string());
-          if (options.load_images) {
-            cv::Mat image = io::ReadImage(image_path, io::ImageColor::kRgb);
-            if (image.depth() == CV_16U) image.convertTo(image, CV_8U, 1.0 / 257.0);
-            view.image = image;
-            view.image_size = image.size();
-          } else {
-            view.image_size = io::ReadImageSize(image_path);
-          }
-          progress.Tick();
-        }
-      },
-      threads);
+  ParallelForDynamic(static_cast<int64_t>(id_list.size()), options.threads, [&](int64_t i) {
+    const int id = id_list[i];
+    FusionView& view = inputs.views[i];
+    view.id = id;
+    view.camera = io::ReadMvsCamera(scan.CameraPath(id));
+    view.depth = io::ReadPfm(depths.DepthPath(id));
+    if (view.depth.type() != CV_32FC1)
+      throw DataError(depths.DepthPath(id).string() + ": a depth map must be a 1-channel (Pf) PFM");
+    if (inputs.has_depth_cameras) {
+      const fs::path p = depths.CameraPath(id);
+      if (!IsFile(p)) throw DataError("missing depth-map camera " + p.string());
+      view.depth_camera = io::ReadMvsCamera(p);
+      if (!view.depth_camera->SamePose(view.camera))
+        throw DataError(p.string() + ": its extrinsic differs from " +
+                        scan.CameraPath(id).string() + " (DEPTHS of another scan?)");
+    }
+    if (inputs.has_confidence) {
+      const fs::path p = depths.ConfidencePath(id);
+      if (!IsFile(p)) throw DataError("missing confidence map " + p.string());
+      view.confidence = io::ReadPfm(p);
+      if (view.confidence.type() != CV_32FC1 || view.confidence.size() != view.depth.size())
+        throw DataError(p.string() + ": a confidence map must be a 1-channel PFM of the " +
+                        "depth map's size");
+    }
+    if (inputs.has_normals) {
+      const fs::path p = depths.NormalPath(id);
+      if (!IsFile(p)) throw DataError("missing normal map " + p.string());
+      view.normal = io::ReadPfm(p);
+      if (view.normal.type() != CV_32FC3 || view.normal.size() != view.depth.size())
+        throw DataError(p.string() + ": a normal map must be a 3-channel (PF) PFM of " +
+                        "the depth map's size");
+    }
+    const fs::path image_path = scan.ImagePath(id);
+    // The image is needed even without colours: its size is the resolution of K.
+    if (!IsFile(image_path))
+      throw DataError("view " + std::to_string(id) + " has no image " + image_path.string());
+    if (options.load_images) {
+      cv::Mat image = io::ReadImage(image_path, io::ImageColor::kRgb);
+      if (image.depth() == CV_16U) image.convertTo(image, CV_8U, 1.0 / 257.0);
+      view.image = image;
+      view.image_size = image.size();
+    } else {
+      view.image_size = io::ReadImageSize(image_path);
+    }
+    progress.Tick();
+  });
   progress.Finish();
   return inputs;
 }

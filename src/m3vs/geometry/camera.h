@@ -1,13 +1,13 @@
 // Pinhole camera helpers on batched tensors.
 //
-// Conventions used by every m3vs module (they are the release's, see released-code-notes §2, §6):
+// Conventions used by every m3vs module (they are the release's, see docs/model.md):
 // - Intrinsics K (..., 3, 3) map camera coordinates to pixels whose integer coordinates (x, y) are
 //   the pixel indices (column, row): no +0.5 offset. Scaling an image by s therefore scales the
 //   first two rows of K by s (fx, fy, cx, cy, skew all times s), e.g. K/4 for the 1/4 feature grid.
 // - Extrinsics E (..., 4, 4) are cam_from_world [R | t; 0 0 0 1] (world-to-camera).
 // - Camera frame: x right, y down, z forward. Depth is the camera z coordinate.
 // Every helper returns a new tensor; none mutates its inputs (the release's in-place K scaling
-// caused issues #5/#9, released-code-notes §10).
+// caused its issues #5/#9, docs/model.md).
 #pragma once
 
 #include <ATen/core/Tensor.h>

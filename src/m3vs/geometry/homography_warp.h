@@ -3,7 +3,7 @@
 //
 // Sampling is bilinear with zero padding and align_corners = true: pixel x of a W-wide map is at
 // normalised coordinate x / ((W - 1) / 2) - 1, the release's convention (PyTorch 1.0.1 semantics;
-// released-code-notes §2, §11).
+// docs/model.md).
 #pragma once
 
 #include <ATen/core/Tensor.h>

@@ -14,7 +14,7 @@
 #include "m3vs/io/pfm.h"
 #include "m3vs/io/visualize.h"
 #include "m3vs/model/checkpoint.h"
-#include "m3vs/train/checkpoint.h"
+#include "m3vs/model/model_file.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 #include "m3vs/util/logging.h"
@@ -47,6 +47,28 @@ cv::Mat ToMat(const at::Tensor& t) {
             CV_32FC(channels),
             cpu.data_ptr<float>());
   return m.clone();
+}
+
+// The depth map's camera (DEPTHS/cams/): the reference cam with K scaled from the (H, W) image
+// grid to the depth map, per axis. A sample without ref_camera (a dataset that does not use
+// data::AssembleSample) falls back to its float32 tensors, with the hypotheses as depth line.
+io::MvsCamera DepthMapCamera(const data::MvsSample& sample, const cv::Size& depth_size) {
+  io::MvsCamera camera = sample.ref_camera;
+  const at::Tensor k = sample.intrinsics[0].to(at::kDouble).contiguous();
+  Eigen::Matrix3d k_tensor;
+  for (int i = 0; i < 9; ++i) k_tensor(i / 3, i % 3) = k.data_ptr<double>()[i];
+  if (!k_tensor.isApprox(camera.K, 1e-5)) {
+    const at::Tensor e = sample.extrinsics[0].to(at::kDouble).contiguous();
+    for (int i = 0; i < 16; ++i) camera.cam_from_world(i / 4, i % 4) = e.data_ptr<double>()[i];
+    camera.K = k_tensor;
+    const at::Tensor dv = sample.depth_values.to(at::kDouble);
+    camera.depth_min = dv[0].item<double>();
+    camera.depth_interval = dv.size(0) > 1 ? (dv[1] - dv[0]).item<double>() : 0.0;
+    camera.depth_num = static_cast<double>(dv.size(0));
+    camera.depth_max.reset();
+  }
+  return camera.Scaled(static_cast<double>(depth_size.width) / sample.width(),
+                       static_cast<double>(depth_size.height) / sample.height());
 }
 
 c10::Device ParseDevice(const std::string& name) {
@@ -88,7 +110,7 @@ std::string InferSummary::ToString() const {
 }
 
 model::M3vsNet LoadInferenceModel(const fs::path& path, const model::M3vsNetOptions& fallback) {
-  return train::LoadAnyModel(path, fallback);
+  return model::LoadAnyModel(path, fallback);
 }
 
 InferSummary InferDataset(model::M3vsNet& net,
@@ -100,7 +122,7 @@ InferSummary InferDataset(model::M3vsNet& net,
   Timer timer;
   const c10::Device device = ParseDevice(options.device);
   auto model_options = net->options();
-  model_options.precision = options.precision;
+  model_options.precision = model::ResolvePrecision(options.precision, device.type());
   model_options.tile_size = options.tile_size;
   model_options.depth_chunk = options.depth_chunk;
   model_options.return_prob_volume = false;
@@ -118,25 +140,26 @@ InferSummary InferDataset(model::M3vsNet& net,
                             sample.intrinsics.unsqueeze(0).to(device),
                             sample.extrinsics.unsqueeze(0).to(device),
                             sample.depth_values.unsqueeze(0).to(device));
-    const fs::path dir = per_scan_folders ? out_dir / sample.scan : out_dir;
-    const std::string name = io::ViewFileStem(sample.ref_view);
+    const io::DepthsLayout layout{per_scan_folders ? out_dir / sample.scan : out_dir};
+    const int view = sample.ref_view;
     const auto& depth =
         options.depth_output == DepthOutput::kRefined ? out.refined_depth : out.depth;
     const cv::Mat depth_mat = ToMat(depth[0]), confidence_mat = ToMat(out.confidence[0]);
-    io::WritePfm(dir / "depth_est" / (name + ".pfm"), depth_mat);
-    io::WritePfm(dir / "confidence" / (name + ".pfm"), confidence_mat);
+    io::WritePfm(layout.DepthPath(view), depth_mat);
+    io::WritePfm(layout.ConfidencePath(view), confidence_mat);
+    io::WriteMvsCamera(layout.CameraPath(view), DepthMapCamera(sample, depth_mat.size()));
     if (options.write_normals && out.normals.defined()) {
-      io::WritePfm(dir / "normal" / (name + ".pfm"), ToMat(out.normals[0]));
+      io::WritePfm(layout.NormalPath(view), ToMat(out.normals[0]));
     }
     if (options.write_previews) {
       const double lo = sample.depth_values[0].item<double>();
       const double hi = sample.depth_values[-1].item<double>();
       // Previews at least 384 px wide: a 1/4-scale map of a 768x512 photo is only 192 px.
       constexpr int kPreviewWidth = 384;
-      io::WriteImage(dir / "preview" / (name + "_depth.png"),
+      io::WriteImage(layout.DepthPreviewPath(view),
                      io::UpscaleToWidth(io::ColorizeMap(depth_mat, lo, hi), kPreviewWidth));
       io::WriteImage(
-          dir / "preview" / (name + "_confidence.png"),
+          layout.ConfidencePreviewPath(view),
           io::UpscaleToWidth(io::ColorizeMap(confidence_mat, 0.0, 1.0, false), kPreviewWidth));
     }
     ++summary.views;

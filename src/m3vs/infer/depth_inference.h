@@ -1,10 +1,13 @@
 // Depth inference over scan folders (m3vs infer): for every reference view of a dataset, run
-// M3VSNet and write the maps that fusion reads (fusion/fusion_io.h):
+// M3VSNet and write the maps that fusion reads (io::DepthsLayout, docs/formats.md):
 //   OUT/depth_est/%08d.pfm   (H/4, W/4) depth (initial or normal-refined, see DepthOutput)
 //   OUT/confidence/%08d.pfm  (H/4, W/4) photometric confidence in [0, 1]
 //   OUT/normal/%08d.pfm      (H/4, W/4, 3) camera-frame unit normals (toward the camera)
+//   OUT/cams/%08d_cam.txt    the depth map's camera: the scan cam after the dataset's resize and
+//                            crop, K scaled to (W/4, H/4); same extrinsic and depth range line
 //   OUT/preview/%08d_depth.png, %08d_confidence.png  colour previews (optional)
-// With several scans, each scan's maps go to OUT/<scan>/...
+// (H, W) is the network input (the image after data::ResolutionOptions). With several scans,
+// each scan's maps go to OUT/<scan>/...
 #pragma once
 
 #include <cstdint>
@@ -24,8 +27,8 @@ DepthOutput ParseDepthOutput(const std::string& name);  // "initial" / "refined"
 const char* DepthOutputName(DepthOutput output);
 
 struct InferOptions {
-  std::string device = "cpu";                               // "cpu", "cuda", "cuda:1"
-  model::Precision precision = model::Precision::kFloat32;  // kBFloat16: U-Net in bf16
+  std::string device = "cpu";                            // "cpu", "cuda", "cuda:1"
+  model::Precision precision = model::Precision::kAuto;  // bf16 U-Net where native (precision.h)
   int64_t tile_size = 0;     // M3vsNetOptions::tile_size (0 = whole image)
   int64_t depth_chunk = 16;  // M3vsNetOptions::depth_chunk
   DepthOutput depth_output = DepthOutput::kInitial;

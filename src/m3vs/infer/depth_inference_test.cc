@@ -4,6 +4,10 @@
 #include <opencv2/core.hpp>
 #include <torch/optim/adam.h>
 
+#include "m3vs/data/scan_dataset.h"
+#include "m3vs/io/image.h"
+#include "m3vs/io/layout.h"
+#include "m3vs/io/mvsnet_cam.h"
 #include "m3vs/io/pfm.h"
 #include "m3vs/model/checkpoint.h"
 #include "m3vs/train/checkpoint.h"
@@ -55,6 +59,59 @@ TEST(InferTest, WritesDepthConfidenceNormalsAndPreviews) {
   EXPECT_EQ(io::ReadPfm(dir / "scanX/confidence/00000005.pfm").type(), CV_32FC1);
   EXPECT_EQ(io::ReadPfm(dir / "scanX/normal/00000005.pfm").type(), CV_32FC3);
   EXPECT_TRUE(std::filesystem::exists(dir / "scanX/preview/00000005_depth.png"));
+  // The depth map's camera: without data::AssembleSample's ref_camera, from the float tensors
+  // (K / 4 for the 24x16 map, identity extrinsic, the hypotheses as depth line).
+  const io::MvsCamera cam = io::ReadMvsCamera(io::DepthsLayout{dir / "scanX"}.CameraPath(6));
+  EXPECT_DOUBLE_EQ(cam.K(0, 0), 20.0);
+  EXPECT_DOUBLE_EQ(cam.K(0, 2), 12.0);
+  EXPECT_DOUBLE_EQ(cam.K(1, 2), 8.0);
+  EXPECT_TRUE(cam.cam_from_world.isIdentity());
+  EXPECT_NEAR(cam.depth_min, 2.0, 1e-6);
+  EXPECT_NEAR(cam.depth_interval, 2.0 / 7, 1e-6);
+  EXPECT_EQ(cam.depth_num, 8.0);
+}
+
+// A scan whose 100x70 images the dataset crops to 96x64 at (2, 3): the written camera is the
+// scan cam cropped and scaled to the 24x16 depth map, in double, with the cam's own depth line.
+TEST(InferTest, WritesTheDepthMapsCameraOfACroppedScan) {
+  const auto dir = testing::CreateTestDir();
+  const io::ScanLayout scan{dir / "scan"};
+  io::PairFile pairs;
+  pairs.views = {{0, {{1, 1.0}}}, {1, {{0, 1.0}}}};
+  io::WritePairFile(scan.PairPath(), pairs);
+  std::vector<io::MvsCamera> cams(2);
+  for (int v = 0; v < 2; ++v) {
+    cams[v].cam_from_world(0, 3) = 0.1 * v + 0.123456789012345;
+    cams[v].K << 90.123456789, 0, 50.0625, 0, 91.5, 35.3, 0, 0, 1;
+    cams[v].depth_min = 2;
+    cams[v].depth_interval = 0.25;
+    cams[v].depth_num = 8;
+    io::WriteMvsCamera(scan.CameraPath(v), cams[v]);
+    io::WriteImage(scan.root / "images" / (io::ViewFileStem(v) + ".png"),
+                   cv::Mat(70, 100, CV_8UC3, cv::Scalar(40 + 50 * v, 90, 160)));
+  }
+  data::ScanDatasetOptions so;
+  so.scans = {scan.root};
+  so.views.num_views = 2;
+  so.views.num_depths = 8;
+  const data::ScanDataset dataset(so);
+  model::M3vsNet net;
+  InferOptions o;
+  o.show_progress = false;
+  o.write_previews = false;
+  InferDataset(net, dataset, dir / "out", o);
+  const io::DepthsLayout out{dir / "out"};
+  for (int v = 0; v < 2; ++v) {
+    ASSERT_EQ(io::ReadPfm(out.DepthPath(v)).size(), cv::Size(24, 16));
+    const io::MvsCamera cam = io::ReadMvsCamera(out.CameraPath(v));
+    const io::MvsCamera expected = cams[v].Cropped(2, 3).Scaled(0.25, 0.25);
+    EXPECT_TRUE(cam.K == expected.K) << cam.K << "\n" << expected.K;
+    EXPECT_TRUE(cam.cam_from_world == cams[v].cam_from_world);
+    EXPECT_EQ(cam.depth_min, 2);
+    EXPECT_EQ(cam.depth_interval, 0.25);
+    EXPECT_EQ(cam.depth_num, 8);
+    EXPECT_FALSE(cam.depth_max.has_value());
+  }
 }
 
 TEST(InferTest, RefinedOutputDiffersFromInitial) {

@@ -7,6 +7,7 @@ m3vs_add_module(io SRCS
   image.cc
   layout.cc
   layout_check.cc
+  layout_check_training.cc
   layout_report.cc
   mat_file.cc
   mvsnet_cam.cc
@@ -23,6 +24,8 @@ m3vs_add_test(io_test TORCH SRCS
   io_test.cc
   io_failure_test.cc
   io_malformed_test.cc
+  io_malformed_text_cases.cc
+  io_malformed_binary_cases.cc
   layout_check_test.cc
   visualize_test.cc
   DEPS m3vs_io

@@ -1,6 +1,5 @@
 // COLMAP model + undistorted images -> m3vs scan folder (images/%08d.jpg, cams/%08d_cam.txt,
-// pair.txt, image_ids.txt), after MVSNet's mvsnet/colmap2mvsnet.py (formats-and-evaluation.md
-// section 4.3).
+// pair.txt, image_ids.txt), after MVSNet's mvsnet/colmap2mvsnet.py (docs/colmap.md).
 //
 // * Only SIMPLE_PINHOLE and PINHOLE cameras are accepted. Any other model means the images are
 //   still distorted; the import refuses (DataError) and tells the user to run

@@ -8,12 +8,12 @@
 #include <cmath>
 #include <string>
 
-#include "m3vs/io/colmap_test_scene.h"
 #include "m3vs/io/image.h"
 #include "m3vs/io/layout.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
+#include "tests/fixtures/colmap_test_scene.h"
 #include "tests/testing.h"
 
 namespace m3vs::io {

@@ -10,10 +10,10 @@
 #include <random>
 #include <string>
 
-#include "m3vs/io/colmap_test_scene.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
+#include "tests/fixtures/colmap_test_scene.h"
 #include "tests/testing.h"
 
 namespace m3vs::io {

@@ -404,5 +404,50 @@ TEST(LayoutTest, BuildsTheDtuPaths) {
   EXPECT_EQ(DetectLayout(dir / "missing"), LayoutKind::kUnknown);
 }
 
+TEST(LayoutTest, DepthsLayoutPathsViewsAndCameraRoundTrip) {
+  const fs::path dir = testing::CreateTestDir();
+  const DepthsLayout depths{dir / "out"};
+  EXPECT_EQ(depths.DepthPath(7), dir / "out/depth_est/00000007.pfm");
+  EXPECT_EQ(depths.ConfidencePath(7), dir / "out/confidence/00000007.pfm");
+  EXPECT_EQ(depths.NormalPath(7), dir / "out/normal/00000007.pfm");
+  EXPECT_EQ(depths.CameraPath(7), dir / "out/cams/00000007_cam.txt");
+  EXPECT_EQ(depths.DepthPreviewPath(7), dir / "out/preview/00000007_depth.png");
+  EXPECT_EQ(depths.ConfidencePreviewPath(7), dir / "out/preview/00000007_confidence.png");
+  EXPECT_EQ(depths.CloudPreviewPath(), dir / "out/preview/cloud.png");
+  EXPECT_EQ(DepthsLayout{}.DepthPreviewPath(3).generic_string(), "preview/00000003_depth.png");
+  EXPECT_THROW(depths.CameraPath(-1), InvalidArgument);
+
+  // ListViews: exactly the 8-digit .pfm names of depth_est/, ascending.
+  EXPECT_TRUE(depths.ListViews().empty());
+  const cv::Mat depth(4, 5, CV_32FC1, cv::Scalar(2.0f));
+  for (const int v : {12, 3, 100}) WritePfm(depths.DepthPath(v), depth);
+  WriteText(depths.DepthDir() / "00000004.png", "x");
+  WriteText(depths.DepthDir() / "0000005.pfm", "x");
+  WriteText(depths.DepthDir() / "0000000a.pfm", "x");
+  EXPECT_EQ(depths.ListViews(), (std::vector<int>{3, 12, 100}));
+
+  // The depth map's camera: K scaled to the map, extrinsic and depth line kept, bit-exact.
+  MvsCamera cam;
+  cam.cam_from_world << 0.6, -0.8, 0, 1.1, 0.8, 0.6, 0, -2.3, 0, 0, 1, 700.7, 0, 0, 0, 1;
+  cam.K << 2892.33, 0, 823.205, 0, 2883.18, 619.071, 0, 0, 1;
+  cam.depth_min = 425;
+  cam.depth_interval = 2.5;
+  cam.depth_num = 192;
+  const MvsCamera depth_cam = cam.Scaled(0.25, 0.25);
+  WriteMvsCamera(depths.CameraPath(3), depth_cam);
+  const MvsCamera back = ReadMvsCamera(depths.CameraPath(3));
+  EXPECT_TRUE(back.K == depth_cam.K);
+  EXPECT_EQ(back.K(0, 0), 2892.33 * 0.25);
+  EXPECT_TRUE(back.cam_from_world == cam.cam_from_world);
+  EXPECT_EQ(back.depth_min, 425);
+  EXPECT_EQ(back.depth_num, 192);
+  EXPECT_TRUE(back.SamePose(cam));
+  MvsCamera moved = cam;
+  moved.cam_from_world(2, 3) += 0.01;
+  EXPECT_FALSE(moved.SamePose(cam));
+  moved.cam_from_world(2, 3) = cam.cam_from_world(2, 3) * (1 + 1e-9);  // a rounded cam.txt
+  EXPECT_TRUE(moved.SamePose(cam));
+}
+
 }  // namespace
 }  // namespace m3vs::io

@@ -167,4 +167,58 @@ std::vector<std::string> ListTrainingScans(const TrainingLayout& layout) {
 
 std::string ViewFileStem(int view) { return Format("%08d", view); }
 
+fs::path DepthsLayout::DepthDir() const { return root / "depth_est"; }
+fs::path DepthsLayout::ConfidenceDir() const { return root / "confidence"; }
+fs::path DepthsLayout::NormalDir() const { return root / "normal"; }
+fs::path DepthsLayout::CameraDir() const { return root / "cams"; }
+fs::path DepthsLayout::PreviewDir() const { return root / "preview"; }
+
+fs::path DepthsLayout::DepthPath(int view) const {
+  CheckView(view);
+  return DepthDir() / (ViewFileStem(view) + ".pfm");
+}
+
+fs::path DepthsLayout::ConfidencePath(int view) const {
+  CheckView(view);
+  return ConfidenceDir() / (ViewFileStem(view) + ".pfm");
+}
+
+fs::path DepthsLayout::NormalPath(int view) const {
+  CheckView(view);
+  return NormalDir() / (ViewFileStem(view) + ".pfm");
+}
+
+fs::path DepthsLayout::CameraPath(int view) const {
+  CheckView(view);
+  return CameraDir() / (ViewFileStem(view) + "_cam.txt");
+}
+
+fs::path DepthsLayout::DepthPreviewPath(int view) const {
+  CheckView(view);
+  return PreviewDir() / (ViewFileStem(view) + "_depth.png");
+}
+
+fs::path DepthsLayout::ConfidencePreviewPath(int view) const {
+  CheckView(view);
+  return PreviewDir() / (ViewFileStem(view) + "_confidence.png");
+}
+
+fs::path DepthsLayout::CloudPreviewPath() const { return PreviewDir() / "cloud.png"; }
+
+std::vector<int> DepthsLayout::ListViews() const {
+  std::vector<int> views;
+  std::error_code ec;
+  for (fs::directory_iterator it(DepthDir(), ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.size() != 12 || name.compare(8, 4, ".pfm") != 0) continue;
+    if (!std::all_of(name.begin(), name.begin() + 8, [](char c) {
+          return std::isdigit(static_cast<unsigned char>(c)) != 0;
+        }))
+      continue;
+    views.push_back(std::stoi(name.substr(0, 8)));
+  }
+  std::sort(views.begin(), views.end());
+  return views;
+}
+
 }  // namespace m3vs::io

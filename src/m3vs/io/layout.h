@@ -8,6 +8,8 @@
 // Scan ("test") layout: scanN/images/%08d.jpg, scanN/cams/%08d_cam.txt, scanN/pair.txt, plus for
 //   synthetic scans scanN/depth_gt/%08d.pfm, scanN/gt/points.ply, scanN/gt/ObsMask.mat,
 //   scanN/gt/Plane.mat.
+// Depth-output layout (DEPTHS, what `m3vs infer` writes and fusion / evaluation read), see
+//   DepthsLayout below and docs/formats.md.
 #pragma once
 
 #include <filesystem>
@@ -38,6 +40,35 @@ struct ScanLayout {
   std::filesystem::path GtPointsPath() const;
   std::filesystem::path ObsMaskPath() const;
   std::filesystem::path PlanePath() const;
+};
+
+// The depth-output folder DEPTHS; every module spells its paths through this struct:
+//   depth_est/%08d.pfm              (H_d, W_d) Pf depth, <= 0 = none
+//   confidence/%08d.pfm             (H_d, W_d) Pf photometric confidence in [0, 1]
+//   normal/%08d.pfm                 (H_d, W_d, 3) PF camera-frame unit normals
+//   cams/%08d_cam.txt               the depth map's camera: the scan cam as the network saw it
+//                                   (after the dataset's resize and crop), K scaled to the
+//                                   W_d x H_d grid; same extrinsic and depth range line
+//   preview/%08d_depth.png, %08d_confidence.png, cloud.png   colour previews
+// Older folders have no cams/ (readers then fall back to guessing the scale from the sizes).
+struct DepthsLayout {
+  std::filesystem::path root;  // the DEPTHS folder itself
+
+  std::filesystem::path DepthDir() const;       // depth_est/
+  std::filesystem::path ConfidenceDir() const;  // confidence/
+  std::filesystem::path NormalDir() const;      // normal/
+  std::filesystem::path CameraDir() const;      // cams/
+  std::filesystem::path PreviewDir() const;     // preview/
+  std::filesystem::path DepthPath(int view) const;
+  std::filesystem::path ConfidencePath(int view) const;
+  std::filesystem::path NormalPath(int view) const;
+  std::filesystem::path CameraPath(int view) const;
+  std::filesystem::path DepthPreviewPath(int view) const;       // preview/%08d_depth.png
+  std::filesystem::path ConfidencePreviewPath(int view) const;  // preview/%08d_confidence.png
+  std::filesystem::path CloudPreviewPath() const;               // preview/cloud.png
+  // The view ids of the depth_est/%08d.pfm files (exactly 8 digits), ascending; empty when
+  // depth_est/ does not exist.
+  std::vector<int> ListViews() const;
 };
 
 // "%08d": the zero-padded stem of every per-view file name (cams, images, depth maps).

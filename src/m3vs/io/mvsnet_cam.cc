@@ -1,6 +1,7 @@
 #include "m3vs/io/mvsnet_cam.h"
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <cmath>
 #include <ostream>
 #include <set>
@@ -66,6 +67,12 @@ MvsCamera MvsCamera::Cropped(double x0, double y0) const {
   out.K(0, 2) -= x0;
   out.K(1, 2) -= y0;
   return out;
+}
+
+bool MvsCamera::SamePose(const MvsCamera& other, double tolerance) const {
+  const double scale = std::max(
+      {1.0, cam_from_world.cwiseAbs().maxCoeff(), other.cam_from_world.cwiseAbs().maxCoeff()});
+  return (cam_from_world - other.cam_from_world).cwiseAbs().maxCoeff() <= tolerance * scale;
 }
 
 MvsCamera ParseMvsCamera(const std::string& text, const fs::path& path) {

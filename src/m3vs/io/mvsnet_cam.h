@@ -34,6 +34,9 @@ struct MvsCamera {
   // K scaled by (sx, sy) (rows 0 and 1), then shifted by the crop offset (cx -= x0, cy -= y0).
   MvsCamera Scaled(double sx, double sy) const;
   MvsCamera Cropped(double x0, double y0) const;
+  // True when both extrinsics agree within tolerance * max(1, largest |element|) (the same view:
+  // a depth map's camera beside its scan camera).
+  bool SamePose(const MvsCamera& other, double tolerance = 1e-6) const;
 };
 
 // Parses `text` (the content of `path`; `path` is only used in error messages).

@@ -33,12 +33,6 @@ at::Tensor ScaleIntrinsics(const at::Tensor& intrinsics, double scale) {
   return intrinsics * s;  // rows 0 and 1 scaled
 }
 
-at::Tensor ShiftIntrinsics(const at::Tensor& intrinsics, double offset) {
-  auto shift = at::zeros({3, 3}, intrinsics.options());
-  shift.narrow(0, 0, 2).select(1, 2).fill_(offset);
-  return intrinsics - shift;  // cx, cy -= offset
-}
-
 at::Tensor SourceFromReference(const at::Tensor& ref_extrinsics, const at::Tensor& src_extrinsics) {
   const auto e_ref = ref_extrinsics.to(at::kDouble);
   const auto e_src = src_extrinsics.to(at::kDouble);

@@ -1,7 +1,7 @@
 // Inverse warping for the loss: reference pixels -> source pixels through the reference depth,
 // and bilinear sampling of source maps at those positions. A small private helper of loss/
 // (geometry/ has the general versions); it follows the MVSNet conventions of
-// /work/shared/reference/formats-and-evaluation.md: integer pixel coordinates are pixel centres,
+// docs/formats.md: integer pixel coordinates are pixel centres,
 // extrinsics are world->camera, depth is camera z, sampling is bilinear at exact array positions
 // (grid_sample align_corners=true) with zeros outside.
 #pragma once
@@ -12,9 +12,6 @@ namespace m3vs::loss {
 
 // K with rows 0 and 1 multiplied by `scale` (no half-pixel term). intrinsics (..., 3, 3).
 at::Tensor ScaleIntrinsics(const at::Tensor& intrinsics, double scale);
-
-// K of a crop whose pixel (0, 0) is pixel (offset, offset) of the original: cx, cy -= offset.
-at::Tensor ShiftIntrinsics(const at::Tensor& intrinsics, double offset);
 
 // src_from_ref = E_src * E_ref^-1 for world->camera extrinsics (B, 4, 4) -> (B, 4, 4).
 at::Tensor SourceFromReference(const at::Tensor& ref_extrinsics, const at::Tensor& src_extrinsics);

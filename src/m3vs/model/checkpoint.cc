@@ -43,10 +43,6 @@ std::string JoinFirst(const std::vector<std::string>& names, size_t limit = 8) {
   return out;
 }
 
-bool IsZip(const std::string& bytes) {
-  return bytes.size() >= 4 && bytes.compare(0, 4, "PK\x03\x04") == 0;
-}
-
 }  // namespace
 
 StateDict GetStateDict(const torch::nn::Module& module) {
@@ -140,7 +136,7 @@ void SaveCheckpoint(const std::filesystem::path& path,
   archive.write(kOptionsKey, c10::IValue(model->options().ToString()));
   if (!provenance.empty()) archive.write(kProvenanceKey, c10::IValue(provenance));
   model->save(archive);
-  WriteAtomically(path, [&](const std::filesystem::path& tmp) { archive.save_to(tmp.string()); });
+  WriteBytesAtomically(path, [&](const ByteSink& sink) { archive.save_to(sink); });  // ENOSPC-safe
 }
 
 M3vsNet LoadCheckpoint(const std::filesystem::path& path) {
@@ -174,26 +170,6 @@ std::string ReadCheckpointProvenance(const std::filesystem::path& path) {
   c10::IValue v;
   if (archive.try_read(kProvenanceKey, v) && v.isString()) return v.toStringRef();
   return "";
-}
-
-M3vsNet LoadModel(const std::filesystem::path& path, const M3vsNetOptions& options_for_state_dict) {
-  const std::string bytes = ReadFileToString(path);
-  if (!IsZip(bytes)) throw CheckpointError(path.string() + ": not a zip-format checkpoint");
-  // Native archives contain the options record; pickled dicts do not load as archives.
-  torch::serialize::InputArchive archive;
-  bool native = false;
-  try {
-    archive.load_from(path.string());
-    c10::IValue v;
-    native = archive.try_read(kOptionsKey, v);
-  } catch (const c10::Error&) {
-    native = false;
-  }
-  if (native) return LoadCheckpoint(path);
-  M3vsNet model(options_for_state_dict);
-  LoadStateDict(*model, ReadStateDict(path));
-  model->eval();
-  return model;
 }
 
 }  // namespace m3vs::model

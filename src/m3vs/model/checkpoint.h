@@ -7,6 +7,7 @@
 // 2. Native checkpoints (torch::serialize archive): the weights plus the model options as the
 //    string M3vsNetOptions::ToString() under the key "m3vs_options", so a model with the same
 //    options can be rebuilt from the file alone.
+// model_file.h LoadAnyModel reads either, and training checkpoints, telling them apart by content.
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -50,8 +51,5 @@ std::string ReadCheckpointProvenance(const std::filesystem::path& path);
 // running statistics): loading is for inference; a caller that trains calls train() itself.
 // Throws IoError / CheckpointError.
 M3vsNet LoadCheckpoint(const std::filesystem::path& path);
-// Loads either format: a native checkpoint (options from the file) or a release-style state dict
-// (options = `options_for_state_dict`). Like LoadCheckpoint, the model is in eval mode.
-M3vsNet LoadModel(const std::filesystem::path& path, const M3vsNetOptions& options_for_state_dict);
 
 }  // namespace m3vs::model

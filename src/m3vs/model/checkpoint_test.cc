@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <fstream>
 
+#include "m3vs/model/model_file.h"
 #include "m3vs/util/errors.h"
 
 #include "tests/testing.h"
@@ -74,8 +75,8 @@ TEST(CheckpointTest, PythonReleaseCheckpointLoadsAndReproducesItsDepth) {
       Get(ref, "imgs"), Get(ref, "intrinsics"), Get(ref, "extrinsics"), Get(ref, "depth_values"));
   EXPECT_ALLCLOSE(out.depth, Get(ref, "depth"), 1e-5, 1e-4);
   EXPECT_ALLCLOSE(out.confidence, Get(ref, "confidence"), 1e-4, 1e-4);
-  // The same file loads through LoadModel (format detection).
-  auto again = LoadModel(dir / "state_dict.pt", M3vsNetOptions{});
+  // The same file loads through LoadAnyModel (format detection).
+  auto again = LoadAnyModel(dir / "state_dict.pt", M3vsNetOptions{});
   EXPECT_TRUE(at::equal(Get(GetStateDict(*again), "cost_regularization.prob.weight"),
                         Get(state_dict, "cost_regularization.prob.weight")));
 }
@@ -129,7 +130,7 @@ TEST(CheckpointTest, NativeCheckpointKeepsOptionsAndWeights) {
   EXPECT_EQ(b->options().ToString(), options.ToString());
   SmallInputs in;
   EXPECT_TRUE(at::equal(Depth(a, in), Depth(b, in)));
-  auto c = LoadModel(dir / "model.m3vs", M3vsNetOptions{});  // options come from the file
+  auto c = LoadAnyModel(dir / "model.m3vs", M3vsNetOptions{});  // options come from the file
   EXPECT_EQ(c->options().feature_net, FeatureNetKind::kPlain);
 }
 
@@ -142,8 +143,8 @@ TEST(CheckpointTest, LoadedModelsAreInEvalMode) {
   SaveCheckpoint(dir / "model.m3vs", a);
   WriteStateDict(dir / "sd.pt", GetStateDict(*a));
   EXPECT_FALSE(LoadCheckpoint(dir / "model.m3vs")->is_training());
-  EXPECT_FALSE(LoadModel(dir / "model.m3vs", M3vsNetOptions{})->is_training());
-  EXPECT_FALSE(LoadModel(dir / "sd.pt", M3vsNetOptions{})->is_training());
+  EXPECT_FALSE(LoadAnyModel(dir / "model.m3vs", M3vsNetOptions{})->is_training());
+  EXPECT_FALSE(LoadAnyModel(dir / "sd.pt", M3vsNetOptions{})->is_training());
   // eval() reaches the submodules too.
   for (const auto& m : LoadCheckpoint(dir / "model.m3vs")->modules())
     EXPECT_FALSE(m->is_training());
@@ -157,7 +158,7 @@ TEST(CheckpointTest, PaperFeatureNetRoundTrips) {
   M3vsNet a(options);
   Randomize(*a);
   SaveCheckpoint(dir / "paper.m3vs", a);
-  auto b = LoadModel(dir / "paper.m3vs", M3vsNetOptions{});
+  auto b = LoadAnyModel(dir / "paper.m3vs", M3vsNetOptions{});
   EXPECT_EQ(b->options().feature_net, FeatureNetKind::kPaper);
   EXPECT_NE(b->options().ToString().find("feature_net=paper"), std::string::npos);
   SmallInputs in;
@@ -177,7 +178,7 @@ TEST(CheckpointTest, BadFilesAreReported) {
   }
   EXPECT_THROW(ReadStateDict(dir / "junk.pt"), CheckpointError);
   EXPECT_THROW(LoadCheckpoint(dir / "junk.pt"), CheckpointError);
-  EXPECT_THROW(LoadModel(dir / "junk.pt", {}), CheckpointError);
+  EXPECT_THROW(LoadAnyModel(dir / "junk.pt", {}), CheckpointError);
   // A pickled non-dict.
   const auto bytes = torch::pickle_save(c10::IValue(at::zeros({2})));
   {

@@ -1,4 +1,4 @@
-// 3-D U-Net cost regularisation (MVSNet's CostRegNet, released-code-notes §3) and the depth
+// 3-D U-Net cost regularisation (MVSNet's CostRegNet, docs/model.md) and the depth
 // regression that follows it.
 #pragma once
 

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <ATen/core/Tensor.h>
+#include <c10/core/Device.h>
 
 #include "m3vs/geometry/projection.h"
 
@@ -57,6 +58,8 @@ void FusedVarianceCostVolumeInto(const FusedFeatures& prepared,
                                  const at::Tensor& out);
 
 // True when FusedVarianceCostVolume accepts these features: CPU, float32 / float64 / bfloat16.
+// Which kernel a volume is built with is chosen by CostVolumeBuilder (cost_volume.h).
 bool FusedCostVolumeSupports(const at::Tensor& features);
+bool FusedCostVolumeSupports(const c10::Device& device, at::ScalarType dtype);
 
 }  // namespace m3vs::model

@@ -355,5 +355,50 @@ TEST(FusedCostVolumeTest, BadInputsThrowInvalidArgument) {
   }
 }
 
+// The kernel is resolved once from the device and dtype; kAuto takes the fused kernel exactly
+// where it accepts the features.
+TEST(CostVolumeBuilderTest, ResolvesTheKernelOnce) {
+  const c10::Device cpu(c10::kCPU), cuda(c10::kCUDA, 0);
+  for (auto dtype : {at::kFloat, at::kDouble, at::kBFloat16}) {
+    EXPECT_EQ(CostVolumeBuilder(CostVolumeKernel::kAuto, cpu, dtype).kernel(),
+              CostVolumeKernel::kFused)
+        << c10::toString(dtype);
+    EXPECT_EQ(CostVolumeBuilder(CostVolumeKernel::kAuto, cuda, dtype).kernel(),
+              CostVolumeKernel::kAten);
+  }
+  EXPECT_EQ(CostVolumeBuilder(CostVolumeKernel::kAuto, cpu, at::kHalf).kernel(),
+            CostVolumeKernel::kAten);
+  EXPECT_TRUE(CostVolumeBuilder(CostVolumeKernel::kFused, cuda, at::kFloat).fused());
+  EXPECT_FALSE(CostVolumeBuilder(CostVolumeKernel::kAten, cpu, at::kFloat).fused());
+  EXPECT_TRUE(CostVolumeBuilder::FusedSupports(cpu, at::kBFloat16));
+  EXPECT_FALSE(CostVolumeBuilder::FusedSupports(cpu, at::kHalf));
+}
+
+// Build equals the kernel it chose; prepared features give the same volume, also converted into
+// an `out` of another dtype, and a different features tensor is never served the prepared one.
+TEST(CostVolumeBuilderTest, BuildMatchesTheChosenKernelPreparedOrNot) {
+  auto rig = MakeRig(1, 8, 20, 24);
+  auto features = rig.features.to(at::kFloat);
+  auto k = rig.intrinsics.to(at::kFloat), e = rig.extrinsics.to(at::kFloat);
+  auto dv = rig.depth_values.to(at::kFloat);
+  c10::NoGradGuard no_grad;
+  const auto fused = FusedVarianceCostVolume(features, k, e, dv, kSubWindow);
+  CostVolumeBuilder aten(CostVolumeKernel::kAten, features.device(), at::kFloat);
+  EXPECT_TRUE(at::equal(aten.Build(features, k, e, dv, kSubWindow, /*depth_chunk=*/2),
+                        Volume(rig, features, CostVolumeKernel::kAten, kSubWindow)));
+  CostVolumeBuilder builder(CostVolumeKernel::kAuto, features.device(), at::kFloat);
+  EXPECT_TRUE(at::equal(builder.Build(features, k, e, dv, kSubWindow), fused));
+  builder.Prepare(features);
+  EXPECT_TRUE(at::equal(builder.Build(features, k, e, dv, kSubWindow), fused));
+  auto out = at::empty(fused.sizes(), fused.options().dtype(at::kBFloat16));
+  auto got = builder.Build(features, k, e, dv, kSubWindow, 0, out);
+  EXPECT_TRUE(got.is_same(out));
+  EXPECT_TRUE(at::equal(out, fused.to(at::kBFloat16)));
+  auto other = features * 2;  // not the prepared tensor
+  EXPECT_TRUE(at::equal(builder.Build(other, k, e, dv, kSubWindow),
+                        FusedVarianceCostVolume(other, k, e, dv, kSubWindow)));
+  EXPECT_THROW(builder.Build(features.select(1, 0), k, e, dv), InvalidArgument);
+}
+
 }  // namespace
 }  // namespace m3vs::model

@@ -4,49 +4,16 @@
 
 #include <algorithm>
 #include <array>
-#include <optional>
 #include <sstream>
 #include <utility>
 
 #include "m3vs/geometry/camera.h"
 #include "m3vs/model/cost_volume.h"
-#include "m3vs/model/fused_cost_volume.h"
 #include "m3vs/model/normal_depth.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
 namespace m3vs::model {
-
-std::string ToString(Precision precision) {
-  switch (precision) {
-    case Precision::kFloat32:
-      return "fp32";
-    case Precision::kBFloat16:
-      return "bf16";
-    case Precision::kFloat16:
-      return "fp16";
-  }
-  return "fp32";
-}
-
-Precision ParsePrecision(const std::string& name) {
-  if (name == "fp32") return Precision::kFloat32;
-  if (name == "bf16") return Precision::kBFloat16;
-  if (name == "fp16") return Precision::kFloat16;
-  throw InvalidArgument("unknown precision '" + name + "' (expected fp32, bf16 or fp16)");
-}
-
-at::ScalarType UNetDtype(Precision precision) {
-  switch (precision) {
-    case Precision::kBFloat16:
-      return at::kBFloat16;
-    case Precision::kFloat16:
-      return at::kHalf;
-    case Precision::kFloat32:
-      break;
-  }
-  return at::kFloat;
-}
 
 void M3vsNetOptions::Check() const {
   CheckArg(alpha1 >= 0, "M3vsNetOptions.alpha1 must be >= 0");
@@ -140,6 +107,7 @@ M3vsNetOptions M3vsNetOptions::Parse(const std::string& text) {
 
 M3vsNetImpl::M3vsNetImpl(const M3vsNetOptions& options) : options_(options) {
   options_.Check();
+  options_.precision = ResolvePrecision(options_.precision, c10::DeviceType::CPU);
   switch (options_.feature_net) {
     case FeatureNetKind::kRelease:
       release_ = register_module("feature", PyramidFeatureNet());
@@ -159,6 +127,10 @@ void M3vsNetImpl::SetOptions(const M3vsNetOptions& options) {
   CheckArg(options.feature_net == options_.feature_net,
            "M3vsNet::SetOptions: feature_net cannot change after construction");
   options_ = options;
+  // kAuto follows where the weights are now (a model already moved to CUDA gets bf16).
+  const auto params = parameters();
+  const auto device = params.empty() ? c10::DeviceType::CPU : params.front().device().type();
+  options_.precision = ResolvePrecision(options_.precision, device);
 }
 
 at::Tensor M3vsNetImpl::ExtractFeatures(const at::Tensor& image, int64_t views) {
@@ -167,7 +139,18 @@ at::Tensor M3vsNetImpl::ExtractFeatures(const at::Tensor& image, int64_t views) 
   return plain_(image, views);
 }
 
+CostVolumeBuilder M3vsNetImpl::MakeCostVolumeBuilder(const c10::Device& device) const {
+  // bf16 features where the fused kernel takes them (it accumulates in float): the ATen path
+  // would accumulate E[x^2] - E[x]^2 in bf16 and cancel catastrophically.
+  const bool bf16 = options_.precision == Precision::kBFloat16;
+  return CostVolumeBuilder(CostVolumeKernel::kAuto, device, bf16 ? at::kBFloat16 : at::kFloat);
+}
+
 at::Tensor M3vsNetImpl::ViewFeatures(const at::Tensor& images) {
+  return ViewFeatures(images, MakeCostVolumeBuilder(images.device()));
+}
+
+at::Tensor M3vsNetImpl::ViewFeatures(const at::Tensor& images, const CostVolumeBuilder& builder) {
   const bool bf16 = options_.precision == Precision::kBFloat16;
   const int64_t b = images.size(0), v = images.size(1);
   // All views in one batch (view-major), BatchNorm statistics per view in training as the
@@ -181,9 +164,8 @@ at::Tensor M3vsNetImpl::ViewFeatures(const at::Tensor& images) {
   auto features = flat.view({v, b, flat.size(1), flat.size(2), flat.size(3)})
                       .transpose(0, 1)
                       .contiguous();  // (B, V, 32, H/4, W/4)
-  // bf16 features go straight into the fused kernel (float accumulation, bf16 volume out); the
-  // ATen path would accumulate E[x^2] - E[x]^2 in bf16 and cancel catastrophically.
-  if (bf16 && !FusedCostVolumeSupports(features)) features = features.to(at::kFloat);
+  // bf16 features go straight into the fused kernel (float accumulation, bf16 volume out).
+  if (bf16 && !builder.fused()) features = features.to(at::kFloat);
   return features;
 }
 
@@ -192,29 +174,14 @@ at::Tensor M3vsNetImpl::CostVolume(const at::Tensor& features,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window,
-                                   const FusedFeatures* prepared,
+                                   const CostVolumeBuilder& builder,
                                    const at::Tensor& out) {
-  const bool inference = Inference(*this);
-  const auto dtype = UNetDtype(options_.precision);
-  at::Tensor volume;
-  if (prepared && inference) {
-    if (out.defined() && prepared->features.scalar_type() == dtype) {  // straight into out
-      FusedVarianceCostVolumeInto(
-          *prepared, intrinsics_quarter, extrinsics, depth_values, window, out);
-      return out;
-    }
-    volume =
-        FusedVarianceCostVolume(*prepared, intrinsics_quarter, extrinsics, depth_values, window);
-  } else {
-    CostVolumeOptions cv;
-    cv.window = window;
-    cv.depth_chunk = inference ? options_.depth_chunk : 0;
-    volume = VarianceCostVolume(features, intrinsics_quarter, extrinsics, depth_values, cv);
-  }
-  if (volume.scalar_type() != dtype) volume = volume.to(dtype);
-  if (!out.defined()) return volume;
-  out.copy_(volume);
-  return out;
+  StageScope scope(observer_, Stage::kCostVolume);
+  const int64_t chunk = Inference(*this) ? options_.depth_chunk : 0;
+  auto volume =
+      builder.Build(features, intrinsics_quarter, extrinsics, depth_values, window, chunk, out);
+  if (out.defined()) return volume;
+  return volume.to(UNetDtype(options_.precision));
 }
 
 at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
@@ -222,20 +189,16 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
                                    const at::Tensor& extrinsics,
                                    const at::Tensor& depth_values,
                                    const geometry::PixelWindow& window,
-                                   const FusedFeatures* prepared,
-                                   const CostVolumeHook& hook) {
-  // Planes [d0, d0 + n) of the volume, each build through the hook; into `out` when defined.
+                                   const CostVolumeBuilder& builder) {
+  // Planes [d0, d0 + n) of the volume; into `out` when defined.
   auto planes = [&](int64_t d0, int64_t n, const at::Tensor& out) {
-    auto build = [&] {
-      return CostVolume(features,
-                        intrinsics_quarter,
-                        extrinsics,
-                        depth_values.narrow(1, d0, n),
-                        window,
-                        prepared,
-                        out);
-    };
-    return hook ? hook(build) : build();
+    return CostVolume(features,
+                      intrinsics_quarter,
+                      extrinsics,
+                      depth_values.narrow(1, d0, n),
+                      window,
+                      builder,
+                      out);
   };
   const int64_t d = depth_values.size(1), slab = options_.depth_chunk;
   if (Inference(*this) && slab > 0 && slab < d) {
@@ -258,17 +221,24 @@ at::Tensor M3vsNetImpl::Regularize(const at::Tensor& features,
 at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
                                           const at::Tensor& intrinsics_quarter,
                                           const at::Tensor& extrinsics,
+                                          const at::Tensor& depth_values) {
+  CostVolumeBuilder builder(CostVolumeKernel::kAuto, features.device(), features.scalar_type());
+  return RegularizedLogits(features, intrinsics_quarter, extrinsics, depth_values, builder);
+}
+
+at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
+                                          const at::Tensor& intrinsics_quarter,
+                                          const at::Tensor& extrinsics,
                                           const at::Tensor& depth_values,
-                                          const CostVolumeHook& hook) {
+                                          CostVolumeBuilder& builder) {
+  StageScope scope(observer_, Stage::kRegularization);
   const bool inference = Inference(*this);
   const int64_t hf = features.size(3), wf = features.size(4);
   const int64_t tile = options_.tile_size, margin = options_.tile_margin;
   // Every slab and tile of the volume reads the same features: lay them out once.
-  std::optional<FusedFeatures> fused;
-  if (inference && FusedCostVolumeSupports(features)) fused = PrepareFusedFeatures(features);
-  const FusedFeatures* prepared = fused ? &*fused : nullptr;
+  if (inference) builder.Prepare(features);
   if (!inference || tile == 0 || (tile >= hf && tile >= wf)) {
-    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {}, prepared, hook);
+    return Regularize(features, intrinsics_quarter, extrinsics, depth_values, {}, builder);
   }
   // Tiles start on multiples of 8 and have sizes that are multiples of 8, so the U-Net's
   // stride-2 grids coincide with the untiled ones; the margin covers the receptive field.
@@ -284,8 +254,7 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
                              extrinsics,
                              depth_values,
                              {x0, y0, x1 - x0, y1 - y0},
-                             prepared,
-                             hook);
+                             builder);
       logits.narrow(2, y, th).narrow(3, x, tw).copy_(
           part.narrow(2, y - y0, th).narrow(3, x - x0, tw));
     }
@@ -320,18 +289,27 @@ M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
 
   auto k = intrinsics.to(at::kFloat), e = extrinsics.to(at::kFloat);
   auto dv = depth_values.to(at::kFloat);
-  auto k4 = geometry::ScaleIntrinsics(k, 0.25);          // (B, V, 3, 3) for the 1/4 grid
-  auto features = ViewFeatures(images);                  // (B, V, 32, H/4, W/4)
-  auto logits = RegularizedLogits(features, k4, e, dv);  // (B, D, H/4, W/4)
+  auto k4 = geometry::ScaleIntrinsics(k, 0.25);  // (B, V, 3, 3) for the 1/4 grid
+  CostVolumeBuilder builder = MakeCostVolumeBuilder(images.device());
+  at::Tensor features;
+  {
+    StageScope scope(observer_, Stage::kFeatures);
+    features = ViewFeatures(images, builder);  // (B, V, 32, H/4, W/4)
+  }
+  auto logits = RegularizedLogits(features, k4, e, dv, builder);  // (B, D, H/4, W/4)
   features = at::Tensor();
+  builder = MakeCostVolumeBuilder(images.device());  // drops the prepared features
   M3vsNetOutput out;
-  auto prob = at::softmax(logits, 1);
-  logits = at::Tensor();
-  out.depth = SoftArgminDepth(prob, dv);
-  out.confidence = PhotometricConfidence(prob);
-  if (options_.return_prob_volume) out.prob_volume = prob;
-  prob = at::Tensor();
+  {
+    StageScope scope(observer_, Stage::kHead);
+    auto prob = at::softmax(logits, 1);
+    logits = at::Tensor();
+    out.depth = SoftArgminDepth(prob, dv);
+    out.confidence = PhotometricConfidence(prob);
+    if (options_.return_prob_volume) out.prob_volume = prob;
+  }
   if (options_.normal_depth) {
+    StageScope scope(observer_, Stage::kNormalDepth);
     auto k_ref = k4.select(1, 0);
     if (options_.normal_depth_variant == NormalDepthVariant::kRelease) {
       out.normals = DepthToNormalsRelease(out.depth, k_ref);

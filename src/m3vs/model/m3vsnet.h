@@ -6,31 +6,17 @@
 #include <torch/nn/module.h>
 #include <torch/nn/pimpl.h>
 
-#include <functional>
 #include <string>
 
 #include "m3vs/geometry/projection.h"
 #include "m3vs/model/cost_regularization.h"
+#include "m3vs/model/cost_volume.h"
 #include "m3vs/model/feature_net.h"
-#include "m3vs/model/fused_cost_volume.h"
 #include "m3vs/model/normal_depth.h"
+#include "m3vs/model/precision.h"
+#include "m3vs/model/stage_observer.h"
 
 namespace m3vs::model {
-
-enum class Precision {
-  kFloat32,   // everything in float32
-  kBFloat16,  // the 3-D U-Net computes in bfloat16 (AVX-512-BF16/AMX through oneDNN) on a bf16
-              // cost volume; the feature net, geometry, variance accumulation, softmax, depth and
-              // normal-depth stay float32.
-              // Parameters stay float32 (master weights): training casts them per call, so
-              // gradients and Adam are float32.
-  kFloat16,   // CUDA only: the 3-D U-Net in float16 on a float16 volume (built in float32);
-              // otherwise as kBFloat16. Refused on the CPU.
-};
-std::string ToString(Precision precision);
-Precision ParsePrecision(const std::string& name);  // "fp32" / "bf16" / "fp16"
-// The dtype the 3-D U-Net computes in: float32, bfloat16 or float16.
-at::ScalarType UNetDtype(Precision precision);
 
 struct M3vsNetOptions {
   // Feature extractor: the release's pyramid (default: the shipped models and the release's
@@ -46,7 +32,9 @@ struct M3vsNetOptions {
   NormalDepthVariant normal_depth_variant = NormalDepthVariant::kPaper;
   // Also return the probability volume (B, D, H/4, W/4).
   bool return_prob_volume = false;
-  // Compute precision of the feature net and the 3-D U-Net (training and inference).
+  // Compute precision of the 3-D U-Net (training and inference). kAuto is resolved when the
+  // model is built (for the CPU) and by SetOptions (for the device the weights are on); a model
+  // built with kAuto and then moved to CUDA keeps the CPU's answer until SetOptions.
   Precision precision = Precision::kFloat32;
   // Inference only (ignored while autograd records or the module trains): the cost volume is
   // built and fed to the U-Net's first layer this many depth planes at a time (plus one halo
@@ -86,35 +74,23 @@ class M3vsNetImpl : public torch::nn::Module {
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values);
 
-  // The stages of forward(), public for profiling (train/profile.h):
+  // Stages of forward(), public for tests:
   // features of one view: (B, 3, H, W) -> (B, 32, H/4, W/4), in the parameters' dtype (with
   // views > 1: that many view groups along B, batch-normalised per view);
   at::Tensor ExtractFeatures(const at::Tensor& image, int64_t views = 1);
   // features of every view, (B, V, 3, H, W) -> (B, V, 32, H/4, W/4), in the dtype the cost volume
   // takes (bf16 for a bf16 model on the CPU, float32 otherwise);
   at::Tensor ViewFeatures(const at::Tensor& images);
-  // the variance volume (B, 32, D, h, w) of `window` (default: all) in the U-Net's dtype; depth
-  // chunks apply in inference (no autograd, eval mode). The U-Net is cost_regularization.
-  // `prepared`: the same features laid out for the fused kernel (inference), or nullptr. `out`,
-  // if defined, (B, 32, D, h, w) in the U-Net's dtype with contiguous rows (a slab of a larger
-  // buffer, say), receives the volume and is returned: the fused kernel writes there directly.
-  at::Tensor CostVolume(const at::Tensor& features,
-                        const at::Tensor& intrinsics_quarter,
-                        const at::Tensor& extrinsics,
-                        const at::Tensor& depth_values,
-                        const geometry::PixelWindow& window = {},
-                        const FusedFeatures* prepared = nullptr,
-                        const at::Tensor& out = {});
-  // Builds a cost volume (or one depth slab or tile of it) when called. RegularizedLogits hands
-  // every such build to its hook, which must call it and return its result: a profiler times the
-  // cost volume on its own this way, although slabs and tiles interleave it with the U-Net.
-  using CostVolumeHook = std::function<at::Tensor(const std::function<at::Tensor()>& build)>;
-  // logits (B, D, H/4, W/4) from features (B, V, 32, H/4, W/4) and 1/4-resolution intrinsics.
+  // logits (B, D, H/4, W/4) from features (B, V, 32, H/4, W/4) and 1/4-resolution intrinsics:
+  // the variance volume (depth slabs and tiles in inference) through the 3-D U-Net.
   at::Tensor RegularizedLogits(const at::Tensor& features,
                                const at::Tensor& intrinsics_quarter,
                                const at::Tensor& extrinsics,
-                               const at::Tensor& depth_values,
-                               const CostVolumeHook& hook = {});
+                               const at::Tensor& depth_values);
+
+  // forward() reports its stages to `observer` (not owned; nullptr: none) until it is replaced.
+  void SetStageObserver(StageObserver* observer) { observer_ = observer; }
+  StageObserver* stage_observer() const { return observer_; }
 
   const M3vsNetOptions& options() const { return options_; }
   // Runtime options (everything but feature_net) may change after construction.
@@ -123,15 +99,33 @@ class M3vsNetImpl : public torch::nn::Module {
   CostRegNet cost_regularization{nullptr};
 
  private:
+  // The network's one cost-volume kernel choice for inputs on `device` (CostVolumeBuilder).
+  CostVolumeBuilder MakeCostVolumeBuilder(const c10::Device& device) const;
+  at::Tensor ViewFeatures(const at::Tensor& images, const CostVolumeBuilder& builder);
+  at::Tensor RegularizedLogits(const at::Tensor& features,
+                               const at::Tensor& intrinsics_quarter,
+                               const at::Tensor& extrinsics,
+                               const at::Tensor& depth_values,
+                               CostVolumeBuilder& builder);
+  // Logits of one tile (`window`) of the reference grid.
   at::Tensor Regularize(const at::Tensor& features,
                         const at::Tensor& intrinsics_quarter,
                         const at::Tensor& extrinsics,
                         const at::Tensor& depth_values,
                         const geometry::PixelWindow& window,
-                        const FusedFeatures* prepared,
-                        const CostVolumeHook& hook);
+                        const CostVolumeBuilder& builder);
+  // The variance volume (B, 32, D, h, w) of `window` in the U-Net's dtype, into `out` if defined
+  // (CostVolumeBuilder::Build); depth chunks apply in inference.
+  at::Tensor CostVolume(const at::Tensor& features,
+                        const at::Tensor& intrinsics_quarter,
+                        const at::Tensor& extrinsics,
+                        const at::Tensor& depth_values,
+                        const geometry::PixelWindow& window,
+                        const CostVolumeBuilder& builder,
+                        const at::Tensor& out);
 
   M3vsNetOptions options_;
+  StageObserver* observer_ = nullptr;
   // Exactly one is set and registered as "feature".
   PyramidFeatureNet release_{nullptr};
   PaperFeatureNet paper_{nullptr};

@@ -1,6 +1,7 @@
 #include "m3vs/model/m3vsnet.h"
 
 #include <ATen/ATen.h>
+#include <c10/core/InferenceMode.h>
 #include <torch/csrc/autograd/grad_mode.h>
 
 #include <fstream>
@@ -8,6 +9,8 @@
 #include <iostream>
 #include <map>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include "m3vs/model/checkpoint.h"
 #include "m3vs/model/cost_volume.h"
@@ -58,7 +61,7 @@ TEST(M3vsNetTest, ParameterCountsMatchTheRelease) {
 }
 
 TEST(M3vsNetTest, StateDictKeysAndShapesMatchTheRelease) {
-  std::ifstream file(testing::SourceDir() / "src/m3vs/model/testdata/released_state_dict_keys.txt");
+  std::ifstream file(testing::SourceDir() / "tests/fixtures/model/released_state_dict_keys.txt");
   ASSERT_TRUE(file.good());
   std::map<std::string, std::string> expected;
   std::string line;
@@ -275,9 +278,17 @@ TEST(M3vsNetTest, BatchedViewsEqualTheLoopOverViews) {
   }
 }
 
-// Every cost-volume build goes through the hook: one per depth slab in inference, one whole
-// volume otherwise; the logits do not change.
-TEST(M3vsNetTest, CostVolumeHookSeesEveryBuild) {
+// Records the stage events as "+name" / "-name".
+class RecordingObserver : public StageObserver {
+ public:
+  void OnStageBegin(Stage stage) override { events.push_back("+" + ToString(stage)); }
+  void OnStageEnd(Stage stage) override { events.push_back("-" + ToString(stage)); }
+  std::vector<std::string> events;
+};
+
+// Every cost-volume build is reported inside the regularisation: one per depth slab in
+// inference, one whole volume otherwise; observing changes no value.
+TEST(M3vsNetTest, StageObserverSeesEveryCostVolumeBuild) {
   auto in = MakeInputs(1, 3, 64, 64, 16);
   auto features = at::rand({1, 3, 32, 16, 16});
   auto k4 = in.intrinsics / 4;
@@ -287,23 +298,55 @@ TEST(M3vsNetTest, CostVolumeHookSeesEveryBuild) {
   o.depth_chunk = 5;
   M3vsNet net(o);
   net->eval();
-  std::vector<int64_t> planes;
-  const M3vsNetImpl::CostVolumeHook hook = [&](const std::function<at::Tensor()>& build) {
-    auto v = build();
-    planes.push_back(v.size(2));
-    return v;
-  };
+  RecordingObserver observer;
   torch::NoGradGuard no_grad;
   auto plain = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values);
-  auto hooked = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values, hook);
-  EXPECT_TRUE(at::equal(hooked, plain));
+  net->SetStageObserver(&observer);
+  auto observed = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values);
+  EXPECT_TRUE(at::equal(observed, plain));
   // Slabs of 5, 5, 5 and 1 planes: the first builds its planes and the next one, the others
   // take their two halo planes from the slab before; the last has nothing left to build.
-  EXPECT_EQ(planes, (std::vector<int64_t>{6, 5, 5}));
-  planes.clear();
+  const std::vector<std::string> build = {"+cost_volume", "-cost_volume"};
+  std::vector<std::string> want = {"+regularization"};
+  for (int i = 0; i < 3; ++i) want.insert(want.end(), build.begin(), build.end());
+  want.push_back("-regularization");
+  EXPECT_EQ(observer.events, want);
+  observer.events.clear();
   torch::AutoGradMode grad(true);  // not inference: the whole volume at once
-  net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values, hook);
-  EXPECT_EQ(planes, (std::vector<int64_t>{16}));
+  net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values);
+  EXPECT_EQ(observer.events,
+            (std::vector<std::string>{
+                "+regularization", "+cost_volume", "-cost_volume", "-regularization"}));
+}
+
+// forward() reports its stages in order and gives the same outputs with and without observer.
+TEST(M3vsNetTest, StageObserverSeesTheForwardStagesInOrder) {
+  auto in = MakeInputs(1, 3, 64, 64, 16);
+  M3vsNet net;
+  net->eval();
+  c10::InferenceMode inference;
+  auto plain = RunNet(net, in);
+  RecordingObserver observer;
+  net->SetStageObserver(&observer);
+  EXPECT_EQ(net->stage_observer(), &observer);
+  auto observed = RunNet(net, in);
+  net->SetStageObserver(nullptr);
+  EXPECT_TRUE(at::equal(observed.depth, plain.depth));
+  EXPECT_TRUE(at::equal(observed.refined_depth, plain.refined_depth));
+  EXPECT_TRUE(at::equal(observed.confidence, plain.confidence));
+  EXPECT_EQ(observer.events,
+            (std::vector<std::string>{"+features",
+                                      "-features",
+                                      "+regularization",
+                                      "+cost_volume",
+                                      "-cost_volume",
+                                      "-regularization",
+                                      "+head",
+                                      "-head",
+                                      "+normal_depth",
+                                      "-normal_depth"}));
+  RunNet(net, in);  // removed: nothing more recorded
+  EXPECT_EQ(observer.events.size(), 10u);
 }
 
 TEST(M3vsNetTest, TrainingForwardBackwardReachesAllLayers) {

@@ -1,4 +1,4 @@
-// Normal-depth consistency (paper §3.2, released-code-notes §4): normals from the depth map's
+// Normal-depth consistency (paper §3.2, docs/model.md): normals from the depth map's
 // 3-D points, then a depth refined by propagating each neighbour's tangent plane.
 //
 // This is the paper's version, not the release's (see docs/model.md):
@@ -51,14 +51,14 @@ at::Tensor NormalsToDepth(const at::Tensor& depth,
                           const at::Tensor& image,
                           double alpha1 = 0.1);
 
-// The release's compute_normal_by_depth (released-code-notes 4.1): with the point map P and the
+// The release's compute_normal_by_depth (docs/model.md): with the point map P and the
 // interior differences dx0 = C - L, dx1 = C - R, dy0 = U - C, dy1 = D - C, d(x0y0) = UL - C,
 // d(x0y1) = C - DL, d(x1y0) = UR - C, d(x1y1) = C - DR, n = normalize(sum of the 4 normalised
 // cross products dx1 x dy1, dx0 x dy0, d(x0y1) x d(x0y0), d(x1y0) x d(x1y1)) (normalize: / max(|v|,
 // 1e-12)); border pixels get 0. depth (B, H, W), intrinsics (B, 3, 3) -> (B, 3, H, W).
 at::Tensor DepthToNormalsRelease(const at::Tensor& depth, const at::Tensor& intrinsics);
 
-// The release's compute_depth_by_normal as it runs (released-code-notes 4.2): each interior centre
+// The release's compute_depth_by_normal as it runs (docs/model.md): each interior centre
 // c predicts the depth of its 8 neighbours q from its tangent plane, z = d_c (n_c . r(c)) /
 // (n_c . r(q)) (r(p) = ((x - cx)/fx, (y - cy)/fy, 1); an exact 0 denominator gets +1e-3; the
 // x1 / y1 predictions use the y0 denominator), and the predictions are written, in the order x0,

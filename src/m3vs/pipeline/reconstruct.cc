@@ -107,7 +107,7 @@ ReconstructReport Reconstruct(const fs::path& scan,
   report.fusion_confidence = fused.confidence_threshold;
   if (!inputs.views.empty()) {
     const auto& v0 = inputs.views.front();
-    io::WriteImage(out / "preview" / "cloud.png",
+    io::WriteImage(io::DepthsLayout{out}.CloudPreviewPath(),
                    RenderCloud(fused.cloud, v0.camera, v0.image_size));
   }
 

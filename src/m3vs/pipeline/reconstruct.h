@@ -50,8 +50,9 @@ struct ReconstructReport {
   std::optional<eval::SparseEvalResult> sparse;  // depth maps and cloud vs sparse points
 };
 
-// SCAN -> OUT/{depth_est, confidence, normal, preview}/, OUT/cloud.ply, OUT/masks/,
-// OUT/eval/ (error clouds, error maps) and OUT/metrics.json. The pages: summary_page.h.
+// SCAN -> OUT/{depth_est, confidence, normal, cams, preview}/ (io::DepthsLayout), OUT/cloud.ply,
+// OUT/masks/, OUT/eval/ (error clouds, error maps) and OUT/metrics.json. The pages:
+// summary_page.h.
 ReconstructReport Reconstruct(const std::filesystem::path& scan,
                               const std::filesystem::path& checkpoint,
                               const std::filesystem::path& out,

@@ -97,12 +97,7 @@ std::optional<Eigen::Matrix3d> FirstCameraRotation(const ReconstructReport& r,
 
 std::vector<std::string> PreviewViews(const fs::path& out) {
   std::vector<std::string> views;
-  if (!fs::is_directory(out / "depth_est")) return views;
-  for (const auto& e : fs::directory_iterator(out / "depth_est")) {
-    views.push_back(e.path().stem().string());
-  }
-  std::sort(views.begin(), views.end());
-  views.erase(std::unique(views.begin(), views.end()), views.end());  // x.pfm beside x.png
+  for (const int id : io::DepthsLayout{out}.ListViews()) views.push_back(io::ViewFileStem(id));
   if (views.size() > 3) views = {views[0], views[views.size() / 2], views.back()};
   return views;
 }
@@ -204,6 +199,9 @@ void WriteSummaryPages(const ReconstructReport& r,
     fs::remove(r.out / "viewer" / "viewer.js", ignored);
   }
 
+  // Paths relative to the pages, which lie in the DEPTHS folder r.out.
+  const io::DepthsLayout page;
+  const std::string cloud_png = page.CloudPreviewPath().generic_string();
   std::ostringstream md, html;
   md << "# " << title << "\n\n" << notes << "\n\n```\n" << table << "```\n\n";
   if (shown > 0) {
@@ -212,7 +210,8 @@ void WriteSummaryPages(const ReconstructReport& r,
   } else {
     md << "The fused cloud has no points.\n\n";
   }
-  md << "![fused cloud](preview/cloud.png)\n\n| view | depth | confidence | error "
+  md << "![fused cloud](" << cloud_png
+     << ")\n\n| view | depth | confidence | error "
         "|\n|---|---|---|---|\n";
 
   html << "<!doctype html><html><head><meta charset=\"utf-8\"><title>" << Html(title)
@@ -253,24 +252,28 @@ void WriteSummaryPages(const ReconstructReport& r,
   for (const auto& [name, value] : rows) {
     html << "<tr><td>" << Html(name) << "</td><td>" << Html(value) << "</td></tr>";
   }
-  html << "</table>\n<details><summary>As printed by m3vs</summary><pre>" << Html(table)
-       << "</pre></details>\n"
-          "<h2>Fused point cloud seen from the first camera</h2>\n"
-          "<a href=\"preview/cloud.png\"><img src=\"preview/cloud.png\" style=\"width:640px;"
-          "max-width:100%\"></a>\n<h2>Depth, confidence and error maps</h2>\n"
-          "<p>Click a map to open it at full size.</p>\n";
+  html
+      << "</table>\n<details><summary>As printed by m3vs</summary><pre>" << Html(table)
+      << "</pre></details>\n"
+         "<h2>Fused point cloud seen from the first camera</h2>\n"
+         "<a href=\""
+      << cloud_png << "\"><img src=\"" << cloud_png
+      << "\" style=\"width:640px;max-width:100%\"></a>\n<h2>Depth, confidence and error maps</h2>\n"
+         "<p>Click a map to open it at full size.</p>\n";
   for (const auto& v : views) {
     const std::string err = "eval/error_maps/" + v + ".png";
     const bool has_err = fs::exists(r.out / err);
-    md << "| " << v << " | ![](preview/" << v << "_depth.png) | ![](preview/" << v
-       << "_confidence.png) | " << (has_err ? "![](" + err + ")" : "") << " |\n";
+    const std::string depth_png = page.DepthPreviewPath(std::stoi(v)).generic_string();
+    const std::string confidence_png = page.ConfidencePreviewPath(std::stoi(v)).generic_string();
+    md << "| " << v << " | ![](" << depth_png << ") | ![](" << confidence_png << ") | "
+       << (has_err ? "![](" + err + ")" : "") << " |\n";
     html << "<h3>View " << Html(v) << "</h3>\n<div class=\"maps\">";
     auto figure = [&](const std::string& src, const std::string& caption) {
       html << "<figure><a href=\"" << Html(src) << "\"><img src=\"" << Html(src) << "\" alt=\""
            << caption << "\"></a><figcaption>" << caption << "</figcaption></figure>";
     };
-    figure("preview/" + v + "_depth.png", "depth");
-    figure("preview/" + v + "_confidence.png", "confidence");
+    figure(depth_png, "depth");
+    figure(confidence_png, "confidence");
     if (has_err) figure(err, "error");
     html << "</div>\n";
   }

@@ -4,8 +4,8 @@
 #include <cmath>
 #include <numeric>
 
-#include "m3vs/synth/parallel.h"
 #include "m3vs/util/errors.h"
+#include "m3vs/util/parallel.h"
 
 namespace m3vs::synth {
 namespace {
@@ -94,12 +94,9 @@ std::vector<uint8_t> VisibilityTable(const Scene& scene,
                                      int threads) {
   const size_t n = cameras.size();
   std::vector<uint8_t> vis(samples.size() * n, 0);
-  ParallelInterleaved(
-      static_cast<int64_t>(samples.size()),
-      [&](int64_t i) {
-        for (size_t c = 0; c < n; ++c) vis[i * n + c] = IsVisible(scene, cameras[c], samples[i]);
-      },
-      threads);
+  ParallelForDynamic(static_cast<int64_t>(samples.size()), threads, [&](int64_t i) {
+    for (size_t c = 0; c < n; ++c) vis[i * n + c] = IsVisible(scene, cameras[c], samples[i]);
+  });
   return vis;
 }
 
@@ -143,17 +140,14 @@ std::vector<SurfaceSample> KeepVisible(const Scene& scene,
                                        const std::vector<SurfaceSample>& samples,
                                        int threads) {
   std::vector<uint8_t> keep(samples.size(), 0);
-  ParallelInterleaved(
-      static_cast<int64_t>(samples.size()),
-      [&](int64_t i) {
-        for (const Camera& camera : cameras) {
-          if (IsVisible(scene, camera, samples[i])) {
-            keep[i] = 1;
-            break;
-          }
-        }
-      },
-      threads);
+  ParallelForDynamic(static_cast<int64_t>(samples.size()), threads, [&](int64_t i) {
+    for (const Camera& camera : cameras) {
+      if (IsVisible(scene, camera, samples[i])) {
+        keep[i] = 1;
+        break;
+      }
+    }
+  });
   std::vector<SurfaceSample> out;
   for (size_t i = 0; i < samples.size(); ++i) {
     if (keep[i]) out.push_back(samples[i]);
@@ -171,23 +165,20 @@ Eigen::MatrixXd ViewSelectionScores(const Scene& scene,
   for (const Camera& c : cameras) centers.push_back(c.Center());
   Eigen::MatrixXd scores = Eigen::MatrixXd::Zero(n, n);
   constexpr double kTheta0 = 5.0, kSigma1 = 1.0, kSigma2 = 10.0;
-  ParallelInterleaved(
-      n,
-      [&](int64_t i) {
-        for (size_t k = 0; k < samples.size(); ++k) {
-          if (!vis[k * n + i]) continue;
-          const Eigen::Vector3d a = centers[i] - samples[k].point;
-          for (int j = 0; j < n; ++j) {
-            if (j == i || !vis[k * n + j]) continue;
-            const Eigen::Vector3d b = centers[j] - samples[k].point;
-            const double cosine = std::clamp(a.dot(b) / (a.norm() * b.norm()), -1.0, 1.0);
-            const double theta = std::acos(cosine) * 180.0 / kPi;
-            const double sigma = theta <= kTheta0 ? kSigma1 : kSigma2;
-            scores(i, j) += std::exp(-(theta - kTheta0) * (theta - kTheta0) / (2 * sigma * sigma));
-          }
-        }
-      },
-      threads);
+  ParallelForDynamic(n, threads, [&](int64_t i) {
+    for (size_t k = 0; k < samples.size(); ++k) {
+      if (!vis[k * n + i]) continue;
+      const Eigen::Vector3d a = centers[i] - samples[k].point;
+      for (int j = 0; j < n; ++j) {
+        if (j == i || !vis[k * n + j]) continue;
+        const Eigen::Vector3d b = centers[j] - samples[k].point;
+        const double cosine = std::clamp(a.dot(b) / (a.norm() * b.norm()), -1.0, 1.0);
+        const double theta = std::acos(cosine) * 180.0 / kPi;
+        const double sigma = theta <= kTheta0 ? kSigma1 : kSigma2;
+        scores(i, j) += std::exp(-(theta - kTheta0) * (theta - kTheta0) / (2 * sigma * sigma));
+      }
+    }
+  });
   return scores;
 }
 

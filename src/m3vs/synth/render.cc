@@ -8,8 +8,8 @@
 #include <cmath>
 #include <sstream>
 
-#include "m3vs/synth/parallel.h"
 #include "m3vs/util/errors.h"
+#include "m3vs/util/parallel.h"
 
 namespace m3vs::synth {
 namespace {
@@ -99,52 +99,49 @@ std::vector<cv::Mat> RenderImages(const Scene& scene,
   const RayGen gen(camera);
   const int s = options.supersampling;
   const double inv_samples = 1.0 / (s * s);
-  ParallelInterleaved(
-      H,
-      [&](int64_t row) {
-        const int y = static_cast<int>(row);
-        std::vector<Eigen::Vector3d> acc(static_cast<size_t>(C));
-        for (int x = 0; x < W; ++x) {
-          for (auto& a : acc) a.setZero();
-          for (int sy = 0; sy < s; ++sy) {
-            for (int sx = 0; sx < s; ++sx) {
-              const double u = x + (sx + 0.5) / s - 0.5, v = y + (sy + 0.5) / s - 0.5;
-              const Eigen::Vector3d d = gen.Dir(u, v);
-              const Hit hit = scene.Intersect(gen.origin, d);
-              if (!hit.valid()) continue;
-              const Primitive& prim = scene.primitives[hit.primitive];
-              const Eigen::Vector3d p = gen.origin + hit.t * d;
-              const Eigen::Vector3d view = -d.normalized();
-              Eigen::Vector3d n = hit.normal;
-              if (n.dot(view) < 0) n = -n;
-              const Eigen::Vector3d albedo = Albedo(prim.material, p);
-              const double ks = prim.material.specular * options.specular;
-              for (int c = 0; c < C; ++c) {
-                const LightingCondition& cond = conditions[c];
-                double diffuse = cond.ambient, spec = 0.0;
-                for (const DirectionalLight& l : cond.lights) {
-                  const double nl = n.dot(l.direction);
-                  if (nl <= 0) continue;
-                  diffuse += l.intensity * nl;
-                  if (ks > 0) {
-                    const double nh = n.dot((l.direction + view).normalized());
-                    if (nh > 0) spec += l.intensity * std::pow(nh, prim.material.shininess);
-                  }
-                }
-                acc[c] += albedo * diffuse + Eigen::Vector3d::Constant(ks * spec);
+  ParallelForDynamic(H, options.threads, [&](int64_t row) {
+    const int y = static_cast<int>(row);
+    std::vector<Eigen::Vector3d> acc(static_cast<size_t>(C));
+    for (int x = 0; x < W; ++x) {
+      for (auto& a : acc) a.setZero();
+      for (int sy = 0; sy < s; ++sy) {
+        for (int sx = 0; sx < s; ++sx) {
+          const double u = x + (sx + 0.5) / s - 0.5, v = y + (sy + 0.5) / s - 0.5;
+          const Eigen::Vector3d d = gen.Dir(u, v);
+          const Hit hit = scene.Intersect(gen.origin, d);
+          if (!hit.valid()) continue;
+          const Primitive& prim = scene.primitives[hit.primitive];
+          const Eigen::Vector3d p = gen.origin + hit.t * d;
+          const Eigen::Vector3d view = -d.normalized();
+          Eigen::Vector3d n = hit.normal;
+          if (n.dot(view) < 0) n = -n;
+          const Eigen::Vector3d albedo = Albedo(prim.material, p);
+          const double ks = prim.material.specular * options.specular;
+          for (int c = 0; c < C; ++c) {
+            const LightingCondition& cond = conditions[c];
+            double diffuse = cond.ambient, spec = 0.0;
+            for (const DirectionalLight& l : cond.lights) {
+              const double nl = n.dot(l.direction);
+              if (nl <= 0) continue;
+              diffuse += l.intensity * nl;
+              if (ks > 0) {
+                const double nh = n.dot((l.direction + view).normalized());
+                if (nh > 0) spec += l.intensity * std::pow(nh, prim.material.shininess);
               }
             }
-          }
-          for (int c = 0; c < C; ++c) {
-            uint8_t* px = images[c].ptr<uint8_t>(y) + 3 * x;
-            for (int k = 0; k < 3; ++k) {
-              const double value = std::clamp(acc[c][k] * inv_samples, 0.0, 1.0);
-              px[k] = lut[static_cast<int>(value * kLutSize + 0.5)];
-            }
+            acc[c] += albedo * diffuse + Eigen::Vector3d::Constant(ks * spec);
           }
         }
-      },
-      options.threads);
+      }
+      for (int c = 0; c < C; ++c) {
+        uint8_t* px = images[c].ptr<uint8_t>(y) + 3 * x;
+        for (int k = 0; k < 3; ++k) {
+          const double value = std::clamp(acc[c][k] * inv_samples, 0.0, 1.0);
+          px[k] = lut[static_cast<int>(value * kLutSize + 0.5)];
+        }
+      }
+    }
+  });
   return images;
 }
 
@@ -158,22 +155,19 @@ DepthRender RenderDepth(const Scene& scene,
   out.depth = cv::Mat(camera.height, camera.width, CV_32FC1);
   out.surface = cv::Mat(camera.height, camera.width, CV_32SC1);
   const RayGen gen(camera);
-  ParallelInterleaved(
-      camera.height,
-      [&](int64_t row) {
-        const int y = static_cast<int>(row);
-        float* depth = out.depth.ptr<float>(y);
-        int32_t* surface = out.surface.ptr<int32_t>(y);
-        for (int x = 0; x < camera.width; ++x) {
-          const Hit hit = scene.Intersect(gen.origin, gen.Dir(x, y));
-          const bool ok = hit.valid() &&
-                          scene.primitives[hit.primitive].type != PrimitiveType::kBackdrop &&
-                          hit.t >= range.min && hit.t <= range.max;
-          depth[x] = ok ? static_cast<float>(hit.t) : 0.0f;
-          surface[x] = ok ? hit.SurfaceId() : -1;
-        }
-      },
-      threads);
+  ParallelForDynamic(camera.height, threads, [&](int64_t row) {
+    const int y = static_cast<int>(row);
+    float* depth = out.depth.ptr<float>(y);
+    int32_t* surface = out.surface.ptr<int32_t>(y);
+    for (int x = 0; x < camera.width; ++x) {
+      const Hit hit = scene.Intersect(gen.origin, gen.Dir(x, y));
+      const bool ok = hit.valid() &&
+                      scene.primitives[hit.primitive].type != PrimitiveType::kBackdrop &&
+                      hit.t >= range.min && hit.t <= range.max;
+      depth[x] = ok ? static_cast<float>(hit.t) : 0.0f;
+      surface[x] = ok ? hit.SurfaceId() : -1;
+    }
+  });
   return out;
 }
 

@@ -3,6 +3,7 @@ m3vs_add_module(train TORCH SRCS
   checkpoint.cc
   distributed.cc
   lr_schedule.cc
+  machine_peaks.cc
   profile.cc
   profile_flops.cc
   train_config.cc

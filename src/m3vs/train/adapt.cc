@@ -7,6 +7,7 @@
 
 #include "m3vs/data/scan_dataset.h"
 #include "m3vs/model/checkpoint.h"
+#include "m3vs/model/model_file.h"
 #include "m3vs/train/checkpoint.h"
 #include "m3vs/train/dataset_source.h"
 #include "m3vs/train/trainer.h"
@@ -59,7 +60,7 @@ AdaptReport AdaptToScan(const fs::path& scan,
   options.Check();
   RequireFile(checkpoint);
   // The model's identity comes from the checkpoint; precision is this run's choice.
-  const model::M3vsNet start = LoadAnyModel(checkpoint);
+  const model::M3vsNet start = model::LoadAnyModel(checkpoint);
 
   TrainConfig c;
   c.model = start->options();

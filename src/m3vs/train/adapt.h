@@ -30,7 +30,7 @@ struct AdaptOptions {
   double interval_scale = 1.0;
   int crop_width = 384, crop_height = 256;  // 0: whole images
   double lr = 1e-4;
-  model::Precision precision = model::Precision::kBFloat16;
+  model::Precision precision = model::Precision::kAuto;
   std::string vgg_weights;  // torchvision VGG16 (tools/export_vgg16.py): enables the feature loss
   std::filesystem::path work_dir;  // default: OUT + ".work"
   bool resume = true;              // continue from work_dir's newest checkpoint

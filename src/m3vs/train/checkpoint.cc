@@ -7,9 +7,8 @@
 #include <torch/utils.h>
 
 #include <mutex>
-#include <sstream>
 
-#include "m3vs/model/checkpoint.h"
+#include "m3vs/model/model_file.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -63,36 +62,6 @@ TrainState ReadState(torch::serialize::InputArchive& ar, const std::filesystem::
   return s;
 }
 
-// torch::nn::Module::load silently accepts tensors of another shape; this checks every one.
-void LoadModuleChecked(torch::nn::Module& module,
-                       torch::serialize::InputArchive& ar,
-                       const std::string& prefix,
-                       const std::filesystem::path& path) {
-  torch::NoGradGuard no_grad;
-  auto load = [&](const std::string& name, at::Tensor& target, bool is_buffer) {
-    at::Tensor value;
-    if (!ar.try_read(name, value, is_buffer)) {
-      throw CheckpointError(path.string() + ": missing " + prefix + name);
-    }
-    if (value.sizes() != target.sizes()) {
-      std::ostringstream os;
-      os << path.string() << ": " << prefix << name << " has shape " << value.sizes()
-         << ", the model expects " << target.sizes();
-      throw CheckpointError(os.str());
-    }
-    target.copy_(value);
-  };
-  for (auto& p : module.named_parameters(/*recurse=*/false)) load(p.key(), p.value(), false);
-  for (auto& b : module.named_buffers(/*recurse=*/false)) load(b.key(), b.value(), true);
-  for (auto& c : module.named_children()) {
-    torch::serialize::InputArchive child;
-    if (!ar.try_read(c.key(), child)) {
-      throw CheckpointError(path.string() + ": missing module " + prefix + c.key());
-    }
-    LoadModuleChecked(*c.value(), child, prefix + c.key() + ".", path);
-  }
-}
-
 template <typename F>
 auto Guard(const std::filesystem::path& path, F&& f) {
   RequireFile(path);
@@ -130,7 +99,8 @@ void SaveCheckpoint(const std::filesystem::path& path,
   root.write("model", model_ar);
   root.write("optimizer", optim_ar);
   WriteState(root, state);
-  WriteAtomically(path, [&](const std::filesystem::path& tmp) { root.save_to(tmp.string()); });
+  // Not save_to(filename): a full disk under it terminates the process (WriteBytesAtomically).
+  WriteBytesAtomically(path, [&](const ByteSink& sink) { root.save_to(sink); });
 }
 
 TrainState ReadTrainState(const std::filesystem::path& path) {
@@ -155,19 +125,8 @@ TrainState LoadCheckpoint(const std::filesystem::path& path,
     }
     ar.read("model", model_ar);
     ar.read("optimizer", optim_ar);
-    LoadModuleChecked(model, model_ar, "", path);
+    model::LoadModuleWeights(model, model_ar, path);
     optimizer.load(optim_ar);
-    return s;
-  });
-}
-
-TrainState LoadCheckpointWeights(const std::filesystem::path& path, torch::nn::Module& model) {
-  return Guard(path, [&] {
-    torch::serialize::InputArchive ar, model_ar;
-    ar.load_from(path.string());
-    TrainState s = ReadState(ar, path);
-    ar.read("model", model_ar);
-    LoadModuleChecked(model, model_ar, "", path);
     return s;
   });
 }
@@ -186,37 +145,6 @@ std::filesystem::path LatestCheckpoint(const std::filesystem::path& dir) {
     }
   }
   return best;
-}
-
-model::M3vsNet LoadAnyModel(const std::filesystem::path& path,
-                            const model::M3vsNetOptions& fallback) {
-  RequireFile(path);
-  // A training checkpoint carries its model options in the train state.
-  bool is_training_checkpoint = false;
-  train::TrainState state;
-  try {
-    state = ReadTrainState(path);
-    is_training_checkpoint = true;
-  } catch (const Error&) {
-  } catch (const c10::Error&) {
-  }
-  if (is_training_checkpoint) {
-    model::M3vsNetOptions options = fallback;
-    try {
-      const auto stored = model::M3vsNetOptions::Parse(state.model_options);
-      options.feature_net = stored.feature_net;
-      options.normal_depth = stored.normal_depth;
-      options.alpha1 = stored.alpha1;
-    } catch (const InvalidArgument& e) {
-      throw CheckpointError(path.string() + ": model options '" + state.model_options +
-                            "': " + e.what());
-    }
-    model::M3vsNet net(options);
-    LoadCheckpointWeights(path, *net);
-    net->eval();
-    return net;
-  }
-  return model::LoadModel(path, fallback);
 }
 
 }  // namespace m3vs::train

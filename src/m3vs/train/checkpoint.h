@@ -1,5 +1,6 @@
 // Training checkpoints: model, optimiser, schedule position, RNG state and the config, in one
-// torch::serialize archive written atomically (temporary file, then rename).
+// torch::serialize archive written atomically (temporary file, then rename). For inference,
+// model::LoadAnyModel (model/model_file.h) reads the model out of such a file.
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -46,16 +47,6 @@ TrainState LoadCheckpoint(const std::filesystem::path& path,
                           torch::nn::Module& model,
                           torch::optim::Optimizer& optimizer,
                           const std::string& expected_model_options);
-
-// Loads only the model weights of a training checkpoint (for inference). Returns its state.
-TrainState LoadCheckpointWeights(const std::filesystem::path& path, torch::nn::Module& model);
-
-// A model from any weights file: an m3vs model checkpoint (model::SaveCheckpoint), a training
-// checkpoint (SaveCheckpoint; options from its model options, runtime knobs from `fallback`),
-// or a release-style state dict (options = `fallback`). The model is in eval mode (as
-// model::LoadCheckpoint); callers that train call train(). Throws CheckpointError / IoError.
-model::M3vsNet LoadAnyModel(const std::filesystem::path& path,
-                            const model::M3vsNetOptions& fallback = {});
 
 // The newest "step_%08d.ckpt"/"epoch_%04d.ckpt" in `dir` by global step, or empty.
 std::filesystem::path LatestCheckpoint(const std::filesystem::path& dir);

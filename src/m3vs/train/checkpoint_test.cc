@@ -2,12 +2,15 @@
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <torch/csrc/autograd/grad_mode.h>
 #include <torch/nn/modules/linear.h>
 #include <torch/optim/adam.h>
 
 #include <fstream>
 
+#include "m3vs/model/checkpoint.h"
 #include "m3vs/model/m3vsnet.h"
+#include "m3vs/model/model_file.h"
 #include "m3vs/train/lr_schedule.h"
 #include "m3vs/util/errors.h"
 
@@ -108,17 +111,50 @@ TEST(Checkpoint, IncompatibleOrCorruptGivesClearErrors) {
   EXPECT_THROW(ReadTrainState(dir / "missing.ckpt"), IoError);
 }
 
-// A training checkpoint loads for inference in eval mode, like model::LoadCheckpoint.
-TEST(Checkpoint, LoadAnyModelReturnsEvalMode) {
+// A training checkpoint loads for inference (model::LoadAnyModel) in eval mode, with its weights
+// and its stored model options over the fallback's runtime knobs.
+TEST(Checkpoint, TrainingCheckpointLoadsThroughModelLoadAnyModel) {
   const auto dir = testing::CreateTestDir();
-  model::M3vsNet net;
+  model::M3vsNetOptions options;
+  options.feature_net = model::FeatureNetKind::kPlain;
+  options.normal_depth = false;
+  at::manual_seed(11);
+  model::M3vsNet net(options);
+  {
+    torch::NoGradGuard no_grad;
+    for (auto& [name, t] : model::GetStateDict(*net)) {
+      if (t.is_floating_point()) t.uniform_(0.5, 1.5);
+    }
+  }
   net->train();
   torch::optim::Adam opt(net->parameters());
   TrainState s;
   s.model_options = net->options().ToString();
   s.rng_state = CaptureRngState();
   SaveCheckpoint(dir / "step_00000001.ckpt", *net, opt, s);
-  EXPECT_FALSE(LoadAnyModel(dir / "step_00000001.ckpt")->is_training());
+  EXPECT_EQ(model::DetectModelFileFormat(dir / "step_00000001.ckpt"),
+            model::ModelFileFormat::kTrainingCheckpoint);
+  model::M3vsNetOptions fallback;
+  fallback.tile_size = 32;
+  const model::M3vsNet loaded = model::LoadAnyModel(dir / "step_00000001.ckpt", fallback);
+  EXPECT_FALSE(loaded->is_training());
+  EXPECT_EQ(loaded->options().feature_net, model::FeatureNetKind::kPlain);
+  EXPECT_FALSE(loaded->options().normal_depth);
+  EXPECT_EQ(loaded->options().tile_size, 32);
+  const model::StateDict a = model::GetStateDict(*net), b = model::GetStateDict(*loaded);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].first, b[i].first);
+    EXPECT_TRUE(at::equal(a[i].second, b[i].second)) << a[i].first;
+  }
+  // Truncated: a CheckpointError naming the file, from detection and from loading.
+  const std::string bytes = [&] {
+    std::ifstream in(dir / "step_00000001.ckpt", std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  }();
+  std::ofstream(dir / "trunc.ckpt", std::ios::binary) << bytes.substr(0, bytes.size() * 3 / 4);
+  EXPECT_THROW(model::DetectModelFileFormat(dir / "trunc.ckpt"), CheckpointError);
+  EXPECT_THROW(model::LoadAnyModel(dir / "trunc.ckpt"), CheckpointError);
 }
 
 }  // namespace

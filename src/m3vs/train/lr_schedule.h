@@ -3,7 +3,7 @@
 // stepped at the start of each epoch under PyTorch 1.0.1 semantics; we use the closed form
 //   lr(e) = base_lr * gamma^(number of milestones <= e)
 // which gives 1e-3, 5e-4, 5e-4, 2.5e-4, 2.5e-4, 1.25e-4, 1.25e-4, 6.25e-5, 6.25e-5, 6.25e-5 over
-// the paper's 10 epochs (released-code-notes section 7), independent of the LibTorch version.
+// the paper's 10 epochs (docs/training.md), independent of the LibTorch version.
 #pragma once
 
 #include <string>

@@ -16,10 +16,9 @@
 #include <optional>
 #include <sstream>
 
-#include "m3vs/geometry/camera.h"
 #include "m3vs/loss/multi_metric_loss.h"
 #include "m3vs/loss/vgg16.h"
-#include "m3vs/model/normal_depth.h"
+#include "m3vs/model/stage_observer.h"
 #include "m3vs/train/train_options.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/system.h"
@@ -82,11 +81,8 @@ class StageClock {
     if (!measuring_) return;
     seconds_[name] += timer.Seconds();
   }
-  // Re-attributes time measured inside another stage (the slabbed cost volume inside the U-Net).
-  void Move(const std::string& from, const std::string& to, double seconds) {
-    if (!measuring_) return;
-    seconds_[from] -= seconds;
-    seconds_[to] += seconds;
+  void Add(const std::string& name, double seconds) {
+    if (measuring_) seconds_[name] += seconds;
   }
   double Seconds(const std::string& name) const {
     auto it = seconds_.find(name);
@@ -101,6 +97,47 @@ class StageClock {
   int64_t index_;
   bool measuring_ = false;
   std::map<std::string, double> seconds_;
+};
+
+// Times the stages M3vsNet::forward reports (model/stage_observer.h). A stage's time excludes the
+// stages nested in it: the cost-volume builds inside the regularisation (slab by slab in
+// inference) count as cost_volume only.
+class ForwardStageTimer : public model::StageObserver {
+ public:
+  explicit ForwardStageTimer(StageClock* clock) : clock_(clock) {}
+  void OnStageBegin(model::Stage) override {
+    clock_->Sync();
+    open_.push_back({Timer(), 0.0});
+  }
+  void OnStageEnd(model::Stage stage) override {
+    clock_->Sync();
+    const double total = open_.back().timer.Seconds();
+    clock_->Add(model::ToString(stage), total - open_.back().nested);
+    open_.pop_back();
+    if (!open_.empty()) open_.back().nested += total;
+  }
+
+ private:
+  struct Open {
+    Timer timer;
+    double nested;  // seconds of the stages finished inside this one
+  };
+  StageClock* clock_;
+  std::vector<Open> open_;
+};
+
+// Installs an observer on the model for one scope.
+class ObserverScope {
+ public:
+  ObserverScope(model::M3vsNet& net, model::StageObserver* observer) : net_(net) {
+    net_->SetStageObserver(observer);
+  }
+  ~ObserverScope() { net_->SetStageObserver(nullptr); }
+  ObserverScope(const ObserverScope&) = delete;
+  ObserverScope& operator=(const ObserverScope&) = delete;
+
+ private:
+  model::M3vsNet& net_;
 };
 
 // The paper's loss with only the terms chosen by `keep` switched on.
@@ -180,7 +217,7 @@ ProfileResult RunProfile(const ProfileOptions& o) {
   const bool train = o.mode == ProfileMode::kTrainStep;
   torch::manual_seed(o.seed);
   model::M3vsNetOptions model_options;
-  model_options.precision = o.precision;
+  model_options.precision = model::ResolvePrecision(o.precision, device.type());
   model_options.depth_chunk = o.depth_chunk;
   model::M3vsNet net(model_options);
   net->to(device);
@@ -205,7 +242,7 @@ ProfileResult RunProfile(const ProfileOptions& o) {
                                                  .eps(defaults.adam_eps)
                                                  .weight_decay(defaults.weight_decay));
     vgg = loss::Vgg16(o.seed);
-    loss::FreezeVgg16(vgg, device, model::UNetDtype(o.precision));  // as the trainer
+    loss::FreezeVgg16(vgg, device, model::UNetDtype(model_options.precision));  // as the trainer
     for (const auto& t : terms) term_losses.emplace_back(OnlyTerm(t));
     net->train();
   } else {
@@ -214,50 +251,26 @@ ProfileResult RunProfile(const ProfileOptions& o) {
   const loss::MultiMetricLoss full_loss(loss_options);
 
   StageClock clock(device);
-  const auto k4 = geometry::ScaleIntrinsics(in.intrinsics, 0.25);  // (B, V, 3, 3)
-  // One pass through the stages, each a separate timed call (as model->forward composes them).
+  ForwardStageTimer forward_stages(&clock);
+  // One pass with every stage timed: the real forward reporting its stages (features,
+  // cost_volume, regularization, head, normal_depth), then the training step's own stages.
   auto staged_pass = [&] {
     std::optional<c10::InferenceMode> inference;
     if (!train) inference.emplace();
-    at::Tensor features, logits, prob, depth, refined;
     if (train) clock.Run("optimizer", [&] { adam->zero_grad(); });
-    clock.Run("features", [&] { features = net->ViewFeatures(in.images); });
-    // The cost volume is built inside the U-Net's stage (slab by slab in inference, as
-    // forward()); the hook times it, and that time counts as cost_volume.
-    double cost_volume = 0;
-    const model::M3vsNetImpl::CostVolumeHook hook = [&](const std::function<at::Tensor()>& build) {
-      clock.Sync();
-      Timer t;
-      auto volume = build();
-      clock.Sync();
-      cost_volume += t.Seconds();
-      return volume;
-    };
-    clock.Run("regularization", [&] {
-      logits = net->RegularizedLogits(features, k4, in.extrinsics, in.depth_values, hook);
-    });
-    clock.Move("regularization", "cost_volume", cost_volume);
-    features = at::Tensor();
-    clock.Run("head", [&] {
-      prob = at::softmax(logits, 1);
-      logits = at::Tensor();
-      depth = model::SoftArgminDepth(prob, in.depth_values);  // (B, H/4, W/4)
-      model::PhotometricConfidence(prob);
-      prob = at::Tensor();
-    });
-    clock.Run("normal_depth", [&] {
-      const auto k_ref = k4.select(1, 0);
-      const auto normals = model::DepthToNormals(depth, k_ref);  // (B, 3, H/4, W/4)
-      const auto colour = in.images.select(1, 0).slice(2, 1, o.height, 4).slice(3, 1, o.width, 4);
-      refined = model::NormalsToDepth(depth, normals, k_ref, colour, model_options.alpha1);
-    });
+    model::M3vsNetOutput out;
+    {
+      ObserverScope observe(net, &forward_stages);
+      out = net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
+    }
     if (!train) return;
     loss::VggFeatures vf;
     clock.Run("vgg_features", [&] {
       torch::NoGradGuard no_grad;
       vf = loss::ComputeVggFeatures(vgg, in.images, vgg_layers);
     });
-    loss::LossInputs li{in.images, in.intrinsics, in.extrinsics, refined, &vf, {}, {}};
+    loss::LossInputs li{in.images, in.intrinsics, in.extrinsics, out.refined_depth, &vf, {}, {}};
+    out = model::M3vsNetOutput();  // autograd keeps what backward needs
     at::Tensor total;
     for (size_t t = 0; t < terms.size(); ++t) {
       clock.Run("loss_" + terms[t], [&] {
@@ -376,7 +389,7 @@ std::string ToJson(const ProfileResult& r) {
   const auto& o = r.options;
   std::ostringstream js;
   js << "{\"config\":{\"mode\":" << JsonString(ToString(o.mode)) << ",\"width\":" << o.width
-     << ",\"height\":" << o.height << ",\"num_depths\":" << o.num_depths << ",\"views\":" << o.views
+     << ",\"height\":" << o.height << ",\"num_depth\":" << o.num_depths << ",\"views\":" << o.views
      << ",\"batch\":" << o.batch << ",\"precision\":" << JsonString(model::ToString(o.precision))
      << ",\"warmup\":" << o.warmup << ",\"iterations\":" << o.iterations << ",\"seed\":" << o.seed
      << ",\"device\":" << JsonString(o.device) << "},\"threads\":" << r.threads

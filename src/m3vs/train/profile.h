@@ -1,9 +1,10 @@
 // Per-stage profile of M3VSNet inference and of one training step (issue 6, `m3vs bench`): a
-// randomly initialised model on synthetic inputs from a small fronto-parallel rig, run one stage
-// at a time through the model's public sub-API (features, cost volume, 3-D regularisation, head,
-// normal-depth; for training also VGG features, each loss term, backward and Adam), plus the real
-// end-to-end call (model->forward, or a whole training step as the Trainer takes it) so that the
-// sum of the stages can be checked against it.
+// randomly initialised model on synthetic inputs from a small fronto-parallel rig. The staged
+// pass times the real model->forward through its stage observer (model/stage_observer.h:
+// features, cost volume, 3-D regularisation, head, normal-depth) and, for training, VGG features,
+// each loss term, backward and Adam one by one. The real end-to-end call (model->forward without
+// an observer, or a whole training step as Trainer::Step takes it) is timed too, so that the sum
+// of the stages can be checked against it.
 #pragma once
 
 #include <cstdint>

@@ -79,6 +79,8 @@ const std::map<std::string, Setter>& Setters() {
        [](TrainConfig* c, auto&, auto& v) { c->train.vgg_weights = TrimSpaces(v); }},
       {"train.device", [](TrainConfig* c, auto&, auto& v) { c->train.device = TrimSpaces(v); }},
       {"data.root", [](TrainConfig* c, auto&, auto& v) { c->data.root = TrimSpaces(v); }},
+      {"data.format",
+       [](TrainConfig* c, auto&, auto& v) { c->data.format = ParseDataFormat(TrimSpaces(v)); }},
       {"data.scans",
        [](TrainConfig* c, auto&, auto& v) {
          c->data.scans.clear();

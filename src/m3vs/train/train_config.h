@@ -15,7 +15,12 @@ namespace m3vs::train {
 struct TrainConfig {
   TrainOptions train;
   DataOptions data;
-  model::M3vsNetOptions model;
+  // The precision follows the hardware unless the config names one (model/precision.h).
+  model::M3vsNetOptions model = [] {
+    model::M3vsNetOptions o;
+    o.precision = model::Precision::kAuto;
+    return o;
+  }();
   loss::LossOptions loss;
 
   void Check() const;

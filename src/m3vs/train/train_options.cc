@@ -40,6 +40,28 @@ std::string TrainOptions::ToString() const {
   return os.str();
 }
 
+DataFormat ParseDataFormat(const std::string& name) {
+  if (name == "auto") return DataFormat::kAuto;
+  if (name == "dtu") return DataFormat::kDtu;
+  if (name == "scans") return DataFormat::kScans;
+  if (name == "blendedmvs") return DataFormat::kBlendedMvs;
+  throw InvalidArgument("unknown data.format '" + name + "' (auto, dtu, scans or blendedmvs)");
+}
+
+std::string ToString(DataFormat f) {
+  switch (f) {
+    case DataFormat::kAuto:
+      return "auto";
+    case DataFormat::kDtu:
+      return "dtu";
+    case DataFormat::kScans:
+      return "scans";
+    case DataFormat::kBlendedMvs:
+      return "blendedmvs";
+  }
+  return "unknown";
+}
+
 void DataOptions::Check() const {
   CheckArg(!root.empty() || !scans.empty(),
            "data.root or data.scans must be set (a DTU training layout, or scan folders)");
@@ -60,6 +82,7 @@ std::string DataOptions::ToString() const {
   os << "root=" << root << " train=" << train_list << " val=" << val_list << " B=" << batch_size
      << " V=" << views << " D=" << num_depth << " interval_scale=" << interval_scale;
   if (max_width > 0 || max_height > 0) os << " max=" << max_width << "x" << max_height;
+  if (format != DataFormat::kAuto) os << " format=" << train::ToString(format);
   if (!scans.empty()) {
     os << " scans=";
     for (size_t i = 0; i < scans.size(); ++i) os << (i ? "," : "") << scans[i];

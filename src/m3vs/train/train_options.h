@@ -51,6 +51,12 @@ struct TrainOptions {
   std::string ToString() const;
 };
 
+// How data.root is read: data::DatasetFormat (data/open_dataset.h), mirrored here because train
+// builds without the data module.
+enum class DataFormat { kAuto, kDtu, kScans, kBlendedMvs };
+DataFormat ParseDataFormat(const std::string& name);  // "auto", "dtu", "scans", "blendedmvs"
+std::string ToString(DataFormat f);
+
 // Where and how to read training data (interpreted by the caller that builds the BatchSource).
 struct DataOptions {
   std::string root;                // DTU training layout folder (or a scan collection);
@@ -61,7 +67,9 @@ struct DataOptions {
   int64_t crop_width = 0;          // train on crops of the scans' images (0 = whole images)
   int64_t crop_height = 0;
   int64_t crops_per_view = 1;  // crop windows per reference view (seeded by train.seed)
-  // Scan lists (train/training_data.h FindListFile): the path as given (absolute, or relative to
+  // How root is read; kAuto: told by its layout (a DTU training layout or scan folders).
+  DataFormat format = DataFormat::kAuto;
+  // Scan lists (data/open_dataset.h FindListFile): the path as given (absolute, or relative to
   // the current directory) if it exists, else relative to root; any file name.
   std::string train_list = "train.txt";
   std::string val_list = "val.txt";  // empty or not found: no validation

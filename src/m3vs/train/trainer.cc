@@ -9,12 +9,16 @@
 #include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
+#include <functional>
 #include <sstream>
 
 #include "m3vs/model/checkpoint.h"
+#include "m3vs/model/model_file.h"
 #include "m3vs/train/lr_schedule.h"
 #include "m3vs/util/errors.h"
+#include "m3vs/util/file_utils.h"
 #include "m3vs/util/logging.h"
 #include "m3vs/util/metrics.h"
 #include "m3vs/util/progress.h"
@@ -56,9 +60,36 @@ std::string JsonNumber(double v) {
 }
 
 void AppendLine(const std::filesystem::path& path, const std::string& line) {
-  std::ofstream out(path, std::ios::app);
-  if (!out) throw IoError(path, "cannot open for appending");
-  out << line << '\n';
+  AppendToFile(path, line + '\n');  // IoError with errno's text (a full disk) on failure
+}
+
+// The integer after `"key":` in a JSON row, or -1.
+int64_t JsonInt(const std::string& row, const std::string& key) {
+  const size_t at = row.find("\"" + key + "\":");
+  return at == std::string::npos ? -1 : std::atoll(row.c_str() + at + key.size() + 3);
+}
+
+// Keeps the complete lines of `path` that `keep` accepts (a torn last line never); rewrites the
+// file atomically when any is dropped. Returns how many were dropped.
+int TrimLines(const std::filesystem::path& path,
+              const std::function<bool(const std::string&)>& keep) {
+  if (!std::filesystem::exists(path)) return 0;
+  const std::string text = ReadFileToString(path);
+  std::string kept;
+  int dropped = 0;
+  for (size_t begin = 0; begin < text.size();) {
+    const size_t end = text.find('\n', begin);
+    const std::string line = text.substr(begin, end == std::string::npos ? end : end - begin);
+    if (end != std::string::npos && keep(line)) {
+      kept += line + '\n';
+    } else {
+      ++dropped;
+    }
+    if (end == std::string::npos) break;
+    begin = end + 1;
+  }
+  if (dropped > 0) WriteStreamAtomically(path, [&](std::ostream& out) { out << kept; });
+  return dropped;
 }
 
 std::vector<at::Tensor> Gradients(torch::nn::Module& m) {
@@ -82,6 +113,7 @@ void Trainer::InstallSignalHandlers() {
 Trainer::Trainer(TrainConfig config, Distributed* distributed)
     : config_(std::move(config)), distributed_(distributed), device_(config_.train.device) {
   config_.Check();
+  config_.model.precision = model::ResolvePrecision(config_.model.precision, device_.type());
   CheckArg(config_.model.precision != model::Precision::kFloat16,
            "model.precision fp16 is for inference: fp16 training would need loss scaling, which "
            "m3vs does not implement; train in bf16 (float32 master weights) or fp32");
@@ -90,7 +122,7 @@ Trainer::Trainer(TrainConfig config, Distributed* distributed)
   model_ = model::M3vsNet(config_.model);
   if (!config_.train.init_weights.empty()) {
     // Fine-tuning (m3vs adapt, real scans after synthetic ones): the weights, not the optimiser.
-    model::M3vsNet init = LoadAnyModel(config_.train.init_weights, config_.model);
+    model::M3vsNet init = model::LoadAnyModel(config_.train.init_weights, config_.model);
     model::LoadStateDict(*model_, model::GetStateDict(*init));
     LogInfo("initial weights from " + config_.train.init_weights);
   }
@@ -122,6 +154,7 @@ Trainer::Trainer(TrainConfig config, Distributed* distributed)
 }
 
 void Trainer::Resume(const std::filesystem::path& checkpoint_or_dir) {
+  LockOutput();
   std::filesystem::path path = checkpoint_or_dir;
   if (std::filesystem::is_directory(path)) {
     path = LatestCheckpoint(path);
@@ -144,6 +177,42 @@ void Trainer::WriteCheckpoint(const std::string& name) {
   // The latest weights as a native model checkpoint, for `m3vs infer --checkpoint`.
   model::SaveCheckpoint(
       std::filesystem::path(config_.train.out_dir) / "model.ckpt", model_, Provenance());
+}
+
+void Trainer::LockOutput() {
+  if (!IsMain() || lock_) return;
+  const std::filesystem::path out = config_.train.out_dir;
+  lock_ = std::make_unique<DirectoryLock>(out, "m3vs train");
+  // Under the lock no other writer is live: any temporary file is a killed run's.
+  const int stale = RemoveStaleTemporaries(out) + RemoveStaleTemporaries(out / "checkpoints");
+  if (stale > 0) LogInfo("removed " + std::to_string(stale) + " temporary files of a killed run");
+}
+
+void Trainer::TrimLogs() {
+  if (!IsMain()) return;
+  const std::filesystem::path out = config_.train.out_dir;
+  // Rows at or past the start position (epoch, batch) are a killed run's, redone from here.
+  const auto before_start = [&](int64_t epoch, int64_t batch) {
+    return epoch >= 0 && batch >= 0 &&
+           (epoch < state_.epoch || (epoch == state_.epoch && batch < state_.step_in_epoch));
+  };
+  int dropped = TrimLines(out / "metrics.jsonl", [&](const std::string& row) {
+    return before_start(JsonInt(row, "epoch"), JsonInt(row, "batch"));
+  });
+  TrimLines(out / "metrics.csv", [&](const std::string& row) {
+    if (row.rfind("step,", 0) == 0) return true;  // the header
+    const size_t a = row.find(','), b = row.find(',', a + 1);
+    if (a == std::string::npos || b == std::string::npos) return false;
+    return before_start(std::atoll(row.c_str() + a + 1), std::atoll(row.c_str() + b + 1));
+  });
+  // A validation row is written before its epoch's checkpoint: kept iff that epoch is done.
+  dropped += TrimLines(out / "validation.jsonl", [&](const std::string& row) {
+    const int64_t epoch = JsonInt(row, "epoch");
+    return epoch >= 0 && epoch < state_.epoch;
+  });
+  if (dropped > 0)
+    LogInfo("dropped " + std::to_string(dropped) + " log rows past epoch " +
+            std::to_string(state_.epoch) + " batch " + std::to_string(state_.step_in_epoch));
 }
 
 void Trainer::SetDataDescription(std::string data) { state_.data = std::move(data); }
@@ -259,7 +328,8 @@ StepRecord Trainer::Step(const TrainBatch& b, int64_t epoch, int64_t index) {
 
 TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
   TrainSummary summary;
-  if (IsMain()) std::filesystem::create_directories(config_.train.out_dir);
+  LockOutput();  // creates train.out_dir
+  TrimLogs();
   const Timer run_timer;
   const double max_seconds = config_.train.max_minutes * 60.0;
   for (int64_t epoch = state_.epoch; epoch < config_.train.epochs; ++epoch) {
@@ -319,11 +389,7 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
       }
     }
     bar.Finish();
-    state_.epoch = epoch + 1;
-    state_.step_in_epoch = 0;
-    char name[32];
-    std::snprintf(name, sizeof(name), "epoch_%04lld", static_cast<long long>(epoch));
-    WriteCheckpoint(name);
+    // Validation before the epoch's checkpoint: a run killed while validating redoes it.
     if (val) {
       ValidationRecord v = Validate(*val, epoch);
       if (IsMain()) {
@@ -337,6 +403,11 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
       }
       summary.validations.push_back(v);
     }
+    state_.epoch = epoch + 1;
+    state_.step_in_epoch = 0;
+    char name[32];
+    std::snprintf(name, sizeof(name), "epoch_%04lld", static_cast<long long>(epoch));
+    WriteCheckpoint(name);
   }
   summary.global_step = state_.global_step;
   summary.nonfinite_skipped = state_.nonfinite_skipped;

@@ -20,6 +20,7 @@
 #include "m3vs/train/checkpoint.h"
 #include "m3vs/train/distributed.h"
 #include "m3vs/train/train_config.h"
+#include "m3vs/util/file_utils.h"
 
 namespace m3vs::train {
 
@@ -55,7 +56,7 @@ struct StepRecord {
   std::vector<std::pair<std::string, double>> scalars;  // "total", "photo", ...
 };
 
-// Depth metrics on the validation set (formats-and-evaluation section 9): means of per-image
+// Depth metrics on the validation set (docs/fusion-and-evaluation.md): means of per-image
 // values over pixels with GT; errors in scene units (mm for DTU).
 struct ValidationRecord {
   int64_t epoch = 0;
@@ -96,6 +97,12 @@ class Trainer {
   void Resume(const std::filesystem::path& checkpoint_or_dir);
 
   // Trains until the schedule ends, train.max_steps is reached or a stop is requested.
+  // Resume and Run first lock train.out_dir (util DirectoryLock, OUT/.m3vs.lock: a second trainer
+  // into the folder fails with an IoError naming the holder's pid; held until destruction) and
+  // remove the temporary files a killed run left there. Run then drops the rows of
+  // metrics.jsonl/.csv and validation.jsonl past the position it starts from (a killed run's
+  // steps after its last checkpoint, which it redoes; all rows for a fresh start), so the logs
+  // always describe the steps that led to the current weights (docs/training.md).
   TrainSummary Run(BatchSource& train, BatchSource* val = nullptr);
 
   // Depth metrics of the current model over `val` (every batch must carry depth_gt).
@@ -121,6 +128,8 @@ class Trainer {
   StepRecord Step(const TrainBatch& batch, int64_t epoch, int64_t index);
   void WriteCheckpoint(const std::string& name);
   void LogStep(const StepRecord& record);
+  void LockOutput();
+  void TrimLogs();
   bool IsMain() const { return !distributed_ || distributed_->is_main(); }
 
   TrainConfig config_;
@@ -134,6 +143,7 @@ class Trainer {
   int64_t consecutive_nonfinite_ = 0;
   std::filesystem::path last_checkpoint_;
   std::vector<std::string> csv_columns_;
+  std::unique_ptr<DirectoryLock> lock_;
 };
 
 }  // namespace m3vs::train

@@ -2,8 +2,11 @@
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <map>
 #include <regex>
@@ -260,6 +263,174 @@ TEST(Trainer, InitWeightsProvenanceAndTimeBound) {
   TrainConfig bad = SmallConfig(dir / "d");
   bad.train.init_weights = (dir / "missing.ckpt").string();
   EXPECT_THROW(Trainer{bad}, Error);
+}
+
+// Faults (docs/reliability.md "Faults"): the logs of a killed run, the output-folder lock, a
+// full disk or an unwritable folder under a checkpoint, a full disk under the metrics.
+
+// The rows of a metrics file without their wall times (which differ between runs): the JSON
+// "seconds" field, the CSV's fifth column.
+std::vector<std::string> Rows(const std::filesystem::path& path) {
+  std::vector<std::string> rows;
+  std::ifstream in(path);
+  const std::regex json_seconds(R"("seconds":[^,]*,)"), csv_seconds(R"(^(([^,]*,){4})[^,]*,)");
+  for (std::string l; std::getline(in, l);) {
+    rows.push_back(std::regex_replace(l,
+                                      path.extension() == ".csv" ? csv_seconds : json_seconds,
+                                      path.extension() == ".csv" ? "$1" : ""));
+  }
+  return rows;
+}
+
+std::vector<std::string> Temporaries(const std::filesystem::path& dir) {
+  std::vector<std::string> names;
+  for (const auto& e : std::filesystem::directory_iterator(dir))
+    if (IsTemporaryName(e.path().filename().string())) names.push_back(e.path().filename());
+  return names;
+}
+
+// A run killed after step 5 and before its checkpoint (and after validating epoch 1) resumes
+// from step 4: the rows past it, a torn last row and the killed run's temporary file are gone,
+// and the logs equal an uninterrupted run's.
+TEST(TrainerFaults, KilledRunsLogsAreTrimmedOnResume) {
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(3, 64), val(1, 64);
+  TrainConfig full = SmallConfig(dir / "full");
+  full.train.epochs = 3;
+  full.train.max_steps = 7;
+  Trainer(full).Run(source, &val);
+
+  TrainConfig c = SmallConfig(dir / "killed");
+  c.train.epochs = 3;
+  c.train.checkpoint_every = 2;
+  c.train.max_steps = 5;
+  Trainer(c).Run(source, &val);
+  const auto out = dir / "killed";
+  std::filesystem::remove(out / "checkpoints" / "step_00000005.ckpt");
+  std::ofstream(out / "metrics.jsonl", std::ios::app) << "{\"step\":6,\"epoch\":1,\"ba";
+  std::ofstream(out / "validation.jsonl", std::ios::app) << "{\"epoch\":1,\"samples\":1}\n";
+  std::ofstream(out / "checkpoints" / ".step_00000006.tmp-1-2-3.ckpt") << "torn";
+  ASSERT_EQ(Rows(out / "metrics.jsonl").size(), 6u);
+
+  c.train.max_steps = 7;
+  Trainer resumed(c);
+  resumed.Resume(out / "checkpoints");
+  EXPECT_EQ(resumed.state().global_step, 4);
+  EXPECT_TRUE(Temporaries(out / "checkpoints").empty());
+  resumed.Run(source, &val);
+  EXPECT_EQ(Rows(out / "metrics.jsonl"), Rows(dir / "full" / "metrics.jsonl"));
+  EXPECT_EQ(Rows(out / "metrics.csv"), Rows(dir / "full" / "metrics.csv"));
+  EXPECT_EQ(Rows(out / "metrics.csv").size(), 1u + 7u);
+  EXPECT_EQ(Rows(out / "validation.jsonl"), Rows(dir / "full" / "validation.jsonl"));
+  EXPECT_EQ(Rows(out / "validation.jsonl").size(), 2u);  // epochs 0 and 1 (steps 1-3, 4-6)
+  EXPECT_EQ(Rows(out / "metrics.csv")[1].rfind("1,0,0,0.001,0,", 0), 0u);  // seconds dropped
+}
+
+// A second trainer into a folder that another one holds fails fast, naming the holder's pid.
+TEST(TrainerFaults, SecondTrainerIntoTheSameFolderFails) {
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(1, 64);
+  TrainConfig c = SmallConfig(dir);
+  c.train.max_steps = 1;
+  Trainer first(c);
+  first.Run(source);
+  Trainer second(c);
+  try {
+    second.Run(source);
+    ADD_FAILURE() << "the second trainer ran";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("pid " + std::to_string(getpid())), std::string::npos)
+        << e.what();
+  }
+  EXPECT_THROW(second.Resume(dir / "checkpoints"), IoError);
+}
+
+// ENOSPC under the step-3 checkpoint (the kernel's, through /dev/full): the run stops with an
+// IoError naming the file and the cause, the step-2 checkpoint still resumes, nothing is left.
+TEST(TrainerFaults, FullDiskUnderACheckpointKeepsThePreviousOne) {
+  if (!std::filesystem::exists("/dev/full")) GTEST_SKIP() << "no /dev/full on this system";
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(4, 64);
+  TrainConfig c = SmallConfig(dir);
+  c.train.checkpoint_every = 1;
+  std::string message = "(no IoError)";
+  {
+    Trainer t(c);
+    t.on_step = [](const StepRecord& r) {
+      if (r.step == 2) SetWriteFaultForTesting({"step_00000003"});
+    };
+    try {
+      t.Run(source);
+    } catch (const IoError& e) {
+      message = e.what();
+    }
+    SetWriteFaultForTesting({});
+  }
+  EXPECT_NE(message.find("step_00000003.ckpt: cannot write"), std::string::npos) << message;
+  EXPECT_NE(message.find(std::strerror(ENOSPC)), std::string::npos) << message;
+  EXPECT_FALSE(std::filesystem::exists(dir / "checkpoints" / "step_00000003.ckpt"));
+  EXPECT_TRUE(Temporaries(dir / "checkpoints").empty());
+  Trainer resumed(c);
+  resumed.Resume(dir / "checkpoints");
+  EXPECT_EQ(resumed.state().global_step, 2);
+}
+
+// ENOSPC while appending step 3's metrics row: the run stops naming metrics.jsonl; the resume
+// from the step-2 checkpoint drops the torn row and logs every step once.
+TEST(TrainerFaults, FullDiskUnderTheMetricsIsTrimmedOnResume) {
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(4, 64);
+  TrainConfig c = SmallConfig(dir);
+  c.train.checkpoint_every = 2;
+  c.train.max_steps = 4;
+  {
+    Trainer t(c);
+    t.on_step = [](const StepRecord& r) {
+      if (r.step == 2) SetWriteFaultForTesting({"metrics.jsonl", 20, ENOSPC});
+    };
+    try {
+      t.Run(source);
+      ADD_FAILURE() << "the full disk went unnoticed";
+    } catch (const IoError& e) {
+      EXPECT_NE(std::string(e.what()).find("metrics.jsonl: cannot append: " +
+                                           std::string(std::strerror(ENOSPC))),
+                std::string::npos)
+          << e.what();
+    }
+    SetWriteFaultForTesting({});
+  }
+  EXPECT_EQ(Rows(dir / "metrics.jsonl").size(), 3u);  // steps 1, 2 and a torn 3
+  Trainer resumed(c);
+  resumed.Resume(dir / "checkpoints");
+  resumed.Run(source);
+  const auto rows = Rows(dir / "metrics.jsonl");
+  ASSERT_EQ(rows.size(), 4u);
+  for (size_t k = 0; k < rows.size(); ++k)
+    EXPECT_EQ(rows[k].rfind("{\"step\":" + std::to_string(k + 1) + ",", 0), 0u) << rows[k];
+}
+
+// An unwritable checkpoints folder (root ignores permissions: skipped there).
+TEST(TrainerFaults, UnwritableCheckpointFolderStopsWithTheCause) {
+  if (geteuid() == 0) GTEST_SKIP() << "running as root, which ignores chmod 555";
+  const auto dir = testing::CreateTestDir();
+  PlaneSource source(4, 64);
+  TrainConfig c = SmallConfig(dir);
+  c.train.checkpoint_every = 1;
+  Trainer t(c);
+  t.on_step = [&](const StepRecord& r) {
+    if (r.step == 2)
+      std::filesystem::permissions(dir / "checkpoints", std::filesystem::perms(0555));
+  };
+  try {
+    t.Run(source);
+    ADD_FAILURE() << "wrote into a read-only folder";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("step_00000002.ckpt: cannot write"), std::string::npos)
+        << e.what();
+    EXPECT_NE(std::string(e.what()).find(std::strerror(EACCES)), std::string::npos) << e.what();
+  }
+  std::filesystem::permissions(dir / "checkpoints", std::filesystem::perms(0755));
+  EXPECT_EQ(ReadTrainState(dir / "checkpoints" / "step_00000001.ckpt").global_step, 1);
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "m3vs/data/blendedmvs_dataset.h"
 #include "m3vs/data/dtu_dataset.h"
 #include "m3vs/io/layout.h"
 #include "m3vs/io/mvsnet_cam.h"
@@ -100,8 +101,57 @@ TEST(TrainingData, MissingListsAreErrorsForTrainingAndNoValidation) {
   c.data.val_list = "";
   EXPECT_FALSE(MakeValidationData(c).has_value());
   std::vector<fs::path> tried;
-  EXPECT_FALSE(FindListFile("x.txt", dir / "dtu", &tried).has_value());
+  EXPECT_FALSE(data::FindListFile("x.txt", dir / "dtu", &tried).has_value());
   EXPECT_EQ(tried, (std::vector<fs::path>{"x.txt", dir / "dtu" / "x.txt"}));
+}
+
+// data.format names the dataset class; its words are the data module's.
+TEST(TrainingData, DataFormatSelectsBlendedMvs) {
+  for (DataFormat f :
+       {DataFormat::kAuto, DataFormat::kDtu, DataFormat::kScans, DataFormat::kBlendedMvs}) {
+    EXPECT_EQ(ParseDataFormat(ToString(f)), f);
+    EXPECT_EQ(data::ParseDatasetFormat(ToString(f)), ToDatasetFormat(f));
+  }
+  EXPECT_THROW(ParseDataFormat("blended"), InvalidArgument);
+
+  const fs::path dir = m3vs::testing::CreateTestDir();
+  const fs::path root = dir / "blended";
+  for (const char* scene : {"s1", "s2"}) {
+    io::PairFile pairs;
+    pairs.views = {{0, {{1, 1.0}}}, {1, {{0, 1.0}}}};
+    io::WritePairFile(root / scene / "cams" / "pair.txt", pairs);
+    io::MvsCamera cam;
+    cam.depth_min = 1;
+    cam.depth_interval = 0.1;
+    cam.depth_num = 30;
+    cam.depth_max = 4;
+    io::WriteMvsCamera(root / scene / "cams" / "00000000_cam.txt", cam);
+    io::WriteMvsCamera(root / scene / "cams" / "00000001_cam.txt", cam);
+  }
+  std::ofstream(root / "BlendedMVS_training.txt") << "s1\ns2\n";
+  std::ofstream(root / "validation_list.txt") << "s2\n";
+  TrainConfig c;
+  ApplyTrainConfig({{"data.root", root.string()},
+                    {"data.format", "blendedmvs"},
+                    {"data.train_list", "BlendedMVS_training.txt"},
+                    {"data.val_list", "validation_list.txt"},
+                    {"data.views", "2"},
+                    {"data.val_views", "2"}},
+                   &c);
+  EXPECT_EQ(c.data.format, DataFormat::kBlendedMvs);
+  EXPECT_NE(c.data.ToString().find("format=blendedmvs"), std::string::npos);
+  EXPECT_EQ(DataOptions{}.ToString().find("format="), std::string::npos);  // default unchanged
+  const TrainingData train = MakeTrainingData(c);
+  ASSERT_NE(dynamic_cast<const data::BlendedMvsDataset*>(train.dataset.get()), nullptr);
+  EXPECT_EQ(train.dataset->size(), 4);
+  EXPECT_EQ(train.description, root.string() + ": 4 samples\n");
+  const auto val = MakeValidationData(c);
+  ASSERT_TRUE(val.has_value());
+  EXPECT_EQ(val->dataset->size(), 2);
+  // Without data.format the folder is no known layout.
+  c.data.format = DataFormat::kAuto;
+  EXPECT_THROW(MakeTrainingData(c), DataError);
+  EXPECT_THROW(ApplyTrainConfig({{"data.format", "blended"}}, &c), InvalidArgument);
 }
 
 }  // namespace

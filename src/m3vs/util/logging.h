@@ -1,4 +1,4 @@
-// A small logging facade (no LOG/CHECK macros: they clash with c10's, see style-anchors.md).
+// A small logging facade (no LOG/CHECK macros: they clash with c10's, see docs/architecture.md).
 // Messages go to stderr with a level tag; SetLogLevel filters them.
 #pragma once
 

@@ -9,7 +9,7 @@ namespace m3vs {
 
 // |err| <= t. MVSNet TF's "< 1" / "< 3" interval metrics are <=, and MVSNet_pytorch's
 // thres<t>mm_error counts |err| > t, so "% within t" = 1 - it is <= too
-// (formats-and-evaluation.md section 9). A NaN error is never within.
+// (docs/fusion-and-evaluation.md, depth metrics). A NaN error is never within.
 inline bool WithinThreshold(double abs_error, double t) { return abs_error <= t; }
 
 // How many of the n absolute errors are within t.
