@@ -58,12 +58,7 @@ Scene MakeScene(bool cropped, bool depth_cameras) {
   return s;
 }
 
-FusionOptions QuietOptions() {
-  FusionOptions o;
-  o.show_progress = false;
-  o.threads = 2;
-  return o;
-}
+using testing::QuietOptions;
 
 double MeanSurfaceDistance(const io::PointCloud& cloud, const AnalyticScene& scene) {
   double sum = 0;

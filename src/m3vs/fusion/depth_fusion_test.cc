@@ -46,12 +46,7 @@ Scene MakeScene(bool normals = false, int num_sources = 4) {
   return s;
 }
 
-FusionOptions QuietOptions() {
-  FusionOptions o;
-  o.show_progress = false;
-  o.threads = 2;
-  return o;
-}
+using testing::QuietOptions;
 
 std::vector<double> SurfaceDistances(const io::PointCloud& cloud, const AnalyticScene& scene) {
   std::vector<double> d;
