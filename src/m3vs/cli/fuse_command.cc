@@ -33,7 +33,8 @@ int RunFuseCommand(int argc, char** argv) {
   AddFusionFlags(app, &options, &method);
   app.add_option("--depth-scale",
                  options.depth_scale,
-                 "depth-map / image scale (0 = auto: exact ratio, or 1/f for a cropped grid)")
+                 "depth-map / image scale for DEPTHS without cams/ (0 = auto: exact ratio, or 1/f "
+                 "for a cropped grid); depth maps with their cams/ ignore it")
       ->capture_default_str();
   AddThreadsFlag(app, &options.threads);
   AddNoProgressFlag(app, &no_progress);
