@@ -266,6 +266,9 @@ TEST(MemoryMode, HeapModeReusesFreedBlocksWithoutPageFaults) {
 #if !defined(__GLIBC__)
   GTEST_SKIP() << "heap mode needs glibc";
 #endif
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "AddressSanitizer's malloc replaces glibc's: mallopt has no effect";
+#endif
   setenv("M3VS_MALLOC", "heap", 1);
   const MemoryMode mode = ReuseFreedMemory();
   unsetenv("M3VS_MALLOC");
