@@ -2,6 +2,7 @@
 m3vs_add_module(train TORCH SRCS
   checkpoint.cc
   distributed.cc
+  json_text.cc
   lr_schedule.cc
   machine_peaks.cc
   profile.cc

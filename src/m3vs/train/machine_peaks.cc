@@ -9,6 +9,7 @@
 #include <limits>
 #include <sstream>
 
+#include "m3vs/train/json_text.h"
 #include "m3vs/util/cpu_features.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/system.h"
@@ -62,18 +63,12 @@ std::string MachinePeaks::ToString() const {
 }
 
 std::string MachinePeaks::ToJson() const {
-  std::ostringstream os;
-  os.precision(6);
-  std::string escaped;
-  for (char c : cpu) {
-    if (c == '"' || c == '\\') escaped += '\\';
-    escaped += c;
-  }
-  os << "{\"cpu\":\"" << escaped << "\",\"threads\":" << threads
-     << ",\"sgemm_gflops\":" << sgemm_gflops << ",\"bf16_matmul_gflops\":" << bf16_matmul_gflops
-     << ",\"conv2d_gflops\":" << conv2d_gflops << ",\"conv3d_gflops\":" << conv3d_gflops
-     << ",\"copy_gbytes_per_s\":" << copy_gbytes_per_s << "}";
-  return os.str();
+  return "{\"cpu\":" + JsonString(cpu) + ",\"threads\":" + std::to_string(threads) +
+         ",\"sgemm_gflops\":" + JsonNumber(sgemm_gflops) +
+         ",\"bf16_matmul_gflops\":" + JsonNumber(bf16_matmul_gflops) +
+         ",\"conv2d_gflops\":" + JsonNumber(conv2d_gflops) +
+         ",\"conv3d_gflops\":" + JsonNumber(conv3d_gflops) +
+         ",\"copy_gbytes_per_s\":" + JsonNumber(copy_gbytes_per_s) + "}";
 }
 
 MachinePeaks MeasureMachinePeaks(const PeakOptions& o) {

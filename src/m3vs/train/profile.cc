@@ -19,6 +19,7 @@
 #include "m3vs/loss/multi_metric_loss.h"
 #include "m3vs/loss/vgg16.h"
 #include "m3vs/model/stage_observer.h"
+#include "m3vs/train/json_text.h"
 #include "m3vs/train/train_options.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/system.h"
@@ -148,28 +149,6 @@ loss::LossOptions OnlyTerm(const std::string& keep) {
   o.smooth.enabled = keep == "smooth";
   o.feature.enabled = keep == "feature";
   return o;
-}
-
-std::string JsonNumber(double v) {
-  if (!std::isfinite(v)) return "null";
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "%.6g", v);
-  return buf;
-}
-
-std::string JsonString(const std::string& s) {
-  std::string out = "\"";
-  for (const char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
-    if (static_cast<unsigned char>(c) < 0x20) {
-      char buf[8];
-      std::snprintf(buf, sizeof(buf), "\\u%04x", c);
-      out += buf;
-    } else {
-      out += c;
-    }
-  }
-  return out + "\"";
 }
 
 }  // namespace
