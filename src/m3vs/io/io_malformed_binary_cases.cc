@@ -236,6 +236,18 @@ std::vector<MalformedCase> BinaryFormatCases() {
        Expect::kFormatError,
        0,
        "not a MATLAB .mat file (no level 5 header"},
+      // Found by the 10-minute fuzz/fuzz_mat run: the "MI" mark with header version 0 also sent
+      // Mat_Open to its level 4 reader, which allocated 514 MB from the header text.
+      {"mat_header_version_0",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/oom-header-version-0.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "header version 0, expected 256"},
       // Found by fuzz/fuzz_mat: a name subelement claiming 512 MB behind small-format array flags.
       {"mat_name_subelement_512mb",
        Reader::kObsMask,

@@ -179,17 +179,29 @@ MatPtr OpenForReading(const fs::path& path) {
   InstallMatioLogger();
   RequireFile(path);
   last_matio_message.clear();
-  // Only level 5 / 7 / 7.3 files, whose 128-byte header ends with the endian mark "IM" (or "MI"):
-  // without one, Mat_Open tries the level 4 format, whose reader allocates whatever the first
-  // bytes claim (found by fuzz/fuzz_mat: a 1.7 GB malloc for a 505-byte file).
+  // Only level 5 / 7 / 7.3 files: a 128-byte header ending with the version (0x0100, or 0x0200
+  // for 7.3) and the endian mark "IM" (or "MI", big-endian). For anything else Mat_Open tries the
+  // level 4 format, whose reader allocates whatever the first bytes claim (found by
+  // fuzz/fuzz_mat: a 1.7 GB malloc for a 505-byte file without the mark, and 514 MB for a
+  // 137-byte file with the mark but version 0).
   {
-    char header[128] = {};
+    unsigned char header[128] = {};
     std::ifstream in(path, std::ios::binary);
-    in.read(header, sizeof(header));
-    const std::string mark(header + 126, 2);
-    if (in.gcount() != sizeof(header) || (mark != "IM" && mark != "MI")) {
+    in.read(reinterpret_cast<char*>(header), sizeof(header));
+    const bool little = header[126] == 'I' && header[127] == 'M';
+    const bool big = header[126] == 'M' && header[127] == 'I';
+    if (in.gcount() != sizeof(header) || (!little && !big)) {
       throw FormatError(
           path, 0, "not a MATLAB .mat file (no level 5 header; level 4 is unsupported)");
+    }
+    const unsigned version =
+        little ? header[124] | (header[125] << 8u) : (header[124] << 8u) | header[125];
+    if (version != 0x0100 && version != 0x0200) {
+      throw FormatError::AtOffset(path,
+                                  124,
+                                  "not a MATLAB .mat file: header version " +
+                                      std::to_string(version) +
+                                      ", expected 256 (level 5/7) or 512 (7.3)");
     }
   }
   MatPtr mat(Mat_Open(path.c_str(), MAT_ACC_RDONLY));
