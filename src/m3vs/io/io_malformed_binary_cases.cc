@@ -248,6 +248,18 @@ std::vector<MalformedCase> BinaryFormatCases() {
        Expect::kFormatError,
        0,
        "header version 0, expected 256"},
+      // Found by the 10-minute fuzz/fuzz_mat run: a char array whose real part declares 956 MB
+      // inside a 96-byte matrix; matio allocated it.
+      {"mat_real_part_956mb",
+       Reader::kObsMask,
+       "a.mat",
+       [] {
+         return ReadFileToString(m3vs::testing::SourceDir() /
+                                 "fuzz/regressions/mat/oom-char-real-part-956mb.mat");
+       },
+       Expect::kFormatError,
+       0,
+       "declares 956301312 bytes, more than its matrix holds"},
       // Found by fuzz/fuzz_mat: a name subelement claiming 512 MB behind small-format array flags.
       {"mat_name_subelement_512mb",
        Reader::kObsMask,

@@ -80,8 +80,11 @@ void CheckMatrixHeader(
                                       "numeric arrays");
     }
   }
+  // The dims, the name, and the real and imaginary parts: each must fit in the matrix (matio
+  // allocates a char array's data from its tag: found by the 10-minute fuzz/fuzz_mat run, a
+  // 956 MB real part declared inside a 96-byte matrix).
   uint64_t sub = 16;
-  for (int k = 0; k < 2 && sub + 8 <= head.size() && sub + 8 <= length; ++k) {
+  for (int k = 0; k < 4 && sub + 8 <= head.size() && sub + 8 <= length; ++k) {
     const uint32_t sub_type = u32raw(head, sub, swap);
     // The dims are always a plain miINT32 element (matio reads their tag's second word as the
     // byte count even in the small-element form).
