@@ -20,7 +20,8 @@ void BM_RenderScanView(benchmark::State& state) {
   const auto scene = m3vs::synth::ScanScene(o, 1);
   const auto lights = m3vs::synth::MakeLightingConditions(o.seed);
   for (auto _ : state) {
-    auto images = m3vs::synth::RenderImages(scene, cams[0], {lights[3]}, o.render);
+    auto images =
+        m3vs::synth::RenderImages(scene, cams[0], o.ScanImageSize(), {lights[3]}, o.render);
     benchmark::DoNotOptimize(images[0].data);
   }
   state.SetItemsProcessed(state.iterations() * 1600 * 1200);
@@ -34,7 +35,7 @@ void BM_RenderGtDepth(benchmark::State& state) {
   const auto cams = m3vs::synth::ScanCameras(o);
   const auto scene = m3vs::synth::ScanScene(o, 1);
   for (auto _ : state) {
-    auto depth = m3vs::synth::RenderDepth(scene, cams[0], o.ValidDepthRange());
+    auto depth = m3vs::synth::RenderDepth(scene, cams[0], o.ScanImageSize(), o.ValidDepthRange());
     benchmark::DoNotOptimize(depth.depth.data);
   }
   state.SetLabel("1600x1200 z-depth at pixel centres");
@@ -47,7 +48,8 @@ void BM_RenderTrainingView(benchmark::State& state) {
   const auto scene = m3vs::synth::ScanScene(o, 1);
   const auto lights = m3vs::synth::MakeLightingConditions(o.seed);
   for (auto _ : state) {
-    auto images = m3vs::synth::RenderImages(scene, cams[0], lights, o.render);
+    auto images =
+        m3vs::synth::RenderImages(scene, cams[0], o.TrainingImageSize(), lights, o.render);
     benchmark::DoNotOptimize(images[0].data);
   }
   state.SetLabel("640x512, 2x2 samples, 7 lights");

@@ -29,7 +29,7 @@ int RunEvalSparseCommand(int argc, char** argv) {
               "--cloud recon/cloud.ply --json sparse.json");
   std::string depths, scan, points, colmap, cloud, json;
   eval::SparseEvalOptions o;
-  app.add_option("DEPTHS", depths, "folder with depth_est/ (and confidence/); '-' for none")
+  app.add_option("DEPTHS", depths, "folder with depth_est/ (and confidence/, cams/); '-' for none")
       ->required();
   app.add_option("SCAN", scan, "scan folder: cams/, images/")->required();
   auto* p = app.add_option("--points",

@@ -11,6 +11,7 @@
 #include <set>
 #include <sstream>
 
+#include "m3vs/eval/depth_metrics.h"
 #include "m3vs/eval/nearest_neighbor.h"
 #include "m3vs/io/colmap_model.h"
 #include "m3vs/io/image.h"
@@ -46,6 +47,22 @@ std::string Where(const SparseObservation& o, const std::string& source) {
   return source + (o.line > 0 ? ":" + std::to_string(o.line) : "") + " (view " +
          std::to_string(o.view) + ", pixel " + io::FormatDouble(o.u) + " " + io::FormatDouble(o.v) +
          ")";
+}
+
+// The map from view `id`'s image pixels to its depth-map pixels, K_depth K_scan^-1, from the
+// depth map's camera in DEPTHS/cams/ (GtPixelMapFromCameras with the scan cam as the "depth" side).
+GtPixelMap ImageToDepthMap(const io::DepthsLayout& depths,
+                           int id,
+                           const io::MvsCamera& scan_camera,
+                           const fs::path& scan_camera_path) {
+  const fs::path path = depths.CameraPath(id);
+  if (!fs::is_regular_file(path)) throw DataError("missing depth-map camera " + path.string());
+  const io::MvsCamera depth_camera = io::ReadMvsCamera(path);
+  if (!depth_camera.SamePose(scan_camera)) {
+    throw DataError(path.string() + ": its extrinsic differs from " + scan_camera_path.string() +
+                    " (DEPTHS of another scan?)");
+  }
+  return GtPixelMapFromCameras(scan_camera.K, depth_camera.K);
 }
 
 }  // namespace
@@ -225,11 +242,23 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
   std::vector<double> depths;
   for (const auto& o : sparse.observations) depths.push_back(o.depth);
   r.median_depth = Median(depths);
+  const io::DepthsLayout depth_layout{depth_dir};
+  // DEPTHS inside the scan folder itself: its cams/ are the scan's, not the depth maps'.
+  std::error_code ec;
+  const bool in_scan = !depth_dir.empty() && fs::equivalent(scan_dir, depth_dir, ec);
+  const bool use_cameras =
+      !depth_dir.empty() && fs::is_directory(depth_layout.CameraDir()) && !in_scan;
+  if (!depth_dir.empty() && !use_cameras) {
+    LogWarning((in_scan ? depth_dir.string() + " is the scan folder, its cams/ are the scan's"
+                        : "no cams/ folder in " + depth_dir.string()) +
+               ": each observation's depth pixel is guessed from the image and depth-map sizes");
+  }
 
   // Per view: image size, depth map and confidence (loaded once).
   struct ViewMaps {
     cv::Size image;
     cv::Mat depth, confidence, kept;
+    GtPixelMap to_depth;  // image pixel -> depth pixel
   };
   std::map<int, ViewMaps> maps;
   auto note = [&](const SparseObservation& o, const std::string& why) {
@@ -252,9 +281,18 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
       ViewMaps m;
       m.image = io::ReadImageSize(layout.ImagePath(o.view));
       if (!depth_dir.empty()) {
-        const fs::path d = io::DepthsLayout{depth_dir}.DepthPath(o.view);
-        const fs::path c = io::DepthsLayout{depth_dir}.ConfidencePath(o.view);
+        const fs::path d = depth_layout.DepthPath(o.view);
+        const fs::path c = depth_layout.ConfidencePath(o.view);
         if (fs::exists(d)) m.depth = io::ReadPfm(d);
+        if (!m.depth.empty()) {
+          m.to_depth =
+              use_cameras
+                  ? ImageToDepthMap(depth_layout, o.view, cam->second, layout.CameraPath(o.view))
+                  : GtPixelMap{static_cast<double>(m.depth.cols) / m.image.width,
+                               static_cast<double>(m.depth.rows) / m.image.height,
+                               0.0,
+                               0.0};
+        }
         if (!m.depth.empty() && fs::exists(c)) m.confidence = io::ReadPfm(c);
         if (!m.confidence.empty() && m.confidence.size() != m.depth.size()) {
           throw DataError(c.string() + ": confidence size differs from the depth map's");
@@ -282,11 +320,21 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
       ++r.rejects.no_depth_map;
       continue;
     }
+    // Up to half a depth pixel beyond the map's edge counts as on it (a whole-image map at 1/4
+    // ends 3/8 of its pixel short of the image border); farther is a part that the dataset's
+    // crop cut away.
+    const double xd = m.to_depth.sx * o.u + m.to_depth.ox;
+    const double yd = m.to_depth.sy * o.v + m.to_depth.oy;
+    if (use_cameras && !(xd >= -1 && yd >= -1 && xd <= m.depth.cols && yd <= m.depth.rows)) {
+      ++r.rejects.outside_depth_map;
+      note(o,
+           ": outside the " + std::to_string(m.depth.cols) + "x" + std::to_string(m.depth.rows) +
+               " depth map");
+      continue;
+    }
     ++r.evaluated;
-    const double sx = static_cast<double>(m.depth.cols) / m.image.width;
-    const double sy = static_cast<double>(m.depth.rows) / m.image.height;
-    const int x = std::clamp(static_cast<int>(std::lround(o.u * sx)), 0, m.depth.cols - 1);
-    const int y = std::clamp(static_cast<int>(std::lround(o.v * sy)), 0, m.depth.rows - 1);
+    const int x = std::clamp(static_cast<int>(std::lround(xd)), 0, m.depth.cols - 1);
+    const int y = std::clamp(static_cast<int>(std::lround(yd)), 0, m.depth.rows - 1);
     const double d = m.depth.at<float>(y, x);
     const double conf = m.confidence.empty() ? 1.0 : m.confidence.at<float>(y, x);
     Sample s{-1, -1, conf, !m.kept.empty() && m.kept.at<uint8_t>(y, x) > 0};
@@ -297,10 +345,11 @@ SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
     }
     samples.push_back(s);
   }
-  if (r.rejects.unknown_view + r.rejects.outside_image > 0) {
-    LogWarning(std::to_string(r.rejects.unknown_view) + " observations of unknown views and " +
-               std::to_string(r.rejects.outside_image) +
-               " outside their image were not scored; first: " + r.rejects.first_problem);
+  if (r.rejects.unknown_view + r.rejects.outside_image + r.rejects.outside_depth_map > 0) {
+    LogWarning(std::to_string(r.rejects.unknown_view) + " observations of unknown views, " +
+               std::to_string(r.rejects.outside_image) + " outside their image and " +
+               std::to_string(r.rejects.outside_depth_map) +
+               " outside their depth map were not scored; first: " + r.rejects.first_problem);
   }
   // One row over the samples that `pass` selects.
   auto make_row = [&](double label, const std::function<bool(const Sample&)>& pass) {
@@ -358,6 +407,7 @@ nlohmann::json ToJson(const SparseEvalResult& r) {
   j["rejected"] = {{"unknown_view", r.rejects.unknown_view},
                    {"outside_image", r.rejects.outside_image},
                    {"no_depth_map", r.rejects.no_depth_map},
+                   {"outside_depth_map", r.rejects.outside_depth_map},
                    {"first_problem", r.rejects.first_problem}};
   nlohmann::json rows = nlohmann::json::array();
   for (const auto& row : r.depth) {
@@ -447,10 +497,10 @@ std::string SparseTable(const SparseEvalResult& r) {
     }
     os << "\n";
   }
-  if (r.rejects.unknown_view + r.rejects.outside_image > 0) {
+  if (r.rejects.unknown_view + r.rejects.outside_image + r.rejects.outside_depth_map > 0) {
     os << "  NOT SCORED: " << r.rejects.unknown_view << " of unknown views, "
-       << r.rejects.outside_image << " outside their image; first: " << r.rejects.first_problem
-       << "\n";
+       << r.rejects.outside_image << " outside their image, " << r.rejects.outside_depth_map
+       << " outside their depth map; first: " << r.rejects.first_problem << "\n";
   }
   return os.str();
 }

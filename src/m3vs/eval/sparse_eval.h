@@ -3,8 +3,11 @@
 // COLMAP model's own points3D and their observations.
 //
 // Depth maps (DEPTHS/depth_est, DEPTHS/confidence): observation (view, u, v, z) is looked up at
-// the depth pixel nearest to (u sx, v sy), sx = depth width / image width (and sy alike; m3vs
-// infer writes whole-image depth maps at 1/4 scale). Per confidence threshold t ("> t"):
+// the depth pixel nearest to K_d K^-1 (u, v, 1), K_d the depth map's camera in DEPTHS/cams/
+// (written by m3vs infer after the dataset's resize and crop) and K the scan cam's. Older DEPTHS
+// without cams/ get one warning and the guess (u sx, v sy), sx = depth width / image width (and
+// sy alike). Observations more than half a depth pixel beyond the depth map (cut away by a crop)
+// are counted apart, not evaluated. Per confidence threshold t ("> t"):
 //   coverage        = share of the observations (in views with a depth map) whose depth is
 //                     valid (> 0, finite) with confidence > t
 //   median_rel      = median |d - z| / z over the covered ones
@@ -90,15 +93,16 @@ struct SparseDepthRow {
 };
 
 struct SparseRejects {
-  int64_t unknown_view = 0;   // view not in the scan's cams
-  int64_t outside_image = 0;  // pixel outside [0, W) x [0, H) of the view's image
-  int64_t no_depth_map = 0;   // view has no depth map in DEPTHS
-  std::string first_problem;  // the first rejected observation, with its line
+  int64_t unknown_view = 0;       // view not in the scan's cams
+  int64_t outside_image = 0;      // pixel outside [0, W) x [0, H) of the view's image
+  int64_t no_depth_map = 0;       // view has no depth map in DEPTHS
+  int64_t outside_depth_map = 0;  // inside the image, but not on its depth map (cropped away)
+  std::string first_problem;      // the first rejected observation, with its line
 };
 
 struct SparseEvalResult {
   int64_t observations = 0;  // read
-  int64_t evaluated = 0;     // in views with a depth map, inside the image
+  int64_t evaluated = 0;     // in views with a depth map, inside the image and the depth map
   double median_depth = 0;   // of all observations
   SparseRejects rejects;
   std::vector<SparseDepthRow> depth;  // one per confidence threshold (empty without DEPTHS)
@@ -111,8 +115,9 @@ struct SparseEvalResult {
   std::vector<double> tau, within_tau;
 };
 
-// Scores DEPTHS (depth_est/, optional confidence/) of SCAN against `sparse`. An empty
-// `depth_dir` skips the depth-map part; a null `cloud` skips the cloud part.
+// Scores DEPTHS (depth_est/, optional confidence/, cams/) of SCAN against `sparse`. An empty
+// `depth_dir` skips the depth-map part; a null `cloud` skips the cloud part. DataError when
+// DEPTHS has cams/ but not a depth map's camera, or one whose extrinsic differs from the scan's.
 SparseEvalResult EvaluateSparse(const SparsePoints& sparse,
                                 const std::filesystem::path& scan_dir,
                                 const std::filesystem::path& depth_dir,

@@ -111,6 +111,71 @@ TEST(SparseEval, CoverageErrorsAndRejectsPerConfidence) {
   EXPECT_EQ(j["depth"][1]["covered"], 1);
 }
 
+// View 0's depth map as m3vs infer writes it for a dataset that centre-crops the 64x48 image to
+// 48x32 (offset (8, 8)) and predicts at 1/4: 12x8, depth(y, x) = 20 + x + 12 y, with its camera
+// (the scan cam cropped, then K / 4) in DEPTHS/cams/.
+Scene MakeCroppedScene() {
+  Scene s = MakeScene();
+  fs::remove_all(s.depths);
+  cv::Mat depth(8, 12, CV_32FC1);
+  for (int y = 0; y < 8; ++y) {
+    for (int x = 0; x < 12; ++x) depth.at<float>(y, x) = static_cast<float>(20 + x + 12 * y);
+  }
+  const io::DepthsLayout layout{s.depths};
+  io::WritePfm(layout.DepthPath(0), depth);
+  const io::MvsCamera scan_cam = io::ReadMvsCamera(io::ScanLayout{s.scan}.CameraPath(0));
+  io::WriteMvsCamera(layout.CameraPath(0), scan_cam.Cropped(8, 8).Scaled(0.25, 0.25));
+  return s;
+}
+
+TEST(SparseEval, CroppedDepthMapsAreReadThroughTheirCamera) {
+  const Scene s = MakeCroppedScene();
+  const fs::path points = s.scan / "sparse_gt.txt";
+  // Image pixel (u, v) is depth pixel (u / 4 - 2, v / 4 - 2); the depths are the map's there.
+  WriteText(points,
+            "0 20 16 47\n"   // depth pixel (3, 2)
+            "0 40 28 88\n"   // (8, 5)
+            "0 52 36 115\n"  // (11, 7)
+            "0 2 24 30\n");  // (-1.5, 4): cropped away
+  const SparsePoints sparse = SparseFromFile(points, ReadScanCams(s.scan));
+  ::testing::internal::CaptureStderr();
+  const SparseEvalResult r = EvaluateSparse(sparse, s.scan, s.depths, nullptr, {});
+  const std::string log = ::testing::internal::GetCapturedStderr();
+  EXPECT_EQ(log.find("no cams/"), std::string::npos) << log;
+  EXPECT_EQ(r.evaluated, 3);
+  EXPECT_EQ(r.rejects.outside_depth_map, 1);
+  EXPECT_NE(r.rejects.first_problem.find("sparse_gt.txt:4"), std::string::npos)
+      << r.rejects.first_problem;
+  EXPECT_EQ(r.depth[0].covered, 3);
+  EXPECT_EQ(r.depth[0].median_rel, 0.0);
+  EXPECT_EQ(r.depth[0].within_pct[0], 1.0);
+  EXPECT_EQ(ToJson(r)["rejected"]["outside_depth_map"], 1);
+
+  // The camera of another view (another extrinsic) is a DataError, as is a missing one.
+  const io::DepthsLayout layout{s.depths};
+  io::MvsCamera other = io::ReadMvsCamera(layout.CameraPath(0));
+  other.cam_from_world(0, 3) = -1.0;
+  io::WriteMvsCamera(layout.CameraPath(0), other);
+  EXPECT_THROW(EvaluateSparse(sparse, s.scan, s.depths, nullptr, {}), DataError);
+  fs::remove(layout.CameraPath(0));
+  EXPECT_THROW(EvaluateSparse(sparse, s.scan, s.depths, nullptr, {}), DataError);
+
+  // An old folder without cams/: one warning, and the scale guessed from the sizes (12 / 64,
+  // 8 / 48), which misplaces three of the four observations on the cropped map.
+  fs::remove_all(layout.CameraDir());
+  ::testing::internal::CaptureStderr();
+  const SparseEvalResult guessed = EvaluateSparse(sparse, s.scan, s.depths, nullptr, {});
+  const std::string old_log = ::testing::internal::GetCapturedStderr();
+  const std::string warning = "no cams/ folder in " + s.depths.string();
+  const size_t at = old_log.find(warning);
+  ASSERT_NE(at, std::string::npos) << old_log;
+  EXPECT_EQ(old_log.find("cams/", at + warning.size()), std::string::npos) << old_log;
+  EXPECT_EQ(guessed.evaluated, 4);
+  EXPECT_EQ(guessed.rejects.outside_depth_map, 0);
+  // (20, 16) -> depth pixel (lround(3.75), lround(2.67)) = (4, 3): 60, not 47.
+  EXPECT_GT(guessed.depth[0].median_rel, 0.1);
+}
+
 TEST(SparseEval, TracksAverageAndCloudWithinTau) {
   const Scene s = MakeScene();
   const fs::path tracks = s.scan / "sparse_gt_tracks.txt";

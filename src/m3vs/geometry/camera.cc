@@ -81,8 +81,12 @@ at::Tensor InvertRigid(const at::Tensor& transform) {
 }
 
 at::Tensor RelativeTransform(const at::Tensor& target_from_world,
-                             const at::Tensor& source_from_world) {
-  return at::matmul(target_from_world, InvertRigid(source_from_world));
+                             const at::Tensor& source_from_world,
+                             TransformInverse inverse) {
+  const auto world_from_source = inverse == TransformInverse::kRigid
+                                     ? InvertRigid(source_from_world)
+                                     : Inverse4x4(source_from_world);
+  return at::matmul(target_from_world, world_from_source);
 }
 
 }  // namespace m3vs::geometry

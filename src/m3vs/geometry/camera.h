@@ -34,8 +34,14 @@ at::Tensor Inverse4x4(const at::Tensor& m);
 // rigid transforms (no general matrix inverse).
 at::Tensor InvertRigid(const at::Tensor& transform);
 
+// How RelativeTransform inverts source_from_world: kRigid by InvertRigid (exact for a rigid
+// transform), kGeneral by Inverse4x4. The loss takes kGeneral (in double): cam.txt rotations are
+// orthonormal only to their printed digits, and the release inverts them in full (docs/loss.md).
+enum class TransformInverse { kRigid, kGeneral };
+
 // target_from_source = target_from_world * inverse(source_from_world), both (..., 4, 4).
 at::Tensor RelativeTransform(const at::Tensor& target_from_world,
-                             const at::Tensor& source_from_world);
+                             const at::Tensor& source_from_world,
+                             TransformInverse inverse = TransformInverse::kRigid);
 
 }  // namespace m3vs::geometry

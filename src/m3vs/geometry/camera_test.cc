@@ -78,6 +78,26 @@ TEST(CameraTest, InvertRigidIsInverse) {
   EXPECT_ALLCLOSE(InvertRigid(e), at::inverse(e), 1e-5, 1e-6);
 }
 
+TEST(CameraTest, RelativeTransformInvertsInFullWhenAsked) {
+  auto target = TestPose().to(at::kDouble), source = TestPose().to(at::kDouble);
+  source[0][0][3] += 0.1;
+  // A rigid source (to float precision: TestPose is float): both inverses agree.
+  EXPECT_ALLCLOSE(RelativeTransform(target, source, TransformInverse::kGeneral),
+                  RelativeTransform(target, source),
+                  1e-6,
+                  1e-6);
+  // A rotation block orthonormal only to 3 digits (a printed cam.txt): only kGeneral gives the
+  // identity for a view relative to itself.
+  auto rounded = (source * 1000).round() / 1000;
+  EXPECT_ALLCLOSE(RelativeTransform(rounded, rounded, TransformInverse::kGeneral),
+                  at::eye(4, at::kDouble).unsqueeze(0),
+                  1e-12,
+                  1e-12);
+  EXPECT_GT(
+      (RelativeTransform(rounded, rounded) - at::eye(4, at::kDouble)).abs().max().item<double>(),
+      1e-5);
+}
+
 TEST(ProjectionTest, BackProjectThenProjectIsIdentity) {
   auto k = TestK();
   auto e = TestPose();
@@ -111,7 +131,7 @@ TEST(WarpByDepthTest, SameCameraGivesOwnPixels) {
   auto k = TestK();
   auto e = TestPose();
   auto depth = at::rand({1, 5, 7}) + 1;
-  auto warp = WarpByDepth(depth, k, e, k, e, 5, 7);
+  auto warp = WarpByDepth(depth, k, k, RelativeTransform(e, e), 5, 7);
   auto grid = PixelGrid({0, 0, 7, 5}, at::TensorOptions(at::kFloat));
   EXPECT_ALLCLOSE(warp.pixels.view({35, 2}).t(), grid.narrow(0, 0, 2), 1e-4, 1e-4);
   EXPECT_TRUE(warp.valid.all().item<bool>());
@@ -121,7 +141,28 @@ TEST(WarpByDepthTest, SameCameraGivesOwnPixels) {
   // A camera behind the points sees nothing valid.
   auto behind = e.clone();
   behind[0][2][3] = -10.0f;
-  EXPECT_FALSE(WarpByDepth(depth, k, e, k, behind, 5, 7).valid.any().item<bool>());
+  EXPECT_FALSE(
+      WarpByDepth(depth, k, k, RelativeTransform(behind, e), 5, 7).valid.any().item<bool>());
+}
+
+TEST(WarpByDepthTest, MasksDepthsAtMostMinDepthAndClampsValidPixelsOntoTheSource) {
+  auto k = TestK();
+  auto e = TestPose();
+  auto depth = at::rand({1, 5, 7}) + 1;
+  depth[0][1][2] = 0.5f;
+  depth[0][3][4] = -1.0f;
+  auto warp = WarpByDepth(depth, k, k, RelativeTransform(e, e), 5, 7, /*min_depth=*/0.75);
+  EXPECT_EQ(warp.valid.logical_not().sum().item<int64_t>(), 2);
+  EXPECT_FALSE(warp.valid[0][1][2].item<bool>());
+  EXPECT_FALSE(warp.valid[0][3][4].item<bool>());
+  // Valid pixels lie on the source, exactly: bilinear sampling reads only real pixels.
+  auto x = warp.pixels.select(-1, 0).masked_select(warp.valid);
+  auto y = warp.pixels.select(-1, 1).masked_select(warp.valid);
+  EXPECT_GE(x.min().item<float>(), 0.0f);
+  EXPECT_LE(x.max().item<float>(), 6.0f);
+  EXPECT_GE(y.min().item<float>(), 0.0f);
+  EXPECT_LE(y.max().item<float>(), 4.0f);
+  EXPECT_EQ(warp.pixels[0][4][6][0].item<float>(), 6.0f);  // the corner, clamped from round-off
 }
 
 TEST(WarpByDepthTest, GradientReachesDepth) {
@@ -131,7 +172,7 @@ TEST(WarpByDepthTest, GradientReachesDepth) {
   src_e[0][0][3] += 0.1f;
   auto depth = (at::rand({1, 6, 8}) + 2).set_requires_grad(true);
   auto image = at::rand({1, 3, 6, 8});
-  auto warp = WarpByDepth(depth, k, e, k, src_e, 6, 8);
+  auto warp = WarpByDepth(depth, k, k, RelativeTransform(src_e, e), 6, 8);
   SampleBilinear(image, warp.grid).sum().backward();
   ASSERT_TRUE(depth.grad().defined());
   EXPECT_GT(depth.grad().abs().sum().item<double>(), 0.0);

@@ -29,14 +29,14 @@ at::Tensor NormalizePixels(const at::Tensor& pixels, int64_t height, int64_t wid
   return at::stack({x, y}, -1);
 }
 
-at::Tensor SampleBilinear(const at::Tensor& src, const at::Tensor& grid) {
+at::Tensor SampleBilinear(const at::Tensor& src, const at::Tensor& grid, Padding padding) {
   CheckShape(src, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "src");
   CheckShape(grid, {src.size(0), kAnyDim, kAnyDim, 2}, "grid");
-  // interpolation_mode 0 = bilinear, padding_mode 0 = zeros; align_corners passed explicitly.
+  // interpolation_mode 0 = bilinear, padding_mode 0 = zeros, 1 = border (grid_sample's enums).
   return at::grid_sampler(src,
                           grid.to(src.dtype()),
                           /*interpolation_mode=*/0,
-                          /*padding_mode=*/0,
+                          /*padding_mode=*/padding == Padding::kZeros ? 0 : 1,
                           /*align_corners=*/true);
 }
 
@@ -88,30 +88,47 @@ at::Tensor HomographyWarp(const at::Tensor& src_feature,
 
 DepthWarp WarpByDepth(const at::Tensor& depth,
                       const at::Tensor& ref_intrinsics,
-                      const at::Tensor& ref_cam_from_world,
                       const at::Tensor& src_intrinsics,
-                      const at::Tensor& src_cam_from_world,
+                      const at::Tensor& src_from_ref,
                       int64_t src_height,
-                      int64_t src_width) {
+                      int64_t src_width,
+                      double min_depth) {
   CheckShape(depth, {kAnyDim, kAnyDim, kAnyDim}, "depth");
   CheckFloating(depth, "depth");
   const int64_t b = depth.size(0), h = depth.size(1), w = depth.size(2);
-  CheckCameras(b, ref_intrinsics, ref_cam_from_world, "ref_intrinsics", "ref_cam_from_world");
-  CheckCameras(b, src_intrinsics, src_cam_from_world, "src_intrinsics", "src_cam_from_world");
+  CheckShape(ref_intrinsics, {b, 3, 3}, "ref_intrinsics");
+  CheckShape(src_intrinsics, {b, 3, 3}, "src_intrinsics");
+  CheckShape(src_from_ref, {b, 4, 4}, "src_from_ref");
   CheckArg(src_height > 1 && src_width > 1, "WarpByDepth: the source must be at least 2x2");
-  const auto opts = depth.options();
-  auto points = DepthToCameraPoints(depth, ref_intrinsics.to(opts)).view({b, 3, h * w});
-  auto src_from_ref = RelativeTransform(src_cam_from_world.to(opts), ref_cam_from_world.to(opts));
-  auto projection = ProjectPoints(TransformPoints(src_from_ref, points), src_intrinsics.to(opts));
+
+  // p_src ~ M (u, v, 1) d + m with M = K_src R K_ref^-1 and m = K_src t (in double, then cast).
+  const auto k_ref = ref_intrinsics.to(at::kDouble);
+  const auto k_src = src_intrinsics.to(at::kDouble);
+  const auto t = src_from_ref.to(at::kDouble);
+  const auto rot = t.narrow(1, 0, 3).narrow(2, 0, 3);
+  const auto trans = t.narrow(1, 0, 3).narrow(2, 3, 1);
+  const auto m_rot = at::matmul(at::matmul(k_src, rot), Inverse3x3(k_ref)).to(depth.dtype());
+  const auto m_trans = at::matmul(k_src, trans).to(depth.dtype());  // (B, 3, 1)
+
+  const auto d = depth.reshape({b, 1, h * w});
+  const auto p = at::matmul(m_rot, PixelGrid({0, 0, w, h}, depth.options())) * d + m_trans;
+  const auto z = p.select(1, 2);  // camera z (K's last row is 0 0 1)
+  const auto front = z > min_depth;
+  const auto z_safe = at::where(front, z, at::ones_like(z));
+  auto x = (p.select(1, 0) / z_safe).clamp(-2.0, src_width + 1.0);
+  auto y = (p.select(1, 1) / z_safe).clamp(-2.0, src_height + 1.0);
+  // A projection up to kEdgeTolerance pixels outside the border (round-off of an exact identity
+  // warp) still counts as inside, and is clamped onto it.
+  const auto inside = (x >= -kEdgeTolerance) & (x <= src_width - 1 + kEdgeTolerance) &
+                      (y >= -kEdgeTolerance) & (y <= src_height - 1 + kEdgeTolerance);
+  const auto valid = front & inside & (d.squeeze(1) > min_depth);
+  x = at::where(valid, x.clamp(0.0, src_width - 1.0), x);
+  y = at::where(valid, y.clamp(0.0, src_height - 1.0), y);
+
   DepthWarp out;
-  out.pixels = projection.pixels.permute({0, 2, 1}).reshape({b, h, w, 2});
+  out.pixels = at::stack({x.view({b, h, w}), y.view({b, h, w})}, -1);
   out.grid = NormalizePixels(out.pixels, src_height, src_width);
-  auto x = out.pixels.select(-1, 0).detach(), y = out.pixels.select(-1, 1).detach();
-  // A tolerance of kEdgeTolerance pixels absorbs rounding at the border (the bilinear weight of the
-  // zero padding is then below kEdgeTolerance).
-  out.valid = (projection.z.detach().view({b, h, w}) > kMinDepth) & (x >= -kEdgeTolerance) &
-              (x <= src_width - 1 + kEdgeTolerance) & (y >= -kEdgeTolerance) &
-              (y <= src_height - 1 + kEdgeTolerance);
+  out.valid = valid.view({b, h, w});
   return out;
 }
 

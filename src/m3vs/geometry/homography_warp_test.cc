@@ -85,8 +85,12 @@ TEST(HomographyWarpTest, GeneralPoseTrueDepthReproducesReferenceAndMinimisesCost
   // bilinear interpolation error of the smooth texture.
   // Reference pixels whose true-depth projection has full bilinear support 3 pixels inside the
   // source (the other hypotheses move them by at most ~1.5 px).
-  auto true_warp = WarpByDepth(
-      at::full({1, s.h, s.w}, kPlaneDepth), B(s.k), B(s.ref_e), B(s.k), B(s.src_e), s.h, s.w);
+  auto true_warp = WarpByDepth(at::full({1, s.h, s.w}, kPlaneDepth),
+                               B(s.k),
+                               B(s.k),
+                               RelativeTransform(B(s.src_e), B(s.ref_e)),
+                               s.h,
+                               s.w);
   auto px = true_warp.pixels.select(-1, 0), py = true_warp.pixels.select(-1, 1);
   auto valid = (px >= 3) & (px <= s.w - 4) & (py >= 3) & (py <= s.h - 4);  // (1, H, W)
   auto diff = (warped.select(2, 10) - s.ref_image).abs().amax(1);
@@ -120,6 +124,16 @@ TEST(HomographyWarpTest, GradientFlowsToFeaturesOnly) {
   HomographyWarp(feature, B(s.k), B(s.src_e), B(s.k), B(s.ref_e), depths).sum().backward();
   ASSERT_TRUE(feature.grad().defined());
   EXPECT_GT(feature.grad().abs().sum().item<double>(), 0.0);
+}
+
+TEST(SampleBilinearTest, BorderPaddingRepeatsTheEdgeAndZerosPaddingIsZero) {
+  auto src = at::arange(12, at::kFloat).view({1, 1, 3, 4}) + 1;  // 1 .. 12, row-major
+  // Pixel (-1, 1) (left of row 1) and (5, 2) (right of the last row).
+  auto grid = NormalizePixels(at::tensor({-1.0f, 1.0f, 5.0f, 2.0f}).view({1, 1, 2, 2}), 3, 4);
+  auto border = SampleBilinear(src, grid, Padding::kBorder);
+  EXPECT_FLOAT_EQ(border[0][0][0][0].item<float>(), 5.0f);
+  EXPECT_FLOAT_EQ(border[0][0][0][1].item<float>(), 12.0f);
+  EXPECT_EQ(SampleBilinear(src, grid).abs().max().item<float>(), 0.0f);
 }
 
 TEST(HomographyWarpTest, RejectsBadShapes) {

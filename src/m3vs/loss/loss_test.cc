@@ -4,6 +4,8 @@
 
 #include <cmath>
 
+#include "m3vs/geometry/camera.h"
+#include "m3vs/geometry/homography_warp.h"
 #include "m3vs/loss/multi_metric_loss.h"
 #include "m3vs/loss/pixel_loss.h"
 #include "m3vs/loss/reproject.h"
@@ -229,26 +231,32 @@ TEST(MultiMetricLoss, FeatureLayersUseTheIntrinsicsOfTheirOwnScale) {
   }
 }
 
+// The loss's warp of `depth` on the 1/4 grid from view 0 into view 1 of `s`.
+geometry::DepthWarp StereoWarp(const Scene& s, const at::Tensor& depth) {
+  return geometry::WarpByDepth(
+      depth,
+      geometry::ScaleIntrinsics(s.intrinsics.select(1, 0), 0.25),
+      geometry::ScaleIntrinsics(s.intrinsics.select(1, 1), 0.25),
+      geometry::RelativeTransform(s.extrinsics.select(1, 1), s.extrinsics.select(1, 0)),
+      kH / 4,
+      kW / 4,
+      1e-6);
+}
+
 TEST(MultiMetricLoss, MasksExcludeOutOfViewPixels) {
   const Scene& s = StereoScene();
   const MultiMetricLoss loss(PixelOnly());
   const auto base = loss.Compute(Inputs(s, s.depth));
   // The source camera sits to the right and looks slightly left: reference pixels near the left
   // border project outside it. Changing the reference there must not change the loss.
-  const auto proj =
-      ProjectToSource(s.depth,
-                      ScaleIntrinsics(s.intrinsics.select(1, 0), 0.25),
-                      ScaleIntrinsics(s.intrinsics.select(1, 1), 0.25),
-                      SourceFromReference(s.extrinsics.select(1, 0), s.extrinsics.select(1, 1)),
-                      kH / 4,
-                      kW / 4,
-                      1e-6);
+  const auto proj = StereoWarp(s, s.depth);
   const auto invalid = proj.valid.logical_not();
   const int64_t n_invalid = invalid.sum().item<int64_t>();
   ASSERT_GT(n_invalid, 10);
   ASSERT_LT(n_invalid, invalid.numel() / 2);
   // Out-of-view pixels must have projections outside [0, w - 1] x [0, h - 1].
-  const auto outside = (proj.x < 0) | (proj.x > kW / 4 - 1) | (proj.y < 0) | (proj.y > kH / 4 - 1);
+  const auto x = proj.pixels.select(-1, 0), y = proj.pixels.select(-1, 1);
+  const auto outside = (x < 0) | (x > kW / 4 - 1) | (y < 0) | (y > kH / 4 - 1);
   EXPECT_TRUE(at::equal(invalid, outside));
 
   Scene changed = s;
@@ -277,14 +285,7 @@ TEST(MultiMetricLoss, NonPositiveDepthIsMasked) {
   const Scene& s = StereoScene();
   auto depth = s.depth.clone();
   depth.narrow(2, 10, 5).fill_(-1.0);
-  const auto proj =
-      ProjectToSource(depth,
-                      ScaleIntrinsics(s.intrinsics.select(1, 0), 0.25),
-                      ScaleIntrinsics(s.intrinsics.select(1, 1), 0.25),
-                      SourceFromReference(s.extrinsics.select(1, 0), s.extrinsics.select(1, 1)),
-                      kH / 4,
-                      kW / 4,
-                      1e-6);
+  const auto proj = StereoWarp(s, depth);
   EXPECT_FALSE(proj.valid.narrow(2, 10, 5).any().item<bool>());
   const auto r = MultiMetricLoss(PixelOnly()).Compute(Inputs(s, depth));
   EXPECT_TRUE(std::isfinite(r.total.item<double>()));

@@ -2,6 +2,8 @@
 
 #include <ATen/ATen.h>
 
+#include "m3vs/geometry/camera.h"
+#include "m3vs/geometry/homography_warp.h"
 #include "m3vs/loss/pixel_loss.h"
 #include "m3vs/loss/reproject.h"
 #include "m3vs/util/errors.h"
@@ -32,9 +34,18 @@ at::Tensor DepthAtLayer(
 
 // The mask the terms average over: per pixel from the geometry, or (the release) per element
 // where the sampled value is > 0. No gradient flows through either.
-at::Tensor ValidOf(const Reprojection& proj, const at::Tensor& warped, ValidMask rule) {
+at::Tensor ValidOf(const geometry::DepthWarp& warp, const at::Tensor& warped, ValidMask rule) {
   if (rule == ValidMask::kRelease) return (warped.detach() > 0).to(warped.dtype());
-  return proj.valid.unsqueeze(1).to(warped.dtype());
+  return warp.valid.unsqueeze(1).to(warped.dtype());
+}
+
+// E_src E_ref^-1, inverted in full in double (as the release's torch.inverse), then rounded to
+// the extrinsics' dtype: (B, 4, 4).
+at::Tensor SourceFromReference(const at::Tensor& ref_extrinsics, const at::Tensor& src_extrinsics) {
+  return geometry::RelativeTransform(src_extrinsics.to(at::kDouble),
+                                     ref_extrinsics.to(at::kDouble),
+                                     geometry::TransformInverse::kGeneral)
+      .to(ref_extrinsics.scalar_type());
 }
 
 }  // namespace
@@ -110,8 +121,8 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
   r.valid_fraction = zero;
 
   const auto colours = ColourAtGrid(in.images, o.colour_grid).to(in.depth.dtype());
-  const auto k_grid = ScaleIntrinsics(in.intrinsics, 1.0 / kGridStride);  // (B, V, 3, 3)
-  const auto ref_colour = colours.select(1, 0);                           // (B, 3, h, w)
+  const auto k_grid = geometry::ScaleIntrinsics(in.intrinsics, 1.0 / kGridStride);  // (B, V, 3, 3)
+  const auto ref_colour = colours.select(1, 0);                                     // (B, 3, h, w)
   const int64_t h = in.depth.size(1);
   const int64_t w = in.depth.size(2);
 
@@ -136,10 +147,10 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
     const auto src_from_ref =
         SourceFromReference(in.extrinsics.select(1, 0), in.extrinsics.select(1, src));
     if (o.photo.enabled || o.ssim.enabled) {
-      const auto proj = ProjectToSource(
+      const auto warp = geometry::WarpByDepth(
           in.depth, k_grid.select(1, 0), k_grid.select(1, src), src_from_ref, h, w, o.min_depth);
-      const auto warped = SampleAtPixels(colours.select(1, src), proj.x, proj.y);
-      const auto valid = ValidOf(proj, warped, o.valid_mask);  // (B, 1 or 3, h, w)
+      const auto warped = SampleWarped(colours.select(1, src), warp);
+      const auto valid = ValidOf(warp, warped, o.valid_mask);  // (B, 1 or 3, h, w)
       r.valid_fraction = r.valid_fraction + valid.mean() / static_cast<double>(v - 1);
       if (o.photo.enabled) {
         const auto photo =
@@ -162,17 +173,17 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
         const double scale = (o.feature.release_layer22_intrinsics && index == 22)
                                  ? 1.0 / kGridStride
                                  : 1.0 / stride;
-        const auto k_layer = ScaleIntrinsics(in.intrinsics, scale);
+        const auto k_layer = geometry::ScaleIntrinsics(in.intrinsics, scale);
         const auto depth_l = DepthAtLayer(in.depth, stride, fh, fw, o.feature.depth_resampling);
-        const auto proj = ProjectToSource(depth_l,
-                                          k_layer.select(1, 0),
-                                          k_layer.select(1, src),
-                                          src_from_ref,
-                                          fh,
-                                          fw,
-                                          o.min_depth);
-        const auto warped = SampleAtPixels(src_f, proj.x, proj.y);
-        const auto valid = ValidOf(proj, warped, o.valid_mask);
+        const auto warp = geometry::WarpByDepth(depth_l,
+                                                k_layer.select(1, 0),
+                                                k_layer.select(1, src),
+                                                src_from_ref,
+                                                fh,
+                                                fw,
+                                                o.min_depth);
+        const auto warped = SampleWarped(src_f, warp);
+        const auto valid = ValidOf(warp, warped, o.valid_mask);
         r.feature_per_layer[l] = r.feature_per_layer[l] +
                                  MaskedMean(ApplyPenalty(ref_f - warped, o.feature.penalty), valid);
       }

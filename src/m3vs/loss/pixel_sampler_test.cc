@@ -6,6 +6,7 @@
 
 #include <limits>
 
+#include "m3vs/geometry/homography_warp.h"
 #include "m3vs/loss/reproject.h"
 #include "m3vs/util/errors.h"
 
@@ -19,6 +20,13 @@ at::Tensor GridSample(const at::Tensor& source, const at::Tensor& x, const at::T
   const double ws = static_cast<double>(source.size(3)), hs = static_cast<double>(source.size(2));
   const auto grid = at::stack({x * (2.0 / (ws - 1)) - 1.0, y * (2.0 / (hs - 1)) - 1.0}, -1);
   return at::grid_sampler(source, grid, 0, 0, /*align_corners=*/true);
+}
+
+// A warp to pixel positions x, y (B, h, w): SampleWarped reads its pixels only.
+geometry::DepthWarp WarpAt(const at::Tensor& x, const at::Tensor& y) {
+  geometry::DepthWarp warp;
+  warp.pixels = at::stack({x, y}, -1);
+  return warp;
 }
 
 // Positions inside, on the border, at integers, and up to 2 pixels outside the 7 x 9 map.
@@ -50,7 +58,8 @@ TEST(PixelSampler, EqualsGridSampleInValuesAndPositionGradients) {
     EXPECT_GT(x.grad().abs().sum().item<double>(), 0.0);
     // The loss's entry point takes this path for such a source.
     EXPECT_TRUE(PixelSamplerSupports(source));
-    EXPECT_ALLCLOSE(SampleAtPixels(source, x.detach(), y.detach()), expected.detach(), tol, tol);
+    EXPECT_ALLCLOSE(
+        SampleWarped(source, WarpAt(x.detach(), y.detach())), expected.detach(), tol, tol);
   }
 }
 
@@ -72,7 +81,7 @@ TEST(PixelSampler, SourcesThatNeedGradientsGoToGridSample) {
   EXPECT_FALSE(PixelSamplerSupports(source));
   EXPECT_FALSE(PixelSamplerSupports(at::zeros({1, 2, 5, 5}, at::kBFloat16)));
   EXPECT_THROW(SampleAtPixelsCpu(source, x.narrow(0, 0, 1), y.narrow(0, 0, 1)), InvalidArgument);
-  SampleAtPixels(source, x.narrow(0, 0, 1), y.narrow(0, 0, 1)).sum().backward();
+  SampleWarped(source, WarpAt(x.narrow(0, 0, 1), y.narrow(0, 0, 1))).sum().backward();
   ASSERT_TRUE(source.grad().defined());
   EXPECT_GT(source.grad().abs().sum().item<double>(), 0.0);
   torch::NoGradGuard no_grad;  // without autograd the same source is a constant

@@ -89,13 +89,14 @@ void SampleCylinder(const Primitive& p, int index, double s, std::vector<Surface
 
 // Visibility of every sample in every camera: vis[i * N + c].
 std::vector<uint8_t> VisibilityTable(const Scene& scene,
-                                     const std::vector<Camera>& cameras,
+                                     const std::vector<io::MvsCamera>& cameras,
+                                     const cv::Size& size,
                                      const std::vector<SurfaceSample>& samples,
                                      int threads) {
   const size_t n = cameras.size();
   std::vector<uint8_t> vis(samples.size() * n, 0);
   ParallelForDynamic(static_cast<int64_t>(samples.size()), threads, [&](int64_t i) {
-    for (size_t c = 0; c < n; ++c) vis[i * n + c] = IsVisible(scene, cameras[c], samples[i]);
+    for (size_t c = 0; c < n; ++c) vis[i * n + c] = IsVisible(scene, cameras[c], size, samples[i]);
   });
   return vis;
 }
@@ -125,24 +126,28 @@ std::vector<SurfaceSample> SampleObjectSurfaces(const Scene& scene, double spaci
   return out;
 }
 
-bool IsVisible(const Scene& scene, const Camera& camera, const SurfaceSample& sample) {
+bool IsVisible(const Scene& scene,
+               const io::MvsCamera& camera,
+               const cv::Size& size,
+               const SurfaceSample& sample) {
   const Eigen::Vector3d center = camera.Center();
   const Eigen::Vector3d to_camera = center - sample.point;
   if (to_camera.dot(sample.normal) <= 0) return false;
   double u, v, z;
-  if (!camera.Project(sample.point, &u, &v, &z) || !camera.InFrame(u, v)) return false;
+  if (!Project(camera, sample.point, &u, &v, &z) || !InFrame(size, u, v)) return false;
   // The sample itself lies at parameter 1 of this segment.
   return !scene.Occluded(center, sample.point - center, 1.0 - 1e-7);
 }
 
 std::vector<SurfaceSample> KeepVisible(const Scene& scene,
-                                       const std::vector<Camera>& cameras,
+                                       const std::vector<io::MvsCamera>& cameras,
+                                       const cv::Size& size,
                                        const std::vector<SurfaceSample>& samples,
                                        int threads) {
   std::vector<uint8_t> keep(samples.size(), 0);
   ParallelForDynamic(static_cast<int64_t>(samples.size()), threads, [&](int64_t i) {
-    for (const Camera& camera : cameras) {
-      if (IsVisible(scene, camera, samples[i])) {
+    for (const io::MvsCamera& camera : cameras) {
+      if (IsVisible(scene, camera, size, samples[i])) {
         keep[i] = 1;
         break;
       }
@@ -156,13 +161,14 @@ std::vector<SurfaceSample> KeepVisible(const Scene& scene,
 }
 
 Eigen::MatrixXd ViewSelectionScores(const Scene& scene,
-                                    const std::vector<Camera>& cameras,
+                                    const std::vector<io::MvsCamera>& cameras,
+                                    const cv::Size& size,
                                     const std::vector<SurfaceSample>& samples,
                                     int threads) {
   const int n = static_cast<int>(cameras.size());
-  const std::vector<uint8_t> vis = VisibilityTable(scene, cameras, samples, threads);
+  const std::vector<uint8_t> vis = VisibilityTable(scene, cameras, size, samples, threads);
   std::vector<Eigen::Vector3d> centers;
-  for (const Camera& c : cameras) centers.push_back(c.Center());
+  for (const io::MvsCamera& c : cameras) centers.push_back(c.Center());
   Eigen::MatrixXd scores = Eigen::MatrixXd::Zero(n, n);
   constexpr double kTheta0 = 5.0, kSigma1 = 1.0, kSigma2 = 10.0;
   ParallelForDynamic(n, threads, [&](int64_t i) {

@@ -25,21 +25,27 @@ struct SurfaceSample {
 // faces and cylinder sides, rings on caps. Deterministic order.
 std::vector<SurfaceSample> SampleObjectSurfaces(const Scene& scene, double spacing);
 
-// True when `sample` faces camera `camera`, projects inside its frame and the segment from the
-// camera centre to the point hits nothing else.
-bool IsVisible(const Scene& scene, const Camera& camera, const SurfaceSample& sample);
+// True when `sample` faces camera `camera`, projects inside its frame (an image of `size`) and
+// the segment from the camera centre to the point hits nothing else.
+bool IsVisible(const Scene& scene,
+               const io::MvsCamera& camera,
+               const cv::Size& size,
+               const SurfaceSample& sample);
 
-// Keeps the samples visible in at least one camera (order preserved).
+// Keeps the samples visible in at least one camera (order preserved); every camera's image is
+// of `size`.
 std::vector<SurfaceSample> KeepVisible(const Scene& scene,
-                                       const std::vector<Camera>& cameras,
+                                       const std::vector<io::MvsCamera>& cameras,
+                                       const cv::Size& size,
                                        const std::vector<SurfaceSample>& samples,
                                        int threads = 0);
 
 // colmap2mvsnet's view-selection score for every pair, summed over the samples seen by both
 // cameras: exp(-(theta - 5)^2 / (2 sigma^2)) with sigma 1 below 5 degrees and 10 above.
-// Returns an N x N symmetric matrix with a zero diagonal.
+// Returns an N x N symmetric matrix with a zero diagonal. Every camera's image is of `size`.
 Eigen::MatrixXd ViewSelectionScores(const Scene& scene,
-                                    const std::vector<Camera>& cameras,
+                                    const std::vector<io::MvsCamera>& cameras,
+                                    const cv::Size& size,
                                     const std::vector<SurfaceSample>& samples,
                                     int threads = 0);
 

@@ -25,9 +25,10 @@ Eigen::Vector3d FromAngles(double azimuth_deg, double elevation_deg) {
 // Per-pixel ray setup: direction(u, v) = base + u * du + v * dv (exact for a pinhole camera).
 struct RayGen {
   Eigen::Vector3d origin, base, du, dv;
-  explicit RayGen(const Camera& camera) {
+  explicit RayGen(const io::MvsCamera& camera) {
     const Eigen::Matrix3d Kinv = camera.K.inverse();
-    const Eigen::Matrix3d Rt = camera.R().transpose();
+    const Eigen::Matrix3d R = camera.cam_from_world.topLeftCorner<3, 3>();
+    const Eigen::Matrix3d Rt = R.transpose();
     // K^-1 has last row (0, 0, 1) for a pinhole K, so the camera z of K^-1 [u, v, 1] is 1.
     base = Rt * Kinv.col(2);
     du = Rt * Kinv.col(0);
@@ -82,13 +83,14 @@ std::string RenderOptions::ToString() const {
 }
 
 std::vector<cv::Mat> RenderImages(const Scene& scene,
-                                  const Camera& camera,
+                                  const io::MvsCamera& camera,
+                                  const cv::Size& size,
                                   const std::vector<LightingCondition>& conditions,
                                   const RenderOptions& options) {
   options.Check();
-  CheckArg(camera.width > 0 && camera.height > 0, "render: camera size must be positive");
+  CheckArg(size.width > 0 && size.height > 0, "render: image size must be positive");
   CheckArg(!conditions.empty(), "render: need at least one lighting condition");
-  const int W = camera.width, H = camera.height, C = static_cast<int>(conditions.size());
+  const int W = size.width, H = size.height, C = static_cast<int>(conditions.size());
   std::vector<cv::Mat> images;
   for (int c = 0; c < C; ++c) images.emplace_back(H, W, CV_8UC3);
   std::array<uint8_t, kLutSize + 1> lut;
@@ -146,20 +148,21 @@ std::vector<cv::Mat> RenderImages(const Scene& scene,
 }
 
 DepthRender RenderDepth(const Scene& scene,
-                        const Camera& camera,
+                        const io::MvsCamera& camera,
+                        const cv::Size& size,
                         const DepthRange& range,
                         int threads) {
-  CheckArg(camera.width > 0 && camera.height > 0, "render: camera size must be positive");
+  CheckArg(size.width > 0 && size.height > 0, "render: image size must be positive");
   CheckArg(range.min > 0 && range.max > range.min, "render: need 0 < depth min < depth max");
   DepthRender out;
-  out.depth = cv::Mat(camera.height, camera.width, CV_32FC1);
-  out.surface = cv::Mat(camera.height, camera.width, CV_32SC1);
+  out.depth = cv::Mat(size, CV_32FC1);
+  out.surface = cv::Mat(size, CV_32SC1);
   const RayGen gen(camera);
-  ParallelForDynamic(camera.height, threads, [&](int64_t row) {
+  ParallelForDynamic(size.height, threads, [&](int64_t row) {
     const int y = static_cast<int>(row);
     float* depth = out.depth.ptr<float>(y);
     int32_t* surface = out.surface.ptr<int32_t>(y);
-    for (int x = 0; x < camera.width; ++x) {
+    for (int x = 0; x < size.width; ++x) {
       const Hit hit = scene.Intersect(gen.origin, gen.Dir(x, y));
       const bool ok = hit.valid() &&
                       scene.primitives[hit.primitive].type != PrimitiveType::kBackdrop &&

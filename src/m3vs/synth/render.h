@@ -40,10 +40,11 @@ struct RenderOptions {
   std::string ToString() const;
 };
 
-// Renders `camera` under each of `conditions` in one pass (one ray cast per sample).
-// Returns conditions.size() images, each (H, W) CV_8UC3 RGB.
+// Renders `camera` at image `size` under each of `conditions` in one pass (one ray cast per
+// sample). Returns conditions.size() images, each (size.height, size.width) CV_8UC3 RGB.
 std::vector<cv::Mat> RenderImages(const Scene& scene,
-                                  const Camera& camera,
+                                  const io::MvsCamera& camera,
+                                  const cv::Size& size,
                                   const std::vector<LightingCondition>& conditions,
                                   const RenderOptions& options);
 
@@ -53,14 +54,15 @@ struct DepthRange {
 };
 
 struct DepthRender {
-  cv::Mat depth;    // (H, W) CV_32FC1: z-depth of the first hit at the pixel centre, mm; 0 where
+  cv::Mat depth;    // `size` CV_32FC1: z-depth of the first hit at the pixel centre, mm; 0 where
                     // the hit is the backdrop or outside `range`
-  cv::Mat surface;  // (H, W) CV_32SC1: Hit::SurfaceId() of that hit, -1 where depth is 0
+  cv::Mat surface;  // `size` CV_32SC1: Hit::SurfaceId() of that hit, -1 where depth is 0
 };
 
 // Exact GT depth: one ray through each pixel centre (integer coordinates), no supersampling.
 DepthRender RenderDepth(const Scene& scene,
-                        const Camera& camera,
+                        const io::MvsCamera& camera,
+                        const cv::Size& size,
                         const DepthRange& range,
                         int threads = 0);
 

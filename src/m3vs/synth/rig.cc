@@ -13,43 +13,29 @@ constexpr double kPi = 3.14159265358979323846;
 double Rad(double deg) { return deg * kPi / 180.0; }
 }  // namespace
 
-Eigen::Vector3d Camera::RayDirection(double u, double v) const {
+Eigen::Vector3d RayDirection(const io::MvsCamera& camera, double u, double v) {
   const Eigen::Vector3d pix(u, v, 1.0);
-  Eigen::Vector3d cam = K.inverse() * pix;
+  Eigen::Vector3d cam = camera.K.inverse() * pix;
   cam /= cam.z();
-  return R().transpose() * cam;
+  const Eigen::Matrix3d R = camera.cam_from_world.topLeftCorner<3, 3>();
+  return R.transpose() * cam;
 }
 
-bool Camera::Project(const Eigen::Vector3d& world, double* u, double* v, double* z) const {
-  const Eigen::Vector3d cam = R() * world + t();
+bool Project(
+    const io::MvsCamera& camera, const Eigen::Vector3d& world, double* u, double* v, double* z) {
+  const Eigen::Matrix3d R = camera.cam_from_world.topLeftCorner<3, 3>();
+  const Eigen::Vector3d t = camera.cam_from_world.topRightCorner<3, 1>();
+  const Eigen::Vector3d cam = R * world + t;
   *z = cam.z();
   if (cam.z() <= 0) return false;
-  const Eigen::Vector3d pix = K * cam;
+  const Eigen::Vector3d pix = camera.K * cam;
   *u = pix.x() / pix.z();
   *v = pix.y() / pix.z();
   return true;
 }
 
-bool Camera::InFrame(double u, double v) const {
-  return u >= -0.5 && u < width - 0.5 && v >= -0.5 && v < height - 0.5;
-}
-
-Camera Camera::Scaled(double sx, double sy, int new_width, int new_height) const {
-  Camera c = *this;
-  c.K.row(0) *= sx;
-  c.K.row(1) *= sy;
-  c.width = new_width;
-  c.height = new_height;
-  return c;
-}
-
-Camera Camera::Cropped(double x0, double y0, int new_width, int new_height) const {
-  Camera c = *this;
-  c.K(0, 2) -= x0;
-  c.K(1, 2) -= y0;
-  c.width = new_width;
-  c.height = new_height;
-  return c;
+bool InFrame(const cv::Size& size, double u, double v) {
+  return u >= -0.5 && u < size.width - 0.5 && v >= -0.5 && v < size.height - 0.5;
 }
 
 Eigen::Matrix3d DtuIntrinsics(int width, int height) {
@@ -117,17 +103,15 @@ std::vector<Eigen::Matrix4d> MakeRigPoses(const RigOptions& options) {
   return poses;
 }
 
-Camera TrainingImageCamera(const Eigen::Matrix4d& cam_from_world,
-                           int train_width,
-                           int train_height) {
-  Camera full;
+io::MvsCamera TrainingImageCamera(const Eigen::Matrix4d& cam_from_world,
+                                  int train_width,
+                                  int train_height) {
+  io::MvsCamera full;
   full.K = DtuIntrinsics(kDtuWidth, kDtuHeight);
   full.cam_from_world = cam_from_world;
-  full.width = kDtuWidth;
-  full.height = kDtuHeight;
-  const Camera half = full.Scaled(0.5, 0.5, kDtuWidth / 2, kDtuHeight / 2);
-  const int x0 = (half.width - train_width + 1) / 2, y0 = (half.height - train_height + 1) / 2;
-  return half.Cropped(x0, y0, train_width, train_height);
+  const int half_width = kDtuWidth / 2, half_height = kDtuHeight / 2;
+  const int x0 = (half_width - train_width + 1) / 2, y0 = (half_height - train_height + 1) / 2;
+  return full.Scaled(0.5, 0.5).Cropped(x0, y0);
 }
 
 }  // namespace m3vs::synth

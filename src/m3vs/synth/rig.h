@@ -1,11 +1,16 @@
 // Pinhole cameras for the synthetic scenes: DTU-like intrinsics and a DTU-like rig of cameras on
-// a spherical cap looking at the objects. Pixel centres are at integer coordinates (no half-pixel
+// a spherical cap looking at the objects. A camera is an io::MvsCamera (the cam.txt it is written
+// as; its image size travels beside it): pixel centres are at integer coordinates (no half-pixel
 // shift), extrinsics are world->camera, depth is the camera z.
 #pragma once
+
+#include <opencv2/core/types.hpp>
 
 #include <Eigen/Core>
 #include <string>
 #include <vector>
+
+#include "m3vs/io/mvsnet_cam.h"
 
 namespace m3vs::synth {
 
@@ -13,27 +18,14 @@ namespace m3vs::synth {
 inline constexpr double kDtuFx = 2892.33, kDtuFy = 2883.18, kDtuCx = 823.205, kDtuCy = 619.071;
 inline constexpr int kDtuWidth = 1600, kDtuHeight = 1200;
 
-struct Camera {
-  Eigen::Matrix3d K = Eigen::Matrix3d::Identity();               // pixels
-  Eigen::Matrix4d cam_from_world = Eigen::Matrix4d::Identity();  // [R t; 0 0 0 1]
-  int width = 0;
-  int height = 0;
-
-  Eigen::Matrix3d R() const { return cam_from_world.topLeftCorner<3, 3>(); }
-  Eigen::Vector3d t() const { return cam_from_world.topRightCorner<3, 1>(); }
-  Eigen::Vector3d Center() const { return -R().transpose() * t(); }
-  // World direction through pixel (u, v) whose camera z component is 1 (so a ray parameter is a
-  // z-depth).
-  Eigen::Vector3d RayDirection(double u, double v) const;
-  // Projects a world point: false if it is behind the camera (z <= 0). u, v may lie outside.
-  bool Project(const Eigen::Vector3d& world, double* u, double* v, double* z) const;
-  // True if (u, v) lies inside the image: -0.5 <= u < width - 0.5 (same for v).
-  bool InFrame(double u, double v) const;
-  // The same camera at another resolution: K rows scaled by (sx, sy); no half-pixel term.
-  Camera Scaled(double sx, double sy, int new_width, int new_height) const;
-  // The same camera cropped at (x0, y0): cx -= x0, cy -= y0.
-  Camera Cropped(double x0, double y0, int new_width, int new_height) const;
-};
+// World direction through pixel (u, v) whose camera z component is 1 (so a ray parameter is a
+// z-depth).
+Eigen::Vector3d RayDirection(const io::MvsCamera& camera, double u, double v);
+// Projects a world point: false if it is behind the camera (z <= 0). u, v may lie outside.
+bool Project(
+    const io::MvsCamera& camera, const Eigen::Vector3d& world, double* u, double* v, double* z);
+// True if (u, v) lies inside an image of `size`: -0.5 <= u < width - 0.5 (same for v).
+bool InFrame(const cv::Size& size, double u, double v);
 
 // DTU's full-res K scaled to width x height (row 0 by width/1600, row 1 by height/1200).
 Eigen::Matrix3d DtuIntrinsics(int width, int height);
@@ -60,9 +52,9 @@ Eigen::Matrix4d LookAt(const Eigen::Vector3d& center, const Eigen::Vector3d& tar
 
 // The 640x512 training-image camera from a full-res DTU camera, as DTU's training data was made:
 // x0.5 (800x600), then a centre crop to train_width x train_height
-// (offset ceil((800 - w) / 2), ceil((600 - h) / 2) = (80, 44) for 640x512).
-Camera TrainingImageCamera(const Eigen::Matrix4d& cam_from_world,
-                           int train_width,
-                           int train_height);
+// (offset ceil((800 - w) / 2), ceil((600 - h) / 2) = (80, 44) for 640x512). No depth line.
+io::MvsCamera TrainingImageCamera(const Eigen::Matrix4d& cam_from_world,
+                                  int train_width,
+                                  int train_height);
 
 }  // namespace m3vs::synth

@@ -102,27 +102,27 @@ TEST(SynthRig, CamerasLookAtTheTargetWithDtuIntrinsics) {
   const std::vector<Eigen::Matrix4d> poses = MakeRigPoses(rig);
   ASSERT_EQ(poses.size(), 49u);
   for (const Eigen::Matrix4d& E : poses) {
-    Camera cam;
+    io::MvsCamera cam;
     cam.K = DtuIntrinsics(1600, 1200);
     cam.cam_from_world = E;
-    cam.width = 1600;
-    cam.height = 1200;
-    EXPECT_NEAR((cam.R() * cam.R().transpose() - Eigen::Matrix3d::Identity()).norm(), 0, 1e-12);
-    EXPECT_NEAR(cam.R().determinant(), 1.0, 1e-12);
+    const Eigen::Matrix3d R = E.topLeftCorner<3, 3>();
+    EXPECT_NEAR((R * R.transpose() - Eigen::Matrix3d::Identity()).norm(), 0, 1e-12);
+    EXPECT_NEAR(R.determinant(), 1.0, 1e-12);
     double u, v, z;
-    ASSERT_TRUE(cam.Project(Eigen::Vector3d(0, 0, rig.look_at_height), &u, &v, &z));
+    ASSERT_TRUE(Project(cam, Eigen::Vector3d(0, 0, rig.look_at_height), &u, &v, &z));
+    EXPECT_TRUE(InFrame({1600, 1200}, u, v));
     EXPECT_NEAR(u, kDtuCx, 1e-6);
     EXPECT_NEAR(v, kDtuCy, 1e-6);
     EXPECT_NEAR(z, rig.distance, 1e-9);
     EXPECT_GT(cam.Center().z(), 20.0);  // above the table
     // Image "down" points towards the ground.
-    EXPECT_LT(cam.R().row(1).z(), 0.0);
+    EXPECT_LT(R.row(1).z(), 0.0);
     // RayDirection has camera z = 1.
-    const Eigen::Vector3d d = cam.RayDirection(100, 900);
-    EXPECT_NEAR((cam.R() * d).z(), 1.0, 1e-12);
+    const Eigen::Vector3d d = RayDirection(cam, 100, 900);
+    EXPECT_NEAR((R * d).z(), 1.0, 1e-12);
   }
   // Training cams exactly as DTU's Cameras/train (full K -> x0.5 -> crop (80, 44) -> x0.25).
-  const Camera train = TrainingImageCamera(poses[0], 640, 512).Scaled(0.25, 0.25, 160, 128);
+  const io::MvsCamera train = TrainingImageCamera(poses[0], 640, 512).Scaled(0.25, 0.25);
   EXPECT_NEAR(train.K(0, 0), 2892.33 / 8, 1e-9);
   EXPECT_NEAR(train.K(0, 2), 82.900625, 1e-9);
   EXPECT_NEAR(train.K(1, 2), 66.383875, 1e-9);
@@ -136,18 +136,16 @@ TEST(SynthRender, DepthIsZDepthNotRayLength) {
   scene.primitives.push_back(ground);
   // A camera 600 mm above the ground looking straight down (built by hand: LookAt needs a
   // non-vertical view): x = world x, y = world -y, z = world -z.
-  Camera cam;
+  io::MvsCamera cam;
   cam.K = DtuIntrinsics(64, 48);
-  cam.width = 64;
-  cam.height = 48;
   cam.cam_from_world.topLeftCorner<3, 3>() << 1, 0, 0, 0, -1, 0, 0, 0, -1;
   cam.cam_from_world.topRightCorner<3, 1>() = Eigen::Vector3d(0, 0, 600);
-  const DepthRender r = RenderDepth(scene, cam, DepthRange{425, 931.15});
+  const DepthRender r = RenderDepth(scene, cam, {64, 48}, DepthRange{425, 931.15});
   for (int y = 0; y < 48; ++y) {
     for (int x = 0; x < 64; ++x) EXPECT_FLOAT_EQ(r.depth.at<float>(y, x), 600.0f);
   }
   // Outside the range: 0 and surface -1.
-  const DepthRender far = RenderDepth(scene, cam, DepthRange{700, 931.15});
+  const DepthRender far = RenderDepth(scene, cam, {64, 48}, DepthRange{700, 931.15});
   EXPECT_EQ(far.depth.at<float>(10, 10), 0.0f);
   EXPECT_EQ(far.surface.at<int32_t>(10, 10), -1);
 }
@@ -156,13 +154,12 @@ TEST(SynthRender, SevenLightingConditionsDiffer) {
   const std::vector<LightingCondition> lights = MakeLightingConditions(1);
   ASSERT_EQ(lights.size(), 7u);
   const Scene scene = MakeRandomScene(1, 1);
-  Camera cam;
+  io::MvsCamera cam;
   cam.K = DtuIntrinsics(80, 60);
-  cam.width = 80;
-  cam.height = 60;
   cam.cam_from_world = MakeRigPoses(RigOptions{})[0];
+  const cv::Size size(80, 60);
   RenderOptions options;
-  const std::vector<cv::Mat> images = RenderImages(scene, cam, lights, options);
+  const std::vector<cv::Mat> images = RenderImages(scene, cam, size, lights, options);
   ASSERT_EQ(images.size(), 7u);
   for (int i = 1; i < 7; ++i) {
     EXPECT_EQ(images[i].type(), CV_8UC3);
@@ -170,7 +167,7 @@ TEST(SynthRender, SevenLightingConditionsDiffer) {
   }
   // Deterministic regardless of the thread count.
   options.threads = 1;
-  const std::vector<cv::Mat> again = RenderImages(scene, cam, lights, options);
+  const std::vector<cv::Mat> again = RenderImages(scene, cam, size, lights, options);
   for (int i = 0; i < 7; ++i) EXPECT_EQ(cv::norm(images[i], again[i], cv::NORM_INF), 0.0);
 }
 
@@ -206,11 +203,15 @@ TEST(SynthGroundTruth, ViewScoresFavourNearbyCameras) {
   const Scene scene = MakeRandomScene(1, 1);
   RigOptions rig;
   rig.num_views = 12;
-  std::vector<Camera> cams;
+  std::vector<io::MvsCamera> cams;
   for (const Eigen::Matrix4d& E : MakeRigPoses(rig)) {
-    cams.push_back({DtuIntrinsics(160, 120), E, 160, 120});
+    io::MvsCamera cam;
+    cam.K = DtuIntrinsics(160, 120);
+    cam.cam_from_world = E;
+    cams.push_back(cam);
   }
-  const Eigen::MatrixXd s = ViewSelectionScores(scene, cams, SampleObjectSurfaces(scene, 8.0));
+  const Eigen::MatrixXd s =
+      ViewSelectionScores(scene, cams, {160, 120}, SampleObjectSurfaces(scene, 8.0));
   EXPECT_NEAR((s - s.transpose()).norm(), 0.0, 1e-9);
   EXPECT_EQ(s.diagonal().norm(), 0.0);
   // The best source of each view is among the closest few cameras.

@@ -73,26 +73,27 @@ TEST(Synth, GtDepthIsConsistentAcrossViews) {
   o.rig.num_views = 12;
   o.width = 320;
   o.height = 240;
-  const std::vector<Camera> cams = ScanCameras(o);
+  const std::vector<io::MvsCamera> cams = ScanCameras(o);
   const Scene scene = ScanScene(o, 1);
   // The other views' GT depth is rendered 4x finer (the same cameras, K x 4) so that
   // interpolating it between pixel centres is accurate to ~1e-4 on the curved surfaces too
   // (at 320x240 a sphere of 20 mm radius bends by ~0.2% between pixels).
-  const Camera A = cams[0];
-  const DepthRender depth_a = RenderDepth(scene, A, o.ValidDepthRange());
+  const io::MvsCamera A = cams[0];
+  const cv::Size size_a = o.ScanImageSize(), size_b(4 * o.width, 4 * o.height);
+  const DepthRender depth_a = RenderDepth(scene, A, size_a, o.ValidDepthRange());
   int checked = 0, occluded = 0, grazing = 0;
   double max_rel = 0;
   for (int b : {1, 4, 11}) {
-    const Camera B = cams[b].Scaled(4, 4, 4 * o.width, 4 * o.height);
-    const DepthRender depth_b = RenderDepth(scene, B, o.ValidDepthRange());
-    for (int y = 0; y < A.height; y += 2) {
-      for (int x = 0; x < A.width; x += 2) {
+    const io::MvsCamera B = cams[b].Scaled(4, 4);
+    const DepthRender depth_b = RenderDepth(scene, B, size_b, o.ValidDepthRange());
+    for (int y = 0; y < size_a.height; y += 2) {
+      for (int x = 0; x < size_a.width; x += 2) {
         const float z = depth_a.depth.at<float>(y, x);
         if (z <= 0) continue;
-        const Eigen::Vector3d X = A.Center() + static_cast<double>(z) * A.RayDirection(x, y);
+        const Eigen::Vector3d X = A.Center() + static_cast<double>(z) * RayDirection(A, x, y);
         double u, v, zb;
-        if (!B.Project(X, &u, &v, &zb)) continue;
-        if (u < 0 || v < 0 || u >= B.width - 1 || v >= B.height - 1) continue;
+        if (!Project(B, X, &u, &v, &zb)) continue;
+        if (u < 0 || v < 0 || u >= size_b.width - 1 || v >= size_b.height - 1) continue;
         // Visible in B: nothing on the segment from B's centre to X.
         if (scene.Occluded(B.Center(), X - B.Center(), 1.0 - 1e-6)) {
           ++occluded;
@@ -110,7 +111,7 @@ TEST(Synth, GtDepthIsConsistentAcrossViews) {
         if (!same) continue;
         // Skip grazing views (over 75 degrees from the normal): there the depth along the image
         // has a square-root singularity at the silhouette that no interpolation follows.
-        const Hit hit = scene.Intersect(A.Center(), A.RayDirection(x, y));
+        const Hit hit = scene.Intersect(A.Center(), RayDirection(A, x, y));
         const Eigen::Vector3d ray_b = (X - B.Center()).normalized();
         if (std::abs(ray_b.dot(hit.normal)) < std::cos(75.0 * M_PI / 180.0)) {
           ++grazing;
@@ -149,10 +150,10 @@ TEST(Synth, LayoutsAreCompleteWithTheRightSizes) {
   const io::PairFile train_pairs = io::ReadPairFile(train.PairPath());
   ASSERT_EQ(train_pairs.views.size(), 4u);
   for (const io::ViewPair& p : train_pairs.views) EXPECT_EQ(p.sources.size(), 3u);
-  const std::vector<Camera> image_cams = TrainingImageCameras(o);
+  const std::vector<io::MvsCamera> image_cams = TrainingImageCameras(o);
   for (int v = 0; v < 4; ++v) {
     const io::MvsCamera cam = io::ReadMvsCamera(train.CameraPath(v));
-    const Camera depth_cam = image_cams[v].Scaled(0.25, 0.25, 16, 12);
+    const io::MvsCamera depth_cam = image_cams[v].Scaled(0.25, 0.25);
     EXPECT_NEAR((cam.K - depth_cam.K).norm(), 0.0, 1e-4);
     EXPECT_NEAR((cam.cam_from_world - depth_cam.cam_from_world).norm(), 0.0, 1e-4);
     EXPECT_DOUBLE_EQ(cam.depth_min, 425.0);
@@ -179,7 +180,7 @@ TEST(Synth, LayoutsAreCompleteWithTheRightSizes) {
     EXPECT_EQ(io::DetectLayout(root), io::LayoutKind::kScan);
     EXPECT_EQ(io::ReadPairFile(scan.PairPath()).views.size(), 4u);
     const Scene scene = ScanScene(o, root.filename() == "scan1" ? 1 : 2);
-    const std::vector<Camera> cams = ScanCameras(o);
+    const std::vector<io::MvsCamera> cams = ScanCameras(o);
     for (int v = 0; v < 4; ++v) {
       EXPECT_EQ(scan.ImagePath(v).extension(), ".jpg");
       EXPECT_EQ(io::ReadImageSize(scan.ImagePath(v)), cv::Size(96, 72));
@@ -187,7 +188,8 @@ TEST(Synth, LayoutsAreCompleteWithTheRightSizes) {
       EXPECT_NEAR((cam.K - DtuIntrinsics(96, 72)).norm(), 0.0, 1e-4);
       // The PFM holds exactly the rendered GT depth.
       const cv::Mat depth = io::ReadPfm(scan.GtDepthPath(v));
-      const DepthRender expected = RenderDepth(scene, cams[v], o.ValidDepthRange());
+      const DepthRender expected =
+          RenderDepth(scene, cams[v], o.ScanImageSize(), o.ValidDepthRange());
       EXPECT_EQ(cv::norm(depth, expected.depth, cv::NORM_INF), 0.0);
     }
     // GT points: on the analytic object surfaces, above the plane, inside the ObsMask.

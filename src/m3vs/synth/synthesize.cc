@@ -39,6 +39,18 @@ void WriteText(const fs::path& path, const std::string& text) {
   WriteStreamAtomically(path, [&](std::ostream& out) { out << text; });
 }
 
+// The DTU depth line of every cam.txt: depth_min and depth_interval (2 numbers).
+io::MvsCamera WithDepthLine(io::MvsCamera camera, const SynthOptions& options) {
+  camera.depth_min = options.depth_min;
+  camera.depth_interval = options.depth_interval;
+  return camera;
+}
+
+// The training depth maps: 1/4 of the training images.
+cv::Size TrainingDepthSize(const SynthOptions& options) {
+  return {options.train_width / 4, options.train_height / 4};
+}
+
 double ValidFraction(const cv::Mat& depth) {
   return static_cast<double>(cv::countNonZero(depth)) / static_cast<double>(depth.total());
 }
@@ -46,7 +58,7 @@ double ValidFraction(const cv::Mat& depth) {
 // The GT point cloud, ObsMask, Plane and a scene description of one scan-layout scan.
 void WriteScanGroundTruth(const SynthOptions& options,
                           const Scene& scene,
-                          const std::vector<Camera>& cameras,
+                          const std::vector<io::MvsCamera>& cameras,
                           const io::ScanLayout& layout,
                           SynthScanSummary* summary) {
   double area = 0;
@@ -58,8 +70,11 @@ void WriteScanGroundTruth(const SynthOptions& options,
                std::to_string(options.gt_spacing) + " to " + std::to_string(spacing) +
                " mm to stay within max_gt_points");
   }
-  const std::vector<SurfaceSample> samples =
-      KeepVisible(scene, cameras, SampleObjectSurfaces(scene, spacing), options.threads);
+  const std::vector<SurfaceSample> samples = KeepVisible(scene,
+                                                         cameras,
+                                                         options.ScanImageSize(),
+                                                         SampleObjectSurfaces(scene, spacing),
+                                                         options.threads);
   CheckArg(!samples.empty(), summary->name + ": no object surface is visible in any camera");
   io::PointCloud cloud;
   cloud.points.reserve(samples.size());
@@ -75,7 +90,7 @@ void WriteScanGroundTruth(const SynthOptions& options,
 
 void WriteScan(const SynthOptions& options,
                const Scene& scene,
-               const std::vector<Camera>& cameras,
+               const std::vector<io::MvsCamera>& cameras,
                const std::vector<LightingCondition>& lights,
                const Eigen::MatrixXd& scores,
                const fs::path& root,
@@ -91,12 +106,13 @@ void WriteScan(const SynthOptions& options,
   double valid = 0;
   for (size_t v = 0; v < cameras.size(); ++v) {
     const int view = static_cast<int>(v);
-    const std::vector<cv::Mat> images = RenderImages(scene, cameras[v], light, render);
+    const std::vector<cv::Mat> images =
+        RenderImages(scene, cameras[v], options.ScanImageSize(), light, render);
     io::WriteImage(root / "images" / cv::format("%08d.jpg", view), images[0], options.jpeg_quality);
-    io::WriteMvsCamera(layout.CameraPath(view), ToMvsCamera(cameras[v], options));
+    io::WriteMvsCamera(layout.CameraPath(view), cameras[v]);
     if (options.write_depth_gt) {
-      const DepthRender depth =
-          RenderDepth(scene, cameras[v], options.ValidDepthRange(), options.threads);
+      const DepthRender depth = RenderDepth(
+          scene, cameras[v], options.ScanImageSize(), options.ValidDepthRange(), options.threads);
       io::WritePfm(layout.GtDepthPath(view), depth.depth);
       valid += ValidFraction(depth.depth);
     }
@@ -110,7 +126,7 @@ void WriteScan(const SynthOptions& options,
 
 void WriteTrainingScan(const SynthOptions& options,
                        const Scene& scene,
-                       const std::vector<Camera>& image_cameras,
+                       const std::vector<io::MvsCamera>& image_cameras,
                        const std::vector<LightingCondition>& lights,
                        const io::TrainingLayout& layout,
                        SynthScanSummary* summary) {
@@ -123,14 +139,17 @@ void WriteTrainingScan(const SynthOptions& options,
   double valid = 0;
   for (size_t v = 0; v < image_cameras.size(); ++v) {
     const int view = static_cast<int>(v);
-    const Camera& cam = image_cameras[v];
-    const std::vector<cv::Mat> images = RenderImages(scene, cam, lights, render);
+    const io::MvsCamera& cam = image_cameras[v];
+    const std::vector<cv::Mat> images =
+        RenderImages(scene, cam, options.TrainingImageSize(), lights, render);
     for (int light = 0; light < static_cast<int>(images.size()); ++light) {
       io::WriteImage(layout.ImagePath(summary->name, view, light), images[light]);
     }
-    const Camera depth_cam = cam.Scaled(0.25, 0.25, cam.width / 4, cam.height / 4);
-    const DepthRender depth =
-        RenderDepth(scene, depth_cam, options.ValidDepthRange(), options.threads);
+    const DepthRender depth = RenderDepth(scene,
+                                          cam.Scaled(0.25, 0.25),
+                                          TrainingDepthSize(options),
+                                          options.ValidDepthRange(),
+                                          options.threads);
     io::WritePfm(layout.DepthPath(summary->name, view), depth.depth);
     cv::Mat mask = cv::Mat::zeros(depth.depth.size(), CV_8UC1);
     mask.setTo(255, depth.depth > 0);
@@ -145,19 +164,16 @@ void WriteTrainingScan(const SynthOptions& options,
 }
 
 void WriteTrainingCommon(const SynthOptions& options,
-                         const std::vector<Camera>& image_cameras,
+                         const std::vector<io::MvsCamera>& image_cameras,
                          const Eigen::MatrixXd& scores,
                          const io::TrainingLayout& layout) {
   for (size_t v = 0; v < image_cameras.size(); ++v) {
     const int view = static_cast<int>(v);
-    const Camera& cam = image_cameras[v];
-    const Camera depth_cam = cam.Scaled(0.25, 0.25, cam.width / 4, cam.height / 4);
-    io::WriteMvsCamera(layout.CameraPath(view), ToMvsCamera(depth_cam, options));
-    Camera full;
+    const io::MvsCamera& cam = image_cameras[v];
+    io::WriteMvsCamera(layout.CameraPath(view), cam.Scaled(0.25, 0.25));
+    io::MvsCamera full = cam;
     full.K = DtuIntrinsics(kDtuWidth, kDtuHeight);
-    full.cam_from_world = cam.cam_from_world;
-    io::WriteMvsCamera(layout.PairPath().parent_path() / cv::format("%08d_cam.txt", view),
-                       ToMvsCamera(full, options));
+    io::WriteMvsCamera(layout.PairPath().parent_path() / cv::format("%08d_cam.txt", view), full);
   }
   io::WritePairFile(layout.PairPath(), MakePairFile(scores));
   std::vector<std::string> train, val, test;
@@ -248,38 +264,28 @@ void SynthOptions::Splits(std::vector<std::string>* train,
   }
 }
 
-std::vector<Camera> ScanCameras(const SynthOptions& options) {
-  std::vector<Camera> cameras;
+std::vector<io::MvsCamera> ScanCameras(const SynthOptions& options) {
+  std::vector<io::MvsCamera> cameras;
   for (const Eigen::Matrix4d& pose : MakeRigPoses(options.rig)) {
-    Camera c;
+    io::MvsCamera c;
     c.K = DtuIntrinsics(options.width, options.height);
     c.cam_from_world = pose;
-    c.width = options.width;
-    c.height = options.height;
-    cameras.push_back(c);
+    cameras.push_back(WithDepthLine(c, options));
   }
   return cameras;
 }
 
-std::vector<Camera> TrainingImageCameras(const SynthOptions& options) {
-  std::vector<Camera> cameras;
+std::vector<io::MvsCamera> TrainingImageCameras(const SynthOptions& options) {
+  std::vector<io::MvsCamera> cameras;
   for (const Eigen::Matrix4d& pose : MakeRigPoses(options.rig)) {
-    cameras.push_back(TrainingImageCamera(pose, options.train_width, options.train_height));
+    cameras.push_back(WithDepthLine(
+        TrainingImageCamera(pose, options.train_width, options.train_height), options));
   }
   return cameras;
 }
 
 Scene ScanScene(const SynthOptions& options, int scan) {
   return MakeRandomScene(options.seed, scan, options.scene);
-}
-
-io::MvsCamera ToMvsCamera(const Camera& camera, const SynthOptions& options) {
-  io::MvsCamera cam;
-  cam.cam_from_world = camera.cam_from_world;
-  cam.K = camera.K;
-  cam.depth_min = options.depth_min;
-  cam.depth_interval = options.depth_interval;
-  return cam;
 }
 
 SynthResult Synthesize(const SynthOptions& options, const fs::path& out) {
@@ -295,8 +301,8 @@ SynthResult Synthesize(const SynthOptions& options, const fs::path& out) {
   } else if (training) {
     result.training_root = out;
   }
-  const std::vector<Camera> scan_cameras = ScanCameras(options);
-  const std::vector<Camera> train_cameras = TrainingImageCameras(options);
+  const std::vector<io::MvsCamera> scan_cameras = ScanCameras(options);
+  const std::vector<io::MvsCamera> train_cameras = TrainingImageCameras(options);
   const std::vector<LightingCondition> lights = MakeLightingConditions(options.seed);
   const io::TrainingLayout train_layout{result.training_root};
   const int n = static_cast<int>(scan_cameras.size());
@@ -308,8 +314,12 @@ SynthResult Synthesize(const SynthOptions& options, const fs::path& out) {
     summary.name = names[i];
     for (const Primitive& p : scene.primitives) summary.num_objects += p.IsObject();
     // View selection over coarse GT surface samples, seen through the full-frame cameras.
-    const Eigen::MatrixXd scores = ViewSelectionScores(
-        scene, scan_cameras, SampleObjectSurfaces(scene, options.score_spacing), options.threads);
+    const Eigen::MatrixXd scores =
+        ViewSelectionScores(scene,
+                            scan_cameras,
+                            options.ScanImageSize(),
+                            SampleObjectSurfaces(scene, options.score_spacing),
+                            options.threads);
     if (scan) {
       const fs::path root = scans_root / names[i];
       WriteScan(options, scene, scan_cameras, lights, scores, root, &summary);

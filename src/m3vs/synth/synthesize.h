@@ -54,6 +54,8 @@ struct SynthOptions {
   void Check() const;
   std::string ToString() const;
   DepthRange ValidDepthRange() const;
+  cv::Size ScanImageSize() const { return {width, height}; }
+  cv::Size TrainingImageSize() const { return {train_width, train_height}; }
   // The scan names ("scan1", ...) and the training split lists.
   std::vector<std::string> ScanNames() const;
   void Splits(std::vector<std::string>* train,
@@ -78,15 +80,13 @@ struct SynthResult {
 
 SynthResult Synthesize(const SynthOptions& options, const std::filesystem::path& out);
 
-// The cameras of the scan layout (width x height, DTU K scaled) and of the training images
-// (train_width x train_height, DTU's 0.5 + centre-crop construction), in view order.
-std::vector<Camera> ScanCameras(const SynthOptions& options);
-std::vector<Camera> TrainingImageCameras(const SynthOptions& options);
+// The cameras of the scan layout (ScanImageSize(), DTU K scaled) and of the training images
+// (TrainingImageSize(), DTU's 0.5 + centre-crop construction), in view order, with the DTU depth
+// line (depth_min, depth_interval: 2 numbers) that their cam.txt files get.
+std::vector<io::MvsCamera> ScanCameras(const SynthOptions& options);
+std::vector<io::MvsCamera> TrainingImageCameras(const SynthOptions& options);
 
 // The scene of one scan (scan = the N in "scanN").
 Scene ScanScene(const SynthOptions& options, int scan);
-
-// io camera for cam.txt: the camera's K and extrinsic with the DTU depth line (2 numbers).
-io::MvsCamera ToMvsCamera(const Camera& camera, const SynthOptions& options);
 
 }  // namespace m3vs::synth
