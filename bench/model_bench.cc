@@ -139,7 +139,7 @@ void BM_Forward(benchmark::State& state) {
   const auto [k, e] = MakeRig(v, 144.0f, 80.0f, 64.0f);
   auto depth_values = at::linspace(425.0, 935.0, d).view({1, d});
   for (auto _ : state) {
-    auto out = net->forward(images, k, e, depth_values);
+    auto out = net->forward({images, k, e, depth_values});
     benchmark::DoNotOptimize(out.refined_depth.data_ptr());
   }
   state.SetLabel(std::string(options.precision == Precision::kBFloat16 ? "bf16" : "fp32") +

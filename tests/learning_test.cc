@@ -48,7 +48,7 @@ LearningResult TrainSmallSet(const std::string& precision) {
   d.split = "all";
   d.lights = {3};
   d.views.num_views = 3;
-  d.views.num_depths = 32;
+  d.views.num_depth = 32;
   d.views.interval_scale = 6.36;  // 32 planes of 15.9 mm over 425..918 mm
   auto dataset = std::make_shared<data::DtuTrainingDataset>(d);
   EXPECT_GE(dataset->size(), 18);

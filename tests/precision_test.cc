@@ -37,7 +37,7 @@ TEST(Precision, BFloat16DepthWithinHalfAnIntervalOfFloat32) {
   data::ScanDatasetOptions d;
   d.scans = {dir / "scan1"};
   d.views.num_views = 3;
-  d.views.num_depths = 48;
+  d.views.num_depth = 48;
   d.views.interval_scale = 4.24;  // the demo's: 48 planes of 10.6 mm
   d.views.load_depth_gt = false;
   data::ScanDataset dataset(d);
@@ -47,14 +47,14 @@ TEST(Precision, BFloat16DepthWithinHalfAnIntervalOfFloat32) {
   net->eval();
   torch::InferenceMode inference;
   for (int64_t i = 0; i < 3; ++i) {
-    const auto b = data::Collate({dataset.Get(i)});
+    const geometry::ViewBatch b = data::Collate({dataset.Get(i)}).views;
     const double interval =
         (b.depth_values[0][1] - b.depth_values[0][0]).item<double>();  // 10.6 mm
     auto run = [&](model::Precision precision) {
       auto o = net->options();
       o.precision = precision;
       net->SetOptions(o);
-      return net->forward(b.images, b.intrinsics, b.extrinsics, b.depth_values);
+      return net->forward(b);
     };
     const auto fp32 = run(model::Precision::kFloat32);
     const auto bf16 = run(model::Precision::kBFloat16);

@@ -30,8 +30,8 @@ fs::path RealScan() { return testing::SourceDir() / "data" / "real" / "herz-jesu
 train::AdaptOptions TinyAdapt(const fs::path& work) {
   train::AdaptOptions o;
   o.steps = 2;
-  o.num_depth = 16;
-  o.interval_scale = 12.0;  // 16 planes over the cams' 192-plane range
+  o.view.num_depth = 16;
+  o.view.interval_scale = 12.0;  // 16 planes over the cams' 192-plane range
   o.crop_width = 96;
   o.crop_height = 64;
   o.precision = model::Precision::kFloat32;
@@ -77,7 +77,7 @@ TEST(RealScan, AdaptResumesAndTheAdaptedModelScoresOnSparsePoints) {
   EXPECT_TRUE(differs);
   data::ScanDatasetOptions d;
   d.scans = {RealScan()};
-  d.views.num_depths = 16;
+  d.views.num_depth = 16;
   d.views.interval_scale = 12.0;
   d.views.resolution.max_width = 192;  // quick: 192x128 images, 48x32 depth maps
   const data::ScanDataset dataset(d);

@@ -28,9 +28,9 @@ int RunAdaptCommand(int argc, char** argv) {
   app.add_option("--steps", o.steps, "steps in total (0: --minutes only)")->capture_default_str();
   app.add_option("--minutes", o.minutes, "wall-time bound of this run (0: none)")
       ->capture_default_str();
-  app.add_option("--views", o.views, "V: reference + sources")->capture_default_str();
-  app.add_option("--num-depth", o.num_depth, "D")->capture_default_str();
-  app.add_option("--interval-scale", o.interval_scale, "scale of the cams' interval")
+  app.add_option("--views", o.view.num_views, "V: reference + sources")->capture_default_str();
+  app.add_option("--num-depth", o.view.num_depth, "D")->capture_default_str();
+  app.add_option("--interval-scale", o.view.interval_scale, "scale of the cams' interval")
       ->capture_default_str();
   app.add_option("--crop-width", o.crop_width, "training crop (0: whole images)")
       ->capture_default_str();

@@ -187,8 +187,8 @@ int RunBenchCommand(int argc, char** argv) {
   auto* width_opt = app.add_option("--width", o.width, "image width")->capture_default_str();
   auto* height_opt = app.add_option("--height", o.height, "image height")->capture_default_str();
   auto* depths_opt =
-      app.add_option("--num-depth", o.num_depths, "depth hypotheses D")->capture_default_str();
-  app.add_option("--views", o.views, "views V (reference + sources)")->capture_default_str();
+      app.add_option("--num-depth", o.num_depth, "depth hypotheses D")->capture_default_str();
+  app.add_option("--views", o.num_views, "views V (reference + sources)")->capture_default_str();
   auto* precision_opt =
       app.add_option(
              "--precision",
@@ -231,7 +231,7 @@ int RunBenchCommand(int argc, char** argv) {
     po.mode = mode_opt->count() ? ParseFlag("--mode", mode, train::ParseProfileMode) : p->mode;
     po.width = width_opt->count() ? o.width : p->width;
     po.height = height_opt->count() ? o.height : p->height;
-    po.num_depths = depths_opt->count() ? o.num_depths : p->num_depths;
+    po.num_depth = depths_opt->count() ? o.num_depth : p->num_depths;
     po.precision = precision_opt->count() ? model::ParsePrecision(precision) : p->precision;
     runs.emplace_back(po, p);
   }

@@ -36,7 +36,7 @@ void AddViewFlags(CLI::App& app, data::ViewOptions* v, bool resolution) {
   app.add_option("--views", v->num_views, "V: the reference view plus V - 1 sources")
       ->capture_default_str()
       ->check(CLI::Range(2, 64));
-  app.add_option("--num-depth", v->num_depths, "D: depth hypotheses (a multiple of 8)")
+  app.add_option("--num-depth", v->num_depth, "D: depth hypotheses (a multiple of 8)")
       ->capture_default_str()
       ->check(CLI::Range(8, 4096));
   app.add_option("--interval-scale", v->interval_scale, "scale of the cams' depth interval")

@@ -9,7 +9,7 @@ m3vs_add_module(data TORCH SRCS
   sample.cc
   scan_dataset.cc
   transforms.cc
-  DEPS m3vs_io m3vs_util Eigen3::Eigen ${OpenCV_LIBS}
+  DEPS m3vs_io m3vs_geometry m3vs_util Eigen3::Eigen ${OpenCV_LIBS}
 )
 m3vs_add_test(data_test TORCH SRCS
   dataset_test.cc

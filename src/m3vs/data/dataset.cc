@@ -27,16 +27,13 @@ std::vector<std::string> ReadScanList(const fs::path& path) {
 }
 
 void ViewOptions::Check() const {
-  CheckArg(num_views >= 1, "ViewOptions: num_views must be >= 1");
-  CheckArg(num_depths >= 2, "ViewOptions: num_depths must be >= 2");
-  CheckArg(interval_scale > 0.0, "ViewOptions: interval_scale must be > 0");
+  geometry::ViewOptions::Check();
   resolution.Check();
 }
 
 std::string ViewOptions::ToString() const {
   std::ostringstream ss;
-  ss << "ViewOptions{num_views=" << num_views << ", num_depths=" << num_depths
-     << ", interval_scale=" << interval_scale << ", depth_sampling="
+  ss << "ViewOptions{" << geometry::ViewOptions::ToString() << ", depth_sampling="
      << (depth_sampling == DepthSampling::kFileInterval ? "file_interval" : "fit_range")
      << ", load_depth_gt=" << load_depth_gt << ", " << resolution.ToString() << "}";
   return ss.str();
@@ -53,9 +50,9 @@ std::optional<std::vector<int>> SelectSources(const io::ViewPair& pair, int n) {
 at::Tensor DepthValuesFor(const io::MvsCamera& cam, const ViewOptions& options) {
   double interval = cam.depth_interval;
   if (options.depth_sampling == DepthSampling::kFitRange && cam.depth_max) {
-    interval = (*cam.depth_max - cam.depth_min) / (options.num_depths - 1);
+    interval = (*cam.depth_max - cam.depth_min) / (options.num_depth - 1);
   }
-  return MakeDepthValues(cam.depth_min, interval * options.interval_scale, options.num_depths);
+  return MakeDepthValues(cam.depth_min, interval * options.interval_scale, options.num_depth);
 }
 
 LoadedView LoadView(const std::filesystem::path& image_path,

@@ -13,6 +13,7 @@
 
 #include "m3vs/data/sample.h"
 #include "m3vs/data/transforms.h"
+#include "m3vs/geometry/views.h"
 #include "m3vs/io/mvsnet_cam.h"
 
 namespace m3vs::data {
@@ -49,10 +50,8 @@ enum class MaskRule {
 };
 
 // Options every dataset has.
-struct ViewOptions {
-  int num_views = 3;     // V: the reference plus V - 1 sources
-  int num_depths = 192;  // D
-  double interval_scale = 1.06;
+// The sizes (num_views, num_depth, interval_scale: geometry::ViewOptions) plus how to load them.
+struct ViewOptions : geometry::ViewOptions {
   DepthSampling depth_sampling = DepthSampling::kFileInterval;
   ResolutionOptions resolution;
   bool load_depth_gt = true;  // where the layout has GT depth

@@ -99,7 +99,7 @@ TEST(DtuTrainingDataset, SamplesShapesSourcesLightsAndScaledK) {
   const fs::path root = WriteDtuTraining(m3vs::testing::CreateTestDir());
   DtuTrainingOptions options;
   options.root = root;
-  options.views.num_depths = 48;
+  options.views.num_depth = 48;
   const DtuTrainingDataset dataset(options);
   ASSERT_EQ(dataset.size(), 2 * kViews * 7);  // every light
   // Order: scan, then reference (pair.txt order), then light.
@@ -245,7 +245,7 @@ TEST(ScanDataset, EveryViewIsAReferenceWithCropAndOptionalGt) {
   // Fit-range sampling uses the 4-number depth line.
   options.views.depth_sampling = DepthSampling::kFitRange;
   options.views.interval_scale = 1.0;
-  options.views.num_depths = 16;
+  options.views.num_depth = 16;
   const MvsSample fit = ScanDataset(options).Get(0);
   EXPECT_FLOAT_EQ(fit.depth_values[15].item<float>(), 500.0f);
 }
@@ -379,7 +379,7 @@ TEST(ScanDataset, ReadsAColmapImport) {
   io::ImportColmap(root / "sparse", root / "images", root / "scan1", import_options);
   ScanDatasetOptions options;
   options.scans = {root / "scan1"};
-  options.views.num_depths = 64;
+  options.views.num_depth = 64;
   options.views.interval_scale = 1.0;
   const ScanDataset dataset(options);
   ASSERT_EQ(dataset.size(), 4);

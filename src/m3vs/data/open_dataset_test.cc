@@ -112,7 +112,7 @@ TEST(OpenDataset, EachFormatBuildsItsDataset) {
   WriteBlendedMvs(dir / "blended");
 
   OpenDatasetOptions o;
-  o.views.num_depths = 8;
+  o.views.num_depth = 8;
   // DTU layout, by detection and by name: the list's scans, 3 references x 7 lights each.
   o.root = dir / "dtu";
   for (DatasetFormat f : {DatasetFormat::kAuto, DatasetFormat::kDtuTraining}) {
@@ -174,7 +174,7 @@ TEST(OpenDataset, ListsScansMixingAndValidation) {
   WriteScan(dir / "scan7");
   WriteBlendedMvs(dir / "blended");
   OpenDatasetOptions o;
-  o.views.num_depths = 8;
+  o.views.num_depth = 8;
   o.root = dir / "dtu";
   o.list = "missing.txt";
   try {
@@ -199,7 +199,7 @@ TEST(OpenDataset, ListsScansMixingAndValidation) {
   EXPECT_EQ(OpenDataset(o).dataset, nullptr);
   // Scans mixed in: a MixedDataset with the shares asked for, described line by line.
   o = OpenDatasetOptions{};
-  o.views.num_depths = 8;
+  o.views.num_depth = 8;
   o.root = dir / "dtu";
   o.scans = {dir / "scan7"};
   o.scans_weight = 0.25;

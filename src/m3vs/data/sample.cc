@@ -15,11 +15,6 @@ std::string ShapeString(const at::Tensor& t) {
   return s + ")";
 }
 
-void CheckFloat32(const at::Tensor& t, const std::string& name) {
-  CheckDefined(t, name);
-  CheckArg(t.scalar_type() == at::kFloat, name + " must be float32");
-}
-
 at::Tensor StackField(const std::vector<MvsSample>& samples,
                       at::Tensor MvsSample::*field,
                       const char* name) {
@@ -40,40 +35,21 @@ at::Tensor StackField(const std::vector<MvsSample>& samples,
 
 }  // namespace
 
-void CheckSample(const MvsSample& sample) {
-  CheckFloat32(sample.images, "images");
-  CheckShape(sample.images, {kAnyDim, 3, kAnyDim, kAnyDim}, "images");
-  const int64_t v = sample.images.size(0);
-  CheckFloat32(sample.intrinsics, "intrinsics");
-  CheckShape(sample.intrinsics, {v, 3, 3}, "intrinsics");
-  CheckFloat32(sample.extrinsics, "extrinsics");
-  CheckShape(sample.extrinsics, {v, 4, 4}, "extrinsics");
-  CheckFloat32(sample.depth_values, "depth_values");
-  CheckShape(sample.depth_values, {kAnyDim}, "depth_values");
-  CheckArg(static_cast<int64_t>(sample.src_views.size()) == v - 1,
-           "src_views must list V - 1 views");
-  CheckArg(sample.depth_gt.defined() == sample.mask.defined(),
-           "depth_gt and mask must both be defined or both undefined");
-  if (sample.depth_gt.defined()) {
-    const int64_t h4 = sample.images.size(2) / 4, w4 = sample.images.size(3) / 4;
-    CheckFloat32(sample.depth_gt, "depth_gt");
-    CheckShape(sample.depth_gt, {h4, w4}, "depth_gt");
-    CheckFloat32(sample.mask, "mask");
-    CheckShape(sample.mask, {h4, w4}, "mask");
-  }
+geometry::ViewBatch AsBatch(const MvsSample& sample) {
+  const auto one = [](const at::Tensor& t) { return t.defined() ? t.unsqueeze(0) : t; };
+  return {one(sample.images),
+          one(sample.intrinsics),
+          one(sample.extrinsics),
+          one(sample.depth_values),
+          one(sample.depth_gt),
+          one(sample.mask)};
 }
 
-MvsBatch MvsBatch::To(const c10::Device& device) const {
-  MvsBatch out = *this;
-  for (at::Tensor* t : {&out.images,
-                        &out.intrinsics,
-                        &out.extrinsics,
-                        &out.depth_values,
-                        &out.depth_gt,
-                        &out.mask}) {
-    if (t->defined()) *t = t->to(device, /*non_blocking=*/t->is_pinned());
-  }
-  return out;
+void CheckSample(const MvsSample& sample) {
+  const geometry::ViewBatch views = AsBatch(sample);
+  views.Check();
+  CheckArg(static_cast<int64_t>(sample.src_views.size()) == views.num_views() - 1,
+           "src_views must list V - 1 views");
 }
 
 MvsBatch Collate(const std::vector<MvsSample>& samples) {
@@ -84,13 +60,14 @@ MvsBatch Collate(const std::vector<MvsSample>& samples) {
              "Collate: some samples have depth_gt and others do not (" + s.scan + ")");
   }
   MvsBatch batch;
-  batch.images = StackField(samples, &MvsSample::images, "images");
-  batch.intrinsics = StackField(samples, &MvsSample::intrinsics, "intrinsics");
-  batch.extrinsics = StackField(samples, &MvsSample::extrinsics, "extrinsics");
-  batch.depth_values = StackField(samples, &MvsSample::depth_values, "depth_values");
+  geometry::ViewBatch& v = batch.views;
+  v.images = StackField(samples, &MvsSample::images, "images");
+  v.intrinsics = StackField(samples, &MvsSample::intrinsics, "intrinsics");
+  v.extrinsics = StackField(samples, &MvsSample::extrinsics, "extrinsics");
+  v.depth_values = StackField(samples, &MvsSample::depth_values, "depth_values");
   if (gt) {
-    batch.depth_gt = StackField(samples, &MvsSample::depth_gt, "depth_gt");
-    batch.mask = StackField(samples, &MvsSample::mask, "mask");
+    v.depth_gt = StackField(samples, &MvsSample::depth_gt, "depth_gt");
+    v.mask = StackField(samples, &MvsSample::mask, "mask");
   }
   for (const MvsSample& s : samples) {
     batch.scans.push_back(s.scan);

@@ -8,11 +8,11 @@
 #pragma once
 
 #include <ATen/ATen.h>
-#include <c10/core/Device.h>
 
 #include <string>
 #include <vector>
 
+#include "m3vs/geometry/views.h"
 #include "m3vs/io/mvsnet_cam.h"
 
 namespace m3vs::data {
@@ -38,23 +38,17 @@ struct MvsSample {
   int64_t width() const { return images.size(3); }
 };
 
+// A batch of samples: the tensors the network and the loss take, plus what names each sample.
 struct MvsBatch {
-  at::Tensor images;               // (B, V, 3, H, W) float32 in [0, 1]
-  at::Tensor intrinsics;           // (B, V, 3, 3) float32, K for (H, W)
-  at::Tensor extrinsics;           // (B, V, 4, 4) float32, world->camera
-  at::Tensor depth_values;         // (B, D) float32
-  at::Tensor depth_gt;             // (B, H/4, W/4) float32; undefined unless every sample has GT
-  at::Tensor mask;                 // (B, H/4, W/4) float32; defined iff depth_gt is
+  geometry::ViewBatch views;       // the samples' tensors with a leading B (geometry/views.h)
   std::vector<std::string> scans;  // (B)
   std::vector<int> ref_views;      // (B)
   std::vector<std::vector<int>> src_views;  // (B, V-1)
   std::vector<int> lights;                  // (B)
-
-  int64_t size() const { return images.defined() ? images.size(0) : 0; }
-  bool has_depth_gt() const { return depth_gt.defined(); }
-  // A copy with every tensor on `device` (non_blocking where the source is pinned).
-  MvsBatch To(const c10::Device& device) const;
 };
+
+// The sample as a batch of one: its tensors with a leading B = 1 (views, no copy).
+geometry::ViewBatch AsBatch(const MvsSample& sample);
 
 // Stacks samples along a new leading B dimension. Throws InvalidArgument for an empty list, for
 // samples whose shapes differ (V, H, W, D) or when only some samples carry depth_gt.
@@ -63,7 +57,8 @@ MvsBatch Collate(const std::vector<MvsSample>& samples);
 // (D) float32: depth_min + k * interval, k = 0..D-1, computed in double and rounded once.
 at::Tensor MakeDepthValues(double depth_min, double interval, int num_depths);
 
-// Throws InvalidArgument unless the sample's tensors have the documented shapes and dtypes.
+// Throws InvalidArgument unless the sample's tensors have the documented shapes and dtypes (checked
+// as AsBatch(sample) by geometry::ViewBatch::Check) and src_views lists V - 1.
 void CheckSample(const MvsSample& sample);
 
 }  // namespace m3vs::data

@@ -39,21 +39,21 @@ TEST(Sample, DepthValuesAreExactlyDValues) {
 TEST(Sample, CollateStacksWithALeadingBatchDimension) {
   const MvsBatch batch =
       Collate({MakeSample(3, 64, 96, 8, true, 1), MakeSample(3, 64, 96, 8, true, 2)});
-  EXPECT_EQ(batch.size(), 2);
-  EXPECT_EQ(batch.images.sizes(), (at::IntArrayRef{2, 3, 3, 64, 96}));
-  EXPECT_EQ(batch.intrinsics.sizes(), (at::IntArrayRef{2, 3, 3, 3}));
-  EXPECT_EQ(batch.extrinsics.sizes(), (at::IntArrayRef{2, 3, 4, 4}));
-  EXPECT_EQ(batch.depth_values.sizes(), (at::IntArrayRef{2, 8}));
-  EXPECT_EQ(batch.depth_gt.sizes(), (at::IntArrayRef{2, 16, 24}));
-  EXPECT_EQ(batch.mask.sizes(), (at::IntArrayRef{2, 16, 24}));
-  EXPECT_EQ(batch.images[1][2][0][5][7].item<float>(), 2.0f);
-  EXPECT_EQ(batch.images[0][0][0][0][0].item<float>(), 1.0f);
+  const geometry::ViewBatch& views = batch.views;
+  EXPECT_NO_THROW(views.Check());
+  EXPECT_EQ(views.size(), 2);
+  EXPECT_EQ(views.images.sizes(), (at::IntArrayRef{2, 3, 3, 64, 96}));
+  EXPECT_EQ(views.intrinsics.sizes(), (at::IntArrayRef{2, 3, 3, 3}));
+  EXPECT_EQ(views.extrinsics.sizes(), (at::IntArrayRef{2, 3, 4, 4}));
+  EXPECT_EQ(views.depth_values.sizes(), (at::IntArrayRef{2, 8}));
+  EXPECT_EQ(views.depth_gt.sizes(), (at::IntArrayRef{2, 16, 24}));
+  EXPECT_EQ(views.mask.sizes(), (at::IntArrayRef{2, 16, 24}));
+  EXPECT_EQ(views.images[1][2][0][5][7].item<float>(), 2.0f);
+  EXPECT_EQ(views.images[0][0][0][0][0].item<float>(), 1.0f);
   EXPECT_EQ(batch.scans, (std::vector<std::string>{"scan1", "scan2"}));
   EXPECT_EQ(batch.ref_views, (std::vector<int>{1, 2}));
   EXPECT_EQ(batch.src_views[1], (std::vector<int>{1, 2}));
   EXPECT_EQ(batch.lights, (std::vector<int>{3, 3}));
-  const MvsBatch moved = batch.To(c10::Device(c10::kCPU));
-  EXPECT_TRUE(moved.images.equal(batch.images));
 }
 
 TEST(Sample, CollateRejectsMismatches) {
@@ -63,8 +63,21 @@ TEST(Sample, CollateRejectsMismatches) {
   EXPECT_THROW(Collate({MakeSample(3, 64, 96, 8, true, 1), MakeSample(3, 64, 96, 8, false, 1)}),
                InvalidArgument);
   const MvsBatch no_gt = Collate({MakeSample(2, 32, 32, 4, false, 1)});
-  EXPECT_FALSE(no_gt.has_depth_gt());
-  EXPECT_FALSE(no_gt.mask.defined());
+  EXPECT_FALSE(no_gt.views.has_depth_gt());
+  EXPECT_FALSE(no_gt.views.mask.defined());
+}
+
+// AsBatch is a batch of one that shares the sample's memory (no copy before the device move).
+TEST(Sample, AsBatchIsABatchOfOneSharingTheSample) {
+  const MvsSample s = MakeSample(3, 64, 96, 8, true, 1);
+  const geometry::ViewBatch b = AsBatch(s);
+  EXPECT_NO_THROW(b.Check());
+  EXPECT_EQ(b.images.sizes(), (at::IntArrayRef{1, 3, 3, 64, 96}));
+  EXPECT_EQ(b.depth_values.sizes(), (at::IntArrayRef{1, 8}));
+  EXPECT_EQ(b.mask.sizes(), (at::IntArrayRef{1, 16, 24}));
+  EXPECT_EQ(b.images.data_ptr(), s.images.data_ptr());
+  EXPECT_EQ(b.depth_gt.data_ptr(), s.depth_gt.data_ptr());
+  EXPECT_FALSE(AsBatch(MakeSample(2, 32, 32, 8, false, 1)).depth_gt.defined());
 }
 
 TEST(Sample, CheckSampleValidatesShapes) {

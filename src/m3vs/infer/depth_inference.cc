@@ -136,10 +136,7 @@ InferSummary InferDataset(model::M3vsNet& net,
   ProgressBar progress("infer", dataset.size(), "view", options.show_progress);
   for (int64_t i = 0; i < dataset.size(); ++i) {
     const data::MvsSample sample = dataset.Get(i);
-    auto out = net->forward(sample.images.unsqueeze(0).to(device),
-                            sample.intrinsics.unsqueeze(0).to(device),
-                            sample.extrinsics.unsqueeze(0).to(device),
-                            sample.depth_values.unsqueeze(0).to(device));
+    auto out = net->forward(data::AsBatch(sample).To(device));
     const io::DepthsLayout layout{per_scan_folders ? out_dir / sample.scan : out_dir};
     const int view = sample.ref_view;
     const auto& depth =

@@ -93,7 +93,7 @@ TEST(InferTest, WritesTheDepthMapsCameraOfACroppedScan) {
   data::ScanDatasetOptions so;
   so.scans = {scan.root};
   so.views.num_views = 2;
-  so.views.num_depths = 8;
+  so.views.num_depth = 8;
   const data::ScanDataset dataset(so);
   model::M3vsNet net;
   InferOptions o;

@@ -49,7 +49,7 @@ struct SmallInputs {
 at::Tensor Depth(M3vsNet& net, const SmallInputs& in) {
   net->eval();
   torch::NoGradGuard no_grad;
-  return net->forward(in.images, in.k, in.e, in.d).depth;
+  return net->forward({in.images, in.k, in.e, in.d}).depth;
 }
 
 TEST(CheckpointTest, PythonReleaseCheckpointLoadsAndReproducesItsDepth) {
@@ -72,7 +72,7 @@ TEST(CheckpointTest, PythonReleaseCheckpointLoadsAndReproducesItsDepth) {
   net->eval();
   torch::NoGradGuard no_grad;
   auto out = net->forward(
-      Get(ref, "imgs"), Get(ref, "intrinsics"), Get(ref, "extrinsics"), Get(ref, "depth_values"));
+      {Get(ref, "imgs"), Get(ref, "intrinsics"), Get(ref, "extrinsics"), Get(ref, "depth_values")});
   EXPECT_ALLCLOSE(out.depth, Get(ref, "depth"), 1e-5, 1e-4);
   EXPECT_ALLCLOSE(out.confidence, Get(ref, "confidence"), 1e-4, 1e-4);
   // The same file loads through LoadAnyModel (format detection).

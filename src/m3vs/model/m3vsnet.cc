@@ -262,10 +262,9 @@ at::Tensor M3vsNetImpl::RegularizedLogits(const at::Tensor& features,
   return logits;
 }
 
-M3vsNetOutput M3vsNetImpl::forward(const at::Tensor& images,
-                                   const at::Tensor& intrinsics,
-                                   const at::Tensor& extrinsics,
-                                   const at::Tensor& depth_values) {
+M3vsNetOutput M3vsNetImpl::forward(const geometry::ViewBatch& batch) {
+  const at::Tensor &images = batch.images, &intrinsics = batch.intrinsics,
+                   &extrinsics = batch.extrinsics, &depth_values = batch.depth_values;
   CheckShape(images, {kAnyDim, kAnyDim, 3, kAnyDim, kAnyDim}, "images");
   CheckFloating(images, "images");
   const int64_t b = images.size(0), v = images.size(1), h = images.size(3), w = images.size(4);

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "m3vs/geometry/projection.h"
+#include "m3vs/geometry/views.h"
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/cost_volume.h"
 #include "m3vs/model/feature_net.h"
@@ -64,15 +65,11 @@ class M3vsNetImpl : public torch::nn::Module {
  public:
   explicit M3vsNetImpl(const M3vsNetOptions& options = {});
 
-  // images       (B, V, 3, H, W) float in [0, 1], view 0 = reference, V >= 2,
-  //              H and W multiples of 32
-  // intrinsics   (B, V, 3, 3) at the IMAGE resolution (divided by 4 inside)
-  // extrinsics   (B, V, 4, 4) cam_from_world
-  // depth_values (B, D) reference depth hypotheses, D a multiple of 8
-  M3vsNetOutput forward(const at::Tensor& images,
-                        const at::Tensor& intrinsics,
-                        const at::Tensor& extrinsics,
-                        const at::Tensor& depth_values);
+  // The batch's images, intrinsics (at the IMAGE resolution, divided by 4 inside), extrinsics
+  // and depth_values (geometry/views.h), all on one device; depth_gt and mask are not used.
+  // Beyond ViewBatch's shapes: V >= 2, H and W multiples of 32, D a multiple of 8; images may be
+  // any floating dtype (the cameras and hypotheses are taken in float32).
+  M3vsNetOutput forward(const geometry::ViewBatch& batch);
 
   // Stages of forward(), public for tests:
   // features of one view: (B, 3, H, W) -> (B, 32, H/4, W/4), in the parameters' dtype (with

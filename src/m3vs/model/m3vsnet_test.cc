@@ -21,9 +21,7 @@
 namespace m3vs::model {
 namespace {
 
-struct Inputs {
-  at::Tensor images, intrinsics, extrinsics, depth_values;
-};
+using Inputs = geometry::ViewBatch;
 
 // A random scene: V views translated along x, intrinsics at image resolution.
 Inputs MakeInputs(int64_t b, int64_t v, int64_t h, int64_t w, int64_t d) {
@@ -37,9 +35,7 @@ Inputs MakeInputs(int64_t b, int64_t v, int64_t h, int64_t w, int64_t d) {
   return in;
 }
 
-M3vsNetOutput RunNet(M3vsNet& net, const Inputs& in) {
-  return net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
-}
+M3vsNetOutput RunNet(M3vsNet& net, const Inputs& in) { return net->forward(in); }
 
 // Random BatchNorm statistics, so eval-mode BN is not the identity.
 void RandomizeBatchNorm(torch::nn::Module& module) {
@@ -132,9 +128,8 @@ TEST(M3vsNetTest, RejectsBadInputs) {
   auto one_view = MakeInputs(1, 1, 32, 64, 8);
   EXPECT_THROW(RunNet(net, one_view), InvalidArgument);
   auto in = MakeInputs(1, 2, 32, 64, 8);
-  EXPECT_THROW(
-      net->forward(in.images, in.intrinsics.narrow(1, 0, 1), in.extrinsics, in.depth_values),
-      InvalidArgument);
+  in.intrinsics = in.intrinsics.narrow(1, 0, 1);
+  EXPECT_THROW(RunNet(net, in), InvalidArgument);
 }
 
 TEST(M3vsNetTest, OptionsRoundTripAndCheck) {
@@ -449,11 +444,7 @@ TEST(M3vsNetTest, Float16OnCudaIsCloseToFloat32) {
   net->eval();
   net->to(at::kCUDA);
   torch::NoGradGuard no_grad;
-  auto in = MakeInputs(1, 3, 64, 64, 8);
-  in.images = in.images.cuda();
-  in.intrinsics = in.intrinsics.cuda();
-  in.extrinsics = in.extrinsics.cuda();
-  in.depth_values = in.depth_values.cuda();
+  const Inputs in = MakeInputs(1, 3, 64, 64, 8).To(at::kCUDA);
   auto fp32 = RunNet(net, in);
   auto o = net->options();
   o.precision = Precision::kFloat16;
@@ -472,9 +463,7 @@ TEST(M3vsNetTest, CudaMatchesCpu) {
   auto in = MakeInputs(1, 3, 64, 96, 16);
   auto cpu = RunNet(net, in);
   net->to(at::kCUDA);
-  Inputs gpu_in{
-      in.images.cuda(), in.intrinsics.cuda(), in.extrinsics.cuda(), in.depth_values.cuda()};
-  auto gpu = RunNet(net, gpu_in);
+  auto gpu = RunNet(net, in.To(at::kCUDA));
   EXPECT_ALLCLOSE(gpu.depth.cpu(), cpu.depth, 1e-4, 1e-3);
   EXPECT_ALLCLOSE(gpu.confidence.cpu(), cpu.confidence, 1e-3, 1e-3);
   EXPECT_ALLCLOSE(gpu.normals.cpu(), cpu.normals, 1e-3, 1e-3);

@@ -226,7 +226,7 @@ TEST(NormalDepthRelease, IsAModelOption) {
   const at::Tensor e = at::eye(4).view({1, 1, 4, 4}).repeat({1, 2, 1, 1});
   const at::Tensor dv = at::linspace(2.0, 3.0, 8).view({1, 8});
   torch::NoGradGuard no_grad;
-  const M3vsNetOutput out = net->forward(images, k, e, dv);
+  const M3vsNetOutput out = net->forward({images, k, e, dv});
   at::Tensor k_ref = k.select(1, 0).clone();  // K of the 1/4 grid: rows 0 and 1 / 4
   k_ref.narrow(1, 0, 2).div_(4);
   const at::Tensor expected =

@@ -96,7 +96,7 @@ TEST(PrecisionTest, AutoModelRunsTheResolvedPrecision) {
     net->eval();
     c10::InferenceMode guard;
     return std::make_pair(net->options().precision,
-                          net->forward(images, intrinsics, extrinsics, depth_values).depth);
+                          net->forward({images, intrinsics, extrinsics, depth_values}).depth);
   };
   const auto fp32 = depth_with(Precision::kFloat32).second;
   const auto bf16 = depth_with(Precision::kBFloat16).second;

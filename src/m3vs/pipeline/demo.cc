@@ -24,7 +24,7 @@ synth::SynthOptions DemoOptions::DefaultSynth() {
 
 ReconstructOptions DemoOptions::DefaultReconstruct() {
   ReconstructOptions ro;
-  ro.view.num_depths = 48;
+  ro.view.num_depth = 48;
   ro.view.interval_scale = 4.24;
   ro.infer.depth_output = infer::DepthOutput::kRefined;
   ro.fusion.num_sources = 6;

@@ -69,9 +69,7 @@ ReconstructReport Reconstruct(const fs::path& scan,
   if (options.adapt_steps > 0) {
     train::AdaptOptions a = options.adapt;
     a.steps = options.adapt_steps;
-    a.views = options.view.num_views;
-    a.num_depth = options.view.num_depths;
-    a.interval_scale = options.view.interval_scale;
+    a.view = options.view;
     a.threads = options.threads;
     if (a.work_dir.empty()) a.work_dir = out / "adapt";
     Timer adapt_timer;
@@ -151,7 +149,7 @@ ReconstructReport Reconstruct(const fs::path& scan,
   }
   if (options.evaluate && fs::is_directory(scan / "depth_gt")) {
     eval::DepthMetricsOptions mo;
-    mo.default_depth_num = options.view.num_depths;
+    mo.default_depth_num = options.view.num_depth;
     mo.interval_scale = options.view.interval_scale;
     report.depth = eval::EvaluateDepthFolder(out, scan, out / "eval", mo);
     metrics["depth"] = eval::ToJson(*report.depth);

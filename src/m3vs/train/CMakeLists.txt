@@ -9,6 +9,7 @@ m3vs_add_module(train TORCH SRCS
   profile_flops.cc
   train_config.cc
   train_options.cc
+  train_step.cc
   trainer.cc
   DEPS m3vs_model m3vs_loss m3vs_util
 )

@@ -27,9 +27,11 @@ constexpr int kAdaptCropsPerView = 64;  // an epoch: 64 windows of every referen
 void AdaptOptions::Check() const {
   CheckArg(steps >= 0 && minutes >= 0, "adapt: --steps and --minutes must be >= 0");
   CheckArg(steps > 0 || minutes > 0, "adapt: give --steps or --minutes (or both)");
-  CheckArg(views >= 2, "adapt: views must be at least 2");
-  CheckArg(num_depth >= 8 && num_depth % 8 == 0, "adapt: num_depth must be a multiple of 8");
-  CheckArg(interval_scale > 0 && lr > 0, "adapt: interval_scale and lr must be positive");
+  view.Check();
+  CheckArg(view.num_views >= 2, "adapt: views must be at least 2");
+  CheckArg(view.num_depth >= 8 && view.num_depth % 8 == 0,
+           "adapt: num_depth must be a multiple of 8");
+  CheckArg(lr > 0, "adapt: lr must be positive");
   CheckArg(crop_width >= 0 && crop_height >= 0, "adapt: crop sizes must be >= 0");
   CheckArg(precision != model::Precision::kFloat16, "adapt: fp16 is for inference only");
   CheckArg(checkpoint_every > 0, "adapt: checkpoint_every must be positive");
@@ -37,9 +39,9 @@ void AdaptOptions::Check() const {
 
 std::string AdaptOptions::ToString() const {
   std::ostringstream os;
-  os << "steps=" << steps << " minutes=" << minutes << " V=" << views << " D=" << num_depth
-     << " interval_scale=" << interval_scale << " crop=" << crop_width << "x" << crop_height
-     << " lr=" << lr << " precision=" << model::ToString(precision)
+  os << "steps=" << steps << " minutes=" << minutes << " " << view.ToString()
+     << " crop=" << crop_width << "x" << crop_height << " lr=" << lr
+     << " precision=" << model::ToString(precision)
      << " vgg=" << (vgg_weights.empty() ? "none (pixel-wise loss)" : vgg_weights)
      << " work=" << work_dir.string() << " seed=" << seed;
   return os.str();
@@ -78,18 +80,14 @@ AdaptReport AdaptToScan(const fs::path& scan,
   c.train.vgg_weights = options.vgg_weights;
   c.data.scans = {scan.string()};
   c.data.batch_size = 1;
-  c.data.views = options.views;
-  c.data.num_depth = options.num_depth;
-  c.data.interval_scale = options.interval_scale;
+  c.data.view = options.view;
   c.data.crop_width = options.crop_width;
   c.data.crop_height = options.crop_height;
   c.data.workers = 1;
 
   data::ScanDatasetOptions d;
   d.scans = {scan};
-  d.views.num_views = options.views;
-  d.views.num_depths = options.num_depth;
-  d.views.interval_scale = options.interval_scale;
+  static_cast<geometry::ViewOptions&>(d.views) = options.view;
   d.views.load_depth_gt = false;
   d.views.resolution.crop_width = options.crop_width;
   d.views.resolution.crop_height = options.crop_height;

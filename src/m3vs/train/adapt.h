@@ -17,17 +17,16 @@
 #include <filesystem>
 #include <string>
 
+#include "m3vs/geometry/views.h"
 #include "m3vs/loss/loss_options.h"
 #include "m3vs/model/m3vsnet.h"
 
 namespace m3vs::train {
 
 struct AdaptOptions {
-  int64_t steps = 150;  // total steps (0: bounded by minutes only)
-  double minutes = 0;   // wall time of this run (0: bounded by steps only)
-  int views = 3;        // V
-  int num_depth = 192;  // D
-  double interval_scale = 1.0;
+  int64_t steps = 150;                      // total steps (0: bounded by minutes only)
+  double minutes = 0;                       // wall time of this run (0: bounded by steps only)
+  geometry::ViewOptions view{3, 192, 1.0};  // V, D and the interval's scale
   int crop_width = 384, crop_height = 256;  // 0: whole images
   double lr = 1e-4;
   model::Precision precision = model::Precision::kAuto;

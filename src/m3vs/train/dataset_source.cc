@@ -18,17 +18,6 @@ void DatasetSourceOptions::Check() const {
   CheckArg(workers >= 0 && max_samples >= 0, "workers and max_samples must be >= 0");
 }
 
-TrainBatch ToTrainBatch(const data::MvsBatch& b) {
-  TrainBatch t;
-  t.images = b.images;
-  t.intrinsics = b.intrinsics;
-  t.extrinsics = b.extrinsics;
-  t.depth_values = b.depth_values;
-  t.depth_gt = b.depth_gt;
-  t.mask = b.mask;
-  return t;
-}
-
 DatasetSource::DatasetSource(std::shared_ptr<const data::MvsDataset> dataset,
                              DatasetSourceOptions options)
     : dataset_(std::move(dataset)), options_(options) {
@@ -63,7 +52,7 @@ std::vector<int64_t> DatasetSource::GlobalBatchIndices(int64_t epoch, int64_t ba
   return std::vector<int64_t>(order.begin() + batch * b, order.begin() + (batch + 1) * b);
 }
 
-TrainBatch DatasetSource::Load(int64_t epoch, int64_t batch) const {
+geometry::ViewBatch DatasetSource::Load(int64_t epoch, int64_t batch) const {
   const std::vector<int64_t> global = GlobalBatchIndices(epoch, batch);
   const int64_t per = options_.batch_size / options_.world_size;
   std::vector<int64_t> mine(global.begin() + options_.rank * per,
@@ -74,7 +63,7 @@ TrainBatch DatasetSource::Load(int64_t epoch, int64_t batch) const {
       static_cast<int64_t>(mine.size()),
       [&](int64_t i) { samples[i] = dataset_->Get(mine[i]); },
       static_cast<int>(std::max<int64_t>(1, options_.workers)));
-  return ToTrainBatch(data::Collate(samples));
+  return data::Collate(samples).views;
 }
 
 void DatasetSource::Launch() {
@@ -91,9 +80,9 @@ void DatasetSource::StartEpoch(int64_t epoch, int64_t first_batch) {
   Launch();
 }
 
-std::optional<TrainBatch> DatasetSource::Next() {
+std::optional<geometry::ViewBatch> DatasetSource::Next() {
   if (!pending_.valid()) return std::nullopt;
-  TrainBatch b = pending_.get();  // rethrows a loading error with its message
+  geometry::ViewBatch b = pending_.get();  // rethrows a loading error with its message
   ++next_;
   Launch();
   return b;

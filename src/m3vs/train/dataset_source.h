@@ -33,22 +33,19 @@ class DatasetSource : public BatchSource {
 
   int64_t BatchesPerEpoch() const override;
   void StartEpoch(int64_t epoch, int64_t first_batch) override;
-  std::optional<TrainBatch> Next() override;
+  std::optional<geometry::ViewBatch> Next() override;
 
   // The dataset indices of global batch `batch` of `epoch` (all ranks).
   std::vector<int64_t> GlobalBatchIndices(int64_t epoch, int64_t batch) const;
 
  private:
-  TrainBatch Load(int64_t epoch, int64_t batch) const;
+  geometry::ViewBatch Load(int64_t epoch, int64_t batch) const;
   void Launch();
 
   std::shared_ptr<const data::MvsDataset> dataset_;
   const DatasetSourceOptions options_;
   int64_t epoch_ = 0, next_ = 0;
-  std::future<TrainBatch> pending_;
+  std::future<geometry::ViewBatch> pending_;
 };
-
-// data::MvsBatch -> TrainBatch (same tensors).
-TrainBatch ToTrainBatch(const data::MvsBatch& batch);
 
 }  // namespace m3vs::train

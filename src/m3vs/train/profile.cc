@@ -15,12 +15,14 @@
 #include <memory>
 #include <optional>
 #include <sstream>
+#include <string>
 
 #include "m3vs/loss/multi_metric_loss.h"
 #include "m3vs/loss/vgg16.h"
 #include "m3vs/model/stage_observer.h"
 #include "m3vs/train/json_text.h"
 #include "m3vs/train/train_options.h"
+#include "m3vs/train/train_step.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/system.h"
 
@@ -37,19 +39,12 @@ constexpr double kPhotoFlop = 80, kSsimFlop = 900, kSmoothFlop = 60;  // per (so
 constexpr double kAdamFlop = 13;                                      // per parameter
 constexpr double kBackwardFactor = 2;  // grad input + grad weight ~ 2 x the forward
 
-struct Inputs {
-  at::Tensor images;        // (B, V, 3, H, W) float32 in [0, 1]
-  at::Tensor intrinsics;    // (B, V, 3, 3) at the image resolution
-  at::Tensor extrinsics;    // (B, V, 4, 4) cam_from_world
-  at::Tensor depth_values;  // (B, D)
-};
-
 // A fronto-parallel rig at DTU scale: identical K (f = 1.2 W), source i shifted 60 mm * ceil(i/2)
 // alternately along +x and +y, hypotheses over [425, 905] mm, so every warp lands mostly inside.
-Inputs MakeInputs(const ProfileOptions& o, const c10::Device& device) {
-  const int64_t b = o.batch, v = o.views, d = o.num_depths;
+geometry::ViewBatch MakeInputs(const ProfileOptions& o, const c10::Device& device) {
+  const int64_t b = o.batch, v = o.num_views, d = o.num_depth;
   const float w = static_cast<float>(o.width), h = static_cast<float>(o.height);
-  Inputs in;
+  geometry::ViewBatch in;
   in.images = at::rand({b, v, 3, o.height, o.width});
   auto k = at::tensor({1.2f * w, 0.0f, w / 2, 0.0f, 1.2f * w, h / 2, 0.0f, 0.0f, 1.0f});
   in.intrinsics = k.view({1, 1, 3, 3}).expand({b, v, 3, 3}).contiguous();
@@ -61,11 +56,7 @@ Inputs MakeInputs(const ProfileOptions& o, const c10::Device& device) {
         .fill_(-60.0f * ((i + 1) / 2));
   }
   in.depth_values = at::linspace(425.0, 905.0, d).view({1, d}).expand({b, d}).contiguous();
-  in.images = in.images.to(device);
-  in.intrinsics = in.intrinsics.to(device);
-  in.extrinsics = in.extrinsics.to(device);
-  in.depth_values = in.depth_values.to(device);
-  return in;
+  return in.To(device);
 }
 
 // Accumulates the wall time of named stages over the measured iterations.
@@ -161,10 +152,9 @@ void ProfileOptions::Check() const {
   CheckArg(width > 0 && height > 0 && width % 32 == 0 && height % 32 == 0,
            "profile: width and height must be positive multiples of 32, got " +
                std::to_string(width) + "x" + std::to_string(height));
-  CheckArg(
-      num_depths > 0 && num_depths % 8 == 0,
-      "profile: num_depths must be a positive multiple of 8, got " + std::to_string(num_depths));
-  CheckArg(views >= 2, "profile: views must be >= 2 (reference + sources)");
+  CheckArg(num_depth > 0 && num_depth % 8 == 0,
+           "profile: num_depth must be a positive multiple of 8, got " + std::to_string(num_depth));
+  CheckArg(num_views >= 2, "profile: num_views must be >= 2 (reference + sources)");
   CheckArg(batch >= 1, "profile: batch must be >= 1");
   CheckArg(warmup >= 0, "profile: warmup must be >= 0");
   CheckArg(depth_chunk >= 0, "profile: depth_chunk must be >= 0");
@@ -176,7 +166,7 @@ void ProfileOptions::Check() const {
 std::string ProfileOptions::ToString() const {
   std::ostringstream os;
   os << "mode=" << train::ToString(mode) << " width=" << width << " height=" << height
-     << " num_depths=" << num_depths << " views=" << views << " batch=" << batch
+     << " num_depth=" << num_depth << " num_views=" << num_views << " batch=" << batch
      << " precision=" << model::ToString(precision) << " depth_chunk=" << depth_chunk
      << " staged=" << staged << " warmup=" << warmup << " iterations=" << iterations
      << " seed=" << seed << " device=" << device;
@@ -200,8 +190,8 @@ ProfileResult RunProfile(const ProfileOptions& o) {
   model_options.depth_chunk = o.depth_chunk;
   model::M3vsNet net(model_options);
   net->to(device);
-  const Inputs in = MakeInputs(o, device);
-  const int64_t b = o.batch, v = o.views, d = o.num_depths;
+  const geometry::ViewBatch in = MakeInputs(o, device);
+  const int64_t b = o.batch, v = o.num_views, d = o.num_depth;
   const int64_t h4 = o.height / 4, w4 = o.width / 4;
 
   // Training: the trainer's Adam, a seeded random VGG16 (speed does not depend on its weights)
@@ -231,54 +221,50 @@ ProfileResult RunProfile(const ProfileOptions& o) {
 
   StageClock clock(device);
   ForwardStageTimer forward_stages(&clock);
-  // One pass with every stage timed: the real forward reporting its stages (features,
-  // cost_volume, regularization, head, normal_depth), then the training step's own stages.
-  auto staged_pass = [&] {
-    std::optional<c10::InferenceMode> inference;
-    if (!train) inference.emplace();
-    if (train) clock.Run("optimizer", [&] { adam->zero_grad(); });
-    model::M3vsNetOutput out;
-    {
-      ObserverScope observe(net, &forward_stages);
-      out = net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
-    }
-    if (!train) return;
-    loss::VggFeatures vf;
-    clock.Run("vgg_features", [&] {
-      torch::NoGradGuard no_grad;
-      vf = loss::ComputeVggFeatures(vgg, in.images, vgg_layers);
-    });
-    loss::LossInputs li{in.images, in.intrinsics, in.extrinsics, out.refined_depth, &vf, {}, {}};
-    out = model::M3vsNetOutput();  // autograd keeps what backward needs
-    at::Tensor total;
+  // Training: the trainer's own step (train/train_step.h) with the paper's loss.
+  TrainStepModules step;
+  step.model = net;
+  step.vgg = vgg;
+  step.vgg_layers = vgg_layers;
+  step.loss = [&](const loss::LossInputs& li) { return full_loss.Compute(li); };
+  step.optimizer = adam.get();
+  step.train = &defaults;
+  // The same step with the loss computed term by term, each term timed (they sum to the total).
+  TrainStepModules by_term = step;
+  by_term.loss = [&](const loss::LossInputs& li) {
+    loss::LossResult r;
     for (size_t t = 0; t < terms.size(); ++t) {
       clock.Run("loss_" + terms[t], [&] {
         const auto part = term_losses[t].Compute(li).total;
-        total = total.defined() ? total + part : part;
+        r.total = r.total.defined() ? r.total + part : part;
       });
     }
-    clock.Run("backward", [&] { total.backward(); });
-    clock.Run("optimizer", [&] { adam->step(); });
+    return r;
+  };
+  const auto timed_phase = [&](const char* phase, const std::function<void()>& body) {
+    clock.Run(std::string(phase) == "zero_grad" ? "optimizer" : phase, body);
+  };
+  // One pass with every stage timed: the real forward reporting its stages (features,
+  // cost_volume, regularization, head, normal_depth), in training within the step's own phases.
+  auto staged_pass = [&] {
+    ObserverScope observe(net, &forward_stages);
+    if (!train) {
+      c10::InferenceMode inference;
+      net->forward(in);
+      return;
+    }
+    if (!RunTrainStep(by_term, in, timed_phase).finite) {
+      throw Error("profile: non-finite training loss");
+    }
   };
   // The real call: model->forward, or one training step as Trainer::Step takes it.
   auto full_pass = [&] {
     if (!train) {
       c10::InferenceMode inference;
-      net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
+      net->forward(in);
       return;
     }
-    loss::VggFeatures vf;  // before the forward, as Trainer::Step (lower peak memory)
-    {
-      torch::NoGradGuard no_grad;
-      vf = loss::ComputeVggFeatures(vgg, in.images, vgg_layers);
-    }
-    adam->zero_grad();
-    const auto out = net->forward(in.images, in.intrinsics, in.extrinsics, in.depth_values);
-    const auto r = full_loss.Compute(
-        {in.images, in.intrinsics, in.extrinsics, out.refined_depth, &vf, {}, {}});
-    if (!std::isfinite(r.total.item<double>())) throw Error("profile: non-finite training loss");
-    r.total.backward();
-    adam->step();
+    if (!RunTrainStep(step, in).finite) throw Error("profile: non-finite training loss");
   };
 
   for (int64_t i = 0; i < o.warmup; ++i) {
@@ -368,9 +354,10 @@ std::string ToJson(const ProfileResult& r) {
   const auto& o = r.options;
   std::ostringstream js;
   js << "{\"config\":{\"mode\":" << JsonString(ToString(o.mode)) << ",\"width\":" << o.width
-     << ",\"height\":" << o.height << ",\"num_depth\":" << o.num_depths << ",\"views\":" << o.views
-     << ",\"batch\":" << o.batch << ",\"precision\":" << JsonString(model::ToString(o.precision))
-     << ",\"warmup\":" << o.warmup << ",\"iterations\":" << o.iterations << ",\"seed\":" << o.seed
+     << ",\"height\":" << o.height << ",\"num_depth\":" << o.num_depth
+     << ",\"views\":" << o.num_views << ",\"batch\":" << o.batch
+     << ",\"precision\":" << JsonString(model::ToString(o.precision)) << ",\"warmup\":" << o.warmup
+     << ",\"iterations\":" << o.iterations << ",\"seed\":" << o.seed
      << ",\"device\":" << JsonString(o.device) << "},\"threads\":" << r.threads
      << ",\"torch_version\":" << JsonString(r.torch_version) << ",\"parameters\":" << r.parameters
      << ",\"stages\":[";

@@ -26,9 +26,9 @@ struct ProfileOptions {
   ProfileMode mode = ProfileMode::kInference;
   int64_t width = 640;  // image size, multiples of 32
   int64_t height = 512;
-  int64_t num_depths = 192;  // D, a multiple of 8
-  int64_t views = 3;         // V >= 2 (reference + sources)
-  int64_t batch = 1;         // B
+  int64_t num_depth = 192;  // D, a multiple of 8
+  int64_t num_views = 3;    // V >= 2 (reference + sources)
+  int64_t batch = 1;        // B
   // kBFloat16: the U-Net in bf16 (training: float32 master weights and a bf16 VGG16).
   model::Precision precision = model::Precision::kFloat32;
   // Inference: cost-volume planes built per step (M3vsNetOptions::depth_chunk), as `m3vs infer`.

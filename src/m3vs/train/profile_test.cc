@@ -18,7 +18,7 @@ ProfileOptions Tiny(ProfileMode mode) {
   ProfileOptions o;
   o.mode = mode;
   o.width = o.height = 64;
-  o.num_depths = 8;
+  o.num_depth = 8;
   o.warmup = 0;
   o.iterations = 1;
   return o;
@@ -113,7 +113,7 @@ TEST(ProfileTest, RejectsBadSizes) {
   o.width = 100;
   EXPECT_THROW(o.Check(), InvalidArgument);
   o = Tiny(ProfileMode::kInference);
-  o.num_depths = 12;
+  o.num_depth = 12;
   EXPECT_THROW(RunProfile(o), InvalidArgument);
 }
 

@@ -12,6 +12,13 @@ namespace {
 
 using Setter = std::function<void(TrainConfig*, const std::string& key, const std::string& v)>;
 
+// A view or depth count (int fields of geometry::ViewOptions): out of int's range is refused.
+int ParseConfigCount(const std::string& key, const std::string& value) {
+  const int64_t n = ParseConfigInt(key, value);
+  CheckArg(n >= 0 && n <= 1000000, key + ": expected a count in [0, 1000000], got " + value);
+  return static_cast<int>(n);
+}
+
 // One row per key: the single place where a key, its field and its parser meet.
 const std::map<std::string, Setter>& Setters() {
   static const std::map<std::string, Setter> setters = {
@@ -106,13 +113,15 @@ const std::map<std::string, Setter>& Setters() {
       {"data.batch_size",
        [](TrainConfig* c, auto& k, auto& v) { c->data.batch_size = ParseConfigInt(k, v); }},
       {"data.views",
-       [](TrainConfig* c, auto& k, auto& v) { c->data.views = ParseConfigInt(k, v); }},
+       [](TrainConfig* c, auto& k, auto& v) { c->data.view.num_views = ParseConfigCount(k, v); }},
       {"data.val_views",
        [](TrainConfig* c, auto& k, auto& v) { c->data.val_views = ParseConfigInt(k, v); }},
       {"data.num_depth",
-       [](TrainConfig* c, auto& k, auto& v) { c->data.num_depth = ParseConfigInt(k, v); }},
+       [](TrainConfig* c, auto& k, auto& v) { c->data.view.num_depth = ParseConfigCount(k, v); }},
       {"data.interval_scale",
-       [](TrainConfig* c, auto& k, auto& v) { c->data.interval_scale = ParseConfigDouble(k, v); }},
+       [](TrainConfig* c, auto& k, auto& v) {
+         c->data.view.interval_scale = ParseConfigDouble(k, v);
+       }},
       {"data.max_width",
        [](TrainConfig* c, auto& k, auto& v) { c->data.max_width = ParseConfigInt(k, v); }},
       {"data.max_height",

@@ -69,10 +69,11 @@ void DataOptions::Check() const {
   CheckArg(crop_width >= 0 && crop_height >= 0 && crops_per_view >= 1,
            "data.crop_width/crop_height must be >= 0 and data.crops_per_view >= 1");
   CheckArg(batch_size > 0, "data.batch_size must be positive");
-  CheckArg(views >= 2 && val_views >= 2, "data.views must be at least 2 (reference + source)");
-  CheckArg(num_depth >= 8 && num_depth % 8 == 0,
+  CheckArg(view.num_views >= 2 && val_views >= 2,
+           "data.views must be at least 2 (reference + source)");
+  CheckArg(view.num_depth >= 8 && view.num_depth % 8 == 0,
            "data.num_depth must be a positive multiple of 8 (the 3D U-Net halves it 3 times)");
-  CheckArg(interval_scale > 0, "data.interval_scale must be positive");
+  CheckArg(view.interval_scale > 0, "data.interval_scale must be positive");
   CheckArg(max_width >= 0 && max_height >= 0, "data.max_width/max_height must be >= 0");
   CheckArg(workers >= 0, "data.workers must be >= 0");
 }
@@ -80,7 +81,7 @@ void DataOptions::Check() const {
 std::string DataOptions::ToString() const {
   std::ostringstream os;
   os << "root=" << root << " train=" << train_list << " val=" << val_list << " B=" << batch_size
-     << " V=" << views << " D=" << num_depth << " interval_scale=" << interval_scale;
+     << " " << view.ToString() << " val_views=" << val_views;
   if (max_width > 0 || max_height > 0) os << " max=" << max_width << "x" << max_height;
   if (format != DataFormat::kAuto) os << " format=" << train::ToString(format);
   if (!scans.empty()) {

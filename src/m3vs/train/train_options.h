@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "m3vs/geometry/views.h"
 #include "m3vs/train/lr_schedule.h"
 
 namespace m3vs::train {
@@ -74,11 +75,11 @@ struct DataOptions {
   std::string train_list = "train.txt";
   std::string val_list = "val.txt";  // empty or not found: no validation
   int64_t batch_size = 4;            // paper: 4 (over 4 GPUs); global batch under DDP
-  int64_t views = 3;                 // paper: one reference + two sources
+  // data.views (paper: one reference + two sources), data.num_depth (D) and data.interval_scale
+  // (release: 1.06, 2.5 mm * 1.06 = 2.65 mm for DTU).
+  geometry::ViewOptions view;
   int64_t val_views = 3;
-  int64_t num_depth = 192;       // D
-  double interval_scale = 1.06;  // release: 1.06 (2.5 mm * 1.06 = 2.65 mm for DTU)
-  int64_t max_width = 0;         // resize so the image fits (0 = keep)
+  int64_t max_width = 0;  // resize so the image fits (0 = keep)
   int64_t max_height = 0;
   int64_t workers = 2;          // loader threads
   int64_t max_val_samples = 0;  // 0 = the whole val list

@@ -92,15 +92,6 @@ int TrimLines(const std::filesystem::path& path,
   return dropped;
 }
 
-std::vector<at::Tensor> Gradients(torch::nn::Module& m) {
-  std::vector<at::Tensor> grads;
-  for (auto& p : m.parameters()) {
-    if (!p.grad().defined()) p.mutable_grad() = at::zeros_like(p);
-    grads.push_back(p.grad());
-  }
-  return grads;
-}
-
 }  // namespace
 
 void Trainer::RequestStop() { g_stop_requested.store(true); }
@@ -260,47 +251,23 @@ void Trainer::LogStep(const StepRecord& r) {
   AppendLine(csv, row.str());
 }
 
-StepRecord Trainer::Step(const TrainBatch& b, int64_t epoch, int64_t index) {
+StepRecord Trainer::Step(const geometry::ViewBatch& batch, int64_t epoch, int64_t index) {
   Timer timer;
   StepRecord rec;
   rec.epoch = epoch;
   rec.batch = index;
   rec.lr = LearningRateAt(config_.train.lr, static_cast<int>(epoch));
-  const at::Tensor images = b.images.to(device_), intrinsics = b.intrinsics.to(device_),
-                   extrinsics = b.extrinsics.to(device_), depth_values = b.depth_values.to(device_);
-  // VGG16 first: its large activations are freed before the network's, which autograd keeps
-  // until backward, exist (lower peak memory; the features do not depend on the network).
-  loss::VggFeatures features;
-  if (vgg_) {
-    torch::NoGradGuard no_grad;
-    features = loss::ComputeVggFeatures(vgg_, images, loss_->options().RequiredVggLayers());
-  }
-  model_->train();
-  optimizer_->zero_grad();
-  const model::M3vsNetOutput out = model_->forward(images, intrinsics, extrinsics, depth_values);
-  loss::LossInputs in;
-  in.images = images;
-  in.intrinsics = intrinsics;
-  in.extrinsics = extrinsics;
-  in.depth = SelectLossDepth(out, config_.train);
-  if (vgg_) in.features = &features;
-  if (b.depth_gt.defined()) {
-    in.depth_gt = b.depth_gt.to(device_);
-    in.depth_gt_mask = b.mask.defined() ? b.mask.to(device_) : at::Tensor();
-  }
-  const loss::LossResult result = loss_->Compute(in);
-  bool finite = std::isfinite(result.total.item<double>());
-  if (finite) {
-    result.total.backward();
-    for (auto& g : Gradients(*model_)) finite = finite && at::isfinite(g).all().item<bool>();
-  }
-  if (distributed_) {
-    // Every rank must take (or skip) the same step.
-    std::vector<at::Tensor> flag = {at::full({1}, finite ? 1.0f : 0.0f)};
-    distributed_->AllReduceMean(flag);
-    finite = flag[0].item<float>() == 1.0f;
-  }
-  if (!finite) {
+  batch.Check();
+  TrainStepModules modules;
+  modules.model = model_;
+  modules.vgg = vgg_;
+  modules.vgg_layers = loss_->options().RequiredVggLayers();
+  modules.loss = [this](const loss::LossInputs& in) { return loss_->Compute(in); };
+  modules.optimizer = optimizer_.get();
+  modules.train = &config_.train;
+  modules.distributed = distributed_;
+  const TrainStepResult result = RunTrainStep(modules, batch.To(device_));
+  if (!result.finite) {
     rec.skipped = true;
     ++state_.nonfinite_skipped;
     if (++consecutive_nonfinite_ >= config_.train.max_consecutive_nonfinite) {
@@ -313,15 +280,10 @@ StepRecord Trainer::Step(const TrainBatch& b, int64_t epoch, int64_t index) {
                std::to_string(index) + ": step skipped");
   } else {
     consecutive_nonfinite_ = 0;
-    if (distributed_) {
-      std::vector<at::Tensor> grads = Gradients(*model_);
-      distributed_->AllReduceMean(grads);
-    }
-    optimizer_->step();
     ++state_.global_step;
   }
   rec.step = state_.global_step;
-  rec.scalars = result.Scalars();
+  rec.scalars = result.loss.Scalars();
   rec.seconds = timer.Seconds();
   return rec;
 }
@@ -415,12 +377,6 @@ TrainSummary Trainer::Run(BatchSource& train, BatchSource* val) {
   return summary;
 }
 
-const at::Tensor& SelectLossDepth(const model::M3vsNetOutput& out, const TrainOptions& train) {
-  const bool use_refined = train.mode != TrainMode::kSupervised &&
-                           train.loss_depth == LossDepth::kRefined && out.refined_depth.defined();
-  return use_refined ? out.refined_depth : out.depth;
-}
-
 void AccumulateValidation(const at::Tensor& depth,
                           const at::Tensor& gt,
                           const at::Tensor& mask,
@@ -447,13 +403,11 @@ ValidationRecord Trainer::Validate(BatchSource& val, int64_t epoch) {
   val.StartEpoch(0, 0);
   while (auto b = val.Next()) {
     if (!b->depth_gt.defined()) throw DataError("validation batches need GT depth");
-    const auto out = model_->forward(b->images.to(device_),
-                                     b->intrinsics.to(device_),
-                                     b->extrinsics.to(device_),
-                                     b->depth_values.to(device_));
+    b->Check();
+    const auto out = model_->forward(b->To(device_));
     const at::Tensor depth = (out.refined_depth.defined() ? out.refined_depth : out.depth).cpu();
     const at::Tensor gt = b->depth_gt.cpu();
-    const at::Tensor mask = (b->mask.defined() ? b->mask.cpu() > 0.5 : gt > 0) & (gt > 0);
+    const at::Tensor mask = (b->mask.cpu() > 0.5) & (gt > 0);  // Check(): mask is defined
     for (int64_t i = 0; i < depth.size(0); ++i) AccumulateValidation(depth[i], gt[i], mask[i], &v);
   }
   if (v.samples > 0) {

@@ -14,27 +14,20 @@
 #include <utility>
 #include <vector>
 
+#include "m3vs/geometry/views.h"
 #include "m3vs/loss/multi_metric_loss.h"
 #include "m3vs/loss/vgg16.h"
 #include "m3vs/model/m3vsnet.h"
 #include "m3vs/train/checkpoint.h"
 #include "m3vs/train/distributed.h"
 #include "m3vs/train/train_config.h"
+#include "m3vs/train/train_step.h"
 #include "m3vs/util/file_utils.h"
 
 namespace m3vs::train {
 
-// One batch as the trainer needs it (data::MvsBatch carries the same tensors).
-struct TrainBatch {
-  at::Tensor images;        // (B, V, 3, H, W) float32 in [0, 1], view 0 = reference
-  at::Tensor intrinsics;    // (B, V, 3, 3) float32, K at the image resolution
-  at::Tensor extrinsics;    // (B, V, 4, 4) float32, world -> camera
-  at::Tensor depth_values;  // (B, D) float32
-  at::Tensor depth_gt;      // (B, H/4, W/4) float32, optional (supervised mode, validation)
-  at::Tensor mask;          // (B, H/4, W/4) float32 {0, 1}, defined iff depth_gt is
-};
-
-// A deterministic stream of batches: the order of an epoch depends only on the seed given to
+// A deterministic stream of batches (on any device; the trainer moves them to its own; depth_gt
+// for the supervised mode and validation): the order of an epoch depends only on the seed given to
 // the source and `epoch`, so a resumed run sees exactly the batches it would have seen.
 class BatchSource {
  public:
@@ -43,7 +36,7 @@ class BatchSource {
   // Positions the stream at batch `first_batch` of `epoch`.
   virtual void StartEpoch(int64_t epoch, int64_t first_batch) = 0;
   // The next batch of the epoch, or nullopt at its end.
-  virtual std::optional<TrainBatch> Next() = 0;
+  virtual std::optional<geometry::ViewBatch> Next() = 0;
 };
 
 struct StepRecord {
@@ -65,10 +58,6 @@ struct ValidationRecord {
   // % of pixels with |error| <= 2, 4, 8 units (util/metrics.h WithinThreshold, as eval-depth).
   double within_2 = 0, within_4 = 0, within_8 = 0;
 };
-
-// The depth the loss sees (train.loss_depth): the normal-refined depth when asked for and the
-// model computes it (unsupervised only), else the initial soft-argmin depth (the release).
-const at::Tensor& SelectLossDepth(const model::M3vsNetOutput& out, const TrainOptions& train);
 
 // Adds one image's metrics to `v` (sums; Validate divides by v->samples): `depth`, `gt` (H, W),
 // `mask` (H, W) bool. Images with no pixel in `mask` are skipped.
@@ -125,7 +114,7 @@ class Trainer {
   static void InstallSignalHandlers();
 
  private:
-  StepRecord Step(const TrainBatch& batch, int64_t epoch, int64_t index);
+  StepRecord Step(const geometry::ViewBatch& batch, int64_t epoch, int64_t index);
   void WriteCheckpoint(const std::string& name);
   void LogStep(const StepRecord& record);
   void LockOutput();

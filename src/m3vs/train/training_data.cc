@@ -7,9 +7,8 @@ namespace {
 
 data::ViewOptions ViewsOf(const TrainConfig& c, int views) {
   data::ViewOptions v;
+  static_cast<geometry::ViewOptions&>(v) = c.data.view;
   v.num_views = views;
-  v.num_depths = static_cast<int>(c.data.num_depth);
-  v.interval_scale = c.data.interval_scale;
   v.resolution.max_width = static_cast<int>(c.data.max_width);
   v.resolution.max_height = static_cast<int>(c.data.max_height);
   return v;
@@ -41,7 +40,7 @@ data::DatasetFormat ToDatasetFormat(DataFormat format) {
 }
 
 TrainingData MakeTrainingData(const TrainConfig& c) {
-  data::OpenDatasetOptions o = RootOptions(c, static_cast<int>(c.data.views), c.data.train_list);
+  data::OpenDatasetOptions o = RootOptions(c, c.data.view.num_views, c.data.train_list);
   for (const auto& s : c.data.scans) o.scans.push_back(s);
   o.scans_weight = c.data.scans_weight;
   o.crop_width = static_cast<int>(c.data.crop_width);
