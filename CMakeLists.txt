@@ -18,6 +18,22 @@ if(M3VS_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# The fuzz build (`make fuzz`, docs/reliability.md "Fuzzing"), configured in its own folder:
+#   cmake -S . -B build-fuzz -G Ninja -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+#         -DM3VS_FUZZ=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo
+# Everything it compiles gets the harnesses' instrumentation without libFuzzer's main, so that
+# the gtest binaries of the LibTorch-free modules (`make test-asan-core`) reuse the harnesses'
+# m3vs_pch and libraries (a precompiled header must be built with the options of its users).
+option(M3VS_FUZZ "Build the libFuzzer harnesses (fuzz/; needs clang)" OFF)
+if(M3VS_FUZZ)
+  if(M3VS_SANITIZE)
+    message(FATAL_ERROR "M3VS_FUZZ already builds with ASan+UBSan: leave M3VS_SANITIZE off")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -g -O1 -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
@@ -44,11 +60,7 @@ add_test(NAME check_layers COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-laye
 add_test(NAME check_format COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/format.sh --check)
 
 # Fuzzing (docs/reliability.md, `make fuzz`): libFuzzer harnesses for the file parsers, built with
-# clang and ASan+UBSan. Configure a separate build folder with clang:
-#   cmake -S . -B build-fuzz -G Ninja -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
-#         -DM3VS_FUZZ=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo
-# and build the `m3vs_fuzz` target only (the other targets stay defined but are not built).
-option(M3VS_FUZZ "Build the libFuzzer harnesses (fuzz/; needs clang)" OFF)
+# clang and ASan+UBSan in a separate build folder (fuzz/CMakeLists.txt).
 if(M3VS_FUZZ)
   add_subdirectory(fuzz)
 endif()

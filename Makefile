@@ -5,7 +5,8 @@ BUILD ?= build
 JOBS ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps deps-test configure build test test-asan demo demo-real bench format clean fuzz fuzz-ci
+.PHONY: all deps deps-test configure build test test-asan test-asan-core demo demo-real bench format \
+  clean fuzz fuzz-configure fuzz-ci
 
 all: build
 
@@ -53,18 +54,33 @@ format:
 
 # libFuzzer harnesses of the parsers (fuzz/, docs/reliability.md), built with clang + ASan/UBSan
 # into $(FUZZ_BUILD); `scripts/fuzz.sh SECONDS [HARNESS...]` runs them. fuzz-ci: 20 s each.
+# The fuzz build has the gtest binaries too (only test-asan-core builds them).
 FUZZ_BUILD ?= build-fuzz
 FUZZ_SECONDS ?= 20
 
-fuzz:
+fuzz-configure:
 	bash scripts/install-deps.sh --fuzz
-	test -f $(FUZZ_BUILD)/build.ninja || cmake -S . -B $(FUZZ_BUILD) -G Ninja \
-	  -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DM3VS_FUZZ=ON \
-	  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DM3VS_BUILD_TESTS=OFF -DM3VS_BUILD_BENCH=OFF
+	grep -qs '^M3VS_BUILD_TESTS:BOOL=ON' $(FUZZ_BUILD)/CMakeCache.txt || cmake -S . -B $(FUZZ_BUILD) \
+	  -G Ninja -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DM3VS_FUZZ=ON \
+	  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DM3VS_BUILD_TESTS=ON -DM3VS_BUILD_BENCH=OFF
+
+fuzz: fuzz-configure
 	nice -n 10 cmake --build $(FUZZ_BUILD) -j $(JOBS) --target m3vs_fuzz
 
+# CI's check is reproducible: one fixed seed and at most FUZZ_RUNS executions per harness (a
+# slower machine stops at FUZZ_SECONDS, on a prefix of the same sequence).
+FUZZ_SEED ?= 1
+FUZZ_RUNS ?= 20000
 fuzz-ci: fuzz
-	FUZZ_BUILD=$(FUZZ_BUILD) bash scripts/fuzz.sh $(FUZZ_SECONDS)
+	FUZZ_BUILD=$(FUZZ_BUILD) FUZZ_SEED=$(FUZZ_SEED) FUZZ_RUNS=$(FUZZ_RUNS) \
+	  bash scripts/fuzz.sh $(FUZZ_SECONDS)
+
+# The gtest binaries of the modules without LibTorch code (io, synth, fusion, eval) and of util
+# under them, with ASan + UBSan + leak checks, in the fuzz build: clang, sharing m3vs_pch and the
+# libraries with the harnesses (docs/reliability.md, "Sanitizers"). CI runs this, not test-asan.
+ASAN_CORE_TESTS ?= util_test io_test synth_test fusion_test eval_test
+test-asan-core: fuzz-configure
+	ASAN_BUILD=$(FUZZ_BUILD) bash scripts/test-asan.sh $(ASAN_CORE_TESTS)
 
 clean:
 	rm -rf $(BUILD)

@@ -7,7 +7,9 @@
 #   when there is one. Prints executions, exec/s, coverage (cov/ft) and crashes per harness;
 #   exits non-zero on any crash, leak, timeout or out-of-memory, naming the reproducer.
 # Environment: FUZZ_BUILD (default build-fuzz), FUZZ_MAX_LEN (default per harness, 65536),
-#   FUZZ_NICE (default 10: the runs yield the CPU to other work).
+#   FUZZ_NICE (default 10: the runs yield the CPU to other work), FUZZ_SEED and FUZZ_RUNS (unset:
+#   a random seed and no cap on executions; `make fuzz-ci` sets both, so that CI replays one fixed
+#   mutation sequence, or a prefix of it on a slower machine, instead of a new one each time).
 set -uo pipefail
 
 cd "$(dirname "$0")/.."
@@ -21,7 +23,7 @@ build=${FUZZ_BUILD:-build-fuzz}
 nice_level=${FUZZ_NICE:-10}
 
 all=(mvsnet_cam pair pfm ply colmap_text colmap_binary mat config_json config_yaml config_toml
-     sparse_gt)
+     sparse_gt checkpoint)
 harnesses=("$@")
 if ((${#harnesses[@]} == 0)); then harnesses=("${all[@]}"); fi
 
@@ -34,6 +36,9 @@ max_len_of() {
 }
 
 common=(-rss_limit_mb=2048 -malloc_limit_mb=512 -timeout=10)
+fixed=()
+if [[ -n ${FUZZ_SEED:-} ]]; then fixed+=(-seed="$FUZZ_SEED"); fi
+if [[ -n ${FUZZ_RUNS:-} ]]; then fixed+=(-runs="$FUZZ_RUNS"); fi
 failed=0
 summary=()
 for h in "${harnesses[@]}"; do
@@ -67,7 +72,7 @@ for h in "${harnesses[@]}"; do
   # 2. Fuzzing.
   dict=()
   if [[ -f fuzz/$h.dict ]]; then dict=(-dict="fuzz/$h.dict"); fi
-  nice -n "$nice_level" "$bin" "${common[@]}" -max_len="$(max_len_of "$h")" \
+  nice -n "$nice_level" "$bin" "${common[@]}" "${fixed[@]}" -max_len="$(max_len_of "$h")" \
       -max_total_time="$seconds" -print_final_stats=1 -artifact_prefix="$art/" "${dict[@]}" \
       "$work" >"$log" 2>&1
   rc=$?

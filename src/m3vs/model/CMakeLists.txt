@@ -12,6 +12,7 @@ m3vs_add_module(model TORCH SRCS
   stage_observer.cc
   checkpoint.cc
   model_file.cc
+  zip_check.cc
   DEPS m3vs_geometry m3vs_util
 )
 m3vs_add_test(model_test TORCH SRCS
@@ -22,6 +23,7 @@ m3vs_add_test(model_test TORCH SRCS
   precision_test.cc
   checkpoint_test.cc
   model_file_test.cc
+  zip_check_test.cc
   fused_cost_volume_test.cc
   DEPS m3vs_model
 )

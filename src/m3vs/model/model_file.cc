@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "m3vs/model/checkpoint.h"
+#include "m3vs/model/zip_check.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -42,28 +43,63 @@ bool IsSerializeArchive(const fs::path& path) {
                           ": not a model file (not a zip archive; a legacy torch.save file is "
                           "converted by tools/export_release_state_dict.py)");
   }
+  CheckTorchZipFile(path);  // LibTorch's reader trusts the sizes a file claims
   bool has_data = false, has_constants = false;
+  std::vector<std::pair<std::string, std::string>> sources;  // code/**.py: TorchScript
   try {  // translates the zip reader's errors; the format is decided below, from the records
     caffe2::serialize::PyTorchStreamReader reader(path.string());
     has_data = reader.hasRecord("data.pkl");
     has_constants = reader.hasRecord("constants.pkl");
+    for (const std::string& name : reader.getAllRecords()) {
+      if (name.rfind("code/", 0) != 0 || name.size() < 3 ||
+          name.compare(name.size() - 3, 3, ".py") != 0) {
+        continue;
+      }
+      const auto [data, size] = reader.getRecord(name);
+      sources.emplace_back(name, std::string(static_cast<const char*>(data.get()), size));
+    }
   } catch (const c10::Error& e) {
     throw CheckpointError(path.string() + ": unreadable zip archive, truncated or corrupt (" +
                           e.what_without_backtrace() + ")");
+  } catch (const std::exception& e) {
+    throw CheckpointError(path.string() + ": unreadable zip archive, truncated or corrupt (" +
+                          e.what() + ")");
   }
   if (!has_data) {
     throw CheckpointError(path.string() + ": a zip archive without data.pkl, not a model file");
   }
+  // LibTorch's TorchScript importer compiles these, and crashes on hostile ones.
+  CheckTorchScriptSources(path, sources);
   return has_constants;
 }
 
 // Loads a torch::serialize archive; CheckpointError when its contents do not load.
+// The TorchScript importer throws torch::jit::ErrorReport (a std::exception, not a c10::Error)
+// for code/ records that do not compile, e.g. a type whose record is missing.
 void LoadSerializeArchive(const fs::path& path, torch::serialize::InputArchive& archive) {
   try {
     archive.load_from(path.string());
   } catch (const c10::Error& e) {
     throw CheckpointError(path.string() + ": corrupt torch::serialize archive (" +
                           e.what_without_backtrace() + ")");
+  } catch (const std::exception& e) {
+    throw CheckpointError(path.string() + ": corrupt torch::serialize archive (" + e.what() + ")");
+  }
+}
+
+// Runs `f`; an exception of LibTorch's that escapes it (a record of an unexpected type, a
+// tensor that does not load, an allocation that fails) becomes a CheckpointError naming `path`.
+template <typename F>
+auto Guarded(const fs::path& path, F&& f) {
+  try {
+    return f();
+  } catch (const Error&) {
+    throw;
+  } catch (const c10::Error& e) {
+    throw CheckpointError(path.string() + ": corrupt model file (" + e.what_without_backtrace() +
+                          ")");
+  } catch (const std::exception& e) {
+    throw CheckpointError(path.string() + ": corrupt model file (" + e.what() + ")");
   }
 }
 
@@ -129,6 +165,7 @@ void LoadModuleWeightsAt(torch::nn::Module& module,
          << ", the model expects " << target.sizes();
       throw CheckpointError(os.str());
     }
+    CheckTensorStorage(path, prefix + name, value);
     target.copy_(value);
   };
   for (auto& p : module.named_parameters(/*recurse=*/false)) load(p.key(), p.value(), false);
@@ -156,37 +193,74 @@ const char* ToString(ModelFileFormat format) {
   return "unknown";
 }
 
+void CheckModelFileContainer(const fs::path& path) {
+  Guarded(path, [&] { (void)IsSerializeArchive(path); });
+}
+
 ModelFileFormat DetectModelFileFormat(const fs::path& path) {
-  torch::serialize::InputArchive archive;
-  return Inspect(path, archive);
+  return Guarded(path, [&] {
+    torch::serialize::InputArchive archive;
+    return Inspect(path, archive);
+  });
 }
 
 M3vsNet LoadAnyModel(const fs::path& path, const M3vsNetOptions& fallback) {
-  torch::serialize::InputArchive archive;
-  switch (Inspect(path, archive)) {
-    case ModelFileFormat::kModelCheckpoint:
-      return LoadCheckpoint(path);
-    case ModelFileFormat::kTrainingCheckpoint:
-      return LoadTrainingCheckpoint(path, archive, fallback);
-    case ModelFileFormat::kStateDict:
-      break;
+  return Guarded(path, [&] {
+    torch::serialize::InputArchive archive;
+    switch (Inspect(path, archive)) {
+      case ModelFileFormat::kModelCheckpoint: {
+        M3vsNet net = LoadCheckpoint(path);  // Module::load adopts the file's tensors: check them
+        for (const auto& [name, tensor] : GetStateDict(*net))
+          CheckTensorStorage(path, name, tensor);
+        return net;
+      }
+      case ModelFileFormat::kTrainingCheckpoint:
+        return LoadTrainingCheckpoint(path, archive, fallback);
+      case ModelFileFormat::kStateDict:
+        break;
+    }
+    M3vsNet net(fallback);
+    const StateDict state_dict = ReadStateDict(path);
+    for (const auto& [name, tensor] : state_dict) CheckTensorStorage(path, name, tensor);
+    try {
+      LoadStateDict(*net, state_dict);
+    } catch (const CheckpointError& e) {  // adds the path to the key-level message
+      throw CheckpointError(path.string() + ": " + e.what());
+    }
+    net->eval();
+    return net;
+  });
+}
+
+void CheckTensorStorage(const fs::path& path, const std::string& name, const at::Tensor& tensor) {
+  if (!tensor.defined() || tensor.numel() == 0) return;
+  if (tensor.layout() != at::kStrided || !tensor.device().is_cpu() || !tensor.has_storage()) {
+    throw CheckpointError(path.string() + ": tensor " + name + " is not a dense CPU tensor");
   }
-  M3vsNet net(fallback);
-  const StateDict state_dict = ReadStateDict(path);
-  try {
-    LoadStateDict(*net, state_dict);
-  } catch (const CheckpointError& e) {  // adds the path to the key-level message
-    throw CheckpointError(path.string() + ": " + e.what());
+  // The last element's index, in unsigned 128 bits: a file's strides can be anything.
+  unsigned __int128 last = 0;
+  bool negative = tensor.storage_offset() < 0;
+  for (int64_t d = 0; d < tensor.dim(); ++d) {
+    negative = negative || tensor.stride(d) < 0;
+    if (!negative) last += static_cast<unsigned __int128>(tensor.size(d) - 1) * tensor.stride(d);
   }
-  net->eval();
-  return net;
+  const unsigned __int128 needed =
+      (last + static_cast<uint64_t>(std::max<int64_t>(0, tensor.storage_offset())) + 1) *
+      tensor.element_size();
+  if (negative || needed > tensor.storage().nbytes()) {
+    std::ostringstream os;
+    os << path.string() << ": tensor " << name << " of shape " << tensor.sizes() << ", strides "
+       << tensor.strides() << " and offset " << tensor.storage_offset() << " lies outside its "
+       << tensor.storage().nbytes() << "-byte storage";
+    throw CheckpointError(os.str());
+  }
 }
 
 void LoadModuleWeights(torch::nn::Module& module,
                        torch::serialize::InputArchive& archive,
                        const fs::path& path) {
   torch::NoGradGuard no_grad;
-  LoadModuleWeightsAt(module, archive, "", path);
+  Guarded(path, [&] { LoadModuleWeightsAt(module, archive, "", path); });
 }
 
 }  // namespace m3vs::model

@@ -7,7 +7,10 @@
 // * kStateDict: a zip-format pickle of a dict {name: tensor} in the release's naming
 //   (tools/export_release_state_dict.py).
 // A torch::serialize archive is a TorchScript zip (it has code/ and constants.pkl records); a
-// pickle is a zip with data.pkl alone. Anything else is a CheckpointError naming the path.
+// pickle is a zip with data.pkl alone. Anything else is a CheckpointError naming the path. Before
+// LibTorch reads a file, model/zip_check.h checks its zip container, pickles and TorchScript
+// sources, and every exception LibTorch throws becomes a CheckpointError (docs/reliability.md,
+// "Fuzzing").
 #pragma once
 
 #include <torch/nn/module.h>
@@ -35,6 +38,18 @@ ModelFileFormat DetectModelFileFormat(const std::filesystem::path& path);
 // its stored feature_net, normal_depth and alpha1 over `fallback` (whose runtime knobs, e.g.
 // precision and tiling, are kept); `fallback` for a state dict. Throws IoError / CheckpointError.
 M3vsNet LoadAnyModel(const std::filesystem::path& path, const M3vsNetOptions& fallback = {});
+
+// The checks DetectModelFileFormat runs before LibTorch parses `path` (model/zip_check.h: the zip
+// container, every pickle, the TorchScript sources): for readers that call LibTorch themselves
+// (train/checkpoint.cc). IoError / CheckpointError naming `path`.
+void CheckModelFileContainer(const std::filesystem::path& path);
+
+// CheckpointError naming `path` and `name` unless `tensor` is a strided CPU tensor whose elements
+// lie inside its storage: LibTorch's unpickler takes a file's sizes, strides and offset as they
+// are, so a hostile file can describe a tensor larger than the bytes it stores.
+void CheckTensorStorage(const std::filesystem::path& path,
+                        const std::string& name,
+                        const at::Tensor& tensor);
 
 // Copies the parameters and buffers stored in `archive` (as torch::nn::Module::save wrote them)
 // into `module`, checking that every one exists with the module's shape (Module::load accepts

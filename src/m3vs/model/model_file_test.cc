@@ -171,5 +171,50 @@ TEST(ModelFile, TrainingCheckpointWithOtherShapesIsRejected) {
   ExpectSameWeights(net, same);
 }
 
+// A state dict whose tensor claims more elements than its storage holds (LibTorch's unpickler
+// takes sizes as they are): refused, naming the tensor, instead of read out of bounds.
+TEST(ModelFile, TensorOutsideItsStorageIsRejected) {
+  const fs::path dir = testing::CreateTestDir();
+  M3vsNet net = RandomNet(M3vsNetOptions{}, 6);
+  StateDict sd = GetStateDict(*net);
+  ASSERT_FALSE(sd.empty());
+  const at::Tensor whole = sd[0].second.detach().clone();
+  at::Tensor small = whole.flatten().narrow(0, 0, 2).clone();  // a 2-element storage
+  small.unsafeGetTensorImpl()->set_sizes_contiguous(whole.sizes());
+  sd[0].second = small;
+  WriteStateDict(dir / "outside.pt", sd);
+  try {
+    LoadAnyModel(dir / "outside.pt");
+    ADD_FAILURE() << "loaded";
+  } catch (const CheckpointError& e) {
+    EXPECT_NE(std::string(e.what()).find(sd[0].first), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("outside its 8-byte storage"), std::string::npos)
+        << e.what();
+  }
+  EXPECT_NO_THROW(CheckTensorStorage(dir, "whole", whole));
+  EXPECT_THROW(CheckTensorStorage(dir, "small", small), CheckpointError);
+}
+
+// The fuzzer's findings (fuzz/regressions/checkpoint/, docs/reliability.md "Fuzzing"): each is a
+// CheckpointError naming the file, never another exception or a crash.
+TEST(ModelFile, FuzzRegressionsAreCheckpointErrors) {
+  const fs::path regressions = testing::SourceDir() / "fuzz" / "regressions" / "checkpoint";
+  ASSERT_TRUE(fs::is_directory(regressions));
+  int files = 0;
+  for (const auto& entry : fs::directory_iterator(regressions)) {
+    const fs::path path = entry.path();
+    ++files;
+    try {
+      LoadAnyModel(path);
+      ADD_FAILURE() << path << ": loaded";
+    } catch (const CheckpointError& e) {
+      EXPECT_NE(std::string(e.what()).find(path.string()), std::string::npos) << e.what();
+      EXPECT_EQ(std::string(e.what()).find("frame #"), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(DetectModelFileFormat(path), CheckpointError) << path;
+  }
+  EXPECT_GT(files, 0);
+}
+
 }  // namespace
 }  // namespace m3vs::model

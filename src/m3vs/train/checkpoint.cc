@@ -58,17 +58,31 @@ TrainState ReadState(torch::serialize::InputArchive& ar, const std::filesystem::
   s.vgg_source = read_str("vgg_source");
   s.data = read_str("data");  // absent in checkpoints written before it was recorded
   at::Tensor rng;
-  if (ar.try_read("rng_state", rng, /*is_buffer=*/true)) s.rng_state = rng;
+  if (ar.try_read("rng_state", rng, /*is_buffer=*/true)) {
+    // The generator copies the state's bytes as they are: a byte tensor inside its storage.
+    if (rng.scalar_type() != at::kByte || rng.dim() != 1 || !rng.is_contiguous()) {
+      throw CheckpointError(path.string() + ": rng_state is not a contiguous 1-D uint8 tensor");
+    }
+    model::CheckTensorStorage(path, "rng_state", rng);
+    s.rng_state = rng;
+  }
   return s;
 }
 
+// Checks the file as model::DetectModelFileFormat does (zip container, pickles, TorchScript
+// sources; model/zip_check.h), then runs `f`, turning LibTorch's exceptions
+// into CheckpointErrors naming `path`.
 template <typename F>
 auto Guard(const std::filesystem::path& path, F&& f) {
   RequireFile(path);
+  model::CheckModelFileContainer(path);
   try {
     return f();
   } catch (const Error&) {
     throw;
+  } catch (const c10::Error& e) {  // without LibTorch's backtrace
+    throw CheckpointError(path.string() +
+                          ": corrupt or incompatible checkpoint: " + e.what_without_backtrace());
   } catch (const std::exception& e) {
     throw CheckpointError(path.string() + ": corrupt or incompatible checkpoint: " + e.what());
   }

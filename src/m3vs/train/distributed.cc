@@ -26,13 +26,22 @@ int EnvInt(const char* name, int fallback) {
   return static_cast<int>(x);
 }
 
+// Runs one collective; LibTorch's and Gloo's errors (a closed peer socket: a dead rank; a wait
+// past `timeout`: a hung or dead rank) become an m3vs::Error naming the collective, the rank and
+// the configured timeout (docs/reliability.md, "Distributed faults").
 template <typename F>
-void Collective(const char* what, F&& f) {
+void Collective(const char* what, int rank, std::chrono::seconds timeout, F&& f) {
+  const auto fail = [&](const char* cause) {
+    return Error(std::string("distributed ") + what + " failed on rank " + std::to_string(rank) +
+                 " (timeout " + std::to_string(timeout.count()) +
+                 " s; a peer rank may have died or hung): " + cause);
+  };
   try {
     f();
+  } catch (const c10::Error& e) {  // without LibTorch's backtrace
+    throw fail(e.what_without_backtrace());
   } catch (const std::exception& e) {
-    throw Error(std::string("distributed ") + what +
-                " failed (a peer rank may have died or timed out): " + e.what());
+    throw fail(e.what());
   }
 }
 
@@ -113,9 +122,12 @@ Distributed::Distributed(const DistributedEnv& env, const DistributedOptions& op
     group_->gloo =
         c10::make_intrusive<c10d::ProcessGroupGloo>(group_->store, env_.rank, env_.world_size, o);
   } catch (const std::exception& e) {
+    const auto* c10_error = dynamic_cast<const c10::Error*>(&e);
     throw Error("distributed rendezvous at " + env_.master_addr + ":" +
                 std::to_string(env_.master_port) + " failed for rank " + std::to_string(env_.rank) +
-                "/" + std::to_string(env_.world_size) + ": " + e.what());
+                "/" + std::to_string(env_.world_size) + " (timeout " +
+                std::to_string(options_.timeout.count()) +
+                " s): " + (c10_error ? c10_error->what_without_backtrace() : e.what()));
   }
 }
 
@@ -123,7 +135,7 @@ Distributed::~Distributed() = default;
 
 void Distributed::AllReduceMean(std::vector<at::Tensor>& tensors) {
   if (tensors.empty()) return;
-  Collective("all-reduce", [&] {
+  Collective("all-reduce", env_.rank, options_.timeout, [&] {
     // One flat buffer: one collective per step instead of one per parameter.
     std::vector<at::Tensor> flat = {at::cat(
         [&] {
@@ -144,7 +156,7 @@ void Distributed::AllReduceMean(std::vector<at::Tensor>& tensors) {
 }
 
 void Distributed::Broadcast(std::vector<at::Tensor>& tensors) {
-  Collective("broadcast", [&] {
+  Collective("broadcast", env_.rank, options_.timeout, [&] {
     for (auto& t : tensors) {
       std::vector<at::Tensor> one = {t};
       group_->Broadcast(one)->wait(options_.timeout);
@@ -153,7 +165,8 @@ void Distributed::Broadcast(std::vector<at::Tensor>& tensors) {
 }
 
 void Distributed::Barrier() {
-  Collective("barrier", [&] { group_->Barrier()->wait(options_.timeout); });
+  Collective(
+      "barrier", env_.rank, options_.timeout, [&] { group_->Barrier()->wait(options_.timeout); });
 }
 
 }  // namespace m3vs::train

@@ -4,8 +4,10 @@
 //   torchrun --nproc_per_node=K --no-python m3vs train ...
 // works on one machine, and multi-node works the same way.
 //
-// Every collective has a timeout: if a rank dies, the others get an m3vs::Error within
-// `timeout` (or sooner, when the dead peer's socket closes) instead of hanging.
+// Every collective has a timeout: if a rank dies or hangs, the others get an m3vs::Error naming
+// the collective and the timeout within `timeout` (sooner when a dead peer's socket closes)
+// instead of hanging; training then resumes from the last checkpoint (docs/reliability.md,
+// "Distributed faults").
 #pragma once
 
 #include <ATen/core/Tensor.h>

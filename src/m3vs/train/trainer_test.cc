@@ -32,13 +32,13 @@ class PlaneSource : public BatchSource {
     epoch_ = epoch;
     next_ = first;
   }
-  std::optional<TrainBatch> Next() override {
+  std::optional<geometry::ViewBatch> Next() override {
     if (next_ >= batches_) return std::nullopt;
     return Make(epoch_ * 1000 + next_++);
   }
 
  private:
-  TrainBatch Make(int64_t id) const {
+  geometry::ViewBatch Make(int64_t id) const {
     const int64_t V = 3, H = size_, W = size_, D = 8;
     auto gen = at::make_generator<at::CPUGeneratorImpl>(static_cast<uint64_t>(id));
     const at::Tensor texture = at::rand({1, 3, 32, 32}, gen);
@@ -59,7 +59,7 @@ class PlaneSource : public BatchSource {
       auto grid = at::stack({gx, gy}, -1).unsqueeze(0);
       imgs.push_back(at::grid_sampler(texture, grid, 0, 1, true)[0]);
     }
-    TrainBatch b;
+    geometry::ViewBatch b;
     b.images = at::stack(imgs).unsqueeze(0);
     if (poison_) b.images.fill_(NAN);
     b.intrinsics = K.unsqueeze(0).expand({V, 3, 3}).unsqueeze(0).contiguous();
@@ -425,7 +425,9 @@ TEST(TrainerFaults, UnwritableCheckpointFolderStopsWithTheCause) {
     t.Run(source);
     ADD_FAILURE() << "wrote into a read-only folder";
   } catch (const IoError& e) {
-    EXPECT_NE(std::string(e.what()).find("step_00000002.ckpt: cannot write"), std::string::npos)
+    // The temporary file cannot be created in the read-only folder (checked as a non-root user).
+    EXPECT_NE(std::string(e.what()).find("step_00000002.ckpt: cannot create the temporary file"),
+              std::string::npos)
         << e.what();
     EXPECT_NE(std::string(e.what()).find(std::strerror(EACCES)), std::string::npos) << e.what();
   }

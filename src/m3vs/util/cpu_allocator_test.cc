@@ -266,8 +266,12 @@ TEST(MemoryMode, HeapModeReusesFreedBlocksWithoutPageFaults) {
 #if !defined(__GLIBC__)
   GTEST_SKIP() << "heap mode needs glibc";
 #endif
-#if defined(__SANITIZE_ADDRESS__)
+#if defined(__SANITIZE_ADDRESS__)  // GCC
   GTEST_SKIP() << "AddressSanitizer's malloc replaces glibc's: mallopt has no effect";
+#elif defined(__has_feature)  // clang 14 (the fuzz build, make test-asan-core)
+#if __has_feature(address_sanitizer)
+  GTEST_SKIP() << "AddressSanitizer's malloc replaces glibc's: mallopt has no effect";
+#endif
 #endif
   setenv("M3VS_MALLOC", "heap", 1);
   const MemoryMode mode = ReuseFreedMemory();
