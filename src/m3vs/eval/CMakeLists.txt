@@ -8,6 +8,7 @@ m3vs_add_module(eval SRCS
   nearest_neighbor.cc
   point_sampling.cc
   sparse_eval.cc
+  sparse_eval_report.cc
   tnt_eval.cc
   DEPS m3vs_io m3vs_util Eigen3::Eigen ${OpenCV_LIBS} nlohmann_json::nlohmann_json
 )
