@@ -289,6 +289,10 @@ std::vector<ZipRecord> CheckZipContainer(const fs::path& path, const std::string
     ReadZip64Extra(path, b, p + kCentralSize + name_len, extra_len, r, local);
     const std::string what = "record '" + Printable(r.name) + "'";
     if (flags & 1) Fail(path, what + " is encrypted");
+    // Patched data (bit 5), strong encryption (6), a masked directory (13): miniz's stat fails
+    // with "unsupported feature" and LibTorch's reader leaks its zip state (fuzzer finding).
+    if (flags & 0x2060)
+      Fail(path, what + " uses an unsupported zip feature (flags " + std::to_string(flags) + ")");
     // miniz extracts nothing for a directory (leaving LibTorch's buffer unwritten: fuzzer finding).
     if ((Le(b, p + 38, 4) & 0x10) != 0 || (!r.name.empty() && r.name.back() == '/')) {
       Fail(path, what + " is a directory");

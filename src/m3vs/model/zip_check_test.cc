@@ -174,6 +174,11 @@ TEST(ZipCheck, WhatLibTorchsReaderRefusesIsRefusedFirst) {
   directory[directory.rfind("a/version") - 46 + 38] = 0x10;
   std::ofstream(dir / "directory.pt", std::ios::binary) << directory;
   EXPECT_THROW(CheckTorchZipFile(dir / "directory.pt"), CheckpointError);
+  // The version record flagged as patched data (general purpose bit 5): miniz's stat fails with
+  // "unsupported feature" and LibTorch's reader leaked its zip state (fuzzer finding).
+  std::string patched = Zip({data, {"a/version", "3"}});
+  patched[patched.rfind("a/version") - 46 + 8] = 0x20;
+  ExpectRefused(dir, "patched", patched, "unsupported zip feature");
   // A CRC that does not match the version's bytes.
   std::string bad_crc = Zip({data, {"a/version", "3"}});
   bad_crc[bad_crc.find("a/version") - 30 + 14] ^= 1;  // the local header's CRC, first byte
