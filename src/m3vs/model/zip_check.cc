@@ -366,7 +366,9 @@ std::vector<ZipRecord> CheckTorchZipFile(const fs::path& path) {
   const std::string bytes = ReadFileToString(path);
   std::vector<ZipRecord> records = CheckZipContainer(path, bytes);
   for (const ZipRecord& r : records) {
-    if (r.name.size() >= 4 && r.name.compare(r.name.size() - 4, 4, ".pkl") == 0) {
+    // miniz finds names ignoring case, so "data.PKL" is LibTorch's data.pkl (fuzzer finding).
+    const std::string lower = Lower(r.name);
+    if (lower.size() >= 4 && lower.compare(lower.size() - 4, 4, ".pkl") == 0) {
       CheckPickleRecord(path, bytes, r);
     }
   }

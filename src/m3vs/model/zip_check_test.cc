@@ -108,6 +108,7 @@ TEST(ZipCheck, HostileContainersAreRefusedWithTheirReason) {
       {"twice", Zip({{"a/data.pkl", kDictPickle}, {"a/data.pkl", kDictPickle}}), "twice"},
       {"big_unicode", Zip({{"a/data.pkl", big_unicode}}), "overruns"},
       {"big_memo", Zip({{"a/data.pkl", big_memo}}), "memo index"},
+      {"big_memo_upper_case", Zip({{"a/data.Pkl", big_memo}}), "memo index"},
       {"no_stop", Zip({{"a/data.pkl", kDictPickle.substr(0, 5)}}), "no STOP"},
       // miniz takes the zip64 record's counts over the 32-bit ones (fuzzer finding: 0 records
       // made LibTorch's reader throw from its constructor and leak).
