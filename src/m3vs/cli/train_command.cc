@@ -69,6 +69,7 @@ int RunTrainCommand(int argc, char** argv) {
   if (auto env = train::DistributedEnvFromEnvironment()) {
     train::DistributedOptions d;
     if (config.train.device.rfind("cuda", 0) == 0) d.backend = train::DistributedBackend::kNccl;
+    d.timeout = std::chrono::seconds(config.train.distributed_timeout_s);
     dist = std::make_unique<train::Distributed>(*env, d);
     if (!dist->is_main()) SetLogLevel(LogLevel::kWarning);
     LogInfo("data-parallel training: " + std::to_string(env->world_size) + " ranks");

@@ -184,6 +184,10 @@ std::map<uint32_t, ColmapCamera> ReadColmapCamerasText(const fs::path& path) {
     cam.model_id = *id;
     cam.width = t.Num<uint64_t>(2, "WIDTH");
     cam.height = t.Num<uint64_t>(3, "HEIGHT");
+    if (cam.width > kMaxColmapImageSide || cam.height > kMaxColmapImageSide) {
+      t.Fail("WIDTH and HEIGHT of at most " + std::to_string(kMaxColmapImageSide) + ", got " +
+             std::to_string(cam.width) + "x" + std::to_string(cam.height));
+    }
     const size_t n = ColmapNumParams(cam.model_id);
     if (t.size() != 4 + n) {
       t.Fail(std::to_string(n) + " parameters for " + ColmapModelName(cam.model_id) + ", got " +

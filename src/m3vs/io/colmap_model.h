@@ -52,6 +52,10 @@ std::string ColmapModelName(int model_id);
 // The id of a model name (as written in cameras.txt), or nullopt.
 std::optional<int> ColmapModelIdFromName(const std::string& name);
 
+// The largest camera width or height the readers accept (OpenCV's int image sides); a file
+// claiming more is a FormatError, not a size that later code trusts.
+constexpr uint64_t kMaxColmapImageSide = (uint64_t{1} << 31) - 1;
+
 struct ColmapCamera {
   uint32_t camera_id = 0;
   int model_id = 0;            // a ColmapCameraModel value

@@ -125,8 +125,14 @@ std::map<uint32_t, ColmapCamera> ReadColmapCamerasBinary(const fs::path& path) {
                  std::to_string(cam.model_id),
              model_at);
     }
+    const size_t size_at = r.pos();
     cam.width = r.U64("width");
     cam.height = r.U64("height");
+    if (cam.width > kMaxColmapImageSide || cam.height > kMaxColmapImageSide) {
+      r.Fail("width and height of at most " + std::to_string(kMaxColmapImageSide) + ", got " +
+                 std::to_string(cam.width) + "x" + std::to_string(cam.height),
+             size_at);
+    }
     for (int k = 0; k < num_params; ++k) cam.params.push_back(r.F64("camera parameters"));
     CheckUnique(cameras.emplace(cam.camera_id, cam).second, path, at, "camera_id");
   }

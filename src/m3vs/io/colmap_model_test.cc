@@ -190,6 +190,17 @@ TEST(ColmapModel, BinaryUnknownModelAndHugeCountsAreTypedErrors) {
     EXPECT_NE(std::string(e.what()).find("byte 12"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("42"), std::string::npos) << e.what();
   }
+  // A camera claiming 2^63 x 10 pixels (width's top byte at 16 + 7): a FormatError at its byte.
+  bytes = ReadFileToString(dir / "cameras.bin");
+  bytes[23] = static_cast<char>(0x80);
+  WriteBytes(dir / "huge_side.bin", bytes);
+  try {
+    ReadColmapCamerasBinary(dir / "huge_side.bin");
+    FAIL() << "expected FormatError";
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("byte 16"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("at most 2147483647"), std::string::npos) << e.what();
+  }
   // A count of 2^62 cameras in an 8-byte file: rejected before any allocation.
   std::string huge(8, '\0');
   huge[7] = 0x40;
@@ -228,6 +239,10 @@ TEST(ColmapModel, MalformedTextNamesTheLine) {
   EXPECT_EQ(FormatErrorLine([&] { ReadColmapCamerasText(cams); }), 3);
   WriteBytes(cams, "1 PINHOLE 10 10 1 2 3 4\n1 PINHOLE 10 10 1 2 3 4\n");
   EXPECT_EQ(FormatErrorLine([&] { ReadColmapCamerasText(cams); }), 2);  // duplicate id
+  WriteBytes(cams, "1 PINHOLE 18446744073709551615 10 1 2 3 4\n");  // 2^64 - 1 pixels wide
+  EXPECT_EQ(FormatErrorLine([&] { ReadColmapCamerasText(cams); }), 1);
+  WriteBytes(cams, "1 PINHOLE 2147483647 10 1 2 3 4\n");  // the largest side accepted
+  EXPECT_EQ(ReadColmapCamerasText(cams).at(1).width, 2147483647u);
   WriteBytes(cams, "1 1 10 10 1 2 3 4\n");  // numeric model ids are accepted
   EXPECT_EQ(ReadColmapCamerasText(cams).at(1).model_id, 1);
 

@@ -9,6 +9,7 @@
 #include <map>
 #include <sstream>
 
+#include "m3vs/model/model_file.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 
@@ -22,11 +23,14 @@ constexpr const char* kModulePrefix = "module.";
 // A native archive; CheckpointError when `path` is not one.
 void LoadArchive(const std::filesystem::path& path, torch::serialize::InputArchive& archive) {
   RequireFile(path);
+  CheckModelFileContainer(path);  // before LibTorch's reader, which trusts what a file claims
   try {
     archive.load_from(path.string());
   } catch (const c10::Error& e) {
     throw CheckpointError(path.string() + ": not an m3vs checkpoint (" +
                           e.what_without_backtrace() + ")");
+  } catch (const std::exception& e) {  // torch::jit::ErrorReport from the TorchScript importer
+    throw CheckpointError(path.string() + ": not an m3vs checkpoint (" + e.what() + ")");
   }
 }
 
@@ -57,6 +61,7 @@ StateDict GetStateDict(const torch::nn::Module& module) {
 }
 
 StateDict ReadStateDict(const std::filesystem::path& path) {
+  CheckModelFileContainer(path);  // before the unpickler, which trusts what a file claims
   const std::string bytes = ReadFileToString(path);
   c10::IValue value;
   try {
@@ -78,6 +83,7 @@ StateDict ReadStateDict(const std::filesystem::path& path) {
                             entry.value().tagKind() + ")");
     }
     out.emplace_back(name, entry.value().toTensor());
+    CheckTensorStorage(path, name, out.back().second);
   }
   std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
   return out;
@@ -160,6 +166,8 @@ M3vsNet LoadCheckpoint(const std::filesystem::path& path) {
     throw CheckpointError(path.string() + ": weights do not match the stored options (" +
                           e.what_without_backtrace() + ")");
   }
+  // Module::load adopts the file's tensors: check each against its storage.
+  for (const auto& [name, tensor] : GetStateDict(*model)) CheckTensorStorage(path, name, tensor);
   model->eval();  // a fresh module is in training mode; loaded weights are for inference
   return model;
 }

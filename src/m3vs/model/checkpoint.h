@@ -29,7 +29,9 @@ using StateDict = std::vector<std::pair<std::string, at::Tensor>>;
 StateDict GetStateDict(const torch::nn::Module& module);
 
 // Reads a pickled dict of tensors. Throws IoError (unreadable) or CheckpointError (not a dict of
-// string -> tensor).
+// string -> tensor). Every reader here first runs CheckModelFileContainer (model_file.h: the
+// zip, pickle and TorchScript checks) and checks each tensor against its storage, so a hostile
+// file is a CheckpointError, never a crash inside LibTorch.
 StateDict ReadStateDict(const std::filesystem::path& path);
 // Writes a state dict as a zip-format pickle that Python's torch.load reads as a dict (atomic).
 void WriteStateDict(const std::filesystem::path& path, const StateDict& state_dict);

@@ -208,20 +208,15 @@ M3vsNet LoadAnyModel(const fs::path& path, const M3vsNetOptions& fallback) {
   return Guarded(path, [&] {
     torch::serialize::InputArchive archive;
     switch (Inspect(path, archive)) {
-      case ModelFileFormat::kModelCheckpoint: {
-        M3vsNet net = LoadCheckpoint(path);  // Module::load adopts the file's tensors: check them
-        for (const auto& [name, tensor] : GetStateDict(*net))
-          CheckTensorStorage(path, name, tensor);
-        return net;
-      }
+      case ModelFileFormat::kModelCheckpoint:
+        return LoadCheckpoint(path);  // checks the file's tensors against their storage
       case ModelFileFormat::kTrainingCheckpoint:
         return LoadTrainingCheckpoint(path, archive, fallback);
       case ModelFileFormat::kStateDict:
         break;
     }
     M3vsNet net(fallback);
-    const StateDict state_dict = ReadStateDict(path);
-    for (const auto& [name, tensor] : state_dict) CheckTensorStorage(path, name, tensor);
+    const StateDict state_dict = ReadStateDict(path);  // checks each tensor's storage
     try {
       LoadStateDict(*net, state_dict);
     } catch (const CheckpointError& e) {  // adds the path to the key-level message

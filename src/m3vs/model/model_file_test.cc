@@ -212,6 +212,10 @@ TEST(ModelFile, FuzzRegressionsAreCheckpointErrors) {
       EXPECT_EQ(std::string(e.what()).find("frame #"), std::string::npos) << e.what();
     }
     EXPECT_THROW(DetectModelFileFormat(path), CheckpointError) << path;
+    // The direct readers of checkpoint.h run the same checks before LibTorch parses the file.
+    EXPECT_THROW(LoadCheckpoint(path), CheckpointError) << path;
+    EXPECT_THROW(ReadStateDict(path), CheckpointError) << path;
+    EXPECT_THROW(ReadCheckpointProvenance(path), CheckpointError) << path;
   }
   EXPECT_GT(files, 0);
 }

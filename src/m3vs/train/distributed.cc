@@ -1,5 +1,6 @@
 #include "m3vs/train/distributed.h"
 
+#include <torch/csrc/distributed/c10d/PrefixStore.hpp>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 #ifdef M3VS_WITH_NCCL
@@ -8,6 +9,7 @@
 
 #include <cstdlib>
 #include <exception>
+#include <string>
 
 #include "m3vs/util/errors.h"
 
@@ -91,6 +93,10 @@ std::optional<DistributedEnv> DistributedEnvFromEnvironment() {
   env.local_rank = EnvInt("LOCAL_RANK", env.rank);
   env.master_port = EnvInt("MASTER_PORT", 29500);
   if (const char* a = std::getenv("MASTER_ADDR"); a && *a) env.master_addr = a;
+  if (const char* s = std::getenv("TORCHELASTIC_USE_AGENT_STORE")) {
+    env.agent_store = std::string(s) == "True" || std::string(s) == "1";
+  }
+  env.restart_count = EnvInt("TORCHELASTIC_RESTART_COUNT", 0);
   CheckArg(env.rank < env.world_size, "RANK must be smaller than WORLD_SIZE");
   CheckArg(env.master_port > 0 && env.master_port < 65536, "MASTER_PORT out of range");
   return env;
@@ -103,11 +109,15 @@ Distributed::Distributed(const DistributedEnv& env, const DistributedOptions& op
   try {
     c10d::TCPStoreOptions so;
     so.port = static_cast<std::uint16_t>(env_.master_port);
-    so.isServer = env_.rank == 0;
+    so.isServer = env_.rank == 0 && !env_.agent_store;
     so.numWorkers = static_cast<std::size_t>(env_.world_size);
-    so.waitWorkers = true;
+    so.waitWorkers = !env_.agent_store;
     so.timeout = timeout;
     group_->store = c10::make_intrusive<c10d::TCPStore>(env_.master_addr, so);
+    if (env_.agent_store) {  // the agent's store outlives attempts: keys per attempt
+      group_->store = c10::make_intrusive<c10d::PrefixStore>(
+          "/worker/attempt_" + std::to_string(env_.restart_count), group_->store);
+    }
 #ifdef M3VS_WITH_NCCL
     if (options_.backend == DistributedBackend::kNccl) {
       auto o = c10d::ProcessGroupNCCL::Options::create();

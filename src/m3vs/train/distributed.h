@@ -35,10 +35,16 @@ struct DistributedEnv {
   int local_rank = 0;
   std::string master_addr = "127.0.0.1";
   int master_port = 29500;
+  // torchrun's static rendezvous (its default): its agent already serves the TCPStore at
+  // MASTER_ADDR:MASTER_PORT (TORCHELASTIC_USE_AGENT_STORE=True), so every rank connects as a
+  // client, under the prefix of the agent's restart attempt (TORCHELASTIC_RESTART_COUNT), as
+  // PyTorch's env:// rendezvous does.
+  bool agent_store = false;
+  int restart_count = 0;
 };
 
-// Reads the torchrun variables; nullopt when WORLD_SIZE is unset or 1. Throws InvalidArgument
-// for malformed values.
+// Reads the torchrun variables (and TORCHELASTIC_USE_AGENT_STORE, TORCHELASTIC_RESTART_COUNT);
+// nullopt when WORLD_SIZE is unset or 1. Throws InvalidArgument for malformed values.
 std::optional<DistributedEnv> DistributedEnvFromEnvironment();
 
 class ProcessGroupHandle;  // hides the c10d types from users of this header

@@ -71,6 +71,10 @@ const std::map<std::string, Setter>& Setters() {
        }},
       {"train.checkpoint_every",
        [](TrainConfig* c, auto& k, auto& v) { c->train.checkpoint_every = ParseConfigInt(k, v); }},
+      {"train.distributed_timeout_s",
+       [](TrainConfig* c, auto& k, auto& v) {
+         c->train.distributed_timeout_s = ParseConfigInt(k, v);
+       }},
       {"train.max_steps",
        [](TrainConfig* c, auto& k, auto& v) { c->train.max_steps = ParseConfigInt(k, v); }},
       {"train.max_consecutive_nonfinite",

@@ -24,6 +24,7 @@ void TrainOptions::Check() const {
   CheckArg(max_minutes >= 0, "train.max_minutes must be non-negative");
   CheckArg(max_consecutive_nonfinite > 0, "train.max_consecutive_nonfinite must be positive");
   CheckArg(log_every > 0, "train.log_every must be positive");
+  CheckArg(distributed_timeout_s > 0, "train.distributed_timeout_s must be positive");
   CheckArg(!out_dir.empty(), "train.out_dir must be set");
   CheckArg(device == "cpu" || device.rfind("cuda", 0) == 0, "train.device must be cpu or cuda[:N]");
 }
@@ -37,6 +38,7 @@ std::string TrainOptions::ToString() const {
   if (!init_weights.empty()) os << " init=" << init_weights;
   if (max_steps > 0) os << " max_steps=" << max_steps;
   if (max_minutes > 0) os << " max_minutes=" << max_minutes;
+  if (distributed_timeout_s != 120) os << " distributed_timeout_s=" << distributed_timeout_s;
   return os.str();
 }
 

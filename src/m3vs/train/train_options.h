@@ -47,6 +47,9 @@ struct TrainOptions {
   std::string out_dir = "runs/m3vs";
   std::string vgg_weights;     // torchvision VGG16 state dict; empty = seeded random VGG16
   std::string device = "cpu";  // "cpu", "cuda", "cuda:N"
+  // Under torchrun: seconds each collective and the rendezvous wait for the other ranks before
+  // this rank stops with an error naming the operation (train/distributed.h).
+  int64_t distributed_timeout_s = 120;
 
   void Check() const;
   std::string ToString() const;
