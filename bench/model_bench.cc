@@ -4,11 +4,16 @@
 #include <benchmark/benchmark.h>
 #include <torch/csrc/autograd/grad_mode.h>
 
+#include <array>
+#include <cstdlib>
 #include <string>
 
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/cost_volume.h"
+#include "m3vs/model/direct_conv3d.h"
+#include "m3vs/model/layers.h"
 #include "m3vs/model/m3vsnet.h"
+#include "m3vs/util/cpu_allocator.h"
 #include "m3vs/util/system.h"
 
 namespace {
@@ -62,6 +67,67 @@ BENCHMARK(BM_CostRegNet)
     ->Args({48, 32, 40, 0})
     ->Args({48, 32, 40, 1})
     ->Args({192, 32, 40, 0})
+    ->Args({192, 128, 160, 0})  // 640x512, D = 192 (M3VS_CONV3D=aten: the oneDNN-only U-Net)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+// The machine's fp32 matrix-multiply rate in this run (2048^3 sgemm), the reference for the
+// layers' GFLOP/s below.
+void BM_Sgemm(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  auto a = at::rand({2048, 2048}), b = at::rand({2048, 2048});
+  for (auto _ : state) benchmark::DoNotOptimize(at::mm(a, b).data_ptr());
+  state.counters["GFLOP/s"] = benchmark::Counter(
+      2.0 * 2048 * 2048 * 2048 * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_Sgemm)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// One stride-1 k3 layer of the U-Net, (1, Cin, D, H, W) -> Cout, through oneDNN (kernel 0:
+// layers' Conv3d with M3VS_CONV3D=aten) or the direct kernel (1: AVX2, 2: AVX-512), which is
+// called here for any Cout so that the comparison covers the wide layers too. slab 1: the
+// depth-slab form inference uses (D + 2 planes in, no padding along D); slab 0: the whole
+// volume with padding 1 (training, and the U-Net's inner layers).
+void BM_Conv3dLayer(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t cin = state.range(0), cout = state.range(1), d = state.range(2), h = state.range(3),
+                w = state.range(4), slab = state.range(5), kernel = state.range(6);
+  const char* names[] = {"aten", "avx2", "avx512"};
+  setenv("M3VS_CONV3D", names[kernel], 1);
+  if (m3vs::model::ToString(m3vs::model::SelectedConv3dKernel()) != names[kernel]) {
+    unsetenv("M3VS_CONV3D");
+    state.SkipWithError("kernel not available on this CPU");
+    return;
+  }
+  torch::InferenceMode guard;
+  auto x = at::rand({1, cin, d + (slab ? 2 : 0), h, w}),
+       weight = at::randn({cout, cin, 3, 3, 3}) * 0.1, bias = at::randn({cout});
+  m3vs::model::DirectConv3dOptions o;
+  o.max_out_channels = cout;
+  o.padding = {slab ? 0 : 1, 1, 1};
+  for (auto _ : state) {
+    auto y = kernel == 0 ? m3vs::model::Conv3d(x, weight, bias, 1, o.padding)
+                         : m3vs::model::DirectConv3d(x, weight, bias, o);
+    benchmark::DoNotOptimize(y.data_ptr());
+  }
+  unsetenv("M3VS_CONV3D");
+  const double flops = 2.0 * 27 * cin * cout * double(d) * h * w;
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.SetLabel(std::string(names[kernel]) + " " + std::to_string(cin) + "->" +
+                 std::to_string(cout) + " " + std::to_string(d) + "x" + std::to_string(h) + "x" +
+                 std::to_string(w) + (slab ? " slab" : " volume"));
+}
+// conv0 as a 16-plane slab (640x512 and DTU size) and as a whole 640x512 volume; prob likewise;
+// then conv2, conv4 and conv6 (whole volumes at 640x512).
+BENCHMARK(BM_Conv3dLayer)
+    ->ArgsProduct({{32}, {8}, {16}, {128}, {160}, {1, 0}, {0, 1, 2}})
+    ->ArgsProduct({{32}, {8}, {16}, {296}, {400}, {1}, {0, 2}})
+    ->ArgsProduct({{32}, {8}, {192}, {128}, {160}, {0}, {0, 2}})
+    ->ArgsProduct({{8}, {1}, {16}, {128}, {160}, {1}, {0, 2}})
+    ->ArgsProduct({{8}, {1}, {192}, {128}, {160}, {0}, {0, 2}})
+    ->ArgsProduct({{16}, {16}, {96}, {64}, {80}, {0}, {0, 2}})
+    ->ArgsProduct({{32}, {32}, {48}, {32}, {40}, {0}, {0, 2}})
+    ->ArgsProduct({{64}, {64}, {24}, {16}, {20}, {0}, {0, 2}})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
@@ -149,4 +215,14 @@ BENCHMARK(BM_Forward)->Args({48, 0})->Args({48, 1})->Unit(benchmark::kMillisecon
 
 }  // namespace
 
-BENCHMARK_MAIN();
+// As the CLI does: LibTorch's large CPU tensors come from m3vs's caching allocator, so neither
+// kernel pays page faults for fresh buffers on every call (oneDNN's reorder buffers otherwise
+// cost it a third of conv0's time here).
+int main(int argc, char** argv) {
+  m3vs::InstallCachingCpuAllocator();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <optional>
 #include <string>
 
 namespace m3vs::testing {
@@ -25,6 +26,19 @@ bool CudaAvailable();
                                     const at::Tensor& expected,
                                     double rtol = 1e-5,
                                     double atol = 1e-6);
+
+// Sets (or, with nullptr, unsets) an environment variable for one scope and restores it after.
+class ScopedEnv {
+ public:
+  ScopedEnv(const char* name, const char* value);
+  ~ScopedEnv();
+  ScopedEnv(const ScopedEnv&) = delete;
+  ScopedEnv& operator=(const ScopedEnv&) = delete;
+
+ private:
+  std::string name_;
+  std::optional<std::string> old_;
+};
 
 }  // namespace m3vs::testing
 

@@ -239,7 +239,7 @@ TEST(ColmapModel, MalformedTextNamesTheLine) {
   EXPECT_EQ(FormatErrorLine([&] { ReadColmapCamerasText(cams); }), 3);
   WriteBytes(cams, "1 PINHOLE 10 10 1 2 3 4\n1 PINHOLE 10 10 1 2 3 4\n");
   EXPECT_EQ(FormatErrorLine([&] { ReadColmapCamerasText(cams); }), 2);  // duplicate id
-  WriteBytes(cams, "1 PINHOLE 18446744073709551615 10 1 2 3 4\n");  // 2^64 - 1 pixels wide
+  WriteBytes(cams, "1 PINHOLE 18446744073709551615 10 1 2 3 4\n");      // 2^64 - 1 pixels wide
   EXPECT_EQ(FormatErrorLine([&] { ReadColmapCamerasText(cams); }), 1);
   WriteBytes(cams, "1 PINHOLE 2147483647 10 1 2 3 4\n");  // the largest side accepted
   EXPECT_EQ(ReadColmapCamerasText(cams).at(1).width, 2147483647u);

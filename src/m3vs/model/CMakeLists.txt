@@ -5,6 +5,7 @@ m3vs_add_module(model TORCH SRCS
   cost_volume.cc
   fused_cost_volume.cc
   fused_cost_volume_kernel.cc
+  direct_conv3d.cc
   cost_regularization.cc
   normal_depth.cc
   normal_depth_release.cc
@@ -15,6 +16,20 @@ m3vs_add_module(model TORCH SRCS
   zip_check.cc
   DEPS m3vs_geometry m3vs_util
 )
+
+# The direct 3-D convolution's SIMD rows: one translation unit per ISA, each with its own -m
+# flags and without the precompiled header (they include no LibTorch); picked at run time.
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND
+   CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  set(_m3vs_dc ${CMAKE_CURRENT_SOURCE_DIR})
+  target_sources(m3vs_model PRIVATE ${_m3vs_dc}/direct_conv3d_avx512.cc ${_m3vs_dc}/direct_conv3d_avx2.cc)
+  set_source_files_properties(${_m3vs_dc}/direct_conv3d_avx512.cc PROPERTIES
+      COMPILE_OPTIONS "-mavx512f;-mavx2;-mfma" SKIP_PRECOMPILE_HEADERS ON)
+  set_source_files_properties(${_m3vs_dc}/direct_conv3d_avx2.cc PROPERTIES
+      COMPILE_OPTIONS "-mavx2;-mfma" SKIP_PRECOMPILE_HEADERS ON)
+  set_source_files_properties(${_m3vs_dc}/direct_conv3d.cc PROPERTIES
+      COMPILE_DEFINITIONS M3VS_HAVE_DIRECT_CONV3D)
+endif()
 m3vs_add_test(model_test TORCH SRCS
   layers_test.cc
   feature_net_test.cc
@@ -25,5 +40,6 @@ m3vs_add_test(model_test TORCH SRCS
   model_file_test.cc
   zip_check_test.cc
   fused_cost_volume_test.cc
+  direct_conv3d_test.cc
   DEPS m3vs_model
 )

@@ -8,6 +8,7 @@
 #include <utility>
 #include <vector>
 
+#include "m3vs/model/direct_conv3d.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
@@ -57,6 +58,23 @@ std::pair<at::Tensor, at::Tensor> FoldBatchNorm(const at::Tensor& weight,
   return {folded.to(like.scalar_type()), bias.to(like.scalar_type())};
 }
 
+// The direct kernel's options for a Conv3d call, and whether it is the faster choice there:
+// stride 1, at most 8 output channels and at most 16 input channels (prob, conv11's parities).
+// oneDNN is as fast or faster on conv0 (32 -> 8) and on every wider or strided layer
+// (BENCHMARKS.md "Direct 3-D convolution").
+DirectConv3dOptions DirectOptions(int64_t stride, at::IntArrayRef padding, bool relu) {
+  DirectConv3dOptions o;
+  o.stride = {stride, stride, stride};
+  o.padding = {padding[0], padding[1], padding[2]};
+  o.relu = relu;
+  o.max_out_channels = 8;
+  return o;
+}
+bool UseDirect(const at::Tensor& x, const at::Tensor& weight, const DirectConv3dOptions& o) {
+  return o.stride == std::array<int64_t, 3>{1, 1, 1} && x.dim() == 5 && x.size(1) <= 16 &&
+         DirectConv3dApplies(x, weight, o);
+}
+
 }  // namespace
 
 bool Inference(const torch::nn::Module& module) {
@@ -66,9 +84,11 @@ bool Inference(const torch::nn::Module& module) {
 namespace {
 
 // Runs the 8 parity convolutions of ConvTranspose3dStride2 and hands each result, y
-// (B, Cout, D, H, W), to emit(a, p, q, y): y holds outputs 2m + (a, p, q) along (D, H, W).
+// (B, Cout, D, H, W), to emit(a, p, q, y): y holds outputs 2m + (a, p, q) along (D, H, W),
+// after ReLU when `relu`.
 template <typename Emit>
-void ForEachParity(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b, Emit emit) {
+void ForEachParity(
+    const at::Tensor& x, const at::Tensor& w, const at::Tensor& b, bool relu, Emit emit) {
   const int64_t size[3] = {x.size(2), x.size(3), x.size(4)};
   // Taps of the (Cout, Cin, 3, 3, 3) correlation kernel read by parity 0 ({1}) and parity 1
   // ({2, 0}) along each axis, as indices into its 27 taps: one gather per parity (and one
@@ -79,7 +99,7 @@ void ForEachParity(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b
   // x[m + 1] = 0 past the end. Every parity reads this one contiguous tensor: along an axis of
   // one tap it computes one plane, row or column too many, which is dropped; a narrowed input
   // would be copied by every convolution instead.
-  const auto padded = at::constant_pad_nd(x, {0, 1, 0, 1, 0, 1});
+  at::Tensor padded;
   for (int64_t a = 0; a < 2; ++a) {
     for (int64_t p = 0; p < 2; ++p) {
       for (int64_t q = 0; q < 2; ++q) {
@@ -95,11 +115,19 @@ void ForEachParity(const at::Tensor& x, const at::Tensor& w, const at::Tensor& b
                                   static_cast<int64_t>(axis_taps[a].size()),
                                   static_cast<int64_t>(axis_taps[p].size()),
                                   static_cast<int64_t>(axis_taps[q].size())});
+        // Few output channels: the direct kernel reads x in place, zeros past its end.
+        auto direct = DirectOptions(1, kNoPadding, relu);
+        direct.out_size = {size[0], size[1], size[2]};
+        if (UseDirect(x, k, direct)) {
+          emit(a, p, q, DirectConv3d(x, k, b, direct));
+          continue;
+        }
+        if (!padded.defined()) padded = at::constant_pad_nd(x, {0, 1, 0, 1, 0, 1});
         auto y = Conv3d(padded, k, b, 1, kNoPadding);
         for (int64_t axis = 0; axis < 3; ++axis) {
           if (y.size(2 + axis) != size[axis]) y = y.narrow(2 + axis, 0, size[axis]);
         }
-        emit(a, p, q, y);
+        emit(a, p, q, relu ? y.relu_() : y);
       }
     }
   }
@@ -131,7 +159,7 @@ at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
   if (x.is_cuda()) return at::conv_transpose3d(x, w, b, 2, 1, 1);
   auto out =
       at::empty({x.size(0), w.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)}, x.options());
-  ForEachParity(x, w, b, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
+  ForEachParity(x, w, b, /*relu=*/false, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
     ParityView(out, a, p, q).copy_(y);
   });
   return out;
@@ -149,8 +177,8 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
     sum.add_(at::conv_transpose3d(x, w, b, 2, 1, 1).relu_());
     return;
   }
-  ForEachParity(x, w, b, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
-    ParityView(sum, a, p, q).add_(y.relu_());
+  ForEachParity(x, w, b, /*relu=*/true, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
+    ParityView(sum, a, p, q).add_(y);
   });
 }
 
@@ -165,6 +193,23 @@ bool AtenUsesReferenceConv(const at::Tensor& x) {
 
 }  // namespace
 
+namespace {
+
+// Conv3d followed by ReLU; the direct kernel fuses the ReLU into its store.
+at::Tensor Conv3dRelu(const at::Tensor& x,
+                      const at::Tensor& weight,
+                      const at::Tensor& bias,
+                      int64_t stride,
+                      at::IntArrayRef padding) {
+  if (padding.size() == 3) {
+    const auto o = DirectOptions(stride, padding, /*relu=*/true);
+    if (UseDirect(x, weight, o)) return DirectConv3d(x, weight, bias, o);
+  }
+  return Conv3d(x, weight, bias, stride, padding).relu_();
+}
+
+}  // namespace
+
 at::Tensor Conv3d(const at::Tensor& x,
                   const at::Tensor& weight,
                   const at::Tensor& bias,
@@ -173,6 +218,10 @@ at::Tensor Conv3d(const at::Tensor& x,
   CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
   CheckShape(weight, {kAnyDim, x.size(1), kAnyDim, kAnyDim, kAnyDim}, "weight");
   CheckArg(padding.size() == 3, "Conv3d: padding needs 3 values");
+  {  // few output channels: the direct kernel (direct_conv3d.h)
+    const auto o = DirectOptions(stride, padding, /*relu=*/false);
+    if (UseDirect(x, weight, o)) return DirectConv3d(x, weight, bias, o);
+  }
   const std::array<int64_t, 3> strides{stride, stride, stride}, ones{1, 1, 1};
   const auto t = x.scalar_type();
   const bool mkldnn = x.device().is_cpu() && at::hasMKLDNN();
@@ -248,7 +297,7 @@ ConvBnReLU3dImpl::ConvBnReLU3dImpl(int64_t in_channels, int64_t out_channels, in
 at::Tensor ConvBnReLU3dImpl::forward(const at::Tensor& x) {
   if (Inference(*this)) {
     auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
-    return Conv3d(x, w, b, stride_, kPadOne).relu_();
+    return Conv3dRelu(x, w, b, stride_, kPadOne);
   }
   auto y = Conv3d(x, Cast(conv->weight, x), {}, stride_, kPadOne);
   return (x.scalar_type() == conv->weight.scalar_type() ? bn(y) : BatchNormCast(y, bn)).relu_();
@@ -258,7 +307,8 @@ at::Tensor ConvBnReLU3dImpl::ForwardDepthSlab(const at::Tensor& x) {
   CheckArg(stride_ == 1 && Inference(*this),
            "ConvBnReLU3d::ForwardDepthSlab: stride-1 inference (eval mode, no autograd) only");
   auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
-  return Conv3dDepthSlab(x, w, b).relu_();
+  const std::array<int64_t, 3> padding{0, 1, 1};
+  return Conv3dRelu(x, w, b, 1, padding);
 }
 
 DeconvBnReLU3dImpl::DeconvBnReLU3dImpl(int64_t in_channels, int64_t out_channels) {

@@ -15,26 +15,15 @@
 #include "m3vs/util/cpu_features.h"
 #include "m3vs/util/errors.h"
 
+#include "tests/testing.h"
+
 namespace m3vs::model {
 namespace {
 
 // Sets M3VS_CPU_BF16 for one scope and restores the previous value.
-class ScopedBf16Override {
+class ScopedBf16Override : public m3vs::testing::ScopedEnv {
  public:
-  explicit ScopedBf16Override(const char* value) {
-    if (const char* old = std::getenv("M3VS_CPU_BF16")) old_ = old;
-    setenv("M3VS_CPU_BF16", value, 1);
-  }
-  ~ScopedBf16Override() {
-    if (old_) {
-      setenv("M3VS_CPU_BF16", old_->c_str(), 1);
-    } else {
-      unsetenv("M3VS_CPU_BF16");
-    }
-  }
-
- private:
-  std::optional<std::string> old_;
+  explicit ScopedBf16Override(const char* value) : ScopedEnv("M3VS_CPU_BF16", value) {}
 };
 
 TEST(PrecisionTest, ParseAndToStringRoundTrip) {

@@ -146,9 +146,8 @@ TEST(TrainConfig, AppliesKeysAndRejectsUnknownOnes) {
                    &c);
   EXPECT_EQ(c.train.lr.milestones, (std::vector<int>{2, 4}));
   EXPECT_EQ(c.train.distributed_timeout_s, 7);
-  EXPECT_THROW(
-      ApplyTrainConfig({{"data.root", "/d"}, {"train.distributed_timeout_s", "0"}}, &c),
-      InvalidArgument);
+  EXPECT_THROW(ApplyTrainConfig({{"data.root", "/d"}, {"train.distributed_timeout_s", "0"}}, &c),
+               InvalidArgument);
   EXPECT_EQ(c.train.mode, TrainMode::kSupervised);
   EXPECT_EQ(c.model.feature_net, model::FeatureNetKind::kPlain);
   EXPECT_FALSE(c.loss.ssim.enabled);

@@ -1,0 +1,218 @@
+// DirectConv3d (direct_conv3d.h): checks, weight packing and threading; the SIMD rows are in
+// direct_conv3d_kernel_impl.h, compiled once per ISA.
+#include "m3vs/model/direct_conv3d.h"
+
+#include <ATen/ATen.h>
+#include <ATen/Parallel.h>
+#include <c10/core/GradMode.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cstdlib>
+#include <vector>
+
+#include "m3vs/model/direct_conv3d_kernel.h"
+#include "m3vs/util/errors.h"
+#include "m3vs/util/logging.h"
+
+namespace m3vs::model {
+namespace {
+
+bool HostHas(Conv3dKernel kernel) {
+#if defined(M3VS_HAVE_DIRECT_CONV3D)
+  switch (kernel) {
+    case Conv3dKernel::kAvx512:
+      return __builtin_cpu_supports("avx512f");
+    case Conv3dKernel::kAvx2:
+      return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    case Conv3dKernel::kAten:
+      return true;
+  }
+#endif
+  return kernel == Conv3dKernel::kAten;
+}
+
+// Output size along `axis` (0: D, 1: H, 2: W).
+int64_t OutSize(const at::Tensor& x,
+                const at::Tensor& weight,
+                const DirectConv3dOptions& o,
+                int axis) {
+  if (o.out_size[axis] >= 0) return o.out_size[axis];
+  return (x.size(2 + axis) + 2 * o.padding[axis] - weight.size(2 + axis)) / o.stride[axis] + 1;
+}
+
+Conv3dKernel BestHostKernel() {
+  if (HostHas(Conv3dKernel::kAvx512)) return Conv3dKernel::kAvx512;
+  if (HostHas(Conv3dKernel::kAvx2)) return Conv3dKernel::kAvx2;
+  return Conv3dKernel::kAten;
+}
+
+}  // namespace
+
+std::string ToString(Conv3dKernel kernel) {
+  switch (kernel) {
+    case Conv3dKernel::kAten:
+      return "aten";
+    case Conv3dKernel::kAvx2:
+      return "avx2";
+    case Conv3dKernel::kAvx512:
+      return "avx512";
+  }
+  return "?";
+}
+
+Conv3dKernel SelectedConv3dKernel() {
+  const char* env = std::getenv("M3VS_CONV3D");
+  if (env == nullptr || *env == '\0') return BestHostKernel();
+  const std::string v(env);
+  Conv3dKernel asked = Conv3dKernel::kAten;
+  if (v == "avx512") {
+    asked = Conv3dKernel::kAvx512;
+  } else if (v == "avx2") {
+    asked = Conv3dKernel::kAvx2;
+  } else if (v != "aten") {
+    static std::atomic<bool> warned{false};
+    if (!warned.exchange(true)) {
+      LogWarning("M3VS_CONV3D='" + v + "' ignored (expected aten, avx2 or avx512)");
+    }
+    return BestHostKernel();
+  }
+  if (HostHas(asked)) return asked;
+  static std::atomic<bool> warned_missing{false};
+  if (!warned_missing.exchange(true)) {
+    LogWarning("M3VS_CONV3D=" + v + ": this CPU lacks it; using " + ToString(BestHostKernel()));
+  }
+  return BestHostKernel();
+}
+
+bool DirectConv3dApplies(const at::Tensor& x,
+                         const at::Tensor& weight,
+                         const DirectConv3dOptions& options) {
+  if (c10::GradMode::is_enabled() || SelectedConv3dKernel() == Conv3dKernel::kAten) return false;
+  if (!x.defined() || !weight.defined() || x.dim() != 5 || weight.dim() != 5) return false;
+  if (!x.device().is_cpu() || !weight.device().is_cpu() || x.scalar_type() != at::kFloat ||
+      weight.scalar_type() != at::kFloat || x.is_mkldnn()) {
+    return false;
+  }
+  if (x.stride(4) != 1 || weight.size(1) != x.size(1) || weight.size(0) < 1 ||
+      weight.size(0) > options.max_out_channels) {
+    return false;
+  }
+  for (int axis = 0; axis < 3; ++axis) {
+    const int64_t k = weight.size(2 + axis), pad = options.padding[axis], s = options.stride[axis];
+    if (k < 1 || k > 3 || pad < 0 || pad > 2 || (s != 1 && s != 2)) return false;
+    if (x.size(2 + axis) + 2 * pad < k || OutSize(x, weight, options, axis) < 1) return false;
+  }
+  return options.stride[2] == 1 || x.size(4) % 2 == 0;
+}
+
+at::Tensor DirectConv3d(const at::Tensor& x,
+                        const at::Tensor& weight,
+                        const at::Tensor& bias,
+                        const DirectConv3dOptions& options) {
+  CheckArg(DirectConv3dApplies(x, weight, options),
+           "DirectConv3d: not applicable (CPU float32 x (B, Cin, D, H, W) with contiguous rows, "
+           "weight (Cout <= " +
+               std::to_string(options.max_out_channels) +
+               ", Cin, k <= 3, ...), padding <= 2, no autograd, a SIMD kernel selected)");
+  const int64_t cout = weight.size(0), cin = weight.size(1);
+  CheckArg(!bias.defined() || (bias.dim() == 1 && bias.size(0) == cout),
+           "DirectConv3d: bias must be (Cout)");
+  // Stride 2 along W: each row as [even | odd] halves, so that every tap reads unit strides.
+  const int64_t width = x.size(4), pw = options.padding[2];
+  const at::Tensor in = options.stride[2] == 1
+                            ? x
+                            : x.reshape({x.size(0), cin, x.size(2), x.size(3), width / 2, 2})
+                                  .transpose(4, 5)
+                                  .contiguous()
+                                  .view(x.sizes());
+  direct_conv::Problem p;
+  p.x = in.data_ptr<float>();
+  p.x_b = in.stride(0);
+  p.x_c = in.stride(1);
+  p.x_d = in.stride(2);
+  p.x_h = in.stride(3);
+  p.batch = x.size(0);
+  p.cin = cin;
+  p.din = x.size(2);
+  p.hin = x.size(3);
+  p.kd = static_cast<int>(weight.size(2));
+  p.kh = static_cast<int>(weight.size(3));
+  p.kw = static_cast<int>(weight.size(4));
+  p.pd = static_cast<int>(options.padding[0]);
+  p.ph = static_cast<int>(options.padding[1]);
+  p.sd = static_cast<int>(options.stride[0]);
+  p.sh = static_cast<int>(options.stride[1]);
+  p.row_width = options.stride[2] == 1 ? width : width / 2;
+  for (int k = 0; k < p.kw; ++k) {
+    const int64_t e = k - pw;  // input index of tap k for output 0, before the stride
+    if (options.stride[2] == 1) {
+      p.tap_shift[k] = e;
+    } else {  // input 2 w + e: half (e mod 2), index w + floor(e / 2) in it
+      const int64_t parity = ((e % 2) + 2) % 2;
+      p.tap_offset[k] = parity * (width / 2);
+      p.tap_shift[k] = (e - parity) / 2;
+    }
+  }
+  p.shift_lo = p.tap_shift[0];
+  p.shift_hi = p.tap_shift[0];
+  for (int k = 1; k < p.kw; ++k) {
+    p.shift_lo = std::min(p.shift_lo, p.tap_shift[k]);
+    p.shift_hi = std::max(p.shift_hi, p.tap_shift[k]);
+  }
+  p.taps_k3 = p.kw == 3 && options.stride[2] == 1 && pw == 1;
+  int64_t out[3];
+  for (int axis = 0; axis < 3; ++axis) out[axis] = OutSize(x, weight, options, axis);
+  // Output-channel blocks of 8, then 4, 2, 1; each block's weights as [ic][i][j][k][o].
+  std::vector<int64_t> oc0, offset;
+  std::vector<int> size;
+  std::vector<at::Tensor> packed;
+  int64_t at_channel = 0, at_offset = 0;
+  const auto w = weight.contiguous();
+  for (int block = direct_conv::kMaxBlock; block >= 1; block /= 2) {
+    while (cout - at_channel >= block) {
+      auto part = w.narrow(0, at_channel, block).permute({1, 2, 3, 4, 0}).contiguous().view(-1);
+      oc0.push_back(at_channel);
+      size.push_back(block);
+      offset.push_back(at_offset);
+      at_offset += part.numel();
+      at_channel += block;
+      packed.push_back(std::move(part));
+    }
+  }
+  const auto weights = at::cat(packed);
+  const auto bias_f = bias.defined() ? bias.to(at::kFloat).contiguous() : at::Tensor();
+  auto y = at::empty({p.batch, cout, out[0], out[1], out[2]}, x.options());
+  p.nblocks = static_cast<int>(oc0.size());
+  p.block_oc0 = oc0.data();
+  p.block_size = size.data();
+  p.block_offset = offset.data();
+  p.weights = weights.data_ptr<float>();
+  p.bias = bias_f.defined() ? bias_f.data_ptr<float>() : nullptr;
+  p.relu = options.relu;
+  p.y = y.data_ptr<float>();
+  p.cout = cout;
+  p.dout = out[0];
+  p.hout = out[1];
+  p.wout = out[2];
+  // Cache tiles (measured, BENCHMARKS.md "Direct 3-D convolution"): where the input rows that
+  // one output row's taps read fit in 256 KB (a share of L2), whole planes, each thread taking
+  // a range of d and reusing rows from h to h + 1; wider rows (DTU size) in tiles of 96 x 1
+  // outputs, each thread sweeping d through one tile.
+  const int64_t row_bytes = (width + p.kw) * int64_t{sizeof(float)};
+  if (p.kd * p.kh * cin * row_bytes <= (256 << 10)) {
+    p.tile_w = (out[2] + 95) / 96 * 96;
+    p.tile_h = out[1];
+  } else {
+    p.tile_w = 96;
+    p.tile_h = 1;
+  }
+#if defined(M3VS_HAVE_DIRECT_CONV3D)
+  const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::RunRowsAvx512
+                                                                   : direct_conv::RunRowsAvx2;
+  at::parallel_for(0, p.Items(), 1, [&](int64_t begin, int64_t end) { run(p, begin, end); });
+#endif
+  return y;
+}
+
+}  // namespace m3vs::model

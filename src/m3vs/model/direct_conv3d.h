@@ -1,0 +1,57 @@
+// A direct (no im2col, no layout reorder) 3-D convolution for the U-Net's layers with few output
+// channels (conv0's 32 -> 8, prob's 8 -> 1, the parity convolutions of conv11), where oneDNN
+// pads the output channels to its 16-lane block. float32 on x86-64 CPUs with AVX-512F or
+// AVX2 + FMA, chosen at run time; values only (inference). Design in docs/model.md.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <array>
+#include <cstdint>
+#include <string>
+
+namespace m3vs::model {
+
+// Which implementation a stride-1 float32 CPU convolution with few output channels uses.
+enum class Conv3dKernel { kAten, kAvx2, kAvx512 };
+std::string ToString(Conv3dKernel kernel);
+
+// The host's best kernel: kAvx512 where the CPU has AVX-512F, else kAvx2 where it has AVX2 and
+// FMA, else kAten. The environment variable M3VS_CONV3D=aten|avx2|avx512 overrides it (read on
+// every call; a choice the CPU lacks falls back to the best it has, with one warning), so tests
+// and benchmarks can compare the kernels on one machine.
+Conv3dKernel SelectedConv3dKernel();
+
+struct DirectConv3dOptions {
+  std::array<int64_t, 3> stride{1, 1, 1};   // along D, H, W: 1 or 2 (2 along W: W even)
+  std::array<int64_t, 3> padding{1, 1, 1};  // zeros before the first input along D, H, W
+  // Output size along D, H, W; -1: (input + 2 * padding - kernel) / stride + 1 (symmetric
+  // padding). Larger sizes read zeros past the input's end (the transposed convolution's
+  // parities).
+  std::array<int64_t, 3> out_size{-1, -1, -1};
+  bool relu = false;  // y = max(y, 0), fused into the store
+  // Applies to output-channel counts up to this many. The kernel computes any count (blocks of
+  // 8, 4, 2, 1); layers.cc's Conv3d asks for 8, where it beats oneDNN (BENCHMARKS.md).
+  int64_t max_out_channels = 16;
+};
+
+// Whether DirectConv3d computes this call: a CPU float32 x (B, Cin, D, H, W) whose rows are
+// contiguous, weight (Cout, Cin, kD, kH, kW) float32 with 1 <= k <= 3 and Cout <=
+// options.max_out_channels, strides 1 or 2 (W even for 2 along W), padding in [0, 2], no
+// autograd recording, and a kernel other than kAten selected.
+bool DirectConv3dApplies(const at::Tensor& x,
+                         const at::Tensor& weight,
+                         const DirectConv3dOptions& options);
+
+// y[b, o, d, h, w] = bias[o] + sum_{c, i, j, k} weight[o, c, i, j, k] *
+//   x[b, c, sD d - pD + i, sH h - pH + j, sW w - pW + k], zero outside x; then ReLU if asked.
+// Stride 2 along W first copies x with each row split into its even and odd halves (one pass),
+// so that every tap still reads unit-stride vectors.
+//   x (B, Cin, D, H, W), weight (Cout, Cin, kD, kH, kW), bias (Cout) or undefined
+//   -> (B, Cout, D', H', W') contiguous float32. Throws InvalidArgument where it does not apply.
+at::Tensor DirectConv3d(const at::Tensor& x,
+                        const at::Tensor& weight,
+                        const at::Tensor& bias,
+                        const DirectConv3dOptions& options = {});
+
+}  // namespace m3vs::model

@@ -1,0 +1,57 @@
+// The SIMD body of DirectConv3d (direct_conv3d.h): raw pointers only, no LibTorch, so that each
+// ISA's translation unit (direct_conv3d_avx512.cc, direct_conv3d_avx2.cc) is compiled with its
+// own -m flags and without the precompiled header. Internal to the model module.
+#pragma once
+
+#include <cstdint>
+
+namespace m3vs::model::direct_conv {
+
+// At most this many output channels per block: 8 accumulating channels x 3 vectors of 16 lanes
+// are 24 of AVX-512's 32 registers.
+constexpr int kMaxBlock = 8;
+
+// One correlation y = bias + sum_{ic, i, j, k} w[o, ic, i, j, k] x[ic, sd d - pd + i,
+// sh h - ph + j, sw w - pw + k] (zero outside x), optionally followed by ReLU, float32.
+// Along W the kernel reads unit-stride vectors: tap k of output w reads x's row at
+// tap_offset[k] + w + tap_shift[k], valid while 0 <= w + tap_shift[k] < row_width. Stride 1:
+// offset 0, shift k - pw, width Win. Stride 2: the caller splits each row into its even and odd
+// halves ([x[0], x[2], ... | x[1], x[3], ...]), and tap k reads the half of parity (k - pw) mod 2.
+struct Problem {
+  const float* x = nullptr;                    // (B, Cin, Din, Hin, Win), rows contiguous
+  int64_t x_b = 0, x_c = 0, x_d = 0, x_h = 0;  // x's strides in elements (W's is 1)
+  int64_t batch = 0, cin = 0, din = 0, hin = 0;
+  int kd = 3, kh = 3, kw = 3;  // taps along D, H, W (1 to 3)
+  int pd = 1, ph = 1;          // zero padding before the first input along D, H
+  int sd = 1, sh = 1;          // strides along D, H
+  int64_t tap_offset[3] = {0, 0, 0}, tap_shift[3] = {-1, 0, 1};
+  int64_t row_width = 0;
+  int64_t shift_lo = -1, shift_hi = 1;  // min and max of tap_shift over the kw taps
+  bool taps_k3 = false;  // kw = 3 reading inputs w - 1, w, w + 1 of one row (stride 1, pw 1)
+  // Output channels in blocks: block n covers channels [block_oc0[n], + block_size[n]) and its
+  // weights are packed at weights + block_offset[n] as [ic][i][j][k][o] (o fastest).
+  int nblocks = 0;
+  const int64_t* block_oc0 = nullptr;
+  const int* block_size = nullptr;  // 8, 4, 2 or 1
+  const int64_t* block_offset = nullptr;
+  const float* weights = nullptr;
+  const float* bias = nullptr;  // (Cout) or nullptr
+  bool relu = false;
+  float* y = nullptr;  // (B, Cout, Dout, Hout, Wout), contiguous
+  int64_t cout = 0, dout = 0, hout = 0, wout = 0;
+
+  // Cache tiles: a work item is the outputs [w0, w0 + tile_w) x [h0, h0 + tile_h) of one plane
+  // d, every block; items run d fastest, so a thread sweeps the planes of one tile while the
+  // input rows its taps share stay in cache (tile_w a multiple of 96: whole runs of vectors).
+  int64_t tile_w = 96, tile_h = 8;
+  int64_t TilesW() const { return (wout + tile_w - 1) / tile_w; }
+  int64_t TilesH() const { return (hout + tile_h - 1) / tile_h; }
+  // Item r = ((b * TilesW() + tw) * TilesH() + th) * dout + d.
+  int64_t Items() const { return batch * TilesW() * TilesH() * dout; }
+};
+
+// Computes work items [begin, end) of p. One function per ISA; call only where the CPU has it.
+void RunRowsAvx512(const Problem& p, int64_t begin, int64_t end);
+void RunRowsAvx2(const Problem& p, int64_t begin, int64_t end);
+
+}  // namespace m3vs::model::direct_conv

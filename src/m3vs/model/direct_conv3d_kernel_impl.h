@@ -1,0 +1,303 @@
+// The body of DirectConv3d's row kernel, included once per ISA by direct_conv3d_avx512.cc and
+// direct_conv3d_avx2.cc after they define M3VS_DIRECT_CONV_AVX512 or M3VS_DIRECT_CONV_AVX2.
+// Everything here has internal linkage, so the two ISAs' copies never meet at link time, and it
+// calls nothing from the standard library (an inline function compiled for AVX-512 here could
+// otherwise be the one the linker keeps for generic code).
+//
+// Design (docs/model.md "Direct 3-D convolution"): each call computes one output row
+// (b, d, h) of a block of up to 8 output channels, in runs of WV vectors along W. The
+// accumulators, OCB x WV vectors, stay in registers over the whole reduction (Cin x taps); each
+// tap loads WV input vectors (shifted by the tap) and multiplies them by OCB broadcast weights.
+// Zero padding and the row ends are masked loads and stores, so the input is read in place and
+// never copied or padded. oneDNN instead pads the 8 output channels of conv0 to its 16-lane
+// block and runs at a third of this machine's sgemm rate (BENCHMARKS.md).
+#pragma once
+
+#include <immintrin.h>
+
+// GCC 12 reports its own _mm512_undefined_ps() idiom (inside _mm512_max_ps) as maybe unused.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+
+#include <cstdint>
+
+#include "m3vs/model/direct_conv3d_kernel.h"
+
+#define M3VS_DC_INLINE inline __attribute__((always_inline))
+#define M3VS_DC_UNROLL _Pragma("GCC unroll 8")
+
+namespace m3vs::model::direct_conv {
+namespace {
+
+#if defined(M3VS_DIRECT_CONV_AVX512)
+struct Isa {
+  using V = __m512;
+  using M = __mmask16;
+  static constexpr int kLanes = 16;
+  // Vectors per run for a block of `ocb` channels: ocb x WV accumulators + WV inputs <= 32.
+  static constexpr int Runs(int ocb) { return ocb >= 8 ? 3 : 6; }
+  static M3VS_DC_INLINE V Zero() { return _mm512_setzero_ps(); }
+  static M3VS_DC_INLINE V Set1(float a) { return _mm512_set1_ps(a); }
+  static M3VS_DC_INLINE V Load(const float* p) { return _mm512_loadu_ps(p); }
+  static M3VS_DC_INLINE V MaskLoad(const float* p, M m) { return _mm512_maskz_loadu_ps(m, p); }
+  static M3VS_DC_INLINE V Fma(V a, V b, V c) { return _mm512_fmadd_ps(a, b, c); }
+  static M3VS_DC_INLINE V Relu(V a) { return _mm512_max_ps(a, Zero()); }
+  static M3VS_DC_INLINE void Store(float* p, V a) { _mm512_storeu_ps(p, a); }
+  static M3VS_DC_INLINE void MaskStore(float* p, M m, V a) { _mm512_mask_storeu_ps(p, m, a); }
+  // Lanes shift + l of the concatenation lo:hi (lo first), l = 0 .. 15.
+  static constexpr bool kAlign = true;
+  template <int kShift>
+  static M3VS_DC_INLINE V AlignRight(V hi, V lo) {
+    return _mm512_castsi512_ps(
+        _mm512_alignr_epi32(_mm512_castps_si512(hi), _mm512_castps_si512(lo), kShift));
+  }
+  // Lanes l with lo <= l < hi.
+  static M3VS_DC_INLINE M Mask(int64_t lo, int64_t hi) {
+    lo = lo < 0 ? 0 : lo;
+    hi = hi > kLanes ? kLanes : hi;
+    if (hi <= lo) return 0;
+    const uint32_t upto_hi = (1u << hi) - 1u, below_lo = (1u << lo) - 1u;
+    return static_cast<M>(upto_hi & ~below_lo);
+  }
+};
+#elif defined(M3VS_DIRECT_CONV_AVX2)
+struct Isa {
+  using V = __m256;
+  using M = __m256i;
+  static constexpr int kLanes = 8;
+  // 16 registers: ocb x WV accumulators + WV inputs + one broadcast.
+  static constexpr int Runs(int ocb) { return ocb >= 8 ? 1 : ocb >= 4 ? 2 : 4; }
+  static M3VS_DC_INLINE V Zero() { return _mm256_setzero_ps(); }
+  static M3VS_DC_INLINE V Set1(float a) { return _mm256_set1_ps(a); }
+  static M3VS_DC_INLINE V Load(const float* p) { return _mm256_loadu_ps(p); }
+  static M3VS_DC_INLINE V MaskLoad(const float* p, M m) { return _mm256_maskload_ps(p, m); }
+  static M3VS_DC_INLINE V Fma(V a, V b, V c) { return _mm256_fmadd_ps(a, b, c); }
+  static M3VS_DC_INLINE V Relu(V a) { return _mm256_max_ps(a, Zero()); }
+  static M3VS_DC_INLINE void Store(float* p, V a) { _mm256_storeu_ps(p, a); }
+  static M3VS_DC_INLINE void MaskStore(float* p, M m, V a) { _mm256_maskstore_ps(p, m, a); }
+  // No cheap whole-register lane shift in AVX2: the three taps load their own vectors.
+  static constexpr bool kAlign = false;
+  template <int kShift>
+  static M3VS_DC_INLINE V AlignRight(V, V lo) {
+    return lo;
+  }
+  static M3VS_DC_INLINE M Mask(int64_t lo, int64_t hi) {
+    lo = lo < 0 ? 0 : (lo > kLanes ? kLanes : lo);
+    hi = hi < 0 ? 0 : (hi > kLanes ? kLanes : hi);
+    const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    const __m256i ge_lo = _mm256_cmpgt_epi32(lane, _mm256_set1_epi32(static_cast<int>(lo) - 1));
+    const __m256i lt_hi = _mm256_cmpgt_epi32(_mm256_set1_epi32(static_cast<int>(hi)), lane);
+    return _mm256_and_si256(ge_lo, lt_hi);
+  }
+};
+#else
+#error "define M3VS_DIRECT_CONV_AVX512 or M3VS_DIRECT_CONV_AVX2 before including this file"
+#endif
+
+constexpr int kL = Isa::kLanes;
+
+// One run of WV vectors of a block of OCB channels: outputs w0 .. w0 + WV * kL - 1 of row
+// (d, h). x: batch b's input; w: the block's packed weights [ic][i][j][k][o]; bias: the block's
+// first channel's bias or nullptr; y: output (b, oc0, d, h, 0); yc: y's channel stride.
+// kMasked: some lane of the run reads outside the input row or writes past wout.
+// kShifted (Problem::taps_k3): the three taps along W read one set of WV + 2 vectors, loaded at
+// multiples of the lanes from w0 - kL, and shifted by one lane either way in registers
+// (AlignRight), instead of two thirds of the loads straddling cache lines.
+template <int OCB, int WV, bool kMasked, bool kShifted>
+M3VS_DC_INLINE void Run(const Problem& p,
+                        const float* x,
+                        const float* w,
+                        const float* bias,
+                        float* y,
+                        int64_t yc,
+                        int64_t d,
+                        int64_t h,
+                        int64_t w0) {
+  typename Isa::V acc[OCB][WV];
+  M3VS_DC_UNROLL
+  for (int o = 0; o < OCB; ++o) {
+    const typename Isa::V init = bias ? Isa::Set1(bias[o]) : Isa::Zero();
+    M3VS_DC_UNROLL
+    for (int v = 0; v < WV; ++v) acc[o][v] = init;
+  }
+  // mask[k][v]: lanes of vector v whose input w0 + v kL + l + tap_shift[k] lies in
+  // [0, row_width) and whose output lies below wout.
+  typename Isa::M mask[3][WV];
+  typename Isa::M amask[WV + 2];  // kShifted: lanes of a[u] inside [0, row_width)
+  if constexpr (kMasked && kShifted) {
+    M3VS_DC_UNROLL
+    for (int u = 0; u < WV + 2; ++u) {
+      const int64_t s = w0 + (u - 1) * kL;
+      amask[u] = Isa::Mask(-s, p.row_width - s);
+    }
+  } else if constexpr (kMasked) {
+    for (int k = 0; k < p.kw; ++k) {
+      M3VS_DC_UNROLL
+      for (int v = 0; v < WV; ++v) {
+        const int64_t s = w0 + v * kL + p.tap_shift[k], out_end = p.wout - w0 - v * kL;
+        const int64_t in_end = p.row_width - s;
+        mask[k][v] = Isa::Mask(-s, in_end < out_end ? in_end : out_end);
+      }
+    }
+  }
+  const int taps = p.kd * p.kh * p.kw;
+  for (int64_t ic = 0; ic < p.cin; ++ic) {
+    const float* xc = x + ic * p.x_c;
+    const float* wc = w + ic * taps * OCB;
+    for (int i = 0; i < p.kd; ++i) {
+      const int64_t id = d * p.sd + i - p.pd;
+      if (id < 0 || id >= p.din) continue;
+      for (int j = 0; j < p.kh; ++j) {
+        const int64_t ih = h * p.sh + j - p.ph;
+        if (ih < 0 || ih >= p.hin) continue;
+        const float* row = xc + id * p.x_d + ih * p.x_h + w0;
+        const float* wt = wc + (i * p.kh + j) * p.kw * OCB;
+        if constexpr (kShifted) {
+          typename Isa::V a[WV + 2];  // a[u]: inputs w0 + (u - 1) kL ...
+          M3VS_DC_UNROLL
+          for (int u = 0; u < WV + 2; ++u) {
+            if constexpr (kMasked) {
+              a[u] = Isa::MaskLoad(row + (u - 1) * kL, amask[u]);
+            } else {
+              a[u] = Isa::Load(row + (u - 1) * kL);
+            }
+          }
+          M3VS_DC_UNROLL
+          for (int o = 0; o < OCB; ++o) {  // tap 1: inputs w
+            const typename Isa::V wb = Isa::Set1(wt[OCB + o]);
+            M3VS_DC_UNROLL
+            for (int v = 0; v < WV; ++v) acc[o][v] = Isa::Fma(a[v + 1], wb, acc[o][v]);
+          }
+          typename Isa::V s[WV];
+          M3VS_DC_UNROLL
+          for (int v = 0; v < WV; ++v) s[v] = Isa::template AlignRight<kL - 1>(a[v + 1], a[v]);
+          M3VS_DC_UNROLL
+          for (int o = 0; o < OCB; ++o) {  // tap 0: inputs w - 1
+            const typename Isa::V wb = Isa::Set1(wt[o]);
+            M3VS_DC_UNROLL
+            for (int v = 0; v < WV; ++v) acc[o][v] = Isa::Fma(s[v], wb, acc[o][v]);
+          }
+          M3VS_DC_UNROLL
+          for (int v = 0; v < WV; ++v) s[v] = Isa::template AlignRight<1>(a[v + 2], a[v + 1]);
+          M3VS_DC_UNROLL
+          for (int o = 0; o < OCB; ++o) {  // tap 2: inputs w + 1
+            const typename Isa::V wb = Isa::Set1(wt[2 * OCB + o]);
+            M3VS_DC_UNROLL
+            for (int v = 0; v < WV; ++v) acc[o][v] = Isa::Fma(s[v], wb, acc[o][v]);
+          }
+          continue;
+        }
+        for (int k = 0; k < p.kw; ++k) {
+          // Lane 0 of vector 0 of tap k; masked lanes never load.
+          const float* tap = row + p.tap_offset[k] + p.tap_shift[k];
+          typename Isa::V in[WV];
+          M3VS_DC_UNROLL
+          for (int v = 0; v < WV; ++v) {
+            if constexpr (kMasked) {
+              in[v] = Isa::MaskLoad(tap + v * kL, mask[k][v]);
+            } else {
+              in[v] = Isa::Load(tap + v * kL);
+            }
+          }
+          M3VS_DC_UNROLL
+          for (int o = 0; o < OCB; ++o) {
+            const typename Isa::V wb = Isa::Set1(wt[k * OCB + o]);
+            M3VS_DC_UNROLL
+            for (int v = 0; v < WV; ++v) acc[o][v] = Isa::Fma(in[v], wb, acc[o][v]);
+          }
+        }
+      }
+    }
+  }
+  M3VS_DC_UNROLL
+  for (int o = 0; o < OCB; ++o) {
+    M3VS_DC_UNROLL
+    for (int v = 0; v < WV; ++v) {
+      const typename Isa::V r = p.relu ? Isa::Relu(acc[o][v]) : acc[o][v];
+      float* dst = y + o * yc + w0 + v * kL;
+      if (!kMasked || w0 + (v + 1) * kL <= p.wout) {
+        Isa::Store(dst, r);
+      } else {
+        Isa::MaskStore(dst, Isa::Mask(0, p.wout - w0 - v * kL), r);
+      }
+    }
+  }
+}
+
+template <int OCB, int WV>
+M3VS_DC_INLINE void RunAny(const Problem& p,
+                           const float* x,
+                           const float* w,
+                           const float* bias,
+                           float* y,
+                           int64_t yc,
+                           int64_t d,
+                           int64_t h,
+                           int64_t w0) {
+  if (Isa::kAlign && p.taps_k3) {  // whole vectors from w0 - kL to w0 + (WV + 1) kL
+    if (w0 - kL >= 0 && w0 + (WV + 1) * kL <= p.row_width && w0 + WV * kL <= p.wout) {
+      Run<OCB, WV, false, true>(p, x, w, bias, y, yc, d, h, w0);
+    } else {
+      Run<OCB, WV, true, true>(p, x, w, bias, y, yc, d, h, w0);
+    }
+    return;
+  }
+  // Unmasked only when every lane reads inside the row and writes below wout.
+  const bool inside =
+      w0 + p.shift_lo >= 0 && w0 + WV * kL - 1 + p.shift_hi < p.row_width && w0 + WV * kL <= p.wout;
+  if (inside) {
+    Run<OCB, WV, false, false>(p, x, w, bias, y, yc, d, h, w0);
+  } else {
+    Run<OCB, WV, true, false>(p, x, w, bias, y, yc, d, h, w0);
+  }
+}
+
+// Outputs [w_begin, w_end) of row (b, d, h) of block n (w_begin a multiple of the lanes): runs of
+// Runs(OCB) vectors, then single vectors.
+template <int OCB>
+void Row(const Problem& p, int n, int64_t b, int64_t d, int64_t h, int64_t w_begin, int64_t w_end) {
+  constexpr int kRun = Isa::Runs(OCB);
+  const float* x = p.x + b * p.x_b;
+  const float* w = p.weights + p.block_offset[n];
+  const int64_t oc0 = p.block_oc0[n];
+  const float* bias = p.bias ? p.bias + oc0 : nullptr;
+  const int64_t yc = p.dout * p.hout * p.wout;
+  float* y = p.y + b * p.cout * yc + oc0 * yc + (d * p.hout + h) * p.wout;
+  const int64_t vectors = (w_end + kL - 1) / kL;
+  int64_t v = w_begin / kL;
+  for (; v + kRun <= vectors; v += kRun) RunAny<OCB, kRun>(p, x, w, bias, y, yc, d, h, v * kL);
+  for (; v < vectors; ++v) RunAny<OCB, 1>(p, x, w, bias, y, yc, d, h, v * kL);
+}
+
+// Work items [begin, end) (Problem::Items): one tile of one plane each, every block.
+void RunRows(const Problem& p, int64_t begin, int64_t end) {
+  const int64_t tiles_w = p.TilesW(), tiles_h = p.TilesH();
+  for (int64_t r = begin; r < end; ++r) {
+    const int64_t d = r % p.dout, th = (r / p.dout) % tiles_h;
+    const int64_t tw = (r / (p.dout * tiles_h)) % tiles_w, b = r / (p.dout * tiles_h * tiles_w);
+    const int64_t w0 = tw * p.tile_w, w1 = w0 + p.tile_w < p.wout ? w0 + p.tile_w : p.wout;
+    const int64_t h1 = (th + 1) * p.tile_h < p.hout ? (th + 1) * p.tile_h : p.hout;
+    for (int64_t h = th * p.tile_h; h < h1; ++h) {
+      for (int n = 0; n < p.nblocks; ++n) {
+        switch (p.block_size[n]) {
+          case 8:
+            Row<8>(p, n, b, d, h, w0, w1);
+            break;
+          case 4:
+            Row<4>(p, n, b, d, h, w0, w1);
+            break;
+          case 2:
+            Row<2>(p, n, b, d, h, w0, w1);
+            break;
+          default:
+            Row<1>(p, n, b, d, h, w0, w1);
+            break;
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace m3vs::model::direct_conv
