@@ -85,6 +85,26 @@ Conv3dKernel SelectedConv3dKernel() {
   return BestHostKernel();
 }
 
+void DirectConv3dOptions::Check() const {
+  for (int axis = 0; axis < 3; ++axis) {
+    CheckArg(stride[axis] == 1 || stride[axis] == 2, "DirectConv3dOptions: strides must be 1 or 2");
+    CheckArg(padding[axis] >= 0 && padding[axis] <= 2,
+             "DirectConv3dOptions: padding must be in [0, 2]");
+    CheckArg(out_size[axis] >= -1, "DirectConv3dOptions: out_size must be -1 (auto) or >= 0");
+  }
+  CheckArg(max_out_channels >= 1, "DirectConv3dOptions: max_out_channels must be >= 1");
+}
+
+std::string DirectConv3dOptions::ToString() const {
+  auto triple = [](const std::array<int64_t, 3>& v) {
+    return "(" + std::to_string(v[0]) + "," + std::to_string(v[1]) + "," + std::to_string(v[2]) +
+           ")";
+  };
+  return "stride=" + triple(stride) + " padding=" + triple(padding) +
+         " out_size=" + (out_size[0] < 0 ? std::string("auto") : triple(out_size)) +
+         " relu=" + (relu ? "1" : "0") + " max_out_channels=" + std::to_string(max_out_channels);
+}
+
 bool DirectConv3dApplies(const at::Tensor& x,
                          const at::Tensor& weight,
                          const DirectConv3dOptions& options) {
@@ -110,9 +130,12 @@ at::Tensor DirectConv3d(const at::Tensor& x,
                         const at::Tensor& weight,
                         const at::Tensor& bias,
                         const DirectConv3dOptions& options) {
+  options.Check();
   CheckArg(DirectConv3dApplies(x, weight, options),
-           "DirectConv3d: not applicable (CPU float32 x (B, Cin, D, H, W) with contiguous rows, "
-           "weight (Cout <= " +
+           "DirectConv3d: not applicable to x " + std::to_string(x.dim()) + "-D, " +
+               options.ToString() +
+               " (CPU float32 x (B, Cin, D, H, W) with contiguous rows, "
+               "weight (Cout <= " +
                std::to_string(options.max_out_channels) +
                ", Cin, k <= 3, ...), padding <= 2, no autograd, a SIMD kernel selected)");
   const int64_t cout = weight.size(0), cin = weight.size(1);

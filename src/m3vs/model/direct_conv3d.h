@@ -33,6 +33,9 @@ struct DirectConv3dOptions {
   // Applies to output-channel counts up to this many. The kernel computes any count (blocks of
   // 8, 4, 2, 1); layers.cc's Conv3d asks for 8, where it beats oneDNN (BENCHMARKS.md).
   int64_t max_out_channels = 16;
+
+  void Check() const;  // InvalidArgument: strides outside {1, 2}, padding outside [0, 2], ...
+  std::string ToString() const;
 };
 
 // Whether DirectConv3d computes this call: a CPU float32 x (B, Cin, D, H, W) whose rows are

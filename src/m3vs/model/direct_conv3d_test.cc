@@ -150,6 +150,12 @@ TEST(DirectConv3d, DeclinesWhatItDoesNotCompute) {
     torch::AutoGradMode grad(true);
     EXPECT_FALSE(DirectConv3dApplies(x, w, o));  // values only: autograd goes to ATen
   }
+  DirectConv3dOptions bad = o;
+  bad.padding = {0, 3, 0};
+  EXPECT_THROW(bad.Check(), InvalidArgument);
+  EXPECT_THROW(DirectConv3d(x, w, {}, bad), InvalidArgument);
+  EXPECT_EQ(o.ToString(),
+            "stride=(1,1,1) padding=(1,1,1) out_size=auto relu=0 max_out_channels=16");
 }
 
 TEST(DirectConv3d, UNetInferenceMatchesTheAtenPath) {
