@@ -6,7 +6,6 @@
 #include <ATen/Parallel.h>
 #include <c10/core/GradMode.h>
 
-#include <algorithm>
 #include <atomic>
 #include <cstdlib>
 #include <vector>
@@ -38,7 +37,7 @@ int64_t OutSize(const at::Tensor& x,
                 const DirectConv3dOptions& o,
                 int axis) {
   if (o.out_size[axis] >= 0) return o.out_size[axis];
-  return (x.size(2 + axis) + 2 * o.padding[axis] - weight.size(2 + axis)) / o.stride[axis] + 1;
+  return x.size(2 + axis) + 2 * o.padding[axis] - weight.size(2 + axis) + 1;
 }
 
 Conv3dKernel BestHostKernel() {
@@ -87,7 +86,6 @@ Conv3dKernel SelectedConv3dKernel() {
 
 void DirectConv3dOptions::Check() const {
   for (int axis = 0; axis < 3; ++axis) {
-    CheckArg(stride[axis] == 1 || stride[axis] == 2, "DirectConv3dOptions: strides must be 1 or 2");
     CheckArg(padding[axis] >= 0 && padding[axis] <= 2,
              "DirectConv3dOptions: padding must be in [0, 2]");
     CheckArg(out_size[axis] >= -1, "DirectConv3dOptions: out_size must be -1 (auto) or >= 0");
@@ -100,7 +98,7 @@ std::string DirectConv3dOptions::ToString() const {
     return "(" + std::to_string(v[0]) + "," + std::to_string(v[1]) + "," + std::to_string(v[2]) +
            ")";
   };
-  return "stride=" + triple(stride) + " padding=" + triple(padding) +
+  return "padding=" + triple(padding) +
          " out_size=" + (out_size[0] < 0 ? std::string("auto") : triple(out_size)) +
          " relu=" + (relu ? "1" : "0") + " max_out_channels=" + std::to_string(max_out_channels);
 }
@@ -119,11 +117,12 @@ bool DirectConv3dApplies(const at::Tensor& x,
     return false;
   }
   for (int axis = 0; axis < 3; ++axis) {
-    const int64_t k = weight.size(2 + axis), pad = options.padding[axis], s = options.stride[axis];
-    if (k < 1 || k > 3 || pad < 0 || pad > 2 || (s != 1 && s != 2)) return false;
-    if (x.size(2 + axis) + 2 * pad < k || OutSize(x, weight, options, axis) < 1) return false;
+    const int64_t k = weight.size(2 + axis), pad = options.padding[axis];
+    if (k < 1 || k > 3 || pad < 0 || pad > 2 || OutSize(x, weight, options, axis) < 1) {
+      return false;
+    }
   }
-  return options.stride[2] == 1 || x.size(4) % 2 == 0;
+  return true;
 }
 
 at::Tensor DirectConv3d(const at::Tensor& x,
@@ -141,49 +140,23 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   const int64_t cout = weight.size(0), cin = weight.size(1);
   CheckArg(!bias.defined() || (bias.dim() == 1 && bias.size(0) == cout),
            "DirectConv3d: bias must be (Cout)");
-  // Stride 2 along W: each row as [even | odd] halves, so that every tap reads unit strides.
-  const int64_t width = x.size(4), pw = options.padding[2];
-  const at::Tensor in = options.stride[2] == 1
-                            ? x
-                            : x.reshape({x.size(0), cin, x.size(2), x.size(3), width / 2, 2})
-                                  .transpose(4, 5)
-                                  .contiguous()
-                                  .view(x.sizes());
   direct_conv::Problem p;
-  p.x = in.data_ptr<float>();
-  p.x_b = in.stride(0);
-  p.x_c = in.stride(1);
-  p.x_d = in.stride(2);
-  p.x_h = in.stride(3);
+  p.x = x.data_ptr<float>();
+  p.x_b = x.stride(0);
+  p.x_c = x.stride(1);
+  p.x_d = x.stride(2);
+  p.x_h = x.stride(3);
   p.batch = x.size(0);
   p.cin = cin;
   p.din = x.size(2);
   p.hin = x.size(3);
+  p.win = x.size(4);
   p.kd = static_cast<int>(weight.size(2));
   p.kh = static_cast<int>(weight.size(3));
   p.kw = static_cast<int>(weight.size(4));
   p.pd = static_cast<int>(options.padding[0]);
   p.ph = static_cast<int>(options.padding[1]);
-  p.sd = static_cast<int>(options.stride[0]);
-  p.sh = static_cast<int>(options.stride[1]);
-  p.row_width = options.stride[2] == 1 ? width : width / 2;
-  for (int k = 0; k < p.kw; ++k) {
-    const int64_t e = k - pw;  // input index of tap k for output 0, before the stride
-    if (options.stride[2] == 1) {
-      p.tap_shift[k] = e;
-    } else {  // input 2 w + e: half (e mod 2), index w + floor(e / 2) in it
-      const int64_t parity = ((e % 2) + 2) % 2;
-      p.tap_offset[k] = parity * (width / 2);
-      p.tap_shift[k] = (e - parity) / 2;
-    }
-  }
-  p.shift_lo = p.tap_shift[0];
-  p.shift_hi = p.tap_shift[0];
-  for (int k = 1; k < p.kw; ++k) {
-    p.shift_lo = std::min(p.shift_lo, p.tap_shift[k]);
-    p.shift_hi = std::max(p.shift_hi, p.tap_shift[k]);
-  }
-  p.taps_k3 = p.kw == 3 && options.stride[2] == 1 && pw == 1;
+  p.pw = static_cast<int>(options.padding[2]);
   int64_t out[3];
   for (int axis = 0; axis < 3; ++axis) out[axis] = OutSize(x, weight, options, axis);
   // Output-channel blocks of 8, then 4, 2, 1; each block's weights as [ic][i][j][k][o].
@@ -222,7 +195,7 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   // one output row's taps read fit in 256 KB (a share of L2), whole planes, each thread taking
   // a range of d and reusing rows from h to h + 1; wider rows (DTU size) in tiles of 96 x 1
   // outputs, each thread sweeping d through one tile.
-  const int64_t row_bytes = (width + p.kw) * int64_t{sizeof(float)};
+  const int64_t row_bytes = (p.win + p.kw) * int64_t{sizeof(float)};
   if (p.kd * p.kh * cin * row_bytes <= (256 << 10)) {
     p.tile_w = (out[2] + 95) / 96 * 96;
     p.tile_h = out[1];

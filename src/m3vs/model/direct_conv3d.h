@@ -23,33 +23,29 @@ std::string ToString(Conv3dKernel kernel);
 Conv3dKernel SelectedConv3dKernel();
 
 struct DirectConv3dOptions {
-  std::array<int64_t, 3> stride{1, 1, 1};   // along D, H, W: 1 or 2 (2 along W: W even)
   std::array<int64_t, 3> padding{1, 1, 1};  // zeros before the first input along D, H, W
-  // Output size along D, H, W; -1: (input + 2 * padding - kernel) / stride + 1 (symmetric
-  // padding). Larger sizes read zeros past the input's end (the transposed convolution's
-  // parities).
+  // Output size along D, H, W; -1: input + 2 * padding - kernel + 1 (symmetric padding).
+  // Larger sizes read zeros past the input's end (the transposed convolution's parities).
   std::array<int64_t, 3> out_size{-1, -1, -1};
   bool relu = false;  // y = max(y, 0), fused into the store
   // Applies to output-channel counts up to this many. The kernel computes any count (blocks of
   // 8, 4, 2, 1); layers.cc's Conv3d asks for 8, where it beats oneDNN (BENCHMARKS.md).
   int64_t max_out_channels = 16;
 
-  void Check() const;  // InvalidArgument: strides outside {1, 2}, padding outside [0, 2], ...
+  void Check() const;  // InvalidArgument: padding outside [0, 2], out_size below -1, ...
   std::string ToString() const;
 };
 
 // Whether DirectConv3d computes this call: a CPU float32 x (B, Cin, D, H, W) whose rows are
 // contiguous, weight (Cout, Cin, kD, kH, kW) float32 with 1 <= k <= 3 and Cout <=
-// options.max_out_channels, strides 1 or 2 (W even for 2 along W), padding in [0, 2], no
-// autograd recording, and a kernel other than kAten selected.
+// options.max_out_channels, padding in [0, 2], no autograd recording, and a kernel other than
+// kAten selected. Stride 1 only: strided layers stay with oneDNN (BENCHMARKS.md).
 bool DirectConv3dApplies(const at::Tensor& x,
                          const at::Tensor& weight,
                          const DirectConv3dOptions& options);
 
 // y[b, o, d, h, w] = bias[o] + sum_{c, i, j, k} weight[o, c, i, j, k] *
-//   x[b, c, sD d - pD + i, sH h - pH + j, sW w - pW + k], zero outside x; then ReLU if asked.
-// Stride 2 along W first copies x with each row split into its even and odd halves (one pass),
-// so that every tap still reads unit-stride vectors.
+//   x[b, c, d - pD + i, h - pH + j, w - pW + k], zero outside x; then ReLU if asked.
 //   x (B, Cin, D, H, W), weight (Cout, Cin, kD, kH, kW), bias (Cout) or undefined
 //   -> (B, Cout, D', H', W') contiguous float32. Throws InvalidArgument where it does not apply.
 at::Tensor DirectConv3d(const at::Tensor& x,

@@ -11,23 +11,14 @@ namespace m3vs::model::direct_conv {
 // are 24 of AVX-512's 32 registers.
 constexpr int kMaxBlock = 8;
 
-// One correlation y = bias + sum_{ic, i, j, k} w[o, ic, i, j, k] x[ic, sd d - pd + i,
-// sh h - ph + j, sw w - pw + k] (zero outside x), optionally followed by ReLU, float32.
-// Along W the kernel reads unit-stride vectors: tap k of output w reads x's row at
-// tap_offset[k] + w + tap_shift[k], valid while 0 <= w + tap_shift[k] < row_width. Stride 1:
-// offset 0, shift k - pw, width Win. Stride 2: the caller splits each row into its even and odd
-// halves ([x[0], x[2], ... | x[1], x[3], ...]), and tap k reads the half of parity (k - pw) mod 2.
+// One stride-1 correlation y = bias + sum_{ic, i, j, k} w[o, ic, i, j, k] x[ic, d - pd + i,
+// h - ph + j, w - pw + k] (zero outside x), optionally followed by ReLU, float32.
 struct Problem {
   const float* x = nullptr;                    // (B, Cin, Din, Hin, Win), rows contiguous
   int64_t x_b = 0, x_c = 0, x_d = 0, x_h = 0;  // x's strides in elements (W's is 1)
-  int64_t batch = 0, cin = 0, din = 0, hin = 0;
+  int64_t batch = 0, cin = 0, din = 0, hin = 0, win = 0;
   int kd = 3, kh = 3, kw = 3;  // taps along D, H, W (1 to 3)
-  int pd = 1, ph = 1;          // zero padding before the first input along D, H
-  int sd = 1, sh = 1;          // strides along D, H
-  int64_t tap_offset[3] = {0, 0, 0}, tap_shift[3] = {-1, 0, 1};
-  int64_t row_width = 0;
-  int64_t shift_lo = -1, shift_hi = 1;  // min and max of tap_shift over the kw taps
-  bool taps_k3 = false;  // kw = 3 reading inputs w - 1, w, w + 1 of one row (stride 1, pw 1)
+  int pd = 1, ph = 1, pw = 1;  // zero padding before the first input along D, H, W
   // Output channels in blocks: block n covers channels [block_oc0[n], + block_size[n]) and its
   // weights are packed at weights + block_offset[n] as [ic][i][j][k][o] (o fastest).
   int nblocks = 0;
@@ -40,6 +31,8 @@ struct Problem {
   float* y = nullptr;  // (B, Cout, Dout, Hout, Wout), contiguous
   int64_t cout = 0, dout = 0, hout = 0, wout = 0;
 
+  // The three taps along W read inputs w - 1, w and w + 1 of one row.
+  bool TapsK3() const { return kw == 3 && pw == 1; }
   // Cache tiles: a work item is the outputs [w0, w0 + tile_w) x [h0, h0 + tile_h) of one plane
   // d, every block; items run d fastest, so a thread sweeps the planes of one tile while the
   // input rows its taps share stay in cache (tile_w a multiple of 96: whole runs of vectors).

@@ -101,7 +101,7 @@ constexpr int kL = Isa::kLanes;
 // (d, h). x: batch b's input; w: the block's packed weights [ic][i][j][k][o]; bias: the block's
 // first channel's bias or nullptr; y: output (b, oc0, d, h, 0); yc: y's channel stride.
 // kMasked: some lane of the run reads outside the input row or writes past wout.
-// kShifted (Problem::taps_k3): the three taps along W read one set of WV + 2 vectors, loaded at
+// kShifted (Problem::TapsK3): the three taps along W read one set of WV + 2 vectors, loaded at
 // multiples of the lanes from w0 - kL, and shifted by one lane either way in registers
 // (AlignRight), instead of two thirds of the loads straddling cache lines.
 template <int OCB, int WV, bool kMasked, bool kShifted>
@@ -121,22 +121,22 @@ M3VS_DC_INLINE void Run(const Problem& p,
     M3VS_DC_UNROLL
     for (int v = 0; v < WV; ++v) acc[o][v] = init;
   }
-  // mask[k][v]: lanes of vector v whose input w0 + v kL + l + tap_shift[k] lies in
-  // [0, row_width) and whose output lies below wout.
+  // mask[k][v]: lanes of vector v whose input w0 + v kL + l + k - pw lies in [0, win) and
+  // whose output lies below wout.
   typename Isa::M mask[3][WV];
-  typename Isa::M amask[WV + 2];  // kShifted: lanes of a[u] inside [0, row_width)
+  typename Isa::M amask[WV + 2];  // kShifted: lanes of a[u] inside [0, win)
   if constexpr (kMasked && kShifted) {
     M3VS_DC_UNROLL
     for (int u = 0; u < WV + 2; ++u) {
       const int64_t s = w0 + (u - 1) * kL;
-      amask[u] = Isa::Mask(-s, p.row_width - s);
+      amask[u] = Isa::Mask(-s, p.win - s);
     }
   } else if constexpr (kMasked) {
     for (int k = 0; k < p.kw; ++k) {
       M3VS_DC_UNROLL
       for (int v = 0; v < WV; ++v) {
-        const int64_t s = w0 + v * kL + p.tap_shift[k], out_end = p.wout - w0 - v * kL;
-        const int64_t in_end = p.row_width - s;
+        const int64_t s = w0 + v * kL + k - p.pw, out_end = p.wout - w0 - v * kL;
+        const int64_t in_end = p.win - s;
         mask[k][v] = Isa::Mask(-s, in_end < out_end ? in_end : out_end);
       }
     }
@@ -146,10 +146,10 @@ M3VS_DC_INLINE void Run(const Problem& p,
     const float* xc = x + ic * p.x_c;
     const float* wc = w + ic * taps * OCB;
     for (int i = 0; i < p.kd; ++i) {
-      const int64_t id = d * p.sd + i - p.pd;
+      const int64_t id = d + i - p.pd;
       if (id < 0 || id >= p.din) continue;
       for (int j = 0; j < p.kh; ++j) {
-        const int64_t ih = h * p.sh + j - p.ph;
+        const int64_t ih = h + j - p.ph;
         if (ih < 0 || ih >= p.hin) continue;
         const float* row = xc + id * p.x_d + ih * p.x_h + w0;
         const float* wt = wc + (i * p.kh + j) * p.kw * OCB;
@@ -190,7 +190,7 @@ M3VS_DC_INLINE void Run(const Problem& p,
         }
         for (int k = 0; k < p.kw; ++k) {
           // Lane 0 of vector 0 of tap k; masked lanes never load.
-          const float* tap = row + p.tap_offset[k] + p.tap_shift[k];
+          const float* tap = row + k - p.pw;
           typename Isa::V in[WV];
           M3VS_DC_UNROLL
           for (int v = 0; v < WV; ++v) {
@@ -235,8 +235,8 @@ M3VS_DC_INLINE void RunAny(const Problem& p,
                            int64_t d,
                            int64_t h,
                            int64_t w0) {
-  if (Isa::kAlign && p.taps_k3) {  // whole vectors from w0 - kL to w0 + (WV + 1) kL
-    if (w0 - kL >= 0 && w0 + (WV + 1) * kL <= p.row_width && w0 + WV * kL <= p.wout) {
+  if (Isa::kAlign && p.TapsK3()) {  // whole vectors from w0 - kL to w0 + (WV + 1) kL
+    if (w0 - kL >= 0 && w0 + (WV + 1) * kL <= p.win && w0 + WV * kL <= p.wout) {
       Run<OCB, WV, false, true>(p, x, w, bias, y, yc, d, h, w0);
     } else {
       Run<OCB, WV, true, true>(p, x, w, bias, y, yc, d, h, w0);
@@ -245,7 +245,7 @@ M3VS_DC_INLINE void RunAny(const Problem& p,
   }
   // Unmasked only when every lane reads inside the row and writes below wout.
   const bool inside =
-      w0 + p.shift_lo >= 0 && w0 + WV * kL - 1 + p.shift_hi < p.row_width && w0 + WV * kL <= p.wout;
+      w0 - p.pw >= 0 && w0 + WV * kL - 1 + (p.kw - 1) - p.pw < p.win && w0 + WV * kL <= p.wout;
   if (inside) {
     Run<OCB, WV, false, false>(p, x, w, bias, y, yc, d, h, w0);
   } else {

@@ -32,11 +32,10 @@ at::Tensor Reference(const at::Tensor& x,
                      const at::Tensor& b,
                      std::array<int64_t, 3> pad,
                      std::array<int64_t, 3> after,
-                     bool relu,
-                     std::array<int64_t, 3> stride = {1, 1, 1}) {
+                     bool relu) {
   auto padded = at::constant_pad_nd(x.to(at::kDouble),
                                     {pad[2], after[2], pad[1], after[1], pad[0], after[0]});
-  auto y = at::conv3d(padded, w.to(at::kDouble), b.defined() ? b.to(at::kDouble) : b, stride);
+  auto y = at::conv3d(padded, w.to(at::kDouble), b.defined() ? b.to(at::kDouble) : b);
   return relu ? y.relu() : y;
 }
 
@@ -45,7 +44,6 @@ struct Case {
   std::vector<int64_t> kernel;  // (Cout, kD, kH, kW)
   std::array<int64_t, 3> pad;
   bool bias, relu;
-  std::array<int64_t, 3> stride = {1, 1, 1};
 };
 
 TEST(DirectConv3d, EqualsAtenOnTheUNetShapesAndOddOnes) {
@@ -58,9 +56,6 @@ TEST(DirectConv3d, EqualsAtenOnTheUNetShapesAndOddOnes) {
       {{2, 3, 3, 4, 17}, {13, 2, 3, 1}, {0, 1, 0}, true, true},    // blocks 8 + 4 + 1, B = 2
       {{1, 5, 1, 1, 1}, {7, 3, 3, 3}, {1, 1, 1}, true, false},     // one voxel: 4 + 2 + 1
       {{1, 4, 3, 3, 9}, {6, 1, 2, 3}, {2, 0, 2}, false, true},     // padding 2, 4 + 2
-      {{1, 8, 8, 8, 64}, {16, 3, 3, 3}, {1, 1, 1}, false, true, {2, 2, 2}},  // conv1
-      {{2, 5, 7, 5, 34}, {13, 3, 3, 3}, {1, 1, 1}, true, false, {2, 2, 2}},  // odd D, H
-      {{1, 3, 4, 6, 20}, {4, 3, 2, 3}, {0, 1, 1}, true, false, {1, 2, 2}},   // mixed strides
   };
   torch::NoGradGuard no_grad;
   for (const char* kernel : kernels) {
@@ -71,13 +66,11 @@ TEST(DirectConv3d, EqualsAtenOnTheUNetShapesAndOddOnes) {
       auto b = c.bias ? at::randn({c.kernel[0]}) : at::Tensor();
       DirectConv3dOptions o;
       o.padding = c.pad;
-      o.stride = c.stride;
       o.relu = c.relu;
       ASSERT_TRUE(DirectConv3dApplies(x, w, o)) << kernel << " " << x.sizes();
       auto y = DirectConv3d(x, w, b, o);
       EXPECT_TRUE(y.is_contiguous());
-      EXPECT_ALLCLOSE(
-          y.to(at::kDouble), Reference(x, w, b, c.pad, c.pad, c.relu, c.stride), 1e-4, 1e-4)
+      EXPECT_ALLCLOSE(y.to(at::kDouble), Reference(x, w, b, c.pad, c.pad, c.relu), 1e-4, 1e-4)
           << kernel << " x " << x.sizes() << " w " << w.sizes();
     }
   }
@@ -141,11 +134,6 @@ TEST(DirectConv3d, DeclinesWhatItDoesNotCompute) {
   EXPECT_FALSE(DirectConv3dApplies(x, at::randn({8, 4, 5, 3, 3}), o));   // 5 taps
   EXPECT_FALSE(DirectConv3dApplies(x, at::randn({8, 3, 3, 3, 3}), o));   // Cin mismatch
   EXPECT_FALSE(DirectConv3dApplies(x.transpose(3, 4), w, o));            // W not contiguous
-  DirectConv3dOptions odd = o;
-  odd.stride = {1, 1, 2};
-  EXPECT_FALSE(DirectConv3dApplies(at::randn({1, 4, 3, 3, 9}), w, odd));  // stride 2, W odd
-  odd.stride = {1, 3, 1};
-  EXPECT_FALSE(DirectConv3dApplies(x, w, odd));  // stride 3
   {
     torch::AutoGradMode grad(true);
     EXPECT_FALSE(DirectConv3dApplies(x, w, o));  // values only: autograd goes to ATen
@@ -154,8 +142,7 @@ TEST(DirectConv3d, DeclinesWhatItDoesNotCompute) {
   bad.padding = {0, 3, 0};
   EXPECT_THROW(bad.Check(), InvalidArgument);
   EXPECT_THROW(DirectConv3d(x, w, {}, bad), InvalidArgument);
-  EXPECT_EQ(o.ToString(),
-            "stride=(1,1,1) padding=(1,1,1) out_size=auto relu=0 max_out_channels=16");
+  EXPECT_EQ(o.ToString(), "padding=(1,1,1) out_size=auto relu=0 max_out_channels=16");
 }
 
 TEST(DirectConv3d, UNetInferenceMatchesTheAtenPath) {

@@ -58,21 +58,22 @@ std::pair<at::Tensor, at::Tensor> FoldBatchNorm(const at::Tensor& weight,
   return {folded.to(like.scalar_type()), bias.to(like.scalar_type())};
 }
 
-// The direct kernel's options for a Conv3d call, and whether it is the faster choice there:
-// stride 1, at most 8 output channels and at most 16 input channels (prob, conv11's parities).
-// oneDNN is as fast or faster on conv0 (32 -> 8) and on every wider or strided layer
-// (BENCHMARKS.md "Direct 3-D convolution").
-DirectConv3dOptions DirectOptions(int64_t stride, at::IntArrayRef padding, bool relu) {
+// The direct kernel's options for a stride-1 Conv3d call, and whether it is the faster choice
+// there: at most 8 output and at most 16 input channels (prob, conv11's parities). oneDNN is as
+// fast or faster on conv0 (32 -> 8) and on every wider or strided layer (BENCHMARKS.md
+// "Direct 3-D convolution").
+DirectConv3dOptions DirectOptions(at::IntArrayRef padding, bool relu) {
   DirectConv3dOptions o;
-  o.stride = {stride, stride, stride};
   o.padding = {padding[0], padding[1], padding[2]};
   o.relu = relu;
   o.max_out_channels = 8;
   return o;
 }
-bool UseDirect(const at::Tensor& x, const at::Tensor& weight, const DirectConv3dOptions& o) {
-  return o.stride == std::array<int64_t, 3>{1, 1, 1} && x.dim() == 5 && x.size(1) <= 16 &&
-         DirectConv3dApplies(x, weight, o);
+bool UseDirect(int64_t stride,
+               const at::Tensor& x,
+               const at::Tensor& weight,
+               const DirectConv3dOptions& o) {
+  return stride == 1 && x.dim() == 5 && x.size(1) <= 16 && DirectConv3dApplies(x, weight, o);
 }
 
 }  // namespace
@@ -116,9 +117,9 @@ void ForEachParity(
                                   static_cast<int64_t>(axis_taps[p].size()),
                                   static_cast<int64_t>(axis_taps[q].size())});
         // Few output channels: the direct kernel reads x in place, zeros past its end.
-        auto direct = DirectOptions(1, kNoPadding, relu);
+        auto direct = DirectOptions(kNoPadding, relu);
         direct.out_size = {size[0], size[1], size[2]};
-        if (UseDirect(x, k, direct)) {
+        if (UseDirect(1, x, k, direct)) {
           emit(a, p, q, DirectConv3d(x, k, b, direct));
           continue;
         }
@@ -202,8 +203,8 @@ at::Tensor Conv3dRelu(const at::Tensor& x,
                       int64_t stride,
                       at::IntArrayRef padding) {
   if (padding.size() == 3) {
-    const auto o = DirectOptions(stride, padding, /*relu=*/true);
-    if (UseDirect(x, weight, o)) return DirectConv3d(x, weight, bias, o);
+    const auto o = DirectOptions(padding, /*relu=*/true);
+    if (UseDirect(stride, x, weight, o)) return DirectConv3d(x, weight, bias, o);
   }
   return Conv3d(x, weight, bias, stride, padding).relu_();
 }
@@ -219,8 +220,8 @@ at::Tensor Conv3d(const at::Tensor& x,
   CheckShape(weight, {kAnyDim, x.size(1), kAnyDim, kAnyDim, kAnyDim}, "weight");
   CheckArg(padding.size() == 3, "Conv3d: padding needs 3 values");
   {  // few output channels: the direct kernel (direct_conv3d.h)
-    const auto o = DirectOptions(stride, padding, /*relu=*/false);
-    if (UseDirect(x, weight, o)) return DirectConv3d(x, weight, bias, o);
+    const auto o = DirectOptions(padding, /*relu=*/false);
+    if (UseDirect(stride, x, weight, o)) return DirectConv3d(x, weight, bias, o);
   }
   const std::array<int64_t, 3> strides{stride, stride, stride}, ones{1, 1, 1};
   const auto t = x.scalar_type();
