@@ -17,6 +17,8 @@
 namespace m3vs::model {
 namespace {
 
+// The compiler's own CPU check, not util/cpu_features.h: running the kernel needs FMA and the
+// OS's AVX-512 state as well, which /proc/cpuinfo's flags do not promise.
 bool HostHas(Conv3dKernel kernel) {
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
   switch (kernel) {

@@ -18,6 +18,8 @@ namespace {
 namespace nn = torch::nn;
 
 constexpr std::array<int64_t, 3> kNoPadding{0, 0, 0}, kPadOne{1, 1, 1};
+// A depth slab carries its own halo planes: no padding along D, 1 along H and W.
+constexpr std::array<int64_t, 3> kDepthSlabPadding{0, 1, 1};
 
 at::Tensor Cast(const at::Tensor& t, const at::Tensor& like) {
   return t.defined() ? t.to(like.scalar_type()) : t;
@@ -243,8 +245,7 @@ at::Tensor Conv3d(const at::Tensor& x,
 }
 
 at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias) {
-  const std::array<int64_t, 3> padding{0, 1, 1};  // owned: IntArrayRef only views
-  return Conv3d(x, weight, bias, 1, padding);
+  return Conv3d(x, weight, bias, 1, kDepthSlabPadding);
 }
 
 ConvBnReLU2dImpl::ConvBnReLU2dImpl(int64_t in_channels,
@@ -308,8 +309,7 @@ at::Tensor ConvBnReLU3dImpl::ForwardDepthSlab(const at::Tensor& x) {
   CheckArg(stride_ == 1 && Inference(*this),
            "ConvBnReLU3d::ForwardDepthSlab: stride-1 inference (eval mode, no autograd) only");
   auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
-  const std::array<int64_t, 3> padding{0, 1, 1};
-  return Conv3dRelu(x, w, b, 1, padding);
+  return Conv3dRelu(x, w, b, 1, kDepthSlabPadding);
 }
 
 DeconvBnReLU3dImpl::DeconvBnReLU3dImpl(int64_t in_channels, int64_t out_channels) {
