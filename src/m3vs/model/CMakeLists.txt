@@ -17,6 +17,10 @@ m3vs_add_module(model TORCH SRCS
   DEPS m3vs_geometry m3vs_util
 )
 
+# The fused cost volume's projection vectorises only when comparisons and selects may be
+# evaluated unconditionally (no floating-point traps are enabled anywhere in m3vs).
+set_source_files_properties(fused_cost_volume_kernel.cc PROPERTIES COMPILE_OPTIONS -fno-trapping-math)
+
 # The direct 3-D convolution's SIMD rows: one translation unit per ISA, each with its own -m
 # flags and without the precompiled header (they include no LibTorch); picked at run time.
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND

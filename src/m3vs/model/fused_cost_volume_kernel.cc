@@ -12,6 +12,10 @@
 #include <type_traits>
 #include <vector>
 
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
+
 #include "m3vs/geometry/camera.h"
 
 // The build targets generic x86-64; the row kernels get AVX2 / AVX-512 clones picked at load
@@ -50,6 +54,7 @@ struct Problem {
   // Forward output strides in elements, set by RunForwardAs from out (rows of w values are
   // contiguous); the backward reads a contiguous gradient and ignores them.
   int64_t out_batch = 0, out_channel = 0, out_plane = 0;
+  bool stream = false;  // non-temporal output stores (TransposeRow)
   int64_t Plane() const { return hs * ws * c; }
   int64_t Sink() const { return b * v * Plane(); }
   int64_t Rows() const { return b * d * h; }
@@ -185,28 +190,64 @@ struct RowScratch {
         cursor(p.v - 1) {}
 };
 
+// Orders this thread's non-temporal stores (Store8) before whatever follows: they are weakly
+// ordered.
+M3VS_ALWAYS_INLINE void FenceStreams(bool stream) {
+#if defined(__x86_64__)
+  if (stream) _mm_sfence();
+#endif
+}
+
 // (w, C) row-major float -> dst[ch * stride + x] in OutT. Full 8 x 8 tiles are transposed in
 // registers (an element-wise loop gathers with one insert per value and took a quarter of the
 // kernel's time); bfloat16 is rounded to nearest even, NaN to 0x7FC0, as c10::BFloat16(float).
+// The tiles go channel block by channel block, so 8 output rows fill at a time: the C rows lie
+// a multiple of 4 KB apart (one cache set), and all 32 at once evicted each other half-written.
+// `stream`: non-temporal stores where 16-byte aligned, for volumes far larger than the caches
+// (BM_CostVolumeKernel's 503 MB volume at 640x512: 143 -> 123 ms by the block order, -> 76 ms
+// streamed, where a plain fill of it takes 8.5 ms; the caller fences).
 #if defined(__clang__) || (defined(__GNUC__) && __GNUC__ >= 12)
 #define M3VS_SHUFFLEVECTOR 1
+#if defined(__x86_64__)
+#define M3VS_STREAM_STORES 1
+#endif
 typedef float V8f __attribute__((vector_size(32)));
 typedef uint32_t V8u __attribute__((vector_size(32)));
 typedef int32_t V8i __attribute__((vector_size(32)));
 typedef uint16_t V8h __attribute__((vector_size(16)));
 
-M3VS_ALWAYS_INLINE void Store8(float* dst, V8f v) { std::memcpy(dst, &v, sizeof v); }
-M3VS_ALWAYS_INLINE void Store8(c10::BFloat16* dst, V8f v) {
+M3VS_ALWAYS_INLINE void Store8(float* dst, V8f v, bool stream) {
+#ifdef M3VS_STREAM_STORES
+  if (stream && (reinterpret_cast<uintptr_t>(dst) & 15) == 0) {
+    __m128 half[2];
+    std::memcpy(half, &v, sizeof v);
+    _mm_stream_ps(dst, half[0]);
+    _mm_stream_ps(dst + 4, half[1]);
+    return;
+  }
+#endif
+  std::memcpy(dst, &v, sizeof v);
+}
+M3VS_ALWAYS_INLINE void Store8(c10::BFloat16* dst, V8f v, bool stream) {
   V8u u;
   std::memcpy(&u, &v, sizeof u);
   const V8u nan = reinterpret_cast<V8u>(V8i(v != v));
   const V8u rounded = (u + (((u >> 16) & 1u) + 0x7FFFu)) >> 16;
   const V8h h = __builtin_convertvector((rounded & ~nan) | (0x7FC0u & nan), V8h);
+#ifdef M3VS_STREAM_STORES
+  if (stream && (reinterpret_cast<uintptr_t>(dst) & 15) == 0) {
+    __m128i bits;
+    std::memcpy(&bits, &h, sizeof h);
+    _mm_stream_si128(reinterpret_cast<__m128i*>(dst), bits);
+    return;
+  }
+#endif
   std::memcpy(static_cast<void*>(dst), &h, sizeof h);
 }
 
 template <typename OutT>
-M3VS_ALWAYS_INLINE void Transpose8x8(const float* src, int64_t c, OutT* dst, int64_t stride) {
+M3VS_ALWAYS_INLINE void Transpose8x8(
+    const float* src, int64_t c, OutT* dst, int64_t stride, bool stream) {
   V8f r[8], t[8], u[8];
   for (int j = 0; j < 8; ++j) std::memcpy(&r[j], src + j * c, sizeof r[j]);
   for (int i = 0; i < 8; i += 2) {
@@ -221,25 +262,30 @@ M3VS_ALWAYS_INLINE void Transpose8x8(const float* src, int64_t c, OutT* dst, int
     }
   }
   for (int k = 0; k < 4; ++k) {
-    Store8(dst + k * stride, __builtin_shufflevector(u[k], u[k + 4], 0, 1, 2, 3, 8, 9, 10, 11));
+    Store8(dst + k * stride,
+           __builtin_shufflevector(u[k], u[k + 4], 0, 1, 2, 3, 8, 9, 10, 11),
+           stream);
     Store8(dst + (k + 4) * stride,
-           __builtin_shufflevector(u[k], u[k + 4], 4, 5, 6, 7, 12, 13, 14, 15));
+           __builtin_shufflevector(u[k], u[k + 4], 4, 5, 6, 7, 12, 13, 14, 15),
+           stream);
   }
 }
 #endif
 
 template <typename T, typename OutT>
 M3VS_ALWAYS_INLINE void TransposeRow(
-    const T* src, int64_t w, int64_t c, OutT* dst, int64_t stride) {
+    const T* src, int64_t w, int64_t c, OutT* dst, int64_t stride, bool stream) {
   int64_t x0 = 0;
 #ifdef M3VS_SHUFFLEVECTOR
   if constexpr (std::is_same_v<T, float>) {
     if (c % 8 == 0) {
-      for (; x0 + 8 <= w; x0 += 8) {
-        for (int64_t ch = 0; ch < c; ch += 8) {
-          Transpose8x8(src + x0 * c + ch, c, dst + ch * stride + x0, stride);
+      const int64_t full = w - w % 8;
+      for (int64_t ch = 0; ch < c; ch += 8) {
+        for (int64_t x = 0; x < full; x += 8) {
+          Transpose8x8(src + x * c + ch, c, dst + ch * stride + x, stride, stream);
         }
       }
+      x0 = full;
     }
   }
 #endif
@@ -247,6 +293,9 @@ M3VS_ALWAYS_INLINE void TransposeRow(
     for (int64_t x = x0; x < w; ++x) dst[ch * stride + x] = OutT(src[x * c + ch]);
   }
 }
+
+// Outputs larger than this are written with non-temporal stores: they leave the caches anyway.
+constexpr int64_t kStreamBytes = int64_t{16} << 20;
 
 // Columns per chunk of a forward row: a multiple of 8 (the transpose's tiles).
 constexpr int64_t kRowChunk = 32;
@@ -283,9 +332,219 @@ M3VS_ALWAYS_INLINE void ForwardRowImpl(const Problem<T, S>& p,
       const T mean = sum[i] * inv_v;
       sq[i] = sq[i] * inv_v - mean * mean;
     }
-    TransposeRow(sq + x0 * p.c, x1 - x0, p.c, o + x0, /*stride=*/p.out_channel);
+    TransposeRow(sq + x0 * p.c, x1 - x0, p.c, o + x0, /*stride=*/p.out_channel, p.stream);
   }
 }
+
+#ifdef M3VS_SHUFFLEVECTOR
+// ---- Fixed channel count (C = 16 or 32, float compute): the network's own case ----
+// Each pixel's sum and sum of squares over the views stay in registers (C / 16 vectors each)
+// instead of (w, C) buffers read and written once per view, and the projection runs without
+// branches over the whole row, so it vectorises (the compacting ProjectRow is scalar). Pixels
+// outside a source read the sink with any weight, which adds exactly +0, as skipping them would.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wpsabi"  // V16f in the default clone: inlined, no ABI crossed
+#endif
+typedef float V16f __attribute__((vector_size(64)));
+typedef uint32_t V16u __attribute__((vector_size(64)));
+typedef uint16_t V16h __attribute__((vector_size(32)));
+
+M3VS_ALWAYS_INLINE V16f Load16(const float* src) {
+  V16f v;
+  std::memcpy(&v, src, sizeof v);
+  return v;
+}
+M3VS_ALWAYS_INLINE V16f Load16(const c10::BFloat16* src) {
+  V16h h;
+  std::memcpy(&h, static_cast<const void*>(src), sizeof h);
+  const V16u u = __builtin_convertvector(h, V16u) << 16;
+  V16f v;
+  std::memcpy(&v, &u, sizeof v);
+  return v;
+}
+
+// One source view's taps for every column of a reference row, structure of arrays: tap k of
+// column x reads pixel idx[k * w + x] of the flat (B, V, Hf, Wf) grid (the sink, pixel
+// B * V * Hf * Wf, where that corner is outside) with weight wt[k * w + x].
+struct ColumnTaps {
+  std::vector<int32_t> idx;
+  std::vector<float> wt;
+  explicit ColumnTaps(int64_t w) : idx(4 * w), wt(4 * w) {}
+};
+
+// True when every pixel index, the sink's included, fits ColumnTaps' int32.
+template <typename S>
+bool FitsColumnTaps(const Problem<float, S>& p) {
+  return p.b * p.v * p.hs * p.ws < INT32_MAX && p.x0 + p.w < INT32_MAX;
+}
+
+// ProjectRow's geometry and grid_sample's taps for every column of reference row y at depth plane
+// d in source view v, without branches. Its own ISA clones, called per row and view: GCC
+// vectorises the loop only with the eight outputs as restrict parameters.
+M3VS_VECTOR_CLONES void ProjectColumns(const double* hom,
+                                       double depth,
+                                       double ry,
+                                       int32_t x0,
+                                       int32_t w,
+                                       int32_t ws,
+                                       int32_t hs,
+                                       int32_t plane,
+                                       int32_t sink,
+                                       int32_t* __restrict__ i0,
+                                       int32_t* __restrict__ i1,
+                                       int32_t* __restrict__ i2,
+                                       int32_t* __restrict__ i3,
+                                       float* __restrict__ w0,
+                                       float* __restrict__ w1,
+                                       float* __restrict__ w2,
+                                       float* __restrict__ w3) {
+  const double r0 = hom[0], r3 = hom[3], r6 = hom[6], t0 = hom[9], t1 = hom[10], t2 = hom[11];
+  const double c0 = hom[1] * ry + hom[2], c1 = hom[4] * ry + hom[5], c2 = hom[7] * ry + hom[8];
+  const double wsd = static_cast<double>(ws), hsd = static_cast<double>(hs);
+  for (int32_t x = 0; x < w; ++x) {
+    const double rx = static_cast<double>(x0 + x);
+    const double z = (r6 * rx + c2) * depth + t2;
+    const double sx = ((r0 * rx + c0) * depth + t0) / z;
+    const double sy = ((r3 * rx + c1) * depth + t1) / z;
+    // Some corner inside, in front of the camera; false for NaN and huge values too.
+    const bool in = (z > geometry::kMinDepth) & (sx > -1.0) & (sx < wsd) & (sy > -1.0) & (sy < hsd);
+    const double cx = in ? sx : 0.0, cy = in ? sy : 0.0;
+    // floor() of values in (-1, Wf) and (-1, Hf) in int32 arithmetic: GCC vectorises no floor().
+    const auto tx = static_cast<int32_t>(cx), ty = static_cast<int32_t>(cy);
+    const int32_t ix = tx - (cx < static_cast<double>(tx));
+    const int32_t iy = ty - (cy < static_cast<double>(ty));
+    const auto fx = static_cast<double>(ix), fy = static_cast<double>(iy);
+    const bool x0_in = in & (ix >= 0), x1_in = in & (ix + 1 < ws);
+    const bool y0_in = iy >= 0, y1_in = iy + 1 < hs;
+    const int32_t nw = plane + iy * ws + ix;
+    i0[x] = x0_in & y0_in ? nw : sink;
+    i1[x] = x1_in & y0_in ? nw + 1 : sink;
+    i2[x] = x0_in & y1_in ? nw + ws : sink;
+    i3[x] = x1_in & y1_in ? nw + ws + 1 : sink;
+    const double ax = cx - fx, ay = cy - fy, bx = (fx + 1.0) - cx, by = (fy + 1.0) - cy;
+    w0[x] = static_cast<float>(bx * by);
+    w1[x] = static_cast<float>(ax * by);
+    w2[x] = static_cast<float>(bx * ay);
+    w3[x] = static_cast<float>(ax * ay);
+  }
+}
+
+template <typename S>
+M3VS_ALWAYS_INLINE void ProjectColumns(
+    const Problem<float, S>& p, int64_t b, int64_t v, int64_t d, int64_t y, ColumnTaps& taps) {
+  ProjectColumns(p.hom + (b * p.v + v) * 12,
+                 p.depths[b * p.d + d],
+                 static_cast<double>(p.y0 + y),
+                 static_cast<int32_t>(p.x0),
+                 static_cast<int32_t>(p.w),
+                 static_cast<int32_t>(p.ws),
+                 static_cast<int32_t>(p.hs),
+                 static_cast<int32_t>((b * p.v + v) * p.hs * p.ws),
+                 static_cast<int32_t>(p.b * p.v * p.hs * p.ws),
+                 taps.idx.data(),
+                 taps.idx.data() + p.w,
+                 taps.idx.data() + 2 * p.w,
+                 taps.idx.data() + 3 * p.w,
+                 taps.wt.data(),
+                 taps.wt.data() + p.w,
+                 taps.wt.data() + 2 * p.w,
+                 taps.wt.data() + 3 * p.w);
+}
+
+struct FixedScratch {
+  std::vector<ColumnTaps> taps;  // per source view
+  std::vector<float> tile;       // (kRowChunk, C) variances before the transpose
+  template <typename S>
+  explicit FixedScratch(const Problem<float, S>& p)
+      : taps(p.v - 1, ColumnTaps(p.w)), tile(kRowChunk * p.c) {}
+};
+
+// ForwardRowImpl for C = kC.
+template <int kC, typename S, typename OutT>
+M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
+                                            int64_t row,
+                                            FixedScratch& r,
+                                            OutT* out) {
+  constexpr int kN = kC / 16;
+  const auto inv_v = static_cast<float>(1.0 / static_cast<double>(p.v));
+  const int64_t y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d), w = p.w;
+  const S* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * kC;
+  for (int64_t v = 1; v < p.v; ++v) ProjectColumns(p, b, v, d, y, r.taps[v - 1]);
+  OutT* o = out + b * p.out_batch + d * p.out_plane + y * w;
+  float* tile = r.tile.data();
+  for (int64_t x0 = 0; x0 < w; x0 += kRowChunk) {
+    const int64_t x1 = std::min(w, x0 + kRowChunk);
+    for (int64_t x = x0; x < x1; ++x) {
+      V16f sum[kN], sq[kN];
+      for (int n = 0; n < kN; ++n) {
+        sum[n] = Load16(ref + x * kC + 16 * n);
+        sq[n] = sum[n] * sum[n];
+      }
+      for (int64_t v = 1; v < p.v; ++v) {
+        const int32_t* idx = r.taps[v - 1].idx.data() + x;
+        const float* wt = r.taps[v - 1].wt.data() + x;
+        const S* f0 = p.feat + static_cast<int64_t>(idx[0]) * kC;
+        const S* f1 = p.feat + static_cast<int64_t>(idx[w]) * kC;
+        const S* f2 = p.feat + static_cast<int64_t>(idx[2 * w]) * kC;
+        const S* f3 = p.feat + static_cast<int64_t>(idx[3 * w]) * kC;
+        const float a = wt[0], bb = wt[w], c = wt[2 * w], e = wt[3 * w];
+        for (int n = 0; n < kN; ++n) {
+          // grid_sample's order
+          const V16f s = a * Load16(f0 + 16 * n) + bb * Load16(f1 + 16 * n) +
+                         c * Load16(f2 + 16 * n) + e * Load16(f3 + 16 * n);
+          sum[n] += s;
+          sq[n] += s * s;
+        }
+      }
+      for (int n = 0; n < kN; ++n) {
+        const V16f mean = sum[n] * inv_v;
+        const V16f var = sq[n] * inv_v - mean * mean;
+        std::memcpy(tile + (x - x0) * kC + 16 * n, &var, sizeof var);
+      }
+    }
+    TransposeRow(tile, x1 - x0, kC, o + x0, /*stride=*/p.out_channel, p.stream);
+  }
+}
+
+#define M3VS_FIXED_ROW_CLONES(C, S)                                       \
+  M3VS_VECTOR_CLONES void ForwardRowC##C(                                 \
+      const Problem<float, S>& p, int64_t row, FixedScratch& r, S* out) { \
+    ForwardRowFixedImpl<C>(p, row, r, out);                               \
+  }
+M3VS_FIXED_ROW_CLONES(16, float)
+M3VS_FIXED_ROW_CLONES(32, float)
+M3VS_FIXED_ROW_CLONES(16, c10::BFloat16)
+M3VS_FIXED_ROW_CLONES(32, c10::BFloat16)
+#undef M3VS_FIXED_ROW_CLONES
+
+// Runs the rows [begin, end) with the fixed-channel kernel; false (nothing done) where it does not
+// apply: T = double, C other than 16 or 32, or pixel indices beyond int32.
+template <typename T, typename S, typename OutT>
+bool ForwardRowsFixed(const Problem<T, S>& p, OutT* out) {
+  if constexpr (std::is_same_v<T, float> && std::is_same_v<S, OutT>) {
+    if ((p.c != 16 && p.c != 32) || !FitsColumnTaps(p)) return false;
+    at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
+      FixedScratch scratch(p);
+      for (int64_t row = begin; row < end; ++row) {
+        if (p.c == 32) {
+          ForwardRowC32(p, row, scratch, out);
+        } else {
+          ForwardRowC16(p, row, scratch, out);
+        }
+      }
+      FenceStreams(p.stream);
+    });
+    return true;
+  } else {
+    return false;
+  }
+}
+#else
+template <typename T, typename S, typename OutT>
+bool ForwardRowsFixed(const Problem<T, S>&, OutT*) {
+  return false;
+}
+#endif
 
 // Backward of row (b, d, y): recomputes the samples; d var / d w_v = (2 / V)(w_v - mean) times the
 // upstream gradient goes to the reference pixel and to the 4 taps of each source sample.
@@ -380,10 +639,13 @@ void RunForwardAs(const at::Tensor& features,
   p.out_batch = out.stride(0);
   p.out_channel = out.stride(1);
   p.out_plane = out.stride(2);
+  p.stream = out.numel() * out.element_size() > kStreamBytes;
   OutT* o = out.data_ptr<OutT>();
+  if (ForwardRowsFixed(p, o)) return;
   at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
     RowScratch<T> scratch(p);
     for (int64_t row = begin; row < end; ++row) ForwardRow(p, row, scratch, o);
+    FenceStreams(p.stream);
   });
 }
 

@@ -137,11 +137,12 @@ TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat64) {
   EXPECT_ALLCLOSE(part, whole.narrow(3, 5, 9).narrow(4, 3, 14), 1e-12, 1e-14);
 }
 
-// 16 channels: rows of the output are transposed in 8 x 8 tiles (plus the columns left over in
-// the 14-wide sub-window); 12 channels: element by element. 72 columns: rows run in chunks of
-// 32 columns (32 + 32 + 8).
+// 16 and 32 channels: the fixed-channel kernel, its rows transposed in 8 x 8 tiles (plus the
+// columns left over in the 14-wide sub-window); 12 channels: the generic kernel, element by
+// element. 72 columns: rows run in chunks of 32 columns (32 + 32 + 8).
 TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat32) {
-  for (auto [channels, width] : {std::pair<int64_t, int64_t>{12, 24}, {16, 24}, {16, 72}}) {
+  for (auto [channels, width] :
+       {std::pair<int64_t, int64_t>{12, 24}, {16, 24}, {16, 72}, {32, 24}, {32, 40}}) {
     SCOPED_TRACE(std::to_string(channels) + " channels, width " + std::to_string(width));
     auto rig = MakeRig(2, channels, 20, width);
     auto features = rig.features.to(at::kFloat);
@@ -162,7 +163,7 @@ TEST(FusedCostVolumeTest, ForwardBFloat16MatchesFloatOfTheSameInputs) {
   // Computed in float from the same values and rounded once: each output is a correct bf16
   // rounding of the float kernel's output (within half a bf16 step; float rounding may tip a
   // near-tie either way). 16 channels take the tiled transpose, 12 the element loop.
-  for (int64_t channels : {12, 16}) {
+  for (int64_t channels : {12, 16, 32}) {
     auto r = MakeRig(1, channels, 20, 24);
     auto bf16 = r.features.to(at::kBFloat16);
     for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
@@ -318,6 +319,7 @@ TEST(FusedCostVolumeTest, GradModeDisabledGivesTheSameResult) {
   EXPECT_TRUE(at::equal(with_grad.detach(), inference));
 }
 
+// 5 channels in float64 (the generic kernel) and 16 in float32 (the fixed-channel one).
 TEST(FusedCostVolumeTest, TwoAndFourViews) {
   auto rig = MakeRig(1, 5, 16, 20);
   for (int64_t v : {2, 4}) {
@@ -330,7 +332,32 @@ TEST(FusedCostVolumeTest, TwoAndFourViews) {
                     Volume(r, r.features, CostVolumeKernel::kAten),
                     1e-10,
                     1e-12);
+    auto f16 = at::rand({1, v, 16, 16, 20}, at::kDouble);
+    EXPECT_ALLCLOSE(Volume(r, f16.to(at::kFloat), CostVolumeKernel::kFused),
+                    Volume(r, f16, CostVolumeKernel::kAten),
+                    1e-5,
+                    2e-6);
   }
+}
+
+// A volume over the 16 MB past which the output is written with non-temporal stores (32 x 6 x
+// 128 x 176 floats, 17 MB): the same values as the ATen path, with one thread or two. The
+// reference gets the float32 cameras the fused call gets: at this size their rounding alone
+// moves samples by up to 1e-5.
+TEST(FusedCostVolumeTest, LargeStreamedVolumeEqualsAtenPath) {
+  auto rig = MakeRig(1, 32, 128, 176);
+  auto features = rig.features.to(at::kFloat);
+  ThreadsGuard guard;
+  at::set_num_threads(2);
+  auto fused = Volume(rig, features, CostVolumeKernel::kFused);
+  ASSERT_GT(fused.numel() * 4, int64_t{16} << 20);
+  Rig rounded = rig;
+  for (auto* t : {&rounded.intrinsics, &rounded.extrinsics, &rounded.depth_values}) {
+    *t = t->to(at::kFloat).to(at::kDouble);
+  }
+  EXPECT_ALLCLOSE(fused, Volume(rounded, rig.features, CostVolumeKernel::kAten), 1e-6, 1e-6);
+  at::set_num_threads(1);
+  EXPECT_TRUE(at::equal(Volume(rig, features, CostVolumeKernel::kFused), fused));
 }
 
 TEST(FusedCostVolumeTest, BadInputsThrowInvalidArgument) {
