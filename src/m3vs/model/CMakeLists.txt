@@ -5,6 +5,7 @@ m3vs_add_module(model TORCH SRCS
   cost_volume.cc
   fused_cost_volume.cc
   fused_cost_volume_kernel.cc
+  fused_cost_volume_fixed.cc
   direct_conv3d.cc
   cost_regularization.cc
   normal_depth.cc
@@ -19,7 +20,7 @@ m3vs_add_module(model TORCH SRCS
 
 # The fused cost volume's projection vectorises only when comparisons and selects may be
 # evaluated unconditionally (no floating-point traps are enabled anywhere in m3vs).
-set_source_files_properties(fused_cost_volume_kernel.cc PROPERTIES COMPILE_OPTIONS -fno-trapping-math)
+set_source_files_properties(fused_cost_volume_fixed.cc PROPERTIES COMPILE_OPTIONS -fno-trapping-math)
 
 # The direct 3-D convolution's SIMD rows: one translation unit per ISA, each with its own -m
 # flags and without the precompiled header (they include no LibTorch); picked at run time.

@@ -1,0 +1,227 @@
+// The fused cost volume's forward for the network's own case, float compute (float32 or bfloat16
+// features) with C = 16 or 32 channels; ForwardFixed in fused_cost_volume_rows.h. See
+// docs/model.md, "Fused cost volume".
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cstdint>
+#include <cstring>
+#include <vector>
+
+#include "m3vs/geometry/projection.h"
+#include "m3vs/model/fused_cost_volume_rows.h"
+
+namespace m3vs::model::fused_kernel {
+namespace {
+
+#ifdef M3VS_SHUFFLEVECTOR
+// Each pixel's sum and sum of squares over the views stay in registers (C / 16 vectors each)
+// instead of (w, C) buffers read and written once per view, and the projection runs without
+// branches over the whole row, so it vectorises (the compacting ProjectRow is scalar). Pixels
+// outside a source read the sink with any weight, which adds exactly +0, as skipping them would.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wpsabi"  // V16f in the default clone: inlined, no ABI crossed
+#endif
+typedef float V16f __attribute__((vector_size(64)));
+typedef uint32_t V16u __attribute__((vector_size(64)));
+typedef uint16_t V16h __attribute__((vector_size(32)));
+
+M3VS_ALWAYS_INLINE V16f Load16(const float* src) {
+  V16f v;
+  std::memcpy(&v, src, sizeof v);
+  return v;
+}
+M3VS_ALWAYS_INLINE V16f Load16(const c10::BFloat16* src) {
+  V16h h;
+  std::memcpy(&h, static_cast<const void*>(src), sizeof h);
+  const V16u u = __builtin_convertvector(h, V16u) << 16;
+  V16f v;
+  std::memcpy(&v, &u, sizeof v);
+  return v;
+}
+
+// One source view's taps for every column of a reference row, structure of arrays: tap k of
+// column x reads pixel idx[k * w + x] of the flat (B, V, Hf, Wf) grid (the sink, pixel
+// B * V * Hf * Wf, where that corner is outside) with weight wt[k * w + x].
+struct ColumnTaps {
+  std::vector<int32_t> idx;
+  std::vector<float> wt;
+  explicit ColumnTaps(int64_t w) : idx(4 * w), wt(4 * w) {}
+};
+
+// True when every pixel index, the sink's included, fits ColumnTaps' int32.
+template <typename S>
+bool FitsColumnTaps(const Problem<float, S>& p) {
+  return p.b * p.v * p.hs * p.ws < INT32_MAX && p.x0 + p.w < INT32_MAX;
+}
+
+// ProjectRow's geometry and grid_sample's taps for every column of reference row y at depth plane
+// d in source view v, without branches. Its own ISA clones, called per row and view: GCC
+// vectorises the loop only with the eight outputs as restrict parameters.
+M3VS_VECTOR_CLONES void ProjectColumns(const double* hom,
+                                       double depth,
+                                       double ry,
+                                       int32_t x0,
+                                       int32_t w,
+                                       int32_t ws,
+                                       int32_t hs,
+                                       int32_t plane,
+                                       int32_t sink,
+                                       int32_t* __restrict__ i0,
+                                       int32_t* __restrict__ i1,
+                                       int32_t* __restrict__ i2,
+                                       int32_t* __restrict__ i3,
+                                       float* __restrict__ w0,
+                                       float* __restrict__ w1,
+                                       float* __restrict__ w2,
+                                       float* __restrict__ w3) {
+  const double r0 = hom[0], r3 = hom[3], r6 = hom[6], t0 = hom[9], t1 = hom[10], t2 = hom[11];
+  const double c0 = hom[1] * ry + hom[2], c1 = hom[4] * ry + hom[5], c2 = hom[7] * ry + hom[8];
+  const double wsd = static_cast<double>(ws), hsd = static_cast<double>(hs);
+  for (int32_t x = 0; x < w; ++x) {
+    const double rx = static_cast<double>(x0 + x);
+    const double z = (r6 * rx + c2) * depth + t2;
+    const double sx = ((r0 * rx + c0) * depth + t0) / z;
+    const double sy = ((r3 * rx + c1) * depth + t1) / z;
+    // Some corner inside, in front of the camera; false for NaN and huge values too.
+    const bool in = (z > geometry::kMinDepth) & (sx > -1.0) & (sx < wsd) & (sy > -1.0) & (sy < hsd);
+    const double cx = in ? sx : 0.0, cy = in ? sy : 0.0;
+    // floor() of values in (-1, Wf) and (-1, Hf) in int32 arithmetic: GCC vectorises no floor().
+    const auto tx = static_cast<int32_t>(cx), ty = static_cast<int32_t>(cy);
+    const int32_t ix = tx - (cx < static_cast<double>(tx));
+    const int32_t iy = ty - (cy < static_cast<double>(ty));
+    const auto fx = static_cast<double>(ix), fy = static_cast<double>(iy);
+    const bool x0_in = in & (ix >= 0), x1_in = in & (ix + 1 < ws);
+    const bool y0_in = iy >= 0, y1_in = iy + 1 < hs;
+    const int32_t nw = plane + iy * ws + ix;
+    i0[x] = x0_in & y0_in ? nw : sink;
+    i1[x] = x1_in & y0_in ? nw + 1 : sink;
+    i2[x] = x0_in & y1_in ? nw + ws : sink;
+    i3[x] = x1_in & y1_in ? nw + ws + 1 : sink;
+    const double ax = cx - fx, ay = cy - fy, bx = (fx + 1.0) - cx, by = (fy + 1.0) - cy;
+    w0[x] = static_cast<float>(bx * by);
+    w1[x] = static_cast<float>(ax * by);
+    w2[x] = static_cast<float>(bx * ay);
+    w3[x] = static_cast<float>(ax * ay);
+  }
+}
+
+template <typename S>
+M3VS_ALWAYS_INLINE void ProjectColumns(
+    const Problem<float, S>& p, int64_t b, int64_t v, int64_t d, int64_t y, ColumnTaps& taps) {
+  ProjectColumns(p.hom + (b * p.v + v) * 12,
+                 p.depths[b * p.d + d],
+                 static_cast<double>(p.y0 + y),
+                 static_cast<int32_t>(p.x0),
+                 static_cast<int32_t>(p.w),
+                 static_cast<int32_t>(p.ws),
+                 static_cast<int32_t>(p.hs),
+                 static_cast<int32_t>((b * p.v + v) * p.hs * p.ws),
+                 static_cast<int32_t>(p.b * p.v * p.hs * p.ws),
+                 taps.idx.data(),
+                 taps.idx.data() + p.w,
+                 taps.idx.data() + 2 * p.w,
+                 taps.idx.data() + 3 * p.w,
+                 taps.wt.data(),
+                 taps.wt.data() + p.w,
+                 taps.wt.data() + 2 * p.w,
+                 taps.wt.data() + 3 * p.w);
+}
+
+struct FixedScratch {
+  std::vector<ColumnTaps> taps;  // per source view
+  std::vector<float> tile;       // (kRowChunk, C) variances before the transpose
+  template <typename S>
+  explicit FixedScratch(const Problem<float, S>& p)
+      : taps(p.v - 1, ColumnTaps(p.w)), tile(kRowChunk * p.c) {}
+};
+
+// ForwardRowImpl for C = kC.
+template <int kC, typename S, typename OutT>
+M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
+                                            int64_t row,
+                                            FixedScratch& r,
+                                            OutT* out) {
+  constexpr int kN = kC / 16;
+  const auto inv_v = static_cast<float>(1.0 / static_cast<double>(p.v));
+  const int64_t y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d), w = p.w;
+  const S* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * kC;
+  for (int64_t v = 1; v < p.v; ++v) ProjectColumns(p, b, v, d, y, r.taps[v - 1]);
+  OutT* o = out + b * p.out_batch + d * p.out_plane + y * w;
+  float* tile = r.tile.data();
+  for (int64_t x0 = 0; x0 < w; x0 += kRowChunk) {
+    const int64_t x1 = std::min(w, x0 + kRowChunk);
+    for (int64_t x = x0; x < x1; ++x) {
+      V16f sum[kN], sq[kN];
+      for (int n = 0; n < kN; ++n) {
+        sum[n] = Load16(ref + x * kC + 16 * n);
+        sq[n] = sum[n] * sum[n];
+      }
+      for (int64_t v = 1; v < p.v; ++v) {
+        const int32_t* idx = r.taps[v - 1].idx.data() + x;
+        const float* wt = r.taps[v - 1].wt.data() + x;
+        const S* f0 = p.feat + static_cast<int64_t>(idx[0]) * kC;
+        const S* f1 = p.feat + static_cast<int64_t>(idx[w]) * kC;
+        const S* f2 = p.feat + static_cast<int64_t>(idx[2 * w]) * kC;
+        const S* f3 = p.feat + static_cast<int64_t>(idx[3 * w]) * kC;
+        const float a = wt[0], bb = wt[w], c = wt[2 * w], e = wt[3 * w];
+        for (int n = 0; n < kN; ++n) {
+          // grid_sample's order
+          const V16f s = a * Load16(f0 + 16 * n) + bb * Load16(f1 + 16 * n) +
+                         c * Load16(f2 + 16 * n) + e * Load16(f3 + 16 * n);
+          sum[n] += s;
+          sq[n] += s * s;
+        }
+      }
+      for (int n = 0; n < kN; ++n) {
+        const V16f mean = sum[n] * inv_v;
+        const V16f var = sq[n] * inv_v - mean * mean;
+        std::memcpy(tile + (x - x0) * kC + 16 * n, &var, sizeof var);
+      }
+    }
+    TransposeRow(tile, x1 - x0, kC, o + x0, /*stride=*/p.out_channel, p.stream);
+  }
+}
+
+#define M3VS_FIXED_ROW_CLONES(C, S)                                       \
+  M3VS_VECTOR_CLONES void ForwardRowC##C(                                 \
+      const Problem<float, S>& p, int64_t row, FixedScratch& r, S* out) { \
+    ForwardRowFixedImpl<C>(p, row, r, out);                               \
+  }
+M3VS_FIXED_ROW_CLONES(16, float)
+M3VS_FIXED_ROW_CLONES(32, float)
+M3VS_FIXED_ROW_CLONES(16, c10::BFloat16)
+M3VS_FIXED_ROW_CLONES(32, c10::BFloat16)
+#undef M3VS_FIXED_ROW_CLONES
+
+template <typename S>
+bool RunFixed(const Problem<float, S>& p, S* out) {
+  if ((p.c != 16 && p.c != 32) || !FitsColumnTaps(p)) return false;
+  at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
+    FixedScratch scratch(p);
+    for (int64_t row = begin; row < end; ++row) {
+      if (p.c == 32) {
+        ForwardRowC32(p, row, scratch, out);
+      } else {
+        ForwardRowC16(p, row, scratch, out);
+      }
+    }
+    FenceStreams(p.stream);
+  });
+  return true;
+}
+#else
+template <typename S>
+bool RunFixed(const Problem<float, S>&, S*) {
+  return false;
+}
+#endif
+
+}  // namespace
+
+bool ForwardFixed(const Problem<float>& p, float* out) { return RunFixed(p, out); }
+bool ForwardFixed(const Problem<float, c10::BFloat16>& p, c10::BFloat16* out) {
+  return RunFixed(p, out);
+}
+
+}  // namespace m3vs::model::fused_kernel

@@ -1,0 +1,183 @@
+// Internal to the fused cost volume's two kernel files: what fused_cost_volume_kernel.cc (the
+// generic rows and the backward) and fused_cost_volume_fixed.cc (the forward for C = 16 or 32)
+// share: the problem, the element conversions and the transposing output stores.
+#pragma once
+
+#include <c10/util/BFloat16.h>
+
+#include <cstdint>
+#include <cstring>
+#include <type_traits>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
+
+// The build targets generic x86-64; the row kernels get AVX2 / AVX-512 clones picked at load
+// time (ifunc). Each clone inlines the templated body, so it is compiled for that ISA. Define
+// M3VS_NO_TARGET_CLONES where ifunc is unavailable (musl) or unwanted (sanitizers).
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && \
+    !defined(M3VS_NO_TARGET_CLONES)
+#define M3VS_VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#define M3VS_ALWAYS_INLINE inline __attribute__((always_inline))
+#else
+#define M3VS_VECTOR_CLONES
+#define M3VS_ALWAYS_INLINE inline
+#endif
+// The channel loops write buffers no tap reads: no runtime aliasing check (versioning) per pixel.
+#if defined(__clang__)
+#define M3VS_IVDEP _Pragma("clang loop vectorize(assume_safety)")
+#elif defined(__GNUC__)
+#define M3VS_IVDEP _Pragma("GCC ivdep")
+#else
+#define M3VS_IVDEP
+#endif
+
+namespace m3vs::model::fused_kernel {
+
+// One call: features channels-last, (B, V, Hf, Wf, C) flat, followed by one zero row of C values
+// (the "sink") that taps outside the source point at; hom (B, V, 12) = [K_s R K_r^-1 | K_s t]
+// row-major, as HomographyWarp, and depths (B, D), both double. T = float or double, the compute
+// type; S the stored feature type: T, or bfloat16 with T = float (half the bytes to gather).
+template <typename T, typename S = T>
+struct Problem {
+  const S* feat;
+  const double* hom;
+  const double* depths;
+  int64_t b, v, c, hs, ws, d, h, w, x0, y0;
+  // Forward output strides in elements, set by RunForwardAs from out (rows of w values are
+  // contiguous); the backward reads a contiguous gradient and ignores them.
+  int64_t out_batch = 0, out_channel = 0, out_plane = 0;
+  bool stream = false;  // non-temporal output stores (TransposeRow)
+  int64_t Plane() const { return hs * ws * c; }
+  int64_t Sink() const { return b * v * Plane(); }
+  int64_t Rows() const { return b * d * h; }
+};
+
+M3VS_ALWAYS_INLINE float Widen(float x) { return x; }
+M3VS_ALWAYS_INLINE double Widen(double x) { return x; }
+// bfloat16 is the top half of a float32: exact, and a shift the compiler vectorises.
+M3VS_ALWAYS_INLINE float Widen(c10::BFloat16 x) {
+  const uint32_t bits = static_cast<uint32_t>(x.x) << 16;
+  float f;
+  std::memcpy(&f, &bits, sizeof f);
+  return f;
+}
+
+// Orders this thread's non-temporal stores (Store8) before whatever follows: they are weakly
+// ordered.
+M3VS_ALWAYS_INLINE void FenceStreams(bool stream) {
+#if defined(__x86_64__)
+  if (stream) _mm_sfence();
+#endif
+}
+
+// (w, C) row-major float -> dst[ch * stride + x] in OutT. Full 8 x 8 tiles are transposed in
+// registers (an element-wise loop gathers with one insert per value and took a quarter of the
+// kernel's time); bfloat16 is rounded to nearest even, NaN to 0x7FC0, as c10::BFloat16(float).
+// The tiles go channel block by channel block, so 8 output rows fill at a time: the C rows lie
+// a multiple of 4 KB apart (one cache set), and all 32 at once evicted each other half-written.
+// `stream`: non-temporal stores where 16-byte aligned, for volumes far larger than the caches
+// (BM_CostVolumeKernel's 503 MB volume at 640x512: 143 -> 123 ms by the block order, -> 76 ms
+// streamed, where a plain fill of it takes 8.5 ms; the caller fences).
+#if defined(__clang__) || (defined(__GNUC__) && __GNUC__ >= 12)
+#define M3VS_SHUFFLEVECTOR 1
+#if defined(__x86_64__)
+#define M3VS_STREAM_STORES 1
+#endif
+typedef float V8f __attribute__((vector_size(32)));
+typedef uint32_t V8u __attribute__((vector_size(32)));
+typedef int32_t V8i __attribute__((vector_size(32)));
+typedef uint16_t V8h __attribute__((vector_size(16)));
+
+M3VS_ALWAYS_INLINE void Store8(float* dst, V8f v, bool stream) {
+#ifdef M3VS_STREAM_STORES
+  if (stream && (reinterpret_cast<uintptr_t>(dst) & 15) == 0) {
+    __m128 half[2];
+    std::memcpy(half, &v, sizeof v);
+    _mm_stream_ps(dst, half[0]);
+    _mm_stream_ps(dst + 4, half[1]);
+    return;
+  }
+#endif
+  std::memcpy(dst, &v, sizeof v);
+}
+M3VS_ALWAYS_INLINE void Store8(c10::BFloat16* dst, V8f v, bool stream) {
+  V8u u;
+  std::memcpy(&u, &v, sizeof u);
+  const V8u nan = reinterpret_cast<V8u>(V8i(v != v));
+  const V8u rounded = (u + (((u >> 16) & 1u) + 0x7FFFu)) >> 16;
+  const V8h h = __builtin_convertvector((rounded & ~nan) | (0x7FC0u & nan), V8h);
+#ifdef M3VS_STREAM_STORES
+  if (stream && (reinterpret_cast<uintptr_t>(dst) & 15) == 0) {
+    __m128i bits;
+    std::memcpy(&bits, &h, sizeof h);
+    _mm_stream_si128(reinterpret_cast<__m128i*>(dst), bits);
+    return;
+  }
+#endif
+  std::memcpy(static_cast<void*>(dst), &h, sizeof h);
+}
+
+template <typename OutT>
+M3VS_ALWAYS_INLINE void Transpose8x8(
+    const float* src, int64_t c, OutT* dst, int64_t stride, bool stream) {
+  V8f r[8], t[8], u[8];
+  for (int j = 0; j < 8; ++j) std::memcpy(&r[j], src + j * c, sizeof r[j]);
+  for (int i = 0; i < 8; i += 2) {
+    t[i] = __builtin_shufflevector(r[i], r[i + 1], 0, 8, 1, 9, 4, 12, 5, 13);
+    t[i + 1] = __builtin_shufflevector(r[i], r[i + 1], 2, 10, 3, 11, 6, 14, 7, 15);
+  }
+  for (int i = 0; i < 8; i += 4) {
+    for (int k = 0; k < 2; ++k) {
+      u[i + 2 * k] = __builtin_shufflevector(t[i + k], t[i + k + 2], 0, 1, 8, 9, 4, 5, 12, 13);
+      u[i + 2 * k + 1] =
+          __builtin_shufflevector(t[i + k], t[i + k + 2], 2, 3, 10, 11, 6, 7, 14, 15);
+    }
+  }
+  for (int k = 0; k < 4; ++k) {
+    Store8(dst + k * stride,
+           __builtin_shufflevector(u[k], u[k + 4], 0, 1, 2, 3, 8, 9, 10, 11),
+           stream);
+    Store8(dst + (k + 4) * stride,
+           __builtin_shufflevector(u[k], u[k + 4], 4, 5, 6, 7, 12, 13, 14, 15),
+           stream);
+  }
+}
+#endif
+
+template <typename T, typename OutT>
+M3VS_ALWAYS_INLINE void TransposeRow(
+    const T* src, int64_t w, int64_t c, OutT* dst, int64_t stride, bool stream) {
+  int64_t x0 = 0;
+#ifdef M3VS_SHUFFLEVECTOR
+  if constexpr (std::is_same_v<T, float>) {
+    if (c % 8 == 0) {
+      const int64_t full = w - w % 8;
+      for (int64_t ch = 0; ch < c; ch += 8) {
+        for (int64_t x = 0; x < full; x += 8) {
+          Transpose8x8(src + x * c + ch, c, dst + ch * stride + x, stride, stream);
+        }
+      }
+      x0 = full;
+    }
+  }
+#endif
+  for (int64_t ch = 0; ch < c; ++ch) {
+    for (int64_t x = x0; x < w; ++x) dst[ch * stride + x] = OutT(src[x * c + ch]);
+  }
+}
+
+// Outputs larger than this are written with non-temporal stores: they leave the caches anyway.
+constexpr int64_t kStreamBytes = int64_t{16} << 20;
+
+// Columns per chunk of a forward row: a multiple of 8 (the transpose's tiles).
+constexpr int64_t kRowChunk = 32;
+
+// The fixed-channel forward (fused_cost_volume_fixed.cc): writes every row of p into out and
+// returns true, or does nothing and returns false where it does not apply (C other than 16 or 32,
+// pixel indices beyond int32, or a compiler without vector extensions).
+bool ForwardFixed(const Problem<float>& p, float* out);
+bool ForwardFixed(const Problem<float, c10::BFloat16>& p, c10::BFloat16* out);
+
+}  // namespace m3vs::model::fused_kernel
