@@ -130,11 +130,48 @@ M3VS_ALWAYS_INLINE void ProjectColumns(
 
 struct FixedScratch {
   std::vector<ColumnTaps> taps;  // per source view
-  std::vector<float> tile;       // (kRowChunk, C) variances before the transpose
+  std::vector<float> tile;       // (kRowChunk, C): variances (forward), upstream gradient
+  std::vector<float> vals;       // (V - 1, C): one pixel's source samples (backward)
   template <typename S>
   explicit FixedScratch(const Problem<float, S>& p)
-      : taps(p.v - 1, ColumnTaps(p.w)), tile(kRowChunk * p.c) {}
+      : taps(p.v - 1, ColumnTaps(p.w)), tile(kRowChunk * p.c), vals((p.v - 1) * p.c) {}
 };
+
+M3VS_ALWAYS_INLINE void Store16(float* dst, V16f v) { std::memcpy(dst, &v, sizeof v); }
+
+// src[ch * stride + x] -> dst[x * kC + ch] for x < n: the inverse of TransposeRow, in 8 x 8 tiles.
+template <int kC>
+M3VS_ALWAYS_INLINE void GatherColumns(const float* src, int64_t stride, int64_t n, float* dst) {
+  const int64_t full = n - n % 8;
+  V8f out[8];
+  for (int ch = 0; ch < kC; ch += 8) {
+    for (int64_t x = 0; x < full; x += 8) {
+      Transpose8x8(src + ch * stride + x, stride, out);
+      for (int k = 0; k < 8; ++k) std::memcpy(dst + (x + k) * kC + ch, &out[k], sizeof out[k]);
+    }
+  }
+  for (int ch = 0; ch < kC; ++ch) {
+    for (int64_t x = full; x < n; ++x) dst[x * kC + ch] = src[ch * stride + x];
+  }
+}
+
+// One source view's bilinear sample of column x (C = kC), as in the forward.
+template <int kN, typename S>
+M3VS_ALWAYS_INLINE void Sample(
+    const S* feat, const ColumnTaps& t, int64_t x, int64_t w, V16f out[kN]) {
+  constexpr int kC = 16 * kN;
+  const int32_t* idx = t.idx.data() + x;
+  const float* wt = t.wt.data() + x;
+  const S* f0 = feat + static_cast<int64_t>(idx[0]) * kC;
+  const S* f1 = feat + static_cast<int64_t>(idx[w]) * kC;
+  const S* f2 = feat + static_cast<int64_t>(idx[2 * w]) * kC;
+  const S* f3 = feat + static_cast<int64_t>(idx[3 * w]) * kC;
+  const float a = wt[0], b = wt[w], c = wt[2 * w], e = wt[3 * w];
+  for (int n = 0; n < kN; ++n) {  // grid_sample's order
+    out[n] = a * Load16(f0 + 16 * n) + b * Load16(f1 + 16 * n) + c * Load16(f2 + 16 * n) +
+             e * Load16(f3 + 16 * n);
+  }
+}
 
 // ForwardRowImpl for C = kC.
 template <int kC, typename S, typename OutT>
@@ -158,19 +195,11 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
         sq[n] = sum[n] * sum[n];
       }
       for (int64_t v = 1; v < p.v; ++v) {
-        const int32_t* idx = r.taps[v - 1].idx.data() + x;
-        const float* wt = r.taps[v - 1].wt.data() + x;
-        const S* f0 = p.feat + static_cast<int64_t>(idx[0]) * kC;
-        const S* f1 = p.feat + static_cast<int64_t>(idx[w]) * kC;
-        const S* f2 = p.feat + static_cast<int64_t>(idx[2 * w]) * kC;
-        const S* f3 = p.feat + static_cast<int64_t>(idx[3 * w]) * kC;
-        const float a = wt[0], bb = wt[w], c = wt[2 * w], e = wt[3 * w];
+        V16f s[kN];
+        Sample<kN>(p.feat, r.taps[v - 1], x, w, s);
         for (int n = 0; n < kN; ++n) {
-          // grid_sample's order
-          const V16f s = a * Load16(f0 + 16 * n) + bb * Load16(f1 + 16 * n) +
-                         c * Load16(f2 + 16 * n) + e * Load16(f3 + 16 * n);
-          sum[n] += s;
-          sq[n] += s * s;
+          sum[n] += s[n];
+          sq[n] += s[n] * s[n];
         }
       }
       for (int n = 0; n < kN; ++n) {
@@ -181,6 +210,68 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
     }
     TransposeRow(tile, x1 - x0, kC, o + x0, /*stride=*/p.out_channel, p.stream);
   }
+}
+
+// BackwardRowImpl for C = kC: d var / d w_v = (2 / V)(w_v - mean) times the upstream gradient,
+// to the reference pixel and to the 4 taps of each source sample (outside corners to the sink,
+// which is dropped). The upstream rows are transposed to (w, C) in 8 x 8 tiles (the generic
+// kernel gathers them one value at a time) and a pixel's mean stays in registers.
+template <int kC>
+M3VS_ALWAYS_INLINE void BackwardRowFixedImpl(
+    const Problem<float>& p, int64_t row, const float* grad_out, FixedScratch& r, float* grad) {
+  constexpr int kN = kC / 16;
+  const auto inv_v = static_cast<float>(1.0 / static_cast<double>(p.v));
+  const auto two_inv_v = static_cast<float>(2.0 / static_cast<double>(p.v));
+  const int64_t y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d), w = p.w;
+  const int64_t ref_off = b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * kC;
+  const float* ref = p.feat + ref_off;
+  float* grad_ref = grad + ref_off;
+  for (int64_t v = 1; v < p.v; ++v) ProjectColumns(p, b, v, d, y, r.taps[v - 1]);
+  const float* go = grad_out + (b * kC * p.d + d) * p.h * w + y * w;
+  const int64_t channel_stride = p.d * p.h * w;
+  float* gt = r.tile.data();
+  float* vals = r.vals.data();
+  for (int64_t x0 = 0; x0 < w; x0 += kRowChunk) {
+    const int64_t x1 = std::min(w, x0 + kRowChunk);
+    GatherColumns<kC>(go + x0, channel_stride, x1 - x0, gt);
+    for (int64_t x = x0; x < x1; ++x) {
+      V16f mean[kN], g[kN];
+      for (int n = 0; n < kN; ++n) mean[n] = Load16(ref + x * kC + 16 * n);
+      for (int64_t v = 1; v < p.v; ++v) {
+        V16f s[kN];
+        Sample<kN>(p.feat, r.taps[v - 1], x, w, s);
+        for (int n = 0; n < kN; ++n) {
+          mean[n] += s[n];
+          Store16(vals + (v - 1) * kC + 16 * n, s[n]);
+        }
+      }
+      for (int n = 0; n < kN; ++n) {
+        mean[n] *= inv_v;
+        g[n] = Load16(gt + (x - x0) * kC + 16 * n) * two_inv_v;
+        float* dst = grad_ref + x * kC + 16 * n;
+        Store16(dst, Load16(dst) + g[n] * (Load16(ref + x * kC + 16 * n) - mean[n]));
+      }
+      for (int64_t v = 1; v < p.v; ++v) {
+        const ColumnTaps& t = r.taps[v - 1];
+        for (int n = 0; n < kN; ++n) {
+          const V16f coef = g[n] * (Load16(vals + (v - 1) * kC + 16 * n) - mean[n]);
+          for (int k = 0; k < 4; ++k) {  // taps may coincide (the sink): one after the other
+            float* dst = grad + static_cast<int64_t>(t.idx[k * w + x]) * kC + 16 * n;
+            Store16(dst, Load16(dst) + t.wt[k * w + x] * coef);
+          }
+        }
+      }
+    }
+  }
+}
+
+M3VS_VECTOR_CLONES void BackwardRowC16(
+    const Problem<float>& p, int64_t row, const float* grad_out, FixedScratch& r, float* grad) {
+  BackwardRowFixedImpl<16>(p, row, grad_out, r, grad);
+}
+M3VS_VECTOR_CLONES void BackwardRowC32(
+    const Problem<float>& p, int64_t row, const float* grad_out, FixedScratch& r, float* grad) {
+  BackwardRowFixedImpl<32>(p, row, grad_out, r, grad);
 }
 
 #define M3VS_FIXED_ROW_CLONES(C, S)                                       \
@@ -210,9 +301,26 @@ bool RunFixed(const Problem<float, S>& p, S* out) {
   });
   return true;
 }
+
+bool RunBackwardFixed(
+    const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad) {
+  if ((p.c != 16 && p.c != 32) || !FitsColumnTaps(p)) return false;
+  FixedScratch scratch(p);
+  for (int64_t row = begin; row < end; ++row) {
+    if (p.c == 32) {
+      BackwardRowC32(p, row, grad_out, scratch, grad);
+    } else {
+      BackwardRowC16(p, row, grad_out, scratch, grad);
+    }
+  }
+  return true;
+}
 #else
 template <typename S>
 bool RunFixed(const Problem<float, S>&, S*) {
+  return false;
+}
+bool RunBackwardFixed(const Problem<float>&, const float*, int64_t, int64_t, float*) {
   return false;
 }
 #endif
@@ -222,6 +330,10 @@ bool RunFixed(const Problem<float, S>&, S*) {
 bool ForwardFixed(const Problem<float>& p, float* out) { return RunFixed(p, out); }
 bool ForwardFixed(const Problem<float, c10::BFloat16>& p, c10::BFloat16* out) {
   return RunFixed(p, out);
+}
+bool BackwardFixed(
+    const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad) {
+  return RunBackwardFixed(p, grad_out, begin, end, grad);
 }
 
 }  // namespace m3vs::model::fused_kernel

@@ -298,9 +298,12 @@ at::Tensor RunBackwardAs(const at::Tensor& features,
   at::parallel_for(0, chunks, 1, [&](int64_t chunk_begin, int64_t chunk_end) {
     RowScratch<T> scratch(p);
     for (int64_t chunk = chunk_begin; chunk < chunk_end; ++chunk) {
-      for (int64_t row = rows * chunk / chunks; row < rows * (chunk + 1) / chunks; ++row) {
-        BackwardRow(p, row, go, scratch, base + chunk * buf_size);
+      const int64_t row_begin = rows * chunk / chunks, row_end = rows * (chunk + 1) / chunks;
+      T* grad = base + chunk * buf_size;
+      if constexpr (std::is_same_v<T, float>) {
+        if (BackwardFixed(p, go, row_begin, row_end, grad)) continue;
       }
+      for (int64_t row = row_begin; row < row_end; ++row) BackwardRow(p, row, go, scratch, grad);
     }
   });
   auto grad = chunks == 1 ? bufs.select(0, 0) : bufs.sum(0);

@@ -119,9 +119,8 @@ M3VS_ALWAYS_INLINE void Store8(c10::BFloat16* dst, V8f v, bool stream) {
   std::memcpy(static_cast<void*>(dst), &h, sizeof h);
 }
 
-template <typename OutT>
-M3VS_ALWAYS_INLINE void Transpose8x8(
-    const float* src, int64_t c, OutT* dst, int64_t stride, bool stream) {
+// out[k] = element k of the 8 rows src, src + c, ..., src + 7 c (8 floats each).
+M3VS_ALWAYS_INLINE void Transpose8x8(const float* src, int64_t c, V8f out[8]) {
   V8f r[8], t[8], u[8];
   for (int j = 0; j < 8; ++j) std::memcpy(&r[j], src + j * c, sizeof r[j]);
   for (int i = 0; i < 8; i += 2) {
@@ -136,13 +135,17 @@ M3VS_ALWAYS_INLINE void Transpose8x8(
     }
   }
   for (int k = 0; k < 4; ++k) {
-    Store8(dst + k * stride,
-           __builtin_shufflevector(u[k], u[k + 4], 0, 1, 2, 3, 8, 9, 10, 11),
-           stream);
-    Store8(dst + (k + 4) * stride,
-           __builtin_shufflevector(u[k], u[k + 4], 4, 5, 6, 7, 12, 13, 14, 15),
-           stream);
+    out[k] = __builtin_shufflevector(u[k], u[k + 4], 0, 1, 2, 3, 8, 9, 10, 11);
+    out[k + 4] = __builtin_shufflevector(u[k], u[k + 4], 4, 5, 6, 7, 12, 13, 14, 15);
   }
+}
+
+template <typename OutT>
+M3VS_ALWAYS_INLINE void Transpose8x8(
+    const float* src, int64_t c, OutT* dst, int64_t stride, bool stream) {
+  V8f out[8];
+  Transpose8x8(src, c, out);
+  for (int k = 0; k < 8; ++k) Store8(dst + k * stride, out[k], stream);
 }
 #endif
 
@@ -179,5 +182,10 @@ constexpr int64_t kRowChunk = 32;
 // pixel indices beyond int32, or a compiler without vector extensions).
 bool ForwardFixed(const Problem<float>& p, float* out);
 bool ForwardFixed(const Problem<float, c10::BFloat16>& p, c10::BFloat16* out);
+// The fixed-channel backward of output rows [begin, end) of the contiguous upstream gradient
+// grad_out, added into grad (B, V, Hf, Wf, C) + sink as BackwardRow does; false (nothing done)
+// where it does not apply.
+bool BackwardFixed(
+    const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad);
 
 }  // namespace m3vs::model::fused_kernel

@@ -279,6 +279,31 @@ TEST(FusedCostVolumeTest, GradientFloat32AndBFloat16) {
   EXPECT_ALLCLOSE(bf16, exact_bf16, 1e-2, 1e-2);
 }
 
+// 16 and 32 channels: the fixed-channel backward (the upstream gradient transposed in 8 x 8
+// tiles, plus the 6 columns left over in the 14-wide sub-window), float32 and bfloat16.
+TEST(FusedCostVolumeTest, GradientFixedChannelsEqualsAtenPath) {
+  for (int64_t channels : {16, 32}) {
+    auto rig = MakeRig(1, channels, 20, 40);
+    for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
+      SCOPED_TRACE(std::to_string(channels) + " channels, window width " +
+                   std::to_string(win.width));
+      auto shape = Volume(rig, rig.features, CostVolumeKernel::kAten, win).sizes().vec();
+      auto upstream = at::randn(shape, at::kDouble);
+      auto exact = FeatureGradient(rig, rig.features, upstream, CostVolumeKernel::kAten, win);
+      auto fp32 = FeatureGradient(
+          rig, rig.features.to(at::kFloat), upstream, CostVolumeKernel::kFused, win);
+      ASSERT_EQ(fp32.scalar_type(), at::kFloat);
+      EXPECT_GT(fp32.abs().max().item<double>(), 0.1);
+      EXPECT_ALLCLOSE(fp32, exact, 1e-4, 1e-5);
+      auto bf16_in = rig.features.to(at::kBFloat16);
+      auto bf16 = FeatureGradient(rig, bf16_in, upstream, CostVolumeKernel::kFused, win);
+      auto exact_bf16 =
+          FeatureGradient(rig, bf16_in.to(at::kDouble), upstream, CostVolumeKernel::kAten, win);
+      EXPECT_ALLCLOSE(bf16, exact_bf16, 1e-2, 1e-2);
+    }
+  }
+}
+
 // Restores the intra-op thread count on scope exit.
 struct ThreadsGuard {
   int saved = at::get_num_threads();
