@@ -3,7 +3,8 @@
 # release (tools/release_bench.py: the cross-checked replica on Debian's python3-torch, or the
 # authors' code with --release-code DIR) and by `m3vs bench` (fp32 and bf16, --no-stages so the
 # peak RSS is the real call's), interleaved, one process per run, the same threads. Then one staged
-# fp32 `m3vs bench` per configuration gives each stage as a percentage of this machine's sgemm.
+# fp32 `m3vs bench` per configuration gives each stage as a percentage of this machine's fp32 peak
+# (the fastest of its measured sgemm, conv2d and conv3d rates).
 # Writes OUT/table.md (and every run's JSON) and prints the table.
 #
 # usage: scripts/bench-vs-release.sh [--out DIR] [--m3vs BIN] [--threads T] [--rounds N]

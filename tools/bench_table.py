@@ -66,11 +66,14 @@ def main():
         if not st or not machine:
             continue
         r = st[0]["runs"][0]
-        peak = machine["sgemm_gflops"]
+        # The fastest fp32 rate measured (older JSON: computed here the same way).
+        peak = machine.get("fp32_peak_gflops") or max(
+            machine["sgemm_gflops"], machine["conv2d_gflops"], machine["conv3d_gflops"])
         lines.append("")
-        lines.append(f"Stages of m3vs fp32, {NAMES[c]} (staged pass; % of this machine's sgemm):")
+        lines.append(f"Stages of m3vs fp32, {NAMES[c]} (staged pass; % of this machine's fp32 "
+                     f"peak, {peak:.0f} GFLOP/s):")
         lines.append("")
-        lines.append("| stage | s | GFLOP | GFLOP/s | % sgemm |")
+        lines.append("| stage | s | GFLOP | GFLOP/s | % peak |")
         lines.append("|---|---|---|---|---|")
         for s in r["stages"]:
             pct = "—" if s["gflop_estimated"] else f"{100 * s['gflop_per_s'] / peak:.0f} %"

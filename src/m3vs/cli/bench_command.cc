@@ -118,7 +118,7 @@ nlohmann::json EnvValue(const char* name) {
   return v ? nlohmann::json(v) : nlohmann::json(nullptr);
 }
 
-// GFLOP/s as a percentage of this machine's sgemm rate ("" when the peaks were not measured).
+// GFLOP/s as a percentage of this machine's fp32 peak ("" when the peaks were not measured).
 std::string PercentOfPeak(double gflops, double peak) {
   if (peak <= 0) return "";
   char buf[32];
@@ -129,21 +129,21 @@ std::string PercentOfPeak(double gflops, double peak) {
 void PrintResult(const std::string& title,
                  const train::ProfileResult& r,
                  const Preset* preset,
-                 double sgemm_gflops) {
+                 double peak_gflops) {
   std::printf("\n== %s: %s\n", title.c_str(), r.options.ToString().c_str());
   std::printf("%-16s %10s %10s %10s%s\n",
               "stage",
               "s",
               "GFLOP",
               "GFLOP/s",
-              sgemm_gflops > 0 ? "   % sgemm" : "");
+              peak_gflops > 0 ? "    % peak" : "");
   for (const auto& s : r.stages) {
     std::printf("%-16s %10.4f %10.3f %10.2f%s%s\n",
                 s.name.c_str(),
                 s.seconds,
                 s.gflop,
                 s.GflopPerSecond(),
-                s.gflop_estimated ? "" : PercentOfPeak(s.GflopPerSecond(), sgemm_gflops).c_str(),
+                s.gflop_estimated ? "" : PercentOfPeak(s.GflopPerSecond(), peak_gflops).c_str(),
                 s.gflop_estimated ? " *" : "");
   }
   const char* full = r.options.mode == ProfileMode::kInference ? "forward (s/view)" : "full step";
@@ -155,7 +155,7 @@ void PrintResult(const std::string& title,
               r.full_seconds,
               r.full_gflop,
               full_rate,
-              PercentOfPeak(full_rate, sgemm_gflops).c_str());
+              PercentOfPeak(full_rate, peak_gflops).c_str());
   std::printf("peak RSS %.2f GiB (stages one by one: %.2f GiB), %d threads\n",
               r.peak_rss_bytes / 1073741824.0,
               r.staged_peak_rss_bytes / 1073741824.0,
@@ -171,7 +171,8 @@ int RunBenchCommand(int argc, char** argv) {
       "bench",
       "Per-stage time, GFLOP and GFLOP/s of M3VSNet inference or one training step (random "
       "weights, synthetic views), and the peak RSS. First it measures this machine's own sgemm, "
-      "conv and copy rates (--no-peaks skips them), so each stage shows as a % of sgemm. Stages "
+      "conv and copy rates (--no-peaks skips them), so each stage shows as a % of the fastest fp32 "
+      "rate. Stages "
       "are timed inside the real model->forward (training: each loss term, backward, Adam).",
       "--preset infer-640 --json bench.json");
   std::string command = "m3vs";
@@ -255,7 +256,7 @@ int RunBenchCommand(int argc, char** argv) {
     const std::string title = preset ? preset->name : "custom";
     LogInfo("bench " + title + ": " + po.ToString());
     const train::ProfileResult r = train::RunProfile(po);
-    PrintResult(title, r, preset, peaks.sgemm_gflops);
+    PrintResult(title, r, preset, peaks.Fp32PeakGflops());
     nlohmann::json j = nlohmann::json::parse(train::ToJson(r));
     j["preset"] = preset ? nlohmann::json(preset->name) : nlohmann::json(nullptr);
     if (preset) j["reference"] = {{"release", preset->release}, {"goal", preset->goal}};

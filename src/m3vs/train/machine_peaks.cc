@@ -54,12 +54,18 @@ std::string MachinePeaks::ToString() const {
   os.setf(std::ios::fixed);
   os.precision(1);
   os << "machine: " << cpu << ", " << threads << " threads\n"
-     << "  sgemm fp32        " << sgemm_gflops << " GFLOP/s (the fp32 peak of the % column)\n"
+     << "  sgemm fp32        " << sgemm_gflops << " GFLOP/s\n"
      << "  matmul bf16       " << bf16_matmul_gflops << " GFLOP/s\n"
      << "  conv2d 3x3 256ch  " << conv2d_gflops << " GFLOP/s\n"
      << "  conv3d 3x3x3 32ch " << conv3d_gflops << " GFLOP/s\n"
-     << "  copy (STREAM)     " << copy_gbytes_per_s << " GB/s";
+     << "  copy (STREAM)     " << copy_gbytes_per_s << " GB/s\n"
+     << "  fp32 peak         " << Fp32PeakGflops()
+     << " GFLOP/s (the fastest fp32 rate above: the % column)";
   return os.str();
+}
+
+double MachinePeaks::Fp32PeakGflops() const {
+  return std::max({sgemm_gflops, conv2d_gflops, conv3d_gflops});
 }
 
 std::string MachinePeaks::ToJson() const {
@@ -68,7 +74,8 @@ std::string MachinePeaks::ToJson() const {
          ",\"bf16_matmul_gflops\":" + JsonNumber(bf16_matmul_gflops) +
          ",\"conv2d_gflops\":" + JsonNumber(conv2d_gflops) +
          ",\"conv3d_gflops\":" + JsonNumber(conv3d_gflops) +
-         ",\"copy_gbytes_per_s\":" + JsonNumber(copy_gbytes_per_s) + "}";
+         ",\"copy_gbytes_per_s\":" + JsonNumber(copy_gbytes_per_s) +
+         ",\"fp32_peak_gflops\":" + JsonNumber(Fp32PeakGflops()) + "}";
 }
 
 MachinePeaks MeasureMachinePeaks(const PeakOptions& o) {

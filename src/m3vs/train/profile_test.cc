@@ -3,6 +3,7 @@
 #include <string>
 #include <vector>
 
+#include "m3vs/train/machine_peaks.h"
 #include "m3vs/util/errors.h"
 
 #include "tests/testing.h"
@@ -115,6 +116,29 @@ TEST(ProfileTest, RejectsBadSizes) {
   o = Tiny(ProfileMode::kInference);
   o.num_depth = 12;
   EXPECT_THROW(RunProfile(o), InvalidArgument);
+}
+
+}  // namespace
+}  // namespace m3vs::train
+
+namespace m3vs::train {
+namespace {
+
+// The % columns' yardstick is the fastest fp32 rate measured, whichever kernel gave it.
+TEST(MachinePeaksTest, Fp32PeakIsTheFastestFp32Rate) {
+  MachinePeaks p;
+  p.sgemm_gflops = 207.5;
+  p.conv2d_gflops = 411.7;
+  p.conv3d_gflops = 382.7;
+  p.bf16_matmul_gflops = 762.0;  // not fp32: never the peak
+  EXPECT_DOUBLE_EQ(p.Fp32PeakGflops(), 411.7);
+  p.conv3d_gflops = 500.0;
+  EXPECT_DOUBLE_EQ(p.Fp32PeakGflops(), 500.0);
+  EXPECT_NE(p.ToString().find("fp32 peak         500.0 GFLOP/s"), std::string::npos)
+      << p.ToString();
+#ifdef M3VS_HAVE_NLOHMANN_JSON
+  EXPECT_DOUBLE_EQ(nlohmann::json::parse(p.ToJson()).at("fp32_peak_gflops").get<double>(), 500.0);
+#endif
 }
 
 }  // namespace
