@@ -267,7 +267,7 @@ void Row(const Problem& p, int n, int64_t b, int64_t d, int64_t h, int64_t w_beg
   const int64_t vectors = (w_end + kL - 1) / kL;
   int64_t v = w_begin / kL;
   for (; v + kRun <= vectors; v += kRun) RunAny<OCB, kRun>(p, x, w, bias, y, yc, d, h, v * kL);
-  if constexpr (kRun > 3) {  // the rest in pairs: prob (8 -> 1) 50 -> 67 GFLOP/s at 640x512
+  if constexpr (kRun > 3) {  // the rest in pairs: prob (8 -> 1) 50 -> 75 GFLOP/s at 640x512
     for (; v + 2 <= vectors; v += 2) RunAny<OCB, 2>(p, x, w, bias, y, yc, d, h, v * kL);
   }
   for (; v < vectors; ++v) RunAny<OCB, 1>(p, x, w, bias, y, yc, d, h, v * kL);

@@ -49,10 +49,10 @@ struct ColumnTaps {
   explicit ColumnTaps(int64_t w) : idx(4 * w), wt(4 * w) {}
 };
 
-// True when every pixel index, the sink's included, fits ColumnTaps' int32.
+// True for C = 16 or 32 when every pixel index, the sink's included, fits ColumnTaps' int32.
 template <typename S>
-bool FitsColumnTaps(const Problem<float, S>& p) {
-  return p.b * p.v * p.hs * p.ws < INT32_MAX && p.x0 + p.w < INT32_MAX;
+bool FixedApplies(const Problem<float, S>& p) {
+  return (p.c == 16 || p.c == 32) && p.b * p.v * p.hs * p.ws < INT32_MAX && p.x0 + p.w < INT32_MAX;
 }
 
 // ProjectRow's geometry and grid_sample's taps for every column of reference row y at depth plane
@@ -287,7 +287,7 @@ M3VS_FIXED_ROW_CLONES(32, c10::BFloat16)
 
 template <typename S>
 bool RunFixed(const Problem<float, S>& p, S* out) {
-  if ((p.c != 16 && p.c != 32) || !FitsColumnTaps(p)) return false;
+  if (!FixedApplies(p)) return false;
   at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
     FixedScratch scratch(p);
     for (int64_t row = begin; row < end; ++row) {
@@ -304,7 +304,7 @@ bool RunFixed(const Problem<float, S>& p, S* out) {
 
 bool RunBackwardFixed(
     const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad) {
-  if ((p.c != 16 && p.c != 32) || !FitsColumnTaps(p)) return false;
+  if (!FixedApplies(p)) return false;
   FixedScratch scratch(p);
   for (int64_t row = begin; row < end; ++row) {
     if (p.c == 32) {

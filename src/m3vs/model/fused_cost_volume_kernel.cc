@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <optional>
 #include <type_traits>
 #include <vector>
 
@@ -296,14 +297,15 @@ at::Tensor RunBackwardAs(const at::Tensor& features,
   at::Tensor bufs = at::zeros({chunks, buf_size}, feat.options());
   T* base = bufs.data_ptr<T>();
   at::parallel_for(0, chunks, 1, [&](int64_t chunk_begin, int64_t chunk_end) {
-    RowScratch<T> scratch(p);
+    std::optional<RowScratch<T>> scratch;  // the generic kernel's, made only if it runs
     for (int64_t chunk = chunk_begin; chunk < chunk_end; ++chunk) {
       const int64_t row_begin = rows * chunk / chunks, row_end = rows * (chunk + 1) / chunks;
       T* grad = base + chunk * buf_size;
       if constexpr (std::is_same_v<T, float>) {
         if (BackwardFixed(p, go, row_begin, row_end, grad)) continue;
       }
-      for (int64_t row = row_begin; row < row_end; ++row) BackwardRow(p, row, go, scratch, grad);
+      if (!scratch) scratch.emplace(p);
+      for (int64_t row = row_begin; row < row_end; ++row) BackwardRow(p, row, go, *scratch, grad);
     }
   });
   auto grad = chunks == 1 ? bufs.select(0, 0) : bufs.sum(0);
