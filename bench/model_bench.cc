@@ -5,6 +5,7 @@
 #include <torch/csrc/autograd/grad_mode.h>
 
 #include <array>
+#include <chrono>
 #include <cstdlib>
 #include <string>
 
@@ -128,6 +129,61 @@ BENCHMARK(BM_Conv3dLayer)
     ->ArgsProduct({{16}, {16}, {96}, {64}, {80}, {0}, {0, 2}})
     ->ArgsProduct({{32}, {32}, {48}, {32}, {40}, {0}, {0, 2}})
     ->ArgsProduct({{64}, {64}, {24}, {16}, {20}, {0}, {0, 2}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+// One U-Net layer under autograd, as training runs it: forward, then backward of a random
+// upstream gradient into the input and the weight. range: Cin, Cout, D, H, W (the input's) and
+// op (0: Conv3d stride 1, 1: Conv3d stride 2, 2: ConvTranspose3dStride2). Counters: the
+// forward's and backward's ms, and the backward's GFLOP/s (grad input + grad weight: 2x the
+// forward's multiply-adds).
+void BM_LayerGrad(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t cin = state.range(0), cout = state.range(1), d = state.range(2), h = state.range(3),
+                w = state.range(4), op = state.range(5);
+  auto x = at::rand({1, cin, d, h, w}).set_requires_grad(true);
+  auto weight = (op == 2 ? at::randn({cin, cout, 3, 3, 3}) : at::randn({cout, cin, 3, 3, 3})) * 0.1;
+  weight.set_requires_grad(true);
+  auto run = [&] {
+    return op == 2 ? m3vs::model::ConvTranspose3dStride2(x, weight, {})
+                   : m3vs::model::Conv3d(x, weight, {}, op == 1 ? 2 : 1, {1, 1, 1});
+  };
+  const auto upstream = at::randn_like(run().detach());
+  double fwd = 0, bwd = 0;
+  for (auto _ : state) {
+    x.mutable_grad() = at::Tensor();
+    weight.mutable_grad() = at::Tensor();
+    const auto t0 = std::chrono::steady_clock::now();
+    auto y = run();
+    const auto t1 = std::chrono::steady_clock::now();
+    y.backward(upstream);
+    benchmark::DoNotOptimize(x.grad().data_ptr());
+    const auto t2 = std::chrono::steady_clock::now();
+    fwd += std::chrono::duration<double>(t1 - t0).count();
+    bwd += std::chrono::duration<double>(t2 - t1).count();
+  }
+  const double n = double(state.iterations()), out_points = double(upstream.numel()) / cout;
+  const double macs = 27.0 * cin * cout * (op == 2 ? out_points / 8 : out_points);
+  state.counters["fwd_ms"] = fwd / n * 1e3;
+  state.counters["bwd_ms"] = bwd / n * 1e3;
+  state.counters["bwd_GFLOP/s"] = 4 * macs / (bwd / n) / 1e9;
+  const char* names[] = {"conv s1", "conv s2", "deconv s2"};
+  state.SetLabel(std::string(names[op]) + " " + std::to_string(cin) + "->" + std::to_string(cout) +
+                 " in " + std::to_string(d) + "x" + std::to_string(h) + "x" + std::to_string(w));
+}
+// The training U-Net's layers at 640x512, D = 192 (1/4 features: 128x160).
+BENCHMARK(BM_LayerGrad)
+    ->Args({32, 8, 192, 128, 160, 0})  // conv0
+    ->Args({8, 16, 192, 128, 160, 1})  // conv1
+    ->Args({16, 16, 96, 64, 80, 0})    // conv2
+    ->Args({16, 32, 96, 64, 80, 1})    // conv3
+    ->Args({32, 32, 48, 32, 40, 0})    // conv4
+    ->Args({32, 64, 48, 32, 40, 1})    // conv5
+    ->Args({64, 64, 24, 16, 20, 0})    // conv6
+    ->Args({64, 32, 24, 16, 20, 2})    // conv7
+    ->Args({32, 16, 48, 32, 40, 2})    // conv9
+    ->Args({16, 8, 96, 64, 80, 2})     // conv11
+    ->Args({8, 1, 192, 128, 160, 0})   // prob
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

@@ -7,6 +7,7 @@ m3vs_add_module(model TORCH SRCS
   fused_cost_volume_kernel.cc
   fused_cost_volume_fixed.cc
   direct_conv3d.cc
+  direct_conv3d_grad.cc
   cost_regularization.cc
   normal_depth.cc
   normal_depth_release.cc

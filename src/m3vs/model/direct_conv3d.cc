@@ -6,6 +6,7 @@
 #include <ATen/Parallel.h>
 #include <c10/core/GradMode.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cstdlib>
 #include <vector>
@@ -211,6 +212,76 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   at::parallel_for(0, p.Items(), 1, [&](int64_t begin, int64_t end) { run(p, begin, end); });
 #endif
   return y;
+}
+
+at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
+                                  const at::Tensor& g,
+                                  std::array<int64_t, 3> kernel,
+                                  const DirectConv3dOptions& options,
+                                  int64_t stride_dh) {
+  options.Check();
+  CheckArg(stride_dh == 1 || stride_dh == 2, "DirectConv3dWeightGrad: stride_dh must be 1 or 2");
+  CheckArg(g.defined() && g.dim() == 5 && x.defined() && x.dim() == 5,
+           "DirectConv3dWeightGrad: x and g must be 5-D");
+  DirectConv3dOptions o = options;
+  o.max_out_channels = std::max<int64_t>(1, g.size(1));
+  const auto probe = at::empty({g.size(1), x.size(1), kernel[0], kernel[1], kernel[2]},
+                               x.options().dtype(at::kFloat));
+  c10::AutoGradMode no_grad(false);  // a gradient, not itself differentiated
+  CheckArg(
+      DirectConv3dApplies(x, probe, o),
+      "DirectConv3dWeightGrad: not applicable (" + o.ToString() + "; see DirectConv3dApplies)");
+  CheckArg(g.device().is_cpu() && g.scalar_type() == at::kFloat && g.stride(4) == 1 &&
+               g.size(0) == x.size(0),
+           "DirectConv3dWeightGrad: g must be CPU float32 (B, Cout, D', H', W') with contiguous "
+           "rows");
+  for (int axis = 0; axis < 3; ++axis) {
+    const int64_t stride = axis < 2 ? stride_dh : 1;
+    const int64_t out = stride == 1
+                            ? OutSize(x, probe, o, axis)
+                            : (x.size(2 + axis) + 2 * o.padding[axis] - kernel[axis]) / 2 + 1;
+    CheckArg(g.size(2 + axis) == out,
+             "DirectConv3dWeightGrad: g's size must be the forward's output size");
+  }
+  direct_conv::WeightGradProblem p;
+  p.x = x.data_ptr<float>();
+  p.x_b = x.stride(0);
+  p.x_c = x.stride(1);
+  p.x_d = x.stride(2);
+  p.x_h = x.stride(3);
+  p.g = g.data_ptr<float>();
+  p.g_b = g.stride(0);
+  p.g_c = g.stride(1);
+  p.g_d = g.stride(2);
+  p.g_h = g.stride(3);
+  p.batch = x.size(0);
+  p.cin = x.size(1);
+  p.din = x.size(2);
+  p.hin = x.size(3);
+  p.win = x.size(4);
+  p.cout = g.size(1);
+  p.dout = g.size(2);
+  p.hout = g.size(3);
+  p.wout = g.size(4);
+  p.kd = static_cast<int>(kernel[0]);
+  p.kh = static_cast<int>(kernel[1]);
+  p.kw = static_cast<int>(kernel[2]);
+  p.pd = static_cast<int>(o.padding[0]);
+  p.ph = static_cast<int>(o.padding[1]);
+  p.pw = static_cast<int>(o.padding[2]);
+  p.sd = p.sh = static_cast<int>(stride_dh);
+  // One partial sum per thread, added at the end: no atomics, a fixed order per thread count.
+  const int64_t threads = at::get_num_threads();
+  auto partial = at::zeros({threads, probe.numel()}, x.options().dtype(at::kDouble));
+#if defined(M3VS_HAVE_DIRECT_CONV3D)
+  const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::WeightGradAvx512
+                                                                   : direct_conv::WeightGradAvx2;
+  double* base = partial.data_ptr<double>();
+  at::parallel_for(0, p.Items(), 1, [&](int64_t begin, int64_t end) {
+    run(p, begin, end, base + at::get_thread_num() * probe.numel());
+  });
+#endif
+  return partial.sum(0).to(at::kFloat).view(probe.sizes());
 }
 
 }  // namespace m3vs::model

@@ -1,7 +1,8 @@
 // A direct (no im2col, no layout reorder) 3-D convolution for the U-Net's layers with few output
 // channels (conv0's 32 -> 8, prob's 8 -> 1, the parity convolutions of conv11), where oneDNN
 // pads the output channels to its 16-lane block. float32 on x86-64 CPUs with AVX-512F or
-// AVX2 + FMA, chosen at run time; values only (inference). Design in docs/model.md.
+// AVX2 + FMA, chosen at run time. Values (inference) and the weight gradient (training, with
+// direct_conv3d_grad.h). Design in docs/model.md.
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -52,5 +53,19 @@ at::Tensor DirectConv3d(const at::Tensor& x,
                         const at::Tensor& weight,
                         const at::Tensor& bias,
                         const DirectConv3dOptions& options = {});
+
+// The gradient of DirectConv3d's y w.r.t. its weight, for an upstream gradient g of y's shape:
+// dw[o, c, i, j, k] = sum_{b, d, h, w} g[b, o, d, h, w] x[b, c, d - pD + i, h - pH + j, w - pW + k]
+// (zero outside x). x as DirectConv3d's, g (B, Cout, D', H', W') float32 with contiguous rows,
+// kernel the weight's (kD, kH, kW); options' padding and out_size as in the forward call (D',
+// H', W' must be its output size). stride_dh > 1: the forward's stride along D and H (x's rows
+// sd d - pD + i, sh h - pH + j; D' and H' as for that stride; W's stride stays 1, so a caller
+// with stride 2 along W passes g with zeros between its columns). -> (Cout, Cin, kD, kH, kW)
+// float32, summed in double. Throws InvalidArgument where DirectConv3dApplies would be false.
+at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
+                                  const at::Tensor& g,
+                                  std::array<int64_t, 3> kernel,
+                                  const DirectConv3dOptions& options = {},
+                                  int64_t stride_dh = 1);
 
 }  // namespace m3vs::model

@@ -1,10 +1,15 @@
-// DirectConv3d's row kernel for AVX2 + FMA (compiled with -mavx2 -mfma; see
+// DirectConv3d's row kernel and weight gradient for AVX2 + FMA (compiled with -mavx2 -mfma; see
 // direct_conv3d_kernel_impl.h). Called only where the CPU has AVX2 and FMA.
 #define M3VS_DIRECT_CONV_AVX2
 #include "m3vs/model/direct_conv3d_kernel_impl.h"
+#include "m3vs/model/direct_conv3d_wgrad_impl.h"
 
 namespace m3vs::model::direct_conv {
 
 void RunRowsAvx2(const Problem& p, int64_t begin, int64_t end) { RunRows(p, begin, end); }
+
+void WeightGradAvx2(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
+  WeightGrad(p, begin, end, dw);
+}
 
 }  // namespace m3vs::model::direct_conv

@@ -47,4 +47,28 @@ struct Problem {
 void RunRowsAvx512(const Problem& p, int64_t begin, int64_t end);
 void RunRowsAvx2(const Problem& p, int64_t begin, int64_t end);
 
+// The weight gradient of that correlation for an upstream gradient g of y's shape:
+// dw[o, ic, i, j, k] = sum_{b, d, h, w} g[b, o, d, h, w] x[b, ic, sd d - pd + i, sh h - ph + j,
+// w - pw + k] (zero outside x). Work items are runs of rows (b, d, h) of g; each item's rows,
+// every (ic, i, j) and every block of output channels keep the OCB x kw sums in registers over
+// the item's rows (the g and x rows it reads stay in L2), then add them to dw.
+struct WeightGradProblem {
+  const float* x = nullptr;                    // (B, Cin, Din, Hin, Win), rows contiguous
+  int64_t x_b = 0, x_c = 0, x_d = 0, x_h = 0;  // x's strides in elements
+  const float* g = nullptr;                    // (B, Cout, Dout, Hout, Wout), rows contiguous
+  int64_t g_b = 0, g_c = 0, g_d = 0, g_h = 0;  // g's strides in elements
+  int64_t batch = 0, cin = 0, din = 0, hin = 0, win = 0;
+  int64_t cout = 0, dout = 0, hout = 0, wout = 0;
+  int kd = 3, kh = 3, kw = 3;
+  int pd = 1, ph = 1, pw = 1;
+  int sd = 1, sh = 1;  // strides along D and H: the input row of (d, h, i, j) is sd d - pd + i, ...
+  int64_t rows_per_item = 16;
+  int64_t Rows() const { return batch * dout * hout; }
+  int64_t Items() const { return (Rows() + rows_per_item - 1) / rows_per_item; }
+};
+
+// Adds the share of work items [begin, end) to dw (Cout, Cin, kd, kh, kw), in double.
+void WeightGradAvx512(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);
+void WeightGradAvx2(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);
+
 }  // namespace m3vs::model::direct_conv

@@ -45,6 +45,9 @@ struct Isa {
   static M3VS_DC_INLINE V Relu(V a) { return _mm512_max_ps(a, Zero()); }
   static M3VS_DC_INLINE void Store(float* p, V a) { _mm512_storeu_ps(p, a); }
   static M3VS_DC_INLINE void MaskStore(float* p, M m, V a) { _mm512_mask_storeu_ps(p, m, a); }
+  static M3VS_DC_INLINE float Sum(V a) { return _mm512_reduce_add_ps(a); }
+  // Weight gradient: output channels per block, ocb x 3 sums + 3 inputs + 1 upstream <= 32.
+  static constexpr int kWeightGradBlock = 8;
   // Lanes shift + l of the concatenation lo:hi (lo first), l = 0 .. 15.
   static constexpr bool kAlign = true;
   template <int kShift>
@@ -76,6 +79,13 @@ struct Isa {
   static M3VS_DC_INLINE V Relu(V a) { return _mm256_max_ps(a, Zero()); }
   static M3VS_DC_INLINE void Store(float* p, V a) { _mm256_storeu_ps(p, a); }
   static M3VS_DC_INLINE void MaskStore(float* p, M m, V a) { _mm256_maskstore_ps(p, m, a); }
+  static M3VS_DC_INLINE float Sum(V a) {
+    __m128 s = _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps(a, 1));
+    s = _mm_hadd_ps(s, s);
+    return _mm_cvtss_f32(_mm_hadd_ps(s, s));
+  }
+  // 16 registers: ocb x 3 sums + 3 inputs + 1 upstream.
+  static constexpr int kWeightGradBlock = 4;
   // No cheap whole-register lane shift in AVX2: the three taps load their own vectors.
   static constexpr bool kAlign = false;
   template <int kShift>

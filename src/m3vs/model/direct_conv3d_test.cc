@@ -3,9 +3,12 @@
 #include <ATen/ATen.h>
 #include <torch/csrc/autograd/grad_mode.h>
 
+#include <string>
 #include <vector>
 
 #include "m3vs/model/cost_regularization.h"
+#include "m3vs/model/direct_conv3d_grad.h"
+#include "m3vs/model/layers.h"
 #include "m3vs/util/errors.h"
 
 #include "tests/testing.h"
@@ -160,6 +163,170 @@ TEST(DirectConv3d, UNetInferenceMatchesTheAtenPath) {
     aten = net->forward(volume.clone());
   }
   EXPECT_ALLCLOSE(net->forward(volume.clone()), aten, 1e-4, 1e-4);
+}
+
+// Training: values and the x, weight and bias gradients of DirectConv3dWithGrad against ATen's
+// autograd in double, on every kernel this CPU runs: the U-Net's shapes (prob, conv11's parities
+// with their zeros past the end), odd widths, blocks of 8 + 4 + 1, B = 2, padding 0 and 2.
+TEST(DirectConv3dWithGrad, ValuesAndGradientsEqualAten) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  struct GradCase {
+    std::vector<int64_t> x, kernel;
+    std::array<int64_t, 3> pad, after;  // after: zeros past the end (out_size - natural)
+  };
+  const std::vector<GradCase> cases = {
+      {{1, 8, 4, 6, 40}, {1, 3, 3, 3}, {1, 1, 1}, {1, 1, 1}},   // prob
+      {{1, 16, 3, 4, 19}, {8, 2, 1, 2}, {0, 0, 0}, {1, 0, 1}},  // a conv11 parity
+      {{2, 3, 3, 5, 17}, {13, 3, 3, 3}, {1, 1, 1}, {1, 1, 1}},  // 8 + 4 + 1, B = 2
+      {{1, 4, 3, 3, 9}, {3, 1, 2, 3}, {0, 1, 2}, {0, 1, 2}},    // front padding 0
+  };
+  for (const char* kernel : kernels) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    for (const auto& c : cases) {
+      auto x = at::randn(c.x).requires_grad_();
+      auto w = (at::randn({c.kernel[0], c.x[1], c.kernel[1], c.kernel[2], c.kernel[3]}) * 0.2)
+                   .requires_grad_();
+      auto b = at::randn({c.kernel[0]}).requires_grad_();
+      DirectConv3dOptions o;
+      o.padding = c.pad;
+      for (int axis = 0; axis < 3; ++axis) {
+        o.out_size[axis] = c.x[2 + axis] + c.pad[axis] + c.after[axis] - c.kernel[1 + axis] + 1;
+      }
+      ASSERT_TRUE(DirectConv3dGradApplies(x, w, o)) << o.ToString();
+      auto y = DirectConv3dWithGrad(x, w, b, o);
+      auto x64 = x.detach().to(at::kDouble).requires_grad_();
+      auto w64 = w.detach().to(at::kDouble).requires_grad_();
+      auto b64 = b.detach().to(at::kDouble).requires_grad_();
+      auto expected = Reference(x64, w64, b64, c.pad, c.after, false);
+      ASSERT_EQ(y.sizes(), expected.sizes()) << kernel;
+      EXPECT_ALLCLOSE(y.to(at::kDouble), expected, 1e-4, 1e-4);
+      auto upstream = at::randn(expected.sizes(), at::kDouble);
+      (y * upstream.to(at::kFloat)).sum().backward();
+      (expected * upstream).sum().backward();
+      EXPECT_ALLCLOSE(x.grad().to(at::kDouble), x64.grad(), 1e-4, 1e-4) << kernel;
+      EXPECT_ALLCLOSE(w.grad().to(at::kDouble), w64.grad(), 1e-3, 1e-4) << kernel;
+      EXPECT_ALLCLOSE(b.grad().to(at::kDouble), b64.grad(), 1e-3, 1e-4) << kernel;
+    }
+  }
+  // A fused ReLU, or an input gradient the kernel cannot compute (front padding 3), is declined.
+  DirectConv3dOptions relu;
+  relu.relu = true;
+  EXPECT_FALSE(
+      DirectConv3dGradApplies(at::zeros({1, 2, 3, 3, 3}), at::zeros({1, 2, 3, 3, 3}), relu));
+  DirectConv3dOptions wide;
+  wide.padding = {0, 0, 0};
+  EXPECT_FALSE(
+      DirectConv3dGradApplies(at::zeros({1, 2, 3, 3, 5}), at::zeros({1, 2, 1, 1, 5}), wide));
+}
+
+TEST(DirectConv3dWeightGrad, StrideTwoAlongDepthAndHeightEqualsAten) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  for (const char* kernel : kernels) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    auto x = at::randn({2, 3, 6, 7, 21});
+    auto g = at::randn({2, 5, 3, 4, 21});  // stride (2, 2, 1), padding 1
+    auto w = at::zeros({5, 3, 3, 3, 3});
+    const std::array<int64_t, 3> stride{2, 2, 1}, ones{1, 1, 1}, zeros{0, 0, 0};
+    auto expected = std::get<1>(at::convolution_backward(g.to(at::kDouble),
+                                                         x.to(at::kDouble),
+                                                         w.to(at::kDouble),
+                                                         c10::nullopt,
+                                                         stride,
+                                                         ones,
+                                                         ones,
+                                                         false,
+                                                         zeros,
+                                                         1,
+                                                         {false, true, false}));
+    EXPECT_ALLCLOSE(
+        DirectConv3dWeightGrad(x, g, {3, 3, 3}, {}, 2).to(at::kDouble), expected, 1e-3, 1e-4)
+        << kernel;
+    EXPECT_THROW(DirectConv3dWeightGrad(x, g, {3, 3, 3}, {}, 1), InvalidArgument);  // wrong size
+  }
+}
+
+// Training layers that now run the kernel under autograd, in float against ATen in double: a
+// stride-2 convolution of few channels (conv1), a transposed convolution whose parities have 8
+// outputs (conv11), and prob.
+TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  auto check = [](const char* what,
+                  const char* node,
+                  auto&& ours,
+                  auto&& reference,
+                  std::vector<at::Tensor> in) {
+    std::vector<at::Tensor> a, b;
+    for (auto& t : in) {
+      a.push_back(t.clone().requires_grad_());
+      b.push_back(t.to(at::kDouble).requires_grad_());
+    }
+    auto y = ours(a), expected = reference(b);
+    ASSERT_EQ(y.sizes(), expected.sizes()) << what;
+    ASSERT_NE(y.grad_fn()->name().find(node), std::string::npos) << y.grad_fn()->name();
+    EXPECT_ALLCLOSE(y.to(at::kDouble), expected, 1e-4, 1e-4) << what;
+    auto upstream = at::randn(expected.sizes(), at::kDouble);
+    (y * upstream.to(at::kFloat)).sum().backward();
+    (expected * upstream).sum().backward();
+    for (size_t i = 0; i < a.size(); ++i) {
+      EXPECT_ALLCLOSE(a[i].grad().to(at::kDouble), b[i].grad(), 1e-3, 1e-4) << what << " " << i;
+    }
+  };
+  const std::array<int64_t, 3> pad{1, 1, 1};
+  for (const char* kernel : kernels) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    check(
+        "conv1",
+        "Stride2ConvFunction",
+        [&](auto& t) { return Conv3d(t[0], t[1], {}, 2, pad); },
+        [&](auto& t) { return at::conv3d(t[0], t[1], {}, 2, pad); },
+        {at::randn({1, 8, 4, 6, 34}), at::randn({16, 8, 3, 3, 3}) * 0.2});
+    check(
+        "conv11",
+        "InterleaveParities",
+        [&](auto& t) { return ConvTranspose3dStride2(t[0], t[1]); },
+        [&](auto& t) { return at::conv_transpose3d(t[0], t[1], {}, 2, 1, 1); },
+        {at::randn({1, 16, 3, 4, 9}), at::randn({16, 8, 3, 3, 3}) * 0.2});
+    check(
+        "prob",
+        "DirectConv3dFunction",
+        [&](auto& t) { return Conv3d(t[0], t[1], t[2], 1, pad); },
+        [&](auto& t) { return at::conv3d(t[0], t[1], t[2], 1, pad); },
+        {at::randn({1, 8, 4, 6, 20}), at::randn({1, 8, 3, 3, 3}) * 0.2, at::randn({1})});
+  }
+}
+
+TEST(DirectConv3dWithGrad, UNetTrainingGradientsMatchTheAtenPath) {
+  // CostRegNet in training mode (batch statistics), forward and backward: every layer through
+  // oneDNN against the direct kernel where it now applies (prob, conv1, conv11's parities).
+  if (HostKernels().empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  CostRegNet net;
+  net->train();
+  auto volume = at::randn({1, 32, 8, 16, 24});
+  auto upstream = at::randn({1, 8, 16, 24});
+  auto run = [&] {
+    for (auto& p : net->parameters()) p.mutable_grad() = at::Tensor();
+    auto v = volume.clone().requires_grad_();
+    auto y = net->forward(v);
+    (y * upstream).sum().backward();
+    std::vector<at::Tensor> out{y.detach(), v.grad()};
+    for (auto& p : net->parameters()) out.push_back(p.grad().clone());
+    return out;
+  };
+  std::vector<at::Tensor> aten;
+  {
+    ScopedEnv env("M3VS_CONV3D", "aten");
+    aten = run();
+  }
+  const auto ours = run();
+  ASSERT_EQ(ours.size(), aten.size());
+  for (size_t i = 0; i < ours.size(); ++i) {
+    // Relative to each tensor's scale: BatchNorm's batch statistics amplify rounding.
+    const double scale = aten[i].abs().max().item<double>() + 1e-6;
+    EXPECT_LT((ours[i] - aten[i]).abs().max().item<double>() / scale, 1e-3) << "tensor " << i;
+  }
 }
 
 }  // namespace

@@ -2,6 +2,7 @@
 
 #include <ATen/ATen.h>
 #include <c10/core/GradMode.h>
+#include <torch/csrc/autograd/custom_function.h>
 #include <torch/nn/functional/activation.h>
 
 #include <array>
@@ -9,6 +10,7 @@
 #include <vector>
 
 #include "m3vs/model/direct_conv3d.h"
+#include "m3vs/model/direct_conv3d_grad.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
@@ -16,6 +18,8 @@ namespace m3vs::model {
 namespace {
 
 namespace nn = torch::nn;
+using torch::autograd::AutogradContext;
+using torch::autograd::variable_list;
 
 constexpr std::array<int64_t, 3> kNoPadding{0, 0, 0}, kPadOne{1, 1, 1};
 // A depth slab carries its own halo planes: no padding along D, 1 along H and W.
@@ -77,6 +81,15 @@ bool UseDirect(int64_t stride,
                const DirectConv3dOptions& o) {
   return stride == 1 && x.dim() == 5 && x.size(1) <= 16 && DirectConv3dApplies(x, weight, o);
 }
+// The same layers under autograd (training): oneDNN's backward there runs at 7-33 GFLOP/s.
+bool UseDirectWithGrad(int64_t stride,
+                       const at::Tensor& x,
+                       const at::Tensor& weight,
+                       const DirectConv3dOptions& o) {
+  return stride == 1 && c10::GradMode::is_enabled() && x.dim() == 5 && x.size(1) <= 16 &&
+         weight.dim() == 5 && weight.size(0) <= o.max_out_channels &&
+         DirectConv3dGradApplies(x, weight, o);
+}
 
 }  // namespace
 
@@ -125,6 +138,10 @@ void ForEachParity(
           emit(a, p, q, DirectConv3d(x, k, b, direct));
           continue;
         }
+        if (!relu && UseDirectWithGrad(1, x, k, direct)) {
+          emit(a, p, q, DirectConv3dWithGrad(x, k, b, direct));
+          continue;
+        }
         if (!padded.defined()) padded = at::constant_pad_nd(x, {0, 1, 0, 1, 0, 1});
         auto y = Conv3d(padded, k, b, 1, kNoPadding);
         for (int64_t axis = 0; axis < 3; ++axis) {
@@ -153,6 +170,35 @@ at::Tensor ParityView(const at::Tensor& full, int64_t a, int64_t p, int64_t q) {
   return full.view({n, c, d, 2, h, 2, w, 2}).select(7, q).select(5, p).select(3, a);
 }
 
+// (B, C, 2D, 2H, 2W) from its 8 parities y_apq (B, C, D, H, W), under autograd: the backward
+// gathers each parity's gradient once (copy_ into the parity views would make autograd clone
+// the whole gradient once per parity: 8 x 126 MB for conv11 at 640x512, D = 192).
+class InterleaveParities : public torch::autograd::Function<InterleaveParities> {
+ public:
+  static at::Tensor forward(AutogradContext*,
+                            const at::Tensor& y0,
+                            const at::Tensor& y1,
+                            const at::Tensor& y2,
+                            const at::Tensor& y3,
+                            const at::Tensor& y4,
+                            const at::Tensor& y5,
+                            const at::Tensor& y6,
+                            const at::Tensor& y7) {
+    const at::Tensor* ys[8] = {&y0, &y1, &y2, &y3, &y4, &y5, &y6, &y7};
+    auto out = at::empty({y0.size(0), y0.size(1), 2 * y0.size(2), 2 * y0.size(3), 2 * y0.size(4)},
+                         y0.options());
+    for (int n = 0; n < 8; ++n) ParityView(out, n >> 2, (n >> 1) & 1, n & 1).copy_(*ys[n]);
+    return out;
+  }
+  static variable_list backward(AutogradContext*, variable_list grad_outputs) {
+    variable_list grads(8);
+    if (!grad_outputs[0].defined()) return grads;
+    const auto g = grad_outputs[0].contiguous();
+    for (int n = 0; n < 8; ++n) grads[n] = ParityView(g, n >> 2, (n >> 1) & 1, n & 1).contiguous();
+    return grads;
+  }
+};
+
 }  // namespace
 
 at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
@@ -160,6 +206,13 @@ at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
                                   const at::Tensor& bias) {
   const auto [w, b] = TransposedConvWeights(x, weight, bias);
   if (x.is_cuda()) return at::conv_transpose3d(x, w, b, 2, 1, 1);
+  if (c10::GradMode::is_enabled()) {
+    std::vector<at::Tensor> ys(8);
+    ForEachParity(x, w, b, /*relu=*/false, [&](int64_t a, int64_t p, int64_t q, at::Tensor y) {
+      ys[a * 4 + p * 2 + q] = std::move(y);
+    });
+    return InterleaveParities::apply(ys[0], ys[1], ys[2], ys[3], ys[4], ys[5], ys[6], ys[7]);
+  }
   auto out =
       at::empty({x.size(0), w.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)}, x.options());
   ForEachParity(x, w, b, /*relu=*/false, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
@@ -211,6 +264,58 @@ at::Tensor Conv3dRelu(const at::Tensor& x,
   return Conv3d(x, weight, bias, stride, padding).relu_();
 }
 
+// A stride-2 k3 convolution with padding 1 of few input channels (conv1's 8 -> 16) under
+// autograd, on even sizes: oneDNN's forward, the input gradient as the
+// transposed convolution ConvTranspose3dStride2(g, weight), whose 8 parity convolutions have
+// Cin output channels and run in the direct kernel, and the weight gradient from the direct
+// kernel too. oneDNN's backward there (its reference weight gradient for so few channels) ran at
+// 41 GFLOP/s (BENCHMARKS.md).
+class Stride2ConvFunction : public torch::autograd::Function<Stride2ConvFunction> {
+ public:
+  static at::Tensor forward(AutogradContext* ctx, const at::Tensor& x, const at::Tensor& weight) {
+    ctx->save_for_backward({x, weight});
+    const std::array<int64_t, 3> twos{2, 2, 2};
+    return at::mkldnn_convolution(
+        x.contiguous(), weight.contiguous(), {}, kPadOne, twos, kPadOne, /*groups=*/1);
+  }
+  static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    const auto &x = saved[0], &weight = saved[1];
+    at::Tensor grad_x, grad_w;
+    if (!grad_outputs[0].defined()) return {grad_x, grad_w};
+    const auto g = grad_outputs[0].contiguous();
+    if (ctx->needs_input_grad(0)) grad_x = ConvTranspose3dStride2(g, weight);
+    if (ctx->needs_input_grad(1)) {  // stride 2 along W: g with zeros between its columns
+      auto spread =
+          at::zeros({g.size(0), g.size(1), g.size(2), g.size(3), 2 * g.size(4)}, g.options());
+      spread.view({g.size(0), g.size(1), g.size(2), g.size(3), g.size(4), 2}).select(5, 0).copy_(g);
+      grad_w = DirectConv3dWeightGrad(x.contiguous(), spread, {3, 3, 3}, {}, /*stride_dh=*/2);
+    }
+    return {grad_x, grad_w};
+  }
+};
+
+bool UseStride2WithGrad(const at::Tensor& x,
+                        const at::Tensor& weight,
+                        const at::Tensor& bias,
+                        int64_t stride,
+                        at::IntArrayRef padding) {
+  if (stride != 2 || bias.defined() || !c10::GradMode::is_enabled() || !at::hasMKLDNN()) {
+    return false;
+  }
+  if (!x.device().is_cpu() || x.scalar_type() != at::kFloat || x.is_mkldnn() ||
+      weight.scalar_type() != at::kFloat || x.size(1) > 8 || weight.size(0) > 16 ||
+      SelectedConv3dKernel() == Conv3dKernel::kAten) {
+    return false;
+  }
+  for (int axis = 0; axis < 3; ++axis) {
+    if (padding[axis] != 1 || weight.size(2 + axis) != 3 || x.size(2 + axis) % 2 != 0) {
+      return false;
+    }
+  }
+  return true;
+}
+
 }  // namespace
 
 at::Tensor Conv3d(const at::Tensor& x,
@@ -224,6 +329,10 @@ at::Tensor Conv3d(const at::Tensor& x,
   {  // few output channels: the direct kernel (direct_conv3d.h)
     const auto o = DirectOptions(padding, /*relu=*/false);
     if (UseDirect(stride, x, weight, o)) return DirectConv3d(x, weight, bias, o);
+    if (UseDirectWithGrad(stride, x, weight, o)) return DirectConv3dWithGrad(x, weight, bias, o);
+  }
+  if (UseStride2WithGrad(x, weight, bias, stride, padding)) {
+    return Stride2ConvFunction::apply(x, weight);
   }
   const std::array<int64_t, 3> strides{stride, stride, stride}, ones{1, 1, 1};
   const auto t = x.scalar_type();

@@ -1,0 +1,29 @@
+// DirectConv3d under autograd, for training: the values and the input gradient come from the
+// direct kernel, the weight and bias gradients from ATen. Where oneDNN's backward pads few
+// channels to its 16-lane blocks (prob's 8 -> 1: 7 GFLOP/s), this is several times faster
+// (BENCHMARKS.md "Direct 3-D convolution under autograd").
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include "m3vs/model/direct_conv3d.h"
+
+namespace m3vs::model {
+
+// Whether DirectConv3dWithGrad computes this call: DirectConv3dApplies ignoring autograd, no
+// fused ReLU, and a transposed call the direct kernel computes too (front padding k - 1 - p in
+// [0, 2], at most 16 input channels, out_size at least the natural size).
+bool DirectConv3dGradApplies(const at::Tensor& x,
+                             const at::Tensor& weight,
+                             const DirectConv3dOptions& options);
+
+// DirectConv3d's y, differentiable in x, weight and bias (shapes as DirectConv3d). The input
+// gradient is the stride-1 correlation of the upstream gradient with the weight flipped along
+// D, H, W and its channel axes swapped, front padding k - 1 - p, x's size: a DirectConv3d.
+// Throws InvalidArgument where DirectConv3dGradApplies is false.
+at::Tensor DirectConv3dWithGrad(const at::Tensor& x,
+                                const at::Tensor& weight,
+                                const at::Tensor& bias,
+                                const DirectConv3dOptions& options);
+
+}  // namespace m3vs::model

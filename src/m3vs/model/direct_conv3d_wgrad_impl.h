@@ -1,0 +1,123 @@
+// The body of DirectConv3d's weight gradient (direct_conv3d_kernel.h, WeightGradProblem),
+// included once per ISA after direct_conv3d_kernel_impl.h, whose Isa it uses. Internal linkage
+// and no standard library calls, as there.
+#pragma once
+
+#include "m3vs/model/direct_conv3d_kernel_impl.h"
+
+namespace m3vs::model::direct_conv {
+namespace {
+
+// One vector of outputs w .. w + kL - 1 of a row: acc[o][k] += g[o] * x[. + k - pw].
+// xrow: the input row; grow: the block's first upstream row; gc: g's channel stride.
+template <int OCB, int KW, bool kMasked>
+M3VS_DC_INLINE void WeightGradStep(const WeightGradProblem& p,
+                                   const float* xrow,
+                                   const float* grow,
+                                   int64_t w,
+                                   typename Isa::V (&acc)[OCB][KW]) {
+  typename Isa::V in[KW];
+  M3VS_DC_UNROLL
+  for (int k = 0; k < KW; ++k) {
+    const int64_t s = w + k - p.pw;
+    if constexpr (kMasked) {  // lanes inside x's row and below wout; the rest load zero
+      const int64_t in_end = p.win - s, out_end = p.wout - w;
+      in[k] = Isa::MaskLoad(xrow + s, Isa::Mask(-s, in_end < out_end ? in_end : out_end));
+    } else {
+      in[k] = Isa::Load(xrow + s);
+    }
+  }
+  M3VS_DC_UNROLL
+  for (int o = 0; o < OCB; ++o) {
+    const float* go = grow + o * p.g_c + w;
+    const typename Isa::V gv =
+        kMasked ? Isa::MaskLoad(go, Isa::Mask(0, p.wout - w)) : Isa::Load(go);
+    M3VS_DC_UNROLL
+    for (int k = 0; k < KW; ++k) acc[o][k] = Isa::Fma(gv, in[k], acc[o][k]);
+  }
+}
+
+// Rows [r0, r1) of g, input channel ic, taps (i, j, 0 .. KW - 1), channels o0 .. o0 + OCB - 1.
+template <int OCB, int KW>
+void WeightGradTile(const WeightGradProblem& p,
+                    int64_t r0,
+                    int64_t r1,
+                    int64_t ic,
+                    int i,
+                    int j,
+                    int64_t o0,
+                    double* dw) {
+  typename Isa::V acc[OCB][KW];
+  M3VS_DC_UNROLL
+  for (int o = 0; o < OCB; ++o) {
+    M3VS_DC_UNROLL
+    for (int k = 0; k < KW; ++k) acc[o][k] = Isa::Zero();
+  }
+  for (int64_t r = r0; r < r1; ++r) {
+    const int64_t h = r % p.hout, d = (r / p.hout) % p.dout, b = r / (p.hout * p.dout);
+    const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j;
+    if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin) continue;
+    const float* xrow = p.x + b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
+    const float* grow = p.g + b * p.g_b + o0 * p.g_c + d * p.g_d + h * p.g_h;
+    for (int64_t w = 0; w < p.wout; w += kL) {
+      const bool inside = w - p.pw >= 0 && w + kL - 1 + (KW - 1) - p.pw < p.win && w + kL <= p.wout;
+      if (inside) {
+        WeightGradStep<OCB, KW, false>(p, xrow, grow, w, acc);
+      } else {
+        WeightGradStep<OCB, KW, true>(p, xrow, grow, w, acc);
+      }
+    }
+  }
+  const int64_t taps = int64_t{p.kd} * p.kh * p.kw;
+  M3VS_DC_UNROLL
+  for (int o = 0; o < OCB; ++o) {
+    double* out = dw + ((o0 + o) * p.cin + ic) * taps + (i * p.kh + j) * p.kw;
+    M3VS_DC_UNROLL
+    for (int k = 0; k < KW; ++k) out[k] += Isa::Sum(acc[o][k]);
+  }
+}
+
+template <int OCB>
+void WeightGradBlock(const WeightGradProblem& p,
+                     int64_t r0,
+                     int64_t r1,
+                     int64_t ic,
+                     int i,
+                     int j,
+                     int64_t o0,
+                     double* dw) {
+  switch (p.kw) {
+    case 3:
+      WeightGradTile<OCB, 3>(p, r0, r1, ic, i, j, o0, dw);
+      break;
+    case 2:
+      WeightGradTile<OCB, 2>(p, r0, r1, ic, i, j, o0, dw);
+      break;
+    default:
+      WeightGradTile<OCB, 1>(p, r0, r1, ic, i, j, o0, dw);
+      break;
+  }
+}
+
+void WeightGrad(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
+  for (int64_t item = begin; item < end; ++item) {
+    const int64_t r0 = item * p.rows_per_item;
+    const int64_t r1 = r0 + p.rows_per_item < p.Rows() ? r0 + p.rows_per_item : p.Rows();
+    for (int64_t ic = 0; ic < p.cin; ++ic) {
+      for (int i = 0; i < p.kd; ++i) {
+        for (int j = 0; j < p.kh; ++j) {
+          int64_t o0 = 0;
+          for (; Isa::kWeightGradBlock >= 8 && o0 + 8 <= p.cout; o0 += 8) {
+            WeightGradBlock<Isa::kWeightGradBlock >= 8 ? 8 : 4>(p, r0, r1, ic, i, j, o0, dw);
+          }
+          for (; o0 + 4 <= p.cout; o0 += 4) WeightGradBlock<4>(p, r0, r1, ic, i, j, o0, dw);
+          for (; o0 + 2 <= p.cout; o0 += 2) WeightGradBlock<2>(p, r0, r1, ic, i, j, o0, dw);
+          for (; o0 < p.cout; ++o0) WeightGradBlock<1>(p, r0, r1, ic, i, j, o0, dw);
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace m3vs::model::direct_conv
