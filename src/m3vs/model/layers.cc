@@ -316,7 +316,60 @@ bool UseStride2WithGrad(const at::Tensor& x,
   return true;
 }
 
+// conv0 (32 -> 8) in depth pairs: oneDNN computes output channels in blocks of 16, so 8 of them
+// waste half its work. The same convolution as one with 16 output channels, stride 2 along D and
+// 4 taps there: output channel 2o + a computes planes 2m + a of channel o, from w's 3 taps put
+// at offset a of the 4 (a zero tap at the other end). 4/3 of the multiply-adds, none of them
+// padding: at 640x512, D = 192 forward 421 -> 281 ms and backward 636 -> 459 ms (BENCHMARKS.md
+// "conv0 in depth pairs"). Differentiable; the interleave back to (B, 8, D, H, W) is one copy.
+bool UseDepthPairs(const at::Tensor& x,
+                   const at::Tensor& weight,
+                   int64_t stride,
+                   at::IntArrayRef padding) {
+  if (stride != 1 || !x.device().is_cpu() || !at::hasMKLDNN() || x.is_mkldnn() || x.dim() != 5 ||
+      weight.dim() != 5 || SelectedConv3dKernel() == Conv3dKernel::kAten) {
+    return false;
+  }
+  const auto t = x.scalar_type();
+  if ((t != at::kFloat && t != at::kBFloat16) || weight.size(0) != 8 || x.size(1) < 16 ||
+      weight.size(2) != 3 || padding[0] > 1) {
+    return false;
+  }
+  const int64_t depth_out = x.size(2) + 2 * padding[0] - 2;
+  return depth_out >= 2 && depth_out % 2 == 0;
+}
+
+at::Tensor Conv3dDepthPairs(const at::Tensor& x,
+                            const at::Tensor& weight,
+                            const at::Tensor& bias,
+                            at::IntArrayRef padding) {
+  const int64_t cout = weight.size(0), cin = weight.size(1);
+  // (Cout, 2, Cin, 4, kH, kW): pair member a holds w's taps at [a, a + 3).
+  const auto pairs = at::stack({at::constant_pad_nd(weight, {0, 0, 0, 0, 0, 1}),
+                                at::constant_pad_nd(weight, {0, 0, 0, 0, 1, 0})},
+                               1)
+                         .reshape({2 * cout, cin, 4, weight.size(3), weight.size(4)});
+  const auto pair_bias =
+      bias.defined() ? bias.view({cout, 1}).expand({cout, 2}).reshape({2 * cout}) : bias;
+  const std::array<int64_t, 3> strides{2, 1, 1}, ones{1, 1, 1};
+  at::Tensor y;
+  if (!c10::GradMode::is_enabled()) {
+    y = at::mkldnn_convolution(x.contiguous(), pairs, pair_bias, padding, strides, ones, 1);
+  } else {
+    y = at::conv3d(x, pairs, pair_bias, strides, padding);
+  }
+  const int64_t b = y.size(0), m = y.size(2), h = y.size(3), w = y.size(4);
+  return y.view({b, cout, 2, m, h, w}).permute({0, 1, 3, 2, 4, 5}).reshape({b, cout, 2 * m, h, w});
+}
+
 }  // namespace
+
+bool Conv3dUsesDepthPairs(const at::Tensor& x,
+                          const at::Tensor& weight,
+                          int64_t stride,
+                          at::IntArrayRef padding) {
+  return padding.size() == 3 && UseDepthPairs(x, weight, stride, padding);
+}
 
 at::Tensor Conv3d(const at::Tensor& x,
                   const at::Tensor& weight,
@@ -331,6 +384,7 @@ at::Tensor Conv3d(const at::Tensor& x,
     if (UseDirect(stride, x, weight, o)) return DirectConv3d(x, weight, bias, o);
     if (UseDirectWithGrad(stride, x, weight, o)) return DirectConv3dWithGrad(x, weight, bias, o);
   }
+  if (UseDepthPairs(x, weight, stride, padding)) return Conv3dDepthPairs(x, weight, bias, padding);
   if (UseStride2WithGrad(x, weight, bias, stride, padding)) {
     return Stride2ConvFunction::apply(x, weight);
   }

@@ -52,6 +52,14 @@ at::Tensor Conv3d(const at::Tensor& x,
                   int64_t stride,
                   at::IntArrayRef padding);
 
+// Whether Conv3d computes this call in depth pairs (layers.cc): a CPU float32 or bf16
+// convolution with 8 output channels, at least 16 input channels, stride 1, 3 taps and padding
+// 0 or 1 along D, an even output depth, and the m3vs kernels selected (not M3VS_CONV3D=aten).
+bool Conv3dUsesDepthPairs(const at::Tensor& x,
+                          const at::Tensor& weight,
+                          int64_t stride,
+                          at::IntArrayRef padding);
+
 // A k3 stride-1 convolution of a depth slab that carries its own halo planes: no padding along D,
 // 1 along H and W. x (B, Cin, n + 2, H, W), weight (Cout, Cin, 3, 3, 3) -> (B, Cout, n, H, W).
 // A thin slab of few channels misses ATen's oneDNN rule although the whole tensor meets it (6x

@@ -113,6 +113,48 @@ TEST(Conv3d, EqualsAtenInValuesAndGradients) {
                InvalidArgument);
 }
 
+// conv0's shape (32 -> 8) runs in depth pairs: values and gradients against ATen in double,
+// with the whole volume's padding (training) and a depth slab's (inference), and in bf16.
+TEST(Conv3d, DepthPairsEqualAtenInValuesAndGradients) {
+  using m3vs::testing::ScopedEnv;
+  for (const std::array<int64_t, 3> pad : {std::array<int64_t, 3>{1, 1, 1}, {0, 1, 1}}) {
+    auto x = at::randn({1, 32, 6, 5, 19}).requires_grad_();
+    auto w = (at::randn({8, 32, 3, 3, 3}) * 0.1).requires_grad_();
+    auto b = at::randn({8}).requires_grad_();
+    {
+      ScopedEnv env("M3VS_CONV3D", "aten");
+      EXPECT_FALSE(Conv3dUsesDepthPairs(x, w, 1, pad));
+    }
+    if (!Conv3dUsesDepthPairs(x, w, 1, pad)) GTEST_SKIP() << "no oneDNN or no m3vs kernels here";
+    EXPECT_FALSE(Conv3dUsesDepthPairs(x.narrow(2, 0, 5), w, 1, pad));  // an odd output depth
+    EXPECT_FALSE(Conv3dUsesDepthPairs(x, w.narrow(0, 0, 4), 1, pad));
+    auto x64 = x.detach().to(at::kDouble).requires_grad_();
+    auto w64 = w.detach().to(at::kDouble).requires_grad_();
+    auto b64 = b.detach().to(at::kDouble).requires_grad_();
+    auto y = Conv3d(x, w, b, 1, pad);
+    auto expected = at::conv3d(x64, w64, b64, 1, pad);
+    ASSERT_EQ(y.sizes(), expected.sizes());
+    EXPECT_ALLCLOSE(y.to(at::kDouble), expected, 1e-4, 1e-4);
+    auto upstream = at::randn(expected.sizes(), at::kDouble);
+    (y * upstream.to(at::kFloat)).sum().backward();
+    (expected * upstream).sum().backward();
+    EXPECT_ALLCLOSE(x.grad().to(at::kDouble), x64.grad(), 1e-4, 1e-4);
+    EXPECT_ALLCLOSE(w.grad().to(at::kDouble), w64.grad(), 1e-3, 1e-4);
+    EXPECT_ALLCLOSE(b.grad().to(at::kDouble), b64.grad(), 1e-3, 1e-4);
+    torch::NoGradGuard no_grad;
+    EXPECT_ALLCLOSE(Conv3d(x.detach(), w.detach(), b.detach(), 1, pad).to(at::kDouble),
+                    expected.detach(),
+                    1e-4,
+                    1e-4);
+    const auto y16 = Conv3d(x.detach().to(at::kBFloat16),
+                            w.detach().to(at::kBFloat16),
+                            b.detach().to(at::kBFloat16),
+                            1,
+                            pad);
+    EXPECT_ALLCLOSE(y16.to(at::kDouble), expected.detach(), 0.1, 0.05);
+  }
+}
+
 // In eval mode without autograd the BatchNorm is folded into the convolution; the result must
 // equal the eval-mode module run with autograd on (unfolded).
 TEST(ConvBnReLU2d, FoldedInferenceEqualsUnfolded) {
