@@ -1,7 +1,8 @@
-// DirectConv3d under autograd, for training: the values and the input gradient come from the
-// direct kernel, the weight and bias gradients from ATen. Where oneDNN's backward pads few
-// channels to its 16-lane blocks (prob's 8 -> 1: 7 GFLOP/s), this is several times faster
-// (BENCHMARKS.md "Direct 3-D convolution under autograd").
+// DirectConv3d under autograd, for training: the values, the input gradient and the weight
+// gradient come from the direct kernel (DirectConv3d, DirectConv3dWeightGrad), the bias gradient
+// from a sum. oneDNN's backward for so few channels runs a reference weight gradient (prob's
+// 8 -> 1: 7 GFLOP/s); prob's backward goes 466 -> 65 ms at 640x512 (BENCHMARKS.md "The U-Net in
+// training, and conv0 in depth pairs").
 #pragma once
 
 #include <ATen/core/Tensor.h>

@@ -66,8 +66,8 @@ std::pair<at::Tensor, at::Tensor> FoldBatchNorm(const at::Tensor& weight,
 
 // The direct kernel's options for a stride-1 Conv3d call, and whether it is the faster choice
 // there: at most 8 output and at most 16 input channels (prob, conv11's parities). oneDNN is as
-// fast or faster on conv0 (32 -> 8) and on every wider or strided layer (BENCHMARKS.md
-// "Direct 3-D convolution").
+// fast or faster on conv0 (32 -> 8; now in depth pairs) and on every wider or strided layer
+// (BENCHMARKS.md "Direct 3-D convolution").
 DirectConv3dOptions DirectOptions(at::IntArrayRef padding, bool relu) {
   DirectConv3dOptions o;
   o.padding = {padding[0], padding[1], padding[2]};
@@ -269,7 +269,7 @@ at::Tensor Conv3dRelu(const at::Tensor& x,
 // transposed convolution ConvTranspose3dStride2(g, weight), whose 8 parity convolutions have
 // Cin output channels and run in the direct kernel, and the weight gradient from the direct
 // kernel too. oneDNN's backward there (its reference weight gradient for so few channels) ran at
-// 41 GFLOP/s (BENCHMARKS.md).
+// 41 GFLOP/s: 166 -> 141 ms at 640x512 (BENCHMARKS.md).
 class Stride2ConvFunction : public torch::autograd::Function<Stride2ConvFunction> {
  public:
   static at::Tensor forward(AutogradContext* ctx, const at::Tensor& x, const at::Tensor& weight) {
@@ -320,8 +320,9 @@ bool UseStride2WithGrad(const at::Tensor& x,
 // waste half its work. The same convolution as one with 16 output channels, stride 2 along D and
 // 4 taps there: output channel 2o + a computes planes 2m + a of channel o, from w's 3 taps put
 // at offset a of the 4 (a zero tap at the other end). 4/3 of the multiply-adds, none of them
-// padding: at 640x512, D = 192 forward 421 -> 281 ms and backward 636 -> 459 ms (BENCHMARKS.md
-// "conv0 in depth pairs"). Differentiable; the interleave back to (B, 8, D, H, W) is one copy.
+// padding: at 640x512, D = 192 forward 386 -> 281 ms and backward 658 -> 461 ms (BENCHMARKS.md
+// "The U-Net in training, and conv0 in depth pairs"). Differentiable; the interleave back to
+// (B, 8, D, H, W) is one copy.
 bool UseDepthPairs(const at::Tensor& x,
                    const at::Tensor& weight,
                    int64_t stride,

@@ -43,7 +43,11 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
 // U-Net's small levels and prob in training, thin depth slabs in inference). Without autograd
 // this calls oneDNN directly. Under autograd such a convolution runs as two input-channel groups
 // whose outputs are summed, which ATen always sends to oneDNN: the same products, summed in
-// another order. Other devices and dtypes call at::conv3d.
+// another order. Other devices and dtypes call at::conv3d. On the CPU, with the m3vs kernels
+// selected: few output channels go to the direct kernel (with its own gradients under
+// autograd), 8 output channels from 16 or more in depth pairs (Conv3dUsesDepthPairs), and a
+// stride-2 convolution of at most 8 input channels under autograd gets direct gradients
+// (docs/model.md, "The U-Net under autograd").
 //   x (B, Cin, D, H, W), weight (Cout, Cin, kD, kH, kW), bias (Cout) or undefined, padding 3
 //   values -> (B, Cout, D', H', W')
 at::Tensor Conv3d(const at::Tensor& x,
