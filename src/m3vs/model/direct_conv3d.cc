@@ -284,4 +284,44 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
   return partial.sum(0).to(at::kFloat).view(probe.sizes());
 }
 
+bool StoreParityPair(const at::Tensor& dst,
+                     int64_t a,
+                     int64_t p,
+                     const at::Tensor& y0,
+                     const at::Tensor& y1,
+                     bool add) {
+  if (SelectedConv3dKernel() == Conv3dKernel::kAten || !dst.defined() || !y0.defined() ||
+      !y1.defined() || dst.dim() != 5 || y0.dim() != 5 || y0.sizes() != y1.sizes()) {
+    return false;
+  }
+  for (const auto* t : {&dst, &y0, &y1}) {
+    if (!t->device().is_cpu() || t->scalar_type() != at::kFloat || !t->is_contiguous()) {
+      return false;
+    }
+  }
+  for (int axis = 0; axis < 5; ++axis) {
+    if (dst.size(axis) != (axis < 2 ? 1 : 2) * y0.size(axis)) return false;
+  }
+  if (a < 0 || a > 1 || p < 0 || p > 1) return false;
+#if defined(M3VS_HAVE_DIRECT_CONV3D)
+  const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512
+                       ? direct_conv::InterleaveRowAvx512
+                       : direct_conv::InterleaveRowAvx2;
+  const int64_t depth = y0.size(2), height = y0.size(3), width = y0.size(4);
+  const int64_t rows = y0.size(0) * y0.size(1) * depth * height;
+  float* out = dst.data_ptr<float>();
+  const float *even = y0.data_ptr<float>(), *odd = y1.data_ptr<float>();
+  at::parallel_for(0, rows, 64, [&](int64_t begin, int64_t end) {
+    for (int64_t r = begin; r < end; ++r) {
+      const int64_t h = r % height, d = (r / height) % depth, bc = r / (height * depth);
+      float* row = out + ((bc * 2 * depth + 2 * d + a) * 2 * height + 2 * h + p) * 2 * width;
+      run(row, even + r * width, odd + r * width, width, add);
+    }
+  });
+  return true;
+#else
+  return false;
+#endif
+}
+
 }  // namespace m3vs::model

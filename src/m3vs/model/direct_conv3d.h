@@ -68,4 +68,17 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
                                   const DirectConv3dOptions& options = {},
                                   int64_t stride_dh = 1);
 
+// The two W-parities (a, p, 0) and (a, p, 1) of a stride-2 transposed convolution, y0 and y1
+// (B, C, D, H, W), stored into (or, with add, added to) dst (B, C, 2D, 2H, 2W) at outputs
+// (2d + a, 2h + p, 2w + q), whole rows at a time: ATen's copy or add into the stride-2 parity
+// views runs a scalar loop (0.24 s of the DTU-size U-Net). Returns false, touching nothing,
+// where it does not apply: float32 CPU tensors, dst contiguous, y0 and y1 contiguous and of
+// that shape, and a SIMD kernel selected; the caller then uses the views.
+bool StoreParityPair(const at::Tensor& dst,
+                     int64_t a,
+                     int64_t p,
+                     const at::Tensor& y0,
+                     const at::Tensor& y1,
+                     bool add);
+
 }  // namespace m3vs::model

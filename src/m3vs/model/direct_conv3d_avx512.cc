@@ -3,6 +3,7 @@
 #define M3VS_DIRECT_CONV_AVX512
 #include "m3vs/model/direct_conv3d_kernel_impl.h"
 #include "m3vs/model/direct_conv3d_wgrad_impl.h"
+#include "m3vs/model/interleave_row_impl.h"
 
 namespace m3vs::model::direct_conv {
 
@@ -10,6 +11,10 @@ void RunRowsAvx512(const Problem& p, int64_t begin, int64_t end) { RunRows(p, be
 
 void WeightGradAvx512(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
   WeightGrad(p, begin, end, dw);
+}
+
+void InterleaveRowAvx512(float* out, const float* a, const float* b, int64_t n, bool add) {
+  InterleaveRow(out, a, b, n, add);
 }
 
 }  // namespace m3vs::model::direct_conv

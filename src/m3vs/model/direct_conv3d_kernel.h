@@ -67,6 +67,11 @@ struct WeightGradProblem {
   int64_t Items() const { return (Rows() + rows_per_item - 1) / rows_per_item; }
 };
 
+// out[2 i] = a[i], out[2 i + 1] = b[i] for i < n (or += with add): two W-parities of a
+// transposed convolution written into one output row, in whole vectors.
+void InterleaveRowAvx512(float* out, const float* a, const float* b, int64_t n, bool add);
+void InterleaveRowAvx2(float* out, const float* a, const float* b, int64_t n, bool add);
+
 // Adds the share of work items [begin, end) to dw (Cout, Cin, kd, kh, kw), in double.
 void WeightGradAvx512(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);
 void WeightGradAvx2(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);

@@ -329,5 +329,47 @@ TEST(DirectConv3dWithGrad, UNetTrainingGradientsMatchTheAtenPath) {
   }
 }
 
+TEST(StoreParityPair, StoresAndAddsTheTwoWidthParitiesLikeTheStridedViews) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  // W = 21: whole vectors of 16 (AVX-512) or 8 (AVX2) and a scalar tail; B = 2, C = 3.
+  const int64_t b = 2, c = 3, d = 2, h = 3, w = 21;
+  for (const char* kernel : kernels) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    for (bool add : {false, true}) {
+      for (int64_t a = 0; a < 2; ++a) {
+        for (int64_t p = 0; p < 2; ++p) {
+          auto y0 = at::randn({b, c, d, h, w}), y1 = at::randn({b, c, d, h, w});
+          auto dst = at::randn({b, c, 2 * d, 2 * h, 2 * w}), expected = dst.clone();
+          auto view = expected.view({b, c, d, 2, h, 2, w, 2}).select(5, p).select(3, a);
+          if (add) {
+            view.select(5, 0).add_(y0);
+            view.select(5, 1).add_(y1);
+          } else {
+            view.select(5, 0).copy_(y0);
+            view.select(5, 1).copy_(y1);
+          }
+          ASSERT_TRUE(StoreParityPair(dst, a, p, y0, y1, add)) << kernel;
+          EXPECT_TRUE(at::equal(dst, expected))
+              << kernel << " add " << add << " a " << a << " p " << p;
+        }
+      }
+    }
+    // Not applicable: nothing is touched.
+    auto dst = at::zeros({1, 1, 4, 4, 4});
+    EXPECT_FALSE(
+        StoreParityPair(dst, 0, 0, at::ones({1, 1, 2, 2, 3}), at::ones({1, 1, 2, 2, 3}), false));
+    EXPECT_FALSE(StoreParityPair(dst,
+                                 0,
+                                 0,
+                                 at::ones({1, 1, 2, 2, 2}, at::kDouble),
+                                 at::ones({1, 1, 2, 2, 2}, at::kDouble),
+                                 false));
+    EXPECT_FALSE(StoreParityPair(
+        dst, 0, 0, at::ones({1, 1, 2, 2, 4}).narrow(4, 0, 2), at::ones({1, 1, 2, 2, 2}), false));
+    EXPECT_EQ(dst.abs().sum().item<double>(), 0.0);
+  }
+}
+
 }  // namespace
 }  // namespace m3vs::model

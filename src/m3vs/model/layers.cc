@@ -170,6 +170,25 @@ at::Tensor ParityView(const at::Tensor& full, int64_t a, int64_t p, int64_t q) {
   return full.view({n, c, d, 2, h, 2, w, 2}).select(7, q).select(5, p).select(3, a);
 }
 
+// Parities (a, p, 0) = y0 and (a, p, 1) = y1 into full (or added): whole rows where
+// StoreParityPair applies, else through the stride-2 views.
+void StoreParities(const at::Tensor& full,
+                   int64_t a,
+                   int64_t p,
+                   const at::Tensor& y0,
+                   const at::Tensor& y1,
+                   bool add) {
+  if (StoreParityPair(full, a, p, y0, y1, add)) return;
+  for (int64_t q = 0; q < 2; ++q) {
+    auto view = ParityView(full, a, p, q);
+    if (add) {
+      view.add_(q == 0 ? y0 : y1);
+    } else {
+      view.copy_(q == 0 ? y0 : y1);
+    }
+  }
+}
+
 // (B, C, 2D, 2H, 2W) from its 8 parities y_apq (B, C, D, H, W), under autograd: the backward
 // gathers each parity's gradient once (copy_ into the parity views would make autograd clone
 // the whole gradient once per parity: 8 x 126 MB for conv11 at 640x512, D = 192).
@@ -187,7 +206,8 @@ class InterleaveParities : public torch::autograd::Function<InterleaveParities> 
     const at::Tensor* ys[8] = {&y0, &y1, &y2, &y3, &y4, &y5, &y6, &y7};
     auto out = at::empty({y0.size(0), y0.size(1), 2 * y0.size(2), 2 * y0.size(3), 2 * y0.size(4)},
                          y0.options());
-    for (int n = 0; n < 8; ++n) ParityView(out, n >> 2, (n >> 1) & 1, n & 1).copy_(*ys[n]);
+    for (int n = 0; n < 8; n += 2)
+      StoreParities(out, n >> 2, (n >> 1) & 1, *ys[n], *ys[n + 1], false);
     return out;
   }
   static variable_list backward(AutogradContext*, variable_list grad_outputs) {
@@ -215,8 +235,13 @@ at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
   }
   auto out =
       at::empty({x.size(0), w.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)}, x.options());
+  at::Tensor even;  // parity (a, p, 0), stored with (a, p, 1)
   ForEachParity(x, w, b, /*relu=*/false, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
-    ParityView(out, a, p, q).copy_(y);
+    if (q == 0) {
+      even = y;
+    } else {
+      StoreParities(out, a, p, even, y, /*add=*/false);
+    }
   });
   return out;
 }
@@ -233,8 +258,13 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
     sum.add_(at::conv_transpose3d(x, w, b, 2, 1, 1).relu_());
     return;
   }
+  at::Tensor even;  // parity (a, p, 0), added with (a, p, 1)
   ForEachParity(x, w, b, /*relu=*/true, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
-    ParityView(sum, a, p, q).add_(y);
+    if (q == 0) {
+      even = y;
+    } else {
+      StoreParities(sum, a, p, even, y, /*add=*/true);
+    }
   });
 }
 
