@@ -34,15 +34,6 @@ bool HostHas(Conv3dKernel kernel) {
   return kernel == Conv3dKernel::kAten;
 }
 
-// Output size along `axis` (0: D, 1: H, 2: W).
-int64_t OutSize(const at::Tensor& x,
-                const at::Tensor& weight,
-                const DirectConv3dOptions& o,
-                int axis) {
-  if (o.out_size[axis] >= 0) return o.out_size[axis];
-  return x.size(2 + axis) + 2 * o.padding[axis] - weight.size(2 + axis) + 1;
-}
-
 Conv3dKernel BestHostKernel() {
   if (HostHas(Conv3dKernel::kAvx512)) return Conv3dKernel::kAvx512;
   if (HostHas(Conv3dKernel::kAvx2)) return Conv3dKernel::kAvx2;
@@ -87,6 +78,14 @@ Conv3dKernel SelectedConv3dKernel() {
   return BestHostKernel();
 }
 
+int64_t DirectConv3dOutSize(const at::Tensor& x,
+                            const at::Tensor& weight,
+                            const DirectConv3dOptions& o,
+                            int axis) {
+  if (o.out_size[axis] >= 0) return o.out_size[axis];
+  return x.size(2 + axis) + 2 * o.padding[axis] - weight.size(2 + axis) + 1;
+}
+
 void DirectConv3dOptions::Check() const {
   for (int axis = 0; axis < 3; ++axis) {
     CheckArg(padding[axis] >= 0 && padding[axis] <= 2,
@@ -121,7 +120,7 @@ bool DirectConv3dApplies(const at::Tensor& x,
   }
   for (int axis = 0; axis < 3; ++axis) {
     const int64_t k = weight.size(2 + axis), pad = options.padding[axis];
-    if (k < 1 || k > 3 || pad < 0 || pad > 2 || OutSize(x, weight, options, axis) < 1) {
+    if (k < 1 || k > 3 || pad < 0 || pad > 2 || DirectConv3dOutSize(x, weight, options, axis) < 1) {
       return false;
     }
   }
@@ -161,7 +160,7 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   p.ph = static_cast<int>(options.padding[1]);
   p.pw = static_cast<int>(options.padding[2]);
   int64_t out[3];
-  for (int axis = 0; axis < 3; ++axis) out[axis] = OutSize(x, weight, options, axis);
+  for (int axis = 0; axis < 3; ++axis) out[axis] = DirectConv3dOutSize(x, weight, options, axis);
   // Output-channel blocks of 8, then 4, 2, 1; each block's weights as [ic][i][j][k][o].
   std::vector<int64_t> oc0, offset;
   std::vector<int> size;
@@ -238,7 +237,7 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
   for (int axis = 0; axis < 3; ++axis) {
     const int64_t stride = axis < 2 ? stride_dh : 1;
     const int64_t out = stride == 1
-                            ? OutSize(x, probe, o, axis)
+                            ? DirectConv3dOutSize(x, probe, o, axis)
                             : (x.size(2 + axis) + 2 * o.padding[axis] - kernel[axis]) / 2 + 1;
     CheckArg(g.size(2 + axis) == out,
              "DirectConv3dWeightGrad: g's size must be the forward's output size");

@@ -37,6 +37,13 @@ struct DirectConv3dOptions {
   std::string ToString() const;
 };
 
+// DirectConv3d's output size along `axis` (0: D, 1: H, 2: W): options.out_size where set, else
+// x's size + 2 padding - kernel + 1.
+int64_t DirectConv3dOutSize(const at::Tensor& x,
+                            const at::Tensor& weight,
+                            const DirectConv3dOptions& options,
+                            int axis);
+
 // Whether DirectConv3d computes this call: a CPU float32 x (B, Cin, D, H, W) whose rows are
 // contiguous, weight (Cout, Cin, kD, kH, kW) float32 with 1 <= k <= 3 and Cout <=
 // options.max_out_channels, padding in [0, 2], no autograd recording, and a kernel other than

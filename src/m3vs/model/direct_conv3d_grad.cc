@@ -15,20 +15,6 @@ namespace {
 using torch::autograd::AutogradContext;
 using torch::autograd::variable_list;
 
-int64_t NaturalSize(const at::Tensor& x,
-                    const at::Tensor& weight,
-                    const DirectConv3dOptions& o,
-                    int axis) {
-  return x.size(2 + axis) + 2 * o.padding[axis] - weight.size(2 + axis) + 1;
-}
-
-int64_t OutSize(const at::Tensor& x,
-                const at::Tensor& weight,
-                const DirectConv3dOptions& o,
-                int axis) {
-  return o.out_size[axis] >= 0 ? o.out_size[axis] : NaturalSize(x, weight, o, axis);
-}
-
 // The input gradient's call: front padding k - 1 - p, output the size of x.
 DirectConv3dOptions TransposedOptions(const at::Tensor& x,
                                       const at::Tensor& weight,
@@ -102,10 +88,15 @@ bool DirectConv3dGradApplies(const at::Tensor& x,
     if (!DirectConv3dApplies(x, weight, options)) return false;
   }
   if (x.size(1) > 16) return false;  // the input gradient's channels: at most two blocks of 8
+  DirectConv3dOptions natural = options;
+  natural.out_size = {-1, -1, -1};
   for (int axis = 0; axis < 3; ++axis) {
     const int64_t front = weight.size(2 + axis) - 1 - options.padding[axis];
     if (front < 0 || front > 2) return false;
-    if (OutSize(x, weight, options, axis) < NaturalSize(x, weight, options, axis)) return false;
+    if (DirectConv3dOutSize(x, weight, options, axis) <
+        DirectConv3dOutSize(x, weight, natural, axis)) {
+      return false;
+    }
   }
   return true;
 }
@@ -121,7 +112,7 @@ at::Tensor DirectConv3dWithGrad(const at::Tensor& x,
   std::array<int64_t, 6> padding_and_out{};
   for (int axis = 0; axis < 3; ++axis) {
     padding_and_out[axis] = options.padding[axis];
-    padding_and_out[3 + axis] = OutSize(x, weight, options, axis);
+    padding_and_out[3 + axis] = DirectConv3dOutSize(x, weight, options, axis);
   }
   // LibTorch 1.13's Function::apply records every tensor argument: no undefined ones.
   const auto b = bias.defined() ? bias : at::zeros({weight.size(0)}, weight.options());

@@ -86,9 +86,7 @@ bool UseDirectWithGrad(int64_t stride,
                        const at::Tensor& x,
                        const at::Tensor& weight,
                        const DirectConv3dOptions& o) {
-  return stride == 1 && c10::GradMode::is_enabled() && x.dim() == 5 && x.size(1) <= 16 &&
-         weight.dim() == 5 && weight.size(0) <= o.max_out_channels &&
-         DirectConv3dGradApplies(x, weight, o);
+  return stride == 1 && c10::GradMode::is_enabled() && DirectConv3dGradApplies(x, weight, o);
 }
 
 }  // namespace
