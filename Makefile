@@ -75,10 +75,11 @@ fuzz-ci: fuzz
 	FUZZ_BUILD=$(FUZZ_BUILD) FUZZ_SEED=$(FUZZ_SEED) FUZZ_RUNS=$(FUZZ_RUNS) \
 	  bash scripts/fuzz.sh $(FUZZ_SECONDS)
 
-# The gtest binaries of the modules without LibTorch code (io, synth, fusion, eval) and of util
-# under them, with ASan + UBSan + leak checks, in the fuzz build: clang, sharing m3vs_pch and the
+# The gtest binaries of the modules without LibTorch code (io, synth, fusion, eval), of util
+# under them and of the model's LibTorch-free SIMD convolution kernels (model_kernels_test), with
+# ASan + UBSan + leak checks, in the fuzz build: clang, sharing m3vs_pch and the
 # libraries with the harnesses (docs/reliability.md, "Sanitizers"). CI runs this, not test-asan.
-ASAN_CORE_TESTS ?= util_test io_test synth_test fusion_test eval_test
+ASAN_CORE_TESTS ?= util_test io_test synth_test fusion_test eval_test model_kernels_test
 test-asan-core: fuzz-configure
 	ASAN_BUILD=$(FUZZ_BUILD) bash scripts/test-asan.sh $(ASAN_CORE_TESTS)
 

@@ -25,16 +25,21 @@ set_source_files_properties(fused_cost_volume_fixed.cc PROPERTIES COMPILE_OPTION
 
 # The direct 3-D convolution's SIMD rows: one translation unit per ISA, each with its own -m
 # flags and without the precompiled header (they include no LibTorch); picked at run time.
+# They form their own library, m3vs_model_kernels, so that model_kernels_test can check them
+# without LibTorch in the sanitizer build of `make test-asan-core` (CI).
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND
    CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  set(_m3vs_dc ${CMAKE_CURRENT_SOURCE_DIR})
-  target_sources(m3vs_model PRIVATE ${_m3vs_dc}/direct_conv3d_avx512.cc ${_m3vs_dc}/direct_conv3d_avx2.cc)
-  set_source_files_properties(${_m3vs_dc}/direct_conv3d_avx512.cc PROPERTIES
-      COMPILE_OPTIONS "-mavx512f;-mavx2;-mfma" SKIP_PRECOMPILE_HEADERS ON)
-  set_source_files_properties(${_m3vs_dc}/direct_conv3d_avx2.cc PROPERTIES
-      COMPILE_OPTIONS "-mavx2;-mfma" SKIP_PRECOMPILE_HEADERS ON)
-  set_source_files_properties(${_m3vs_dc}/direct_conv3d.cc PROPERTIES
+  add_library(m3vs_model_kernels STATIC direct_conv3d_avx512.cc direct_conv3d_avx2.cc)
+  target_include_directories(m3vs_model_kernels PUBLIC
+      $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/src> $<INSTALL_INTERFACE:include>)
+  m3vs_set_warnings(m3vs_model_kernels)
+  set_source_files_properties(direct_conv3d_avx512.cc PROPERTIES
+      COMPILE_OPTIONS "-mavx512f;-mavx2;-mfma")
+  set_source_files_properties(direct_conv3d_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+  target_link_libraries(m3vs_model PUBLIC m3vs_model_kernels)
+  set_source_files_properties(direct_conv3d.cc PROPERTIES
       COMPILE_DEFINITIONS M3VS_HAVE_DIRECT_CONV3D)
+  m3vs_add_test(model_kernels_test SRCS direct_conv3d_kernel_test.cc DEPS m3vs_model_kernels)
 endif()
 m3vs_add_test(model_test TORCH SRCS
   layers_test.cc

@@ -1,0 +1,283 @@
+// The direct 3-D convolution's SIMD bodies (direct_conv3d_kernel.h) on raw buffers, without
+// LibTorch: every input and output is its own exact-size heap allocation, so that the sanitizer
+// build (`make test-asan-core`, CI) sees any read or write past an end, and each result is
+// compared with a scalar reference in double. direct_conv3d_test.cc checks the same kernels
+// through their ATen entry points against at::conv3d.
+#include "m3vs/model/direct_conv3d_kernel.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+namespace m3vs::model::direct_conv {
+namespace {
+
+enum class Isa { kAvx512, kAvx2 };
+
+std::string Name(Isa isa) { return isa == Isa::kAvx512 ? "avx512" : "avx2"; }
+
+// The ISAs this CPU runs (the same check as direct_conv3d.cc's HostHas).
+std::vector<Isa> HostIsas() {
+  std::vector<Isa> isas;
+  if (__builtin_cpu_supports("avx512f")) isas.push_back(Isa::kAvx512);
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) isas.push_back(Isa::kAvx2);
+  return isas;
+}
+
+// n floats in an allocation of exactly that size (new float[0] for n = 0 is still unique).
+std::unique_ptr<float[]> Buffer(int64_t n, std::mt19937& rng) {
+  std::unique_ptr<float[]> b(new float[n]);
+  std::uniform_real_distribution<float> u(-1.0f, 1.0f);
+  for (int64_t i = 0; i < n; ++i) b[i] = u(rng);
+  return b;
+}
+
+int Pick(std::mt19937& rng, int lo, int hi) {
+  return std::uniform_int_distribution<int>(lo, hi)(rng);
+}
+
+// A random forward problem: x with row strides past its width (so that reading past a row's end
+// reads the next row's values, not zeros), outputs sometimes past the natural size.
+struct Forward {
+  Problem p;
+  std::unique_ptr<float[]> x, weights, bias, y;
+  std::vector<int64_t> oc0, offset;
+  std::vector<int> size;
+  std::vector<float> w;  // (Cout, Cin, kd, kh, kw) for the reference
+  int64_t x_len = 0, y_len = 0;
+};
+
+std::unique_ptr<Forward> RandomForward(std::mt19937& rng) {
+  auto f = std::make_unique<Forward>();
+  Problem& p = f->p;
+  p.batch = Pick(rng, 1, 2);
+  p.cin = Pick(rng, 1, 6);
+  p.cout = Pick(rng, 1, 19);
+  p.din = Pick(rng, 1, 4);
+  p.hin = Pick(rng, 1, 5);
+  p.win = Pick(rng, 1, 120);
+  p.kd = Pick(rng, 1, 3);
+  p.kh = Pick(rng, 1, 3);
+  p.kw = Pick(rng, 1, 3);
+  p.pd = Pick(rng, 0, 2);
+  p.ph = Pick(rng, 0, 2);
+  p.pw = Pick(rng, 0, 2);
+  if (Pick(rng, 0, 1) == 1) p.kw = 3, p.pw = 1;  // the three-tap path (TapsK3) half the time
+  p.dout = std::max<int64_t>(1, p.din + 2 * p.pd - p.kd + 1) + Pick(rng, 0, 1);
+  p.hout = std::max<int64_t>(1, p.hin + 2 * p.ph - p.kh + 1) + Pick(rng, 0, 1);
+  p.wout = std::max<int64_t>(1, p.win + 2 * p.pw - p.kw + 1) + Pick(rng, 0, 2);
+  p.x_h = p.win + Pick(rng, 0, 3);
+  p.x_d = p.hin * p.x_h;
+  p.x_c = p.din * p.x_d;
+  p.x_b = p.cin * p.x_c;
+  f->x_len = p.batch * p.x_b;
+  f->x = Buffer(f->x_len, rng);
+  // Whole planes in one tile, or 96 x 1 tiles (the two layouts direct_conv3d.cc picks).
+  if (Pick(rng, 0, 1) == 0) {
+    p.tile_w = (p.wout + 95) / 96 * 96;
+    p.tile_h = p.hout;
+  } else {
+    p.tile_w = 96;
+    p.tile_h = Pick(rng, 1, 3);
+  }
+  const int64_t taps = int64_t{p.kd} * p.kh * p.kw;
+  auto w = Buffer(p.cout * p.cin * taps, rng);
+  f->w.assign(w.get(), w.get() + p.cout * p.cin * taps);
+  // Blocks of 8, 4, 2, 1 output channels, each packed [ic][i][j][k][o].
+  f->weights.reset(new float[p.cout * p.cin * taps]);
+  int64_t at = 0, packed = 0;
+  for (int block = kMaxBlock; block >= 1; block /= 2) {
+    while (p.cout - at >= block) {
+      f->oc0.push_back(at);
+      f->size.push_back(block);
+      f->offset.push_back(packed);
+      for (int64_t ic = 0; ic < p.cin; ++ic) {
+        for (int64_t t = 0; t < taps; ++t) {
+          for (int o = 0; o < block; ++o) {
+            f->weights[packed++] = f->w[((at + o) * p.cin + ic) * taps + t];
+          }
+        }
+      }
+      at += block;
+    }
+  }
+  p.nblocks = static_cast<int>(f->oc0.size());
+  p.block_oc0 = f->oc0.data();
+  p.block_size = f->size.data();
+  p.block_offset = f->offset.data();
+  p.weights = f->weights.get();
+  if (Pick(rng, 0, 1) == 1) {
+    f->bias = Buffer(p.cout, rng);
+    p.bias = f->bias.get();
+  }
+  p.relu = Pick(rng, 0, 1) == 1;
+  p.x = f->x.get();
+  f->y_len = p.batch * p.cout * p.dout * p.hout * p.wout;
+  f->y.reset(new float[f->y_len]);
+  p.y = f->y.get();
+  return f;
+}
+
+// y[b, o, d, h, w] of the forward in double.
+double ForwardReference(const Forward& f, int64_t b, int64_t o, int64_t d, int64_t h, int64_t w) {
+  const Problem& p = f.p;
+  double sum = p.bias != nullptr ? p.bias[o] : 0.0;
+  for (int64_t ic = 0; ic < p.cin; ++ic) {
+    for (int i = 0; i < p.kd; ++i) {
+      for (int j = 0; j < p.kh; ++j) {
+        for (int k = 0; k < p.kw; ++k) {
+          const int64_t id = d - p.pd + i, ih = h - p.ph + j, iw = w - p.pw + k;
+          if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin || iw < 0 || iw >= p.win) continue;
+          sum += double{f.w[(((o * p.cin + ic) * p.kd + i) * p.kh + j) * p.kw + k]} *
+                 p.x[b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h + iw];
+        }
+      }
+    }
+  }
+  return p.relu && sum < 0 ? 0.0 : sum;
+}
+
+TEST(DirectConvKernel, RowsEqualAScalarReferenceOnRandomProblems) {
+  const auto isas = HostIsas();
+  if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
+  std::mt19937 rng(15);
+  for (int trial = 0; trial < 120; ++trial) {
+    auto f = RandomForward(rng);
+    const Problem& p = f->p;
+    for (Isa isa : isas) {
+      std::fill(f->y.get(), f->y.get() + f->y_len, std::nanf(""));
+      // Two calls over a split of the items, as two threads would make them.
+      const int64_t split = p.Items() / 2;
+      (isa == Isa::kAvx512 ? RunRowsAvx512 : RunRowsAvx2)(p, 0, split);
+      (isa == Isa::kAvx512 ? RunRowsAvx512 : RunRowsAvx2)(p, split, p.Items());
+      int64_t i = 0, bad = 0;
+      for (int64_t b = 0; b < p.batch; ++b) {
+        for (int64_t o = 0; o < p.cout; ++o) {
+          for (int64_t d = 0; d < p.dout; ++d) {
+            for (int64_t h = 0; h < p.hout; ++h) {
+              for (int64_t w = 0; w < p.wout; ++w, ++i) {
+                const double ref = ForwardReference(*f, b, o, d, h, w);
+                if (!(std::fabs(f->y[i] - ref) <= 1e-4 * (1 + std::fabs(ref))) && bad++ < 3) {
+                  ADD_FAILURE() << Name(isa) << " trial " << trial << " y[" << b << "," << o << ","
+                                << d << "," << h << "," << w << "] = " << f->y[i] << ", expected "
+                                << ref;
+                }
+              }
+            }
+          }
+        }
+      }
+      ASSERT_EQ(bad, 0) << Name(isa) << " trial " << trial;
+    }
+  }
+}
+
+TEST(DirectConvKernel, WeightGradEqualsAScalarReferenceOnRandomProblems) {
+  const auto isas = HostIsas();
+  if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
+  std::mt19937 rng(14);
+  int checked = 0;
+  for (int trial = 0; trial < 200; ++trial) {
+    WeightGradProblem p;
+    p.batch = Pick(rng, 1, 2);
+    p.cin = Pick(rng, 1, 5);
+    p.cout = Pick(rng, 1, 11);
+    p.din = Pick(rng, 1, 5);
+    p.hin = Pick(rng, 1, 5);
+    p.win = Pick(rng, 1, 40);
+    p.kd = Pick(rng, 1, 3);
+    p.kh = Pick(rng, 1, 3);
+    p.kw = Pick(rng, 1, 3);
+    p.pd = Pick(rng, 0, 2);
+    p.ph = Pick(rng, 0, 2);
+    p.pw = Pick(rng, 0, 2);
+    p.sd = p.sh = Pick(rng, 1, 2);
+    p.dout = (p.din + 2 * p.pd - p.kd) / p.sd + 1;
+    p.hout = (p.hin + 2 * p.ph - p.kh) / p.sh + 1;
+    p.wout = p.win + 2 * p.pw - p.kw + 1 + Pick(rng, 0, 2);
+    if (p.dout < 1 || p.hout < 1 || p.wout < 1) continue;
+    p.rows_per_item = Pick(rng, 1, 20);
+    p.x_h = p.win;
+    p.x_d = p.hin * p.win;
+    p.x_c = p.din * p.x_d;
+    p.x_b = p.cin * p.x_c;
+    p.g_h = p.wout;
+    p.g_d = p.hout * p.wout;
+    p.g_c = p.dout * p.g_d;
+    p.g_b = p.cout * p.g_c;
+    const auto x = Buffer(p.batch * p.x_b, rng);
+    const auto g = Buffer(p.batch * p.g_b, rng);
+    p.x = x.get();
+    p.g = g.get();
+    const int64_t taps = int64_t{p.kd} * p.kh * p.kw, n = p.cout * p.cin * taps;
+    for (Isa isa : isas) {
+      std::unique_ptr<double[]> dw(new double[n]());
+      const int64_t split = p.Items() / 3;
+      (isa == Isa::kAvx512 ? WeightGradAvx512 : WeightGradAvx2)(p, 0, split, dw.get());
+      (isa == Isa::kAvx512 ? WeightGradAvx512 : WeightGradAvx2)(p, split, p.Items(), dw.get());
+      for (int64_t o = 0; o < p.cout; ++o) {
+        for (int64_t c = 0; c < p.cin; ++c) {
+          for (int i = 0; i < p.kd; ++i) {
+            for (int j = 0; j < p.kh; ++j) {
+              for (int k = 0; k < p.kw; ++k) {
+                double ref = 0;
+                for (int64_t b = 0; b < p.batch; ++b) {
+                  for (int64_t d = 0; d < p.dout; ++d) {
+                    for (int64_t h = 0; h < p.hout; ++h) {
+                      for (int64_t w = 0; w < p.wout; ++w) {
+                        const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j,
+                                      iw = w - p.pw + k;
+                        if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin || iw < 0 ||
+                            iw >= p.win) {
+                          continue;
+                        }
+                        ref += double{g[b * p.g_b + o * p.g_c + d * p.g_d + h * p.g_h + w]} *
+                               x[b * p.x_b + c * p.x_c + id * p.x_d + ih * p.x_h + iw];
+                      }
+                    }
+                  }
+                }
+                const double got = dw[(((o * p.cin + c) * p.kd + i) * p.kh + j) * p.kw + k];
+                ASSERT_NEAR(got, ref, 1e-4 * (1 + std::fabs(ref)))
+                    << Name(isa) << " trial " << trial << " dw[" << o << "," << c << "," << i << ","
+                    << j << "," << k << "] stride " << p.sd;
+              }
+            }
+          }
+        }
+      }
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 100);
+}
+
+TEST(DirectConvKernel, InterleaveRowStoresAndAddsBothParitiesExactly) {
+  const auto isas = HostIsas();
+  if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
+  std::mt19937 rng(24);
+  for (int trial = 0; trial < 200; ++trial) {
+    const int64_t n = Pick(rng, 0, 70);
+    const bool add = trial % 2 == 1;
+    const Isa isa = isas[(trial / 2) % isas.size()];
+    const auto a = Buffer(n, rng), b = Buffer(n, rng), out = Buffer(2 * n, rng);
+    std::vector<float> ref(out.get(), out.get() + 2 * n);
+    for (int64_t i = 0; i < n; ++i) {
+      ref[2 * i] = add ? ref[2 * i] + a[i] : a[i];
+      ref[2 * i + 1] = add ? ref[2 * i + 1] + b[i] : b[i];
+    }
+    (isa == Isa::kAvx512 ? InterleaveRowAvx512 : InterleaveRowAvx2)(
+        out.get(), a.get(), b.get(), n, add);
+    for (int64_t i = 0; i < 2 * n; ++i) {
+      ASSERT_EQ(out[i], ref[i]) << Name(isa) << " n " << n << " add " << add << " at " << i;
+    }
+  }
+}
+
+}  // namespace
+}  // namespace m3vs::model::direct_conv
