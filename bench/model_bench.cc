@@ -208,15 +208,17 @@ BENCHMARK(BM_VarianceCostVolume)
 
 // Fused vs ATen variance cost volume at the training feature size (160x128, C = 32, V = 3).
 // range(0) = D, range(1) = 1 for the fused kernel / 0 for ATen, range(2) = 1 for forward +
-// backward (w.r.t. the features) instead of a forward without autograd.
+// backward (w.r.t. the features) instead of a forward without autograd, range(3) = 1 for bf16
+// features and volume (the fused forward only, as --precision bf16 runs it).
 void BM_CostVolumeKernel(benchmark::State& state) {
   m3vs::SetNumThreads(0);
   const int64_t v = 3, c = 32, h = 128, w = 160, d = state.range(0);
   const bool fused = state.range(1) != 0, backward = state.range(2) != 0;
+  const bool bf16 = state.range(3) != 0;
   m3vs::model::CostVolumeOptions options;
   options.kernel =
       fused ? m3vs::model::CostVolumeKernel::kFused : m3vs::model::CostVolumeKernel::kAten;
-  auto features = at::rand({1, v, c, h, w});
+  auto features = at::rand({1, v, c, h, w}).to(bf16 ? at::kBFloat16 : at::kFloat);
   const auto [k, e] = MakeRig(v, 144.0f, 80.0f, 64.0f);
   auto depth_values = at::linspace(425.0, 935.0, d).view({1, d});
   if (backward) {
@@ -235,17 +237,18 @@ void BM_CostVolumeKernel(benchmark::State& state) {
     }
   }
   state.SetLabel(std::string(fused ? "fused" : "aten") + (backward ? " fwd+bwd" : " fwd") +
-                 " fp32 160x128 C=32 V=3 D=" + std::to_string(d) +
+                 (bf16 ? " bf16" : " fp32") + " 160x128 C=32 V=3 D=" + std::to_string(d) +
                  " threads=" + std::to_string(at::get_num_threads()));
 }
 BENCHMARK(BM_CostVolumeKernel)
-    ->ArgNames({"D", "fused", "bwd"})
-    ->Args({48, 0, 0})
-    ->Args({48, 1, 0})
-    ->Args({192, 0, 0})
-    ->Args({192, 1, 0})
-    ->Args({48, 0, 1})
-    ->Args({48, 1, 1})
+    ->ArgNames({"D", "fused", "bwd", "bf16"})
+    ->Args({48, 0, 0, 0})
+    ->Args({48, 1, 0, 0})
+    ->Args({192, 0, 0, 0})
+    ->Args({192, 1, 0, 0})
+    ->Args({192, 1, 0, 1})
+    ->Args({48, 0, 1, 0})
+    ->Args({48, 1, 1, 0})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstdint>
 #include <cstring>
+#include <type_traits>
 #include <vector>
 
 #include "m3vs/geometry/projection.h"
@@ -38,6 +39,42 @@ M3VS_ALWAYS_INLINE V16f Load16(const c10::BFloat16* src) {
   V16f v;
   std::memcpy(&v, &u, sizeof v);
   return v;
+}
+
+// One pixel's kC = 16 kN channels. 32 bfloat16 channels come as two vectors, the even channels
+// and the odd ones: a shift and a mask of 32-bit lanes, where widening them in order took five
+// instructions per 16 (GCC's AVX-512F clone has no single 16-bit to 32-bit widening of a whole
+// vector) and made the bf16 volume slower than the float32 one. The variance is computed the same
+// per channel, so only its store puts the channels back in order (StorePixel).
+template <int kN, typename S>
+constexpr bool kSplitChannels = std::is_same_v<S, c10::BFloat16>&& kN == 2;
+
+template <int kN, typename S>
+M3VS_ALWAYS_INLINE void LoadPixel(const S* src, V16f out[kN]) {
+  if constexpr (kSplitChannels<kN, S>) {
+    V16u u;
+    std::memcpy(&u, static_cast<const void*>(src), sizeof u);
+    const V16u even = u << 16, odd = u & 0xFFFF0000u;
+    std::memcpy(&out[0], &even, sizeof even);
+    std::memcpy(&out[1], &odd, sizeof odd);
+  } else {
+    for (int n = 0; n < kN; ++n) out[n] = Load16(src + 16 * n);
+  }
+}
+
+// Writes one pixel's kC values to dst in channel order.
+template <int kN, typename S>
+M3VS_ALWAYS_INLINE void StorePixel(float* dst, const V16f v[kN]) {
+  if constexpr (kSplitChannels<kN, S>) {
+    const V16f lo =
+        __builtin_shufflevector(v[0], v[1], 0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    const V16f hi = __builtin_shufflevector(
+        v[0], v[1], 8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    std::memcpy(dst, &lo, sizeof lo);
+    std::memcpy(dst + 16, &hi, sizeof hi);
+  } else {
+    for (int n = 0; n < kN; ++n) std::memcpy(dst + 16 * n, &v[n], sizeof v[n]);
+  }
 }
 
 // One source view's taps for every column of a reference row, structure of arrays: tap k of
@@ -75,22 +112,30 @@ M3VS_VECTOR_CLONES void ProjectColumns(const double* hom,
                                        float* __restrict__ w1,
                                        float* __restrict__ w2,
                                        float* __restrict__ w3) {
-  const double r0 = hom[0], r3 = hom[3], r6 = hom[6], t0 = hom[9], t1 = hom[10], t2 = hom[11];
-  const double c0 = hom[1] * ry + hom[2], c1 = hom[4] * ry + hom[5], c2 = hom[7] * ry + hom[8];
-  const double wsd = static_cast<double>(ws), hsd = static_cast<double>(hs);
+  // float32, as the ATen path (and the release's grid_sample) computes its geometry: 16 columns
+  // per AVX-512 vector instead of 8 (the double version took a fifth of the kernel's time), and
+  // at 1600x1184 a coordinate's rounding error stays below 1e-4 pixel. The row's constant terms
+  // are summed in double first.
+  const auto f = [](double a) { return static_cast<float>(a); };
+  const float r0 = f(hom[0] * depth), r3 = f(hom[3] * depth), r6 = f(hom[6] * depth);
+  const float c0 = f((hom[1] * ry + hom[2]) * depth + hom[9]);
+  const float c1 = f((hom[4] * ry + hom[5]) * depth + hom[10]);
+  const float c2 = f((hom[7] * ry + hom[8]) * depth + hom[11]);
+  const float wsf = static_cast<float>(ws), hsf = static_cast<float>(hs);
+  const auto min_depth = static_cast<float>(geometry::kMinDepth);
   for (int32_t x = 0; x < w; ++x) {
-    const double rx = static_cast<double>(x0 + x);
-    const double z = (r6 * rx + c2) * depth + t2;
-    const double sx = ((r0 * rx + c0) * depth + t0) / z;
-    const double sy = ((r3 * rx + c1) * depth + t1) / z;
+    const auto rx = static_cast<float>(x0 + x);
+    const float z = r6 * rx + c2;
+    const float sx = (r0 * rx + c0) / z;
+    const float sy = (r3 * rx + c1) / z;
     // Some corner inside, in front of the camera; false for NaN and huge values too.
-    const bool in = (z > geometry::kMinDepth) & (sx > -1.0) & (sx < wsd) & (sy > -1.0) & (sy < hsd);
-    const double cx = in ? sx : 0.0, cy = in ? sy : 0.0;
+    const bool in = (z > min_depth) & (sx > -1.0f) & (sx < wsf) & (sy > -1.0f) & (sy < hsf);
+    const float cx = in ? sx : 0.0f, cy = in ? sy : 0.0f;
     // floor() of values in (-1, Wf) and (-1, Hf) in int32 arithmetic: GCC vectorises no floor().
     const auto tx = static_cast<int32_t>(cx), ty = static_cast<int32_t>(cy);
-    const int32_t ix = tx - (cx < static_cast<double>(tx));
-    const int32_t iy = ty - (cy < static_cast<double>(ty));
-    const auto fx = static_cast<double>(ix), fy = static_cast<double>(iy);
+    const int32_t ix = tx - (cx < static_cast<float>(tx));
+    const int32_t iy = ty - (cy < static_cast<float>(ty));
+    const auto fx = static_cast<float>(ix), fy = static_cast<float>(iy);
     const bool x0_in = in & (ix >= 0), x1_in = in & (ix + 1 < ws);
     const bool y0_in = iy >= 0, y1_in = iy + 1 < hs;
     const int32_t nw = plane + iy * ws + ix;
@@ -98,11 +143,11 @@ M3VS_VECTOR_CLONES void ProjectColumns(const double* hom,
     i1[x] = x1_in & y0_in ? nw + 1 : sink;
     i2[x] = x0_in & y1_in ? nw + ws : sink;
     i3[x] = x1_in & y1_in ? nw + ws + 1 : sink;
-    const double ax = cx - fx, ay = cy - fy, bx = (fx + 1.0) - cx, by = (fy + 1.0) - cy;
-    w0[x] = static_cast<float>(bx * by);
-    w1[x] = static_cast<float>(ax * by);
-    w2[x] = static_cast<float>(bx * ay);
-    w3[x] = static_cast<float>(ax * ay);
+    const float ax = cx - fx, ay = cy - fy, bx = (fx + 1.0f) - cx, by = (fy + 1.0f) - cy;
+    w0[x] = bx * by;
+    w1[x] = ax * by;
+    w2[x] = bx * ay;
+    w3[x] = ax * ay;
   }
 }
 
@@ -130,11 +175,11 @@ M3VS_ALWAYS_INLINE void ProjectColumns(
 
 struct FixedScratch {
   std::vector<ColumnTaps> taps;  // per source view
-  std::vector<float> tile;       // (kRowChunk, C): variances (forward), upstream gradient
+  std::vector<float> tile;       // (kFixedRowChunk, C): variances (forward), upstream gradient
   std::vector<float> vals;       // (V - 1, C): one pixel's source samples (backward)
   template <typename S>
   explicit FixedScratch(const Problem<float, S>& p)
-      : taps(p.v - 1, ColumnTaps(p.w)), tile(kRowChunk * p.c), vals((p.v - 1) * p.c) {}
+      : taps(p.v - 1, ColumnTaps(p.w)), tile(kFixedRowChunk * p.c), vals((p.v - 1) * p.c) {}
 };
 
 M3VS_ALWAYS_INLINE void Store16(float* dst, V16f v) { std::memcpy(dst, &v, sizeof v); }
@@ -167,10 +212,12 @@ M3VS_ALWAYS_INLINE void Sample(
   const S* f2 = feat + static_cast<int64_t>(idx[2 * w]) * kC;
   const S* f3 = feat + static_cast<int64_t>(idx[3 * w]) * kC;
   const float a = wt[0], b = wt[w], c = wt[2 * w], e = wt[3 * w];
-  for (int n = 0; n < kN; ++n) {  // grid_sample's order
-    out[n] = a * Load16(f0 + 16 * n) + b * Load16(f1 + 16 * n) + c * Load16(f2 + 16 * n) +
-             e * Load16(f3 + 16 * n);
-  }
+  V16f t0[kN], t1[kN], t2[kN], t3[kN];
+  LoadPixel<kN>(f0, t0);
+  LoadPixel<kN>(f1, t1);
+  LoadPixel<kN>(f2, t2);
+  LoadPixel<kN>(f3, t3);
+  for (int n = 0; n < kN; ++n) out[n] = a * t0[n] + b * t1[n] + c * t2[n] + e * t3[n];
 }
 
 // ForwardRowImpl for C = kC.
@@ -186,14 +233,12 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
   for (int64_t v = 1; v < p.v; ++v) ProjectColumns(p, b, v, d, y, r.taps[v - 1]);
   OutT* o = out + b * p.out_batch + d * p.out_plane + y * w;
   float* tile = r.tile.data();
-  for (int64_t x0 = 0; x0 < w; x0 += kRowChunk) {
-    const int64_t x1 = std::min(w, x0 + kRowChunk);
+  for (int64_t x0 = 0; x0 < w; x0 += kFixedRowChunk) {
+    const int64_t x1 = std::min(w, x0 + kFixedRowChunk);
     for (int64_t x = x0; x < x1; ++x) {
       V16f sum[kN], sq[kN];
-      for (int n = 0; n < kN; ++n) {
-        sum[n] = Load16(ref + x * kC + 16 * n);
-        sq[n] = sum[n] * sum[n];
-      }
+      LoadPixel<kN>(ref + x * kC, sum);
+      for (int n = 0; n < kN; ++n) sq[n] = sum[n] * sum[n];
       for (int64_t v = 1; v < p.v; ++v) {
         V16f s[kN];
         Sample<kN>(p.feat, r.taps[v - 1], x, w, s);
@@ -202,11 +247,12 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
           sq[n] += s[n] * s[n];
         }
       }
+      V16f var[kN];
       for (int n = 0; n < kN; ++n) {
         const V16f mean = sum[n] * inv_v;
-        const V16f var = sq[n] * inv_v - mean * mean;
-        std::memcpy(tile + (x - x0) * kC + 16 * n, &var, sizeof var);
+        var[n] = sq[n] * inv_v - mean * mean;
       }
+      StorePixel<kN, S>(tile + (x - x0) * kC, var);
     }
     TransposeRow(tile, x1 - x0, kC, o + x0, /*stride=*/p.out_channel, p.stream);
   }
@@ -231,8 +277,8 @@ M3VS_ALWAYS_INLINE void BackwardRowFixedImpl(
   const int64_t channel_stride = p.d * p.h * w;
   float* gt = r.tile.data();
   float* vals = r.vals.data();
-  for (int64_t x0 = 0; x0 < w; x0 += kRowChunk) {
-    const int64_t x1 = std::min(w, x0 + kRowChunk);
+  for (int64_t x0 = 0; x0 < w; x0 += kFixedRowChunk) {
+    const int64_t x1 = std::min(w, x0 + kFixedRowChunk);
     GatherColumns<kC>(go + x0, channel_stride, x1 - x0, gt);
     for (int64_t x = x0; x < x1; ++x) {
       V16f mean[kN], g[kN];

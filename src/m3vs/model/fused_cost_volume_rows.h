@@ -176,6 +176,10 @@ constexpr int64_t kStreamBytes = int64_t{16} << 20;
 
 // Columns per chunk of a forward row: a multiple of 8 (the transpose's tiles).
 constexpr int64_t kRowChunk = 32;
+// The fixed-channel forward keeps its sums in registers, so its chunk only bounds the (chunk, C)
+// variance tile that the transposes read: longer chunks stream longer runs of each output row
+// (BM_CostVolumeKernel D=192: 65 ms at 32, 61 ms at 64; 8 took 98 ms, 160 63 ms).
+constexpr int64_t kFixedRowChunk = 64;
 
 // The fixed-channel forward (fused_cost_volume_fixed.cc): writes every row of p into out and
 // returns true, or does nothing and returns false where it does not apply (C other than 16 or 32,

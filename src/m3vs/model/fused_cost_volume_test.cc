@@ -53,6 +53,10 @@ struct Rig {
 // shifted sideways (the near planes fall partly outside it) and source 2 moved 0.5 forward and
 // turned by 0.5 rad, so on the plane at depth 0.7 its z changes sign across the image (samples
 // behind the camera, and huge coordinates next to z = 0).
+double MaxAbsDiff(const at::Tensor& a, const at::Tensor& b) {
+  return (a.to(at::kDouble) - b.to(at::kDouble)).abs().max().item<double>();
+}
+
 Rig MakeRig(int64_t b, int64_t c, int64_t hf, int64_t wf) {
   Rig rig;
   rig.features = at::rand({b, 3, c, hf, wf}, at::kDouble);
@@ -139,7 +143,7 @@ TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat64) {
 
 // 16 and 32 channels: the fixed-channel kernel, its rows transposed in 8 x 8 tiles (plus the
 // columns left over in the 14-wide sub-window); 12 channels: the generic kernel, element by
-// element. 72 columns: rows run in chunks of 32 columns (32 + 32 + 8).
+// element. 72 columns: the fixed kernel's rows run in chunks of 64 columns (64 + 8).
 TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat32) {
   for (auto [channels, width] :
        {std::pair<int64_t, int64_t>{12, 24}, {16, 24}, {16, 72}, {32, 24}, {32, 40}}) {
@@ -149,9 +153,12 @@ TEST(FusedCostVolumeTest, ForwardEqualsAtenPathFloat32) {
     for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
       auto fused = Volume(rig, features, CostVolumeKernel::kFused, win);
       ASSERT_EQ(fused.scalar_type(), at::kFloat);
-      // The ATen path computes its geometry in float32, the fused kernel in double.
-      EXPECT_ALLCLOSE(fused, Volume(rig, features, CostVolumeKernel::kAten, win), 1e-5, 1e-5);
-      EXPECT_ALLCLOSE(fused, Volume(rig, rig.features, CostVolumeKernel::kAten, win), 1e-5, 2e-6);
+      // Both compute their geometry in float32 (rounded differently): against the float64
+      // reference, the fused kernel is no further off than the ATen float32 path.
+      auto aten = Volume(rig, features, CostVolumeKernel::kAten, win);
+      EXPECT_ALLCLOSE(fused, aten, 1e-5, 1e-5);
+      auto exact = Volume(rig, rig.features, CostVolumeKernel::kAten, win);
+      EXPECT_LE(MaxAbsDiff(fused, exact), MaxAbsDiff(aten, exact));
     }
     // kAuto picks the fused kernel for CPU float tensors.
     EXPECT_TRUE(at::equal(Volume(rig, features, CostVolumeKernel::kAuto),
@@ -280,10 +287,11 @@ TEST(FusedCostVolumeTest, GradientFloat32AndBFloat16) {
 }
 
 // 16 and 32 channels: the fixed-channel backward (the upstream gradient transposed in 8 x 8
-// tiles, plus the 6 columns left over in the 14-wide sub-window), float32 and bfloat16.
+// tiles, plus the 6 columns left over in the 14-wide sub-window), float32 and bfloat16; 72
+// columns: rows in chunks of 64 + 8.
 TEST(FusedCostVolumeTest, GradientFixedChannelsEqualsAtenPath) {
-  for (int64_t channels : {16, 32}) {
-    auto rig = MakeRig(1, channels, 20, 40);
+  for (auto [channels, width] : {std::pair<int64_t, int64_t>{16, 40}, {32, 72}}) {
+    auto rig = MakeRig(1, channels, 20, width);
     for (const auto& win : {geometry::PixelWindow{}, kSubWindow}) {
       SCOPED_TRACE(std::to_string(channels) + " channels, window width " +
                    std::to_string(win.width));
@@ -366,8 +374,9 @@ TEST(FusedCostVolumeTest, TwoAndFourViews) {
 }
 
 // A volume over the 16 MB past which the output is written with non-temporal stores (32 x 6 x
-// 128 x 176 floats, 17 MB): the same values as the ATen path, with one thread or two. The
-// reference gets the float32 cameras the fused call gets: at this size their rounding alone
+// 128 x 176 floats, 17 MB): the float64 reference's values, with one thread or two, no further
+// off than the ATen float32 path (both compute the geometry in float32: 1.1e-5 and 2.4e-5 here).
+// The reference gets the float32 cameras the fused call gets: at this size their rounding alone
 // moves samples by up to 1e-5.
 TEST(FusedCostVolumeTest, LargeStreamedVolumeEqualsAtenPath) {
   auto rig = MakeRig(1, 32, 128, 176);
@@ -380,7 +389,10 @@ TEST(FusedCostVolumeTest, LargeStreamedVolumeEqualsAtenPath) {
   for (auto* t : {&rounded.intrinsics, &rounded.extrinsics, &rounded.depth_values}) {
     *t = t->to(at::kFloat).to(at::kDouble);
   }
-  EXPECT_ALLCLOSE(fused, Volume(rounded, rig.features, CostVolumeKernel::kAten), 1e-6, 1e-6);
+  auto exact = Volume(rounded, rig.features, CostVolumeKernel::kAten);
+  auto aten = Volume(rig, features, CostVolumeKernel::kAten);
+  EXPECT_LE(MaxAbsDiff(fused, exact), MaxAbsDiff(aten, exact));
+  EXPECT_LT(MaxAbsDiff(fused, exact), 2e-5);
   at::set_num_threads(1);
   EXPECT_TRUE(at::equal(Volume(rig, features, CostVolumeKernel::kFused), fused));
 }
