@@ -25,6 +25,7 @@ namespace {
 #endif
 typedef float V16f __attribute__((vector_size(64)));
 typedef uint32_t V16u __attribute__((vector_size(64)));
+typedef int32_t V16i __attribute__((vector_size(64)));
 typedef uint16_t V16h __attribute__((vector_size(32)));
 
 M3VS_ALWAYS_INLINE V16f Load16(const float* src) {
@@ -59,6 +60,63 @@ M3VS_ALWAYS_INLINE void LoadPixel(const S* src, V16f out[kN]) {
     std::memcpy(&out[1], &odd, sizeof odd);
   } else {
     for (int n = 0; n < kN; ++n) out[n] = Load16(src + 16 * n);
+  }
+}
+
+// bfloat16 bits of v rounded to nearest even (NaN to 0x7FC0), as c10::BFloat16(float) and
+// Store8, in the high 16 bits of each lane (the low 16 are zero).
+M3VS_ALWAYS_INLINE V16u RoundToBFloat16High(V16f v) {
+  V16u u;
+  std::memcpy(&u, &v, sizeof u);
+  const V16u nan = reinterpret_cast<V16u>(V16i(v != v));
+  const V16u rounded = (u + (((u >> 16) & 1u) + 0x7FFFu)) & 0xFFFF0000u;
+  return (rounded & ~nan) | (0x7FC00000u & nan);
+}
+
+// The split pixel (even channels, odd channels) as 32 bfloat16 in channel order: lane i holds
+// channel 2 i in its low half and 2 i + 1 in its high half, which is memory order.
+M3VS_ALWAYS_INLINE void StorePixelBFloat16(uint16_t* dst, const V16f v[2]) {
+  const V16u bits = (RoundToBFloat16High(v[0]) >> 16) | RoundToBFloat16High(v[1]);
+  std::memcpy(dst, &bits, sizeof bits);
+}
+
+// 8 rows of 8 uint16 (src, src + c, ...) transposed into dst[k * stride], k < 8: three rounds
+// of interleaves, 16-byte vectors, so every clone has them.
+M3VS_ALWAYS_INLINE void TransposeBits8x8(
+    const uint16_t* src, int64_t c, c10::BFloat16* dst, int64_t stride, bool stream) {
+  V8h r[8], t[8], u[8];
+  for (int j = 0; j < 8; ++j) std::memcpy(&r[j], src + j * c, sizeof r[j]);
+  for (int i = 0; i < 8; i += 2) {  // pairs of rows, 16-bit interleave
+    t[i] = __builtin_shufflevector(r[i], r[i + 1], 0, 8, 1, 9, 2, 10, 3, 11);
+    t[i + 1] = __builtin_shufflevector(r[i], r[i + 1], 4, 12, 5, 13, 6, 14, 7, 15);
+  }
+  for (int i = 0; i < 8; i += 4) {  // 32-bit interleave
+    for (int k = 0; k < 2; ++k) {
+      u[i + 2 * k] = __builtin_shufflevector(t[i + k], t[i + k + 2], 0, 1, 8, 9, 2, 3, 10, 11);
+      u[i + 2 * k + 1] =
+          __builtin_shufflevector(t[i + k], t[i + k + 2], 4, 5, 12, 13, 6, 7, 14, 15);
+    }
+  }
+  for (int k = 0; k < 4; ++k) {  // 64-bit interleave: rows 2 k' of u[k'] and u[k' + 4]
+    const V8h lo = __builtin_shufflevector(u[k], u[k + 4], 0, 1, 2, 3, 8, 9, 10, 11);
+    const V8h hi = __builtin_shufflevector(u[k], u[k + 4], 4, 5, 6, 7, 12, 13, 14, 15);
+    StoreBits8(dst + (2 * k) * stride, lo, stream);
+    StoreBits8(dst + (2 * k + 1) * stride, hi, stream);
+  }
+}
+
+// (w, C) bfloat16 bits -> dst[ch * stride + x], in 8 x 8 tiles channel block by channel block
+// (TransposeRow's order), the columns past the last full tile one by one.
+M3VS_ALWAYS_INLINE void TransposeRowBits(
+    const uint16_t* src, int64_t w, int64_t c, c10::BFloat16* dst, int64_t stride, bool stream) {
+  const int64_t full = w - w % 8;
+  for (int64_t ch = 0; ch < c; ch += 8) {
+    for (int64_t x = 0; x < full; x += 8) {
+      TransposeBits8x8(src + x * c + ch, c, dst + ch * stride + x, stride, stream);
+    }
+  }
+  for (int64_t ch = 0; ch < c; ++ch) {
+    for (int64_t x = full; x < w; ++x) dst[ch * stride + x].x = src[x * c + ch];
   }
 }
 
@@ -176,10 +234,14 @@ M3VS_ALWAYS_INLINE void ProjectColumns(
 struct FixedScratch {
   std::vector<ColumnTaps> taps;  // per source view
   std::vector<float> tile;       // (kFixedRowChunk, C): variances (forward), upstream gradient
+  std::vector<uint16_t> bits;    // (kFixedRowChunk, C): bfloat16 variances (forward, C = 32)
   std::vector<float> vals;       // (V - 1, C): one pixel's source samples (backward)
   template <typename S>
   explicit FixedScratch(const Problem<float, S>& p)
-      : taps(p.v - 1, ColumnTaps(p.w)), tile(kFixedRowChunk * p.c), vals((p.v - 1) * p.c) {}
+      : taps(p.v - 1, ColumnTaps(p.w)),
+        tile(kFixedRowChunk * p.c),
+        bits(std::is_same_v<S, c10::BFloat16> ? kFixedRowChunk * p.c : 0),
+        vals((p.v - 1) * p.c) {}
 };
 
 M3VS_ALWAYS_INLINE void Store16(float* dst, V16f v) { std::memcpy(dst, &v, sizeof v); }
@@ -227,6 +289,7 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
                                             FixedScratch& r,
                                             OutT* out) {
   constexpr int kN = kC / 16;
+  constexpr bool kBits = kSplitChannels<kN, S> && std::is_same_v<OutT, c10::BFloat16>;
   const auto inv_v = static_cast<float>(1.0 / static_cast<double>(p.v));
   const int64_t y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d), w = p.w;
   const S* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * kC;
@@ -252,9 +315,19 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
         const V16f mean = sum[n] * inv_v;
         var[n] = sq[n] * inv_v - mean * mean;
       }
-      StorePixel<kN, S>(tile + (x - x0) * kC, var);
+      if constexpr (kBits) {
+        StorePixelBFloat16(r.bits.data() + (x - x0) * kC, var);
+      } else {
+        StorePixel<kN, S>(tile + (x - x0) * kC, var);
+      }
     }
-    TransposeRow(tile, x1 - x0, kC, o + x0, /*stride=*/p.out_channel, p.stream);
+    // bfloat16 out of split pixels: rounded in whole vectors, the tiles transposed as 16-bit
+    // values (rounding 8 floats at a time after a float transpose took half the kernel's time).
+    if constexpr (kBits) {
+      TransposeRowBits(r.bits.data(), x1 - x0, kC, o + x0, p.out_channel, p.stream);
+    } else {
+      TransposeRow(tile, x1 - x0, kC, o + x0, /*stride=*/p.out_channel, p.stream);
+    }
   }
 }
 

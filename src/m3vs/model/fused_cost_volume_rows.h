@@ -90,6 +90,19 @@ typedef uint32_t V8u __attribute__((vector_size(32)));
 typedef int32_t V8i __attribute__((vector_size(32)));
 typedef uint16_t V8h __attribute__((vector_size(16)));
 
+// 8 bfloat16 given as their bits, streamed as Store8 streams them.
+M3VS_ALWAYS_INLINE void StoreBits8(c10::BFloat16* dst, V8h h, bool stream) {
+#ifdef M3VS_STREAM_STORES
+  if (stream && (reinterpret_cast<uintptr_t>(dst) & 15) == 0) {
+    __m128i bits;
+    std::memcpy(&bits, &h, sizeof h);
+    _mm_stream_si128(reinterpret_cast<__m128i*>(dst), bits);
+    return;
+  }
+#endif
+  std::memcpy(static_cast<void*>(dst), &h, sizeof h);
+}
+
 M3VS_ALWAYS_INLINE void Store8(float* dst, V8f v, bool stream) {
 #ifdef M3VS_STREAM_STORES
   if (stream && (reinterpret_cast<uintptr_t>(dst) & 15) == 0) {
@@ -107,16 +120,7 @@ M3VS_ALWAYS_INLINE void Store8(c10::BFloat16* dst, V8f v, bool stream) {
   std::memcpy(&u, &v, sizeof u);
   const V8u nan = reinterpret_cast<V8u>(V8i(v != v));
   const V8u rounded = (u + (((u >> 16) & 1u) + 0x7FFFu)) >> 16;
-  const V8h h = __builtin_convertvector((rounded & ~nan) | (0x7FC0u & nan), V8h);
-#ifdef M3VS_STREAM_STORES
-  if (stream && (reinterpret_cast<uintptr_t>(dst) & 15) == 0) {
-    __m128i bits;
-    std::memcpy(&bits, &h, sizeof h);
-    _mm_stream_si128(reinterpret_cast<__m128i*>(dst), bits);
-    return;
-  }
-#endif
-  std::memcpy(static_cast<void*>(dst), &h, sizeof h);
+  StoreBits8(dst, __builtin_convertvector((rounded & ~nan) | (0x7FC0u & nan), V8h), stream);
 }
 
 // out[k] = element k of the 8 rows src, src + c, ..., src + 7 c (8 floats each).
