@@ -41,6 +41,17 @@ int Pick(std::mt19937& rng, int lo, int hi) {
   return std::uniform_int_distribution<int>(lo, hi)(rng);
 }
 
+// 1-3 taps and 0-2 zero padding per axis (Problem and WeightGradProblem alike).
+template <typename P>
+void PickTapsAndPadding(std::mt19937& rng, P& p) {
+  p.kd = Pick(rng, 1, 3);
+  p.kh = Pick(rng, 1, 3);
+  p.kw = Pick(rng, 1, 3);
+  p.pd = Pick(rng, 0, 2);
+  p.ph = Pick(rng, 0, 2);
+  p.pw = Pick(rng, 0, 2);
+}
+
 // A random forward problem: x with row strides past its width (so that reading past a row's end
 // reads the next row's values, not zeros), outputs sometimes past the natural size.
 struct Forward {
@@ -61,12 +72,7 @@ std::unique_ptr<Forward> RandomForward(std::mt19937& rng) {
   p.din = Pick(rng, 1, 4);
   p.hin = Pick(rng, 1, 5);
   p.win = Pick(rng, 1, 120);
-  p.kd = Pick(rng, 1, 3);
-  p.kh = Pick(rng, 1, 3);
-  p.kw = Pick(rng, 1, 3);
-  p.pd = Pick(rng, 0, 2);
-  p.ph = Pick(rng, 0, 2);
-  p.pw = Pick(rng, 0, 2);
+  PickTapsAndPadding(rng, p);
   if (Pick(rng, 0, 1) == 1) p.kw = 3, p.pw = 1;  // the three-tap path (TapsK3) half the time
   p.dout = std::max<int64_t>(1, p.din + 2 * p.pd - p.kd + 1) + Pick(rng, 0, 1);
   p.hout = std::max<int64_t>(1, p.hin + 2 * p.ph - p.kh + 1) + Pick(rng, 0, 1);
@@ -190,12 +196,7 @@ TEST(DirectConvKernel, WeightGradEqualsAScalarReferenceOnRandomProblems) {
     p.din = Pick(rng, 1, 5);
     p.hin = Pick(rng, 1, 5);
     p.win = Pick(rng, 1, 40);
-    p.kd = Pick(rng, 1, 3);
-    p.kh = Pick(rng, 1, 3);
-    p.kw = Pick(rng, 1, 3);
-    p.pd = Pick(rng, 0, 2);
-    p.ph = Pick(rng, 0, 2);
-    p.pw = Pick(rng, 0, 2);
+    PickTapsAndPadding(rng, p);
     p.sd = p.sh = Pick(rng, 1, 2);
     p.dout = (p.din + 2 * p.pd - p.kd) / p.sd + 1;
     p.hout = (p.hin + 2 * p.ph - p.kh) / p.sh + 1;
