@@ -46,9 +46,9 @@ M3VS_ALWAYS_INLINE V16f Load16(const c10::BFloat16* src) {
 // and the odd ones: a shift and a mask of 32-bit lanes, where widening them in order took five
 // instructions per 16 (GCC's AVX-512F clone has no single 16-bit to 32-bit widening of a whole
 // vector) and made the bf16 volume slower than the float32 one. The variance is computed the same
-// per channel, so only its store puts the channels back in order (StorePixel).
+// per channel, so only its store puts the channels back in order (StorePixelBFloat16).
 template <int kN, typename S>
-constexpr bool kSplitChannels = std::is_same_v<S, c10::BFloat16>&& kN == 2;
+constexpr bool kSplitChannels = (std::is_same_v<S, c10::BFloat16> && kN == 2);
 
 template <int kN, typename S>
 M3VS_ALWAYS_INLINE void LoadPixel(const S* src, V16f out[kN]) {
@@ -120,19 +120,10 @@ M3VS_ALWAYS_INLINE void TransposeRowBits(
   }
 }
 
-// Writes one pixel's kC values to dst in channel order.
-template <int kN, typename S>
+// Writes one pixel's kC values (in channel order) to dst.
+template <int kN>
 M3VS_ALWAYS_INLINE void StorePixel(float* dst, const V16f v[kN]) {
-  if constexpr (kSplitChannels<kN, S>) {
-    const V16f lo =
-        __builtin_shufflevector(v[0], v[1], 0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
-    const V16f hi = __builtin_shufflevector(
-        v[0], v[1], 8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
-    std::memcpy(dst, &lo, sizeof lo);
-    std::memcpy(dst + 16, &hi, sizeof hi);
-  } else {
-    for (int n = 0; n < kN; ++n) std::memcpy(dst + 16 * n, &v[n], sizeof v[n]);
-  }
+  for (int n = 0; n < kN; ++n) std::memcpy(dst + 16 * n, &v[n], sizeof v[n]);
 }
 
 // One source view's taps for every column of a reference row, structure of arrays: tap k of
@@ -289,7 +280,10 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
                                             FixedScratch& r,
                                             OutT* out) {
   constexpr int kN = kC / 16;
-  constexpr bool kBits = kSplitChannels<kN, S> && std::is_same_v<OutT, c10::BFloat16>;
+  // Split pixels are bf16 features, whose volume is bf16 too (ForwardFixed): StorePixelBFloat16
+  // puts their channels back in order.
+  constexpr bool kBits = kSplitChannels<kN, S>;
+  static_assert(!kBits || std::is_same_v<OutT, c10::BFloat16>);
   const auto inv_v = static_cast<float>(1.0 / static_cast<double>(p.v));
   const int64_t y = row % p.h, d = (row / p.h) % p.d, b = row / (p.h * p.d), w = p.w;
   const S* ref = p.feat + b * p.v * p.Plane() + ((p.y0 + y) * p.ws + p.x0) * kC;
@@ -318,7 +312,7 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
       if constexpr (kBits) {
         StorePixelBFloat16(r.bits.data() + (x - x0) * kC, var);
       } else {
-        StorePixel<kN, S>(tile + (x - x0) * kC, var);
+        StorePixel<kN>(tile + (x - x0) * kC, var);
       }
     }
     // bfloat16 out of split pixels: rounded in whole vectors, the tiles transposed as 16-bit
