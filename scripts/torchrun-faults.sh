@@ -11,7 +11,11 @@
 #      --resume OUT/checkpoints logs the reference's rows (wall times aside) row for row;
 #   3. HANG: the same with SIGSTOP: rank 0 must stop with the timeout error after about TIMEOUT
 #      seconds; torchrun then ends the stopped worker (if it does not within a bound, the script
-#      SIGKILLs it and says so); then the same checks and resume.
+#      SIGKILLs it and says so); then the same checks and resume;
+#   4. RESTART: torchrun --max_restarts=1 and `m3vs train --auto-resume` (one command for the
+#      first start and every restart); once the step-EVERY checkpoint exists, kill -9 rank 1:
+#      torchrun restarts both ranks, the new attempt resumes from the newest checkpoint, and the
+#      run ends with exit 0 and the reference's rows.
 # Prints a summary table, then "torchrun-faults: OK" when every check passed (exit 0); exit 1 on
 # a failed check, 2 when it cannot run; exit 0 with "skipped: no torchrun" without torchrun.
 # Every wait is bounded; every process it started is killed on exit.
@@ -97,7 +101,8 @@ torchrun_bg() {
     static) rdzv=(--master_addr=127.0.0.1 --master_port="$port") ;;
     *) rdzv=(--rdzv_backend=c10d --rdzv_endpoint="127.0.0.1:$port") ;;
   esac
-  "$PY" -m torch.distributed.run --nnodes=1 --nproc_per_node=2 --max_restarts=0 "${rdzv[@]}" \
+  "$PY" -m torch.distributed.run --nnodes=1 --nproc_per_node=2 --max_restarts="${RESTARTS:-0}" \
+    "${rdzv[@]}" \
     --monitor_interval="$MONITOR" --redirects=2 --tee=2 --log_dir="$log.ranks" \
     --no_python "$M3VS" train \
     --set data.root="$OUT/data" --set data.num_depth=16 --set data.interval_scale=12.7 \
@@ -108,8 +113,8 @@ torchrun_bg() {
   TR=$!
   STARTED+=("$TR")
 }
-# rank_log LOG RANK: that rank's stderr file.
-rank_log() { ls "$1".ranks/*/attempt_0/"$2"/stderr.log 2>/dev/null | head -1; }
+# rank_log LOG RANK [ATTEMPT]: that rank's stderr file (of the first attempt by default).
+rank_log() { ls "$1".ranks/*/attempt_"${3:-0}"/"$2"/stderr.log 2>/dev/null | head -1; }
 # wait_exit PID SECONDS: RC is torchrun's exit code, or 124 (it and its workers killed) past
 # SECONDS.
 wait_exit() {
@@ -285,10 +290,54 @@ fault_case() {
   VERIFIED=$((VERIFIED + 1))  # the newest, through the resume
 }
 
+# restart_case: kill -9 rank 1 under torchrun --max_restarts=1 with --auto-resume. Sets the S_*
+# figures.
+restart_case() {
+  local dir=$OUT/restart log=$OUT/restart.log
+  S_RC=- S_SECS=- S_RESUMED=- S_ROWS=-
+  RESTARTS=1 torchrun_bg "$log" "$dir" --auto-resume || { fail "restart: torchrun did not start"; return; }
+  local tr=$TR end=$(($(now_ms) + RUN_BOUND * 1000)) r1=
+  local ckpt=$dir/checkpoints/step_$(printf %08d "$EVERY").ckpt
+  while alive "$tr" && [ -z "$r1" ] && [ "$(now_ms)" -lt "$end" ]; do
+    r1=$(worker "$tr" 1)
+    sleep 0.05
+  done
+  WORKERS+=($r1)
+  while alive "$tr" && [ ! -e "$ckpt" ] && [ "$(now_ms)" -lt "$end" ]; do sleep 0.01; done
+  if [ -z "$r1" ] || [ ! -e "$ckpt" ] || ! alive "$r1"; then
+    fail "restart: no step-$EVERY checkpoint with rank 1 running ($log)"
+    wait_exit "$tr" 1
+    return
+  fi
+  kill -9 "$r1"
+  local t_sig
+  t_sig=$(now_ms)
+  wait_exit "$tr" "$RUN_BOUND"
+  S_RC=$RC
+  S_SECS=$(secs $(($(now_ms) - t_sig)))
+  [ "$RC" -eq 0 ] || fail "restart: torchrun exited $RC after its restart, not 0 ($log)"
+  grep -q "no checkpoint in .*: starting fresh" "$(rank_log "$log" 0 0)" ||
+    fail "restart: the first attempt did not start fresh ($log)"
+  local second
+  second=$(rank_log "$log" 0 1)
+  [ -n "$second" ] || { fail "restart: torchrun made no second attempt ($log)"; return; }
+  S_RESUMED=$(grep -oE "resumed from .*step_[0-9]+\.ckpt at epoch [0-9]+, step [0-9]+" "$second" |
+    head -1 | sed -E 's/.*(step_[0-9]+\.ckpt)/\1/')
+  [ -n "$S_RESUMED" ] || { fail "restart: the second attempt did not resume ($second)"; S_RESUMED=-; }
+  if cmp -s <(strip "$dir/metrics.jsonl") <(strip "$OUT/reference/metrics.jsonl"); then
+    S_ROWS="$(wc -l <"$dir/metrics.jsonl") rows = reference"
+  else
+    fail "restart: metrics.jsonl differs from the reference's (compare $dir/metrics.jsonl" \
+      "and $OUT/reference/metrics.jsonl without \"seconds\")"
+    S_ROWS="rows DIFFER"
+  fi
+}
+
 fault_case kill KILL
 K=("$R_RANK0" "$R_TORCHRUN" "$R_RC" "$R_WORKER" "$R_ROWS" "$VERIFIED" "$R_RESUME" "$R_MSG")
 fault_case hang STOP
 H=("$R_RANK0" "$R_TORCHRUN" "$R_RC" "$R_WORKER" "$R_ROWS" "$VERIFIED" "$R_RESUME" "$R_MSG")
+restart_case
 
 echo "torchrun-faults: 2 ranks (Gloo, 1 thread each), $STEPS steps, checkpoint every $EVERY," \
   "train.distributed_timeout_s=$TIMEOUT, torchrun --monitor_interval=$MONITOR"
@@ -303,9 +352,11 @@ printf '| %-28s | %-60s | %-60s |\n' "checkpoints verified" "${K[5]}" "${H[5]}"
 printf '| %-28s | %-60s | %-60s |\n' "resume (torchrun)" "${K[6]}" "${H[6]}"
 echo "torchrun-faults: kill: rank 0: ${K[7]}"
 echo "torchrun-faults: hang: rank 0: ${H[7]}"
+echo "torchrun-faults: restart (--max_restarts=1, --auto-resume, kill -9 rank 1): torchrun" \
+  "exit $S_RC, $S_SECS s after the kill; the second attempt resumed from $S_RESUMED; $S_ROWS"
 if [ "$failures" -gt 0 ]; then
   echo "torchrun-faults: FAIL ($failures failed checks; logs in $OUT)"
   exit 1
 fi
-rm -rf "$OUT"/{reference,kill,hang}/checkpoints  # a few MB each; the logs stay
+rm -rf "$OUT"/{reference,kill,hang,restart}/checkpoints  # a few MB each; the logs stay
 echo "torchrun-faults: OK"

@@ -1,4 +1,4 @@
-// m3vs train --config FILE [--set key=value ...] [--resume PATH]
+// m3vs train --config FILE [--set key=value ...] [--resume PATH | --auto-resume]
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
@@ -56,7 +56,15 @@ int RunTrainCommand(int argc, char** argv) {
   app.add_option("--config", config_path, "JSON, YAML or TOML config (see configs/)")
       ->check(CLI::ExistingFile);
   app.add_option("--set", overrides, "key=value overrides, e.g. --set train.epochs=2");
-  app.add_option("--resume", resume, "checkpoint file, or a run's checkpoints/ folder");
+  bool auto_resume = false;
+  auto* resume_option =
+      app.add_option("--resume", resume, "checkpoint file, or a run's checkpoints/ folder");
+  app.add_flag("--auto-resume",
+               auto_resume,
+               "resume from the newest checkpoint in train.out_dir/checkpoints if there is one, "
+               "else start fresh: one command for the first start and every restart (torchrun "
+               "--max_restarts)")
+      ->excludes(resume_option);
   if (const int code = Parse(app, argc, argv); code >= 0) return code;
 
   io::FlatConfig values;
@@ -103,6 +111,7 @@ int RunTrainCommand(int argc, char** argv) {
 
   train::Trainer trainer(config, dist.get());
   if (!resume.empty()) trainer.Resume(resume);
+  if (auto_resume) trainer.ResumeLatest();
   trainer.SetDataDescription(train_data.description);
   train::Trainer::InstallSignalHandlers();
   const train::TrainSummary s = trainer.Run(train_source, val_source.get());

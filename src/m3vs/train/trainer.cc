@@ -159,6 +159,17 @@ void Trainer::Resume(const std::filesystem::path& checkpoint_or_dir) {
           ", step " + std::to_string(state_.global_step));
 }
 
+std::filesystem::path Trainer::ResumeLatest() {
+  const auto dir = std::filesystem::path(config_.train.out_dir) / "checkpoints";
+  const auto latest = LatestCheckpoint(dir);
+  if (latest.empty()) {
+    LogInfo("no checkpoint in " + dir.string() + ": starting fresh");
+    return {};
+  }
+  Resume(latest);
+  return latest;
+}
+
 void Trainer::WriteCheckpoint(const std::string& name) {
   if (!IsMain()) return;
   state_.rng_state = CaptureRngState();

@@ -85,6 +85,12 @@ class Trainer {
   // Continues from a checkpoint file, or from the newest one in a directory.
   void Resume(const std::filesystem::path& checkpoint_or_dir);
 
+  // Continues from the newest checkpoint in train.out_dir/checkpoints if there is one, else
+  // leaves the fresh start; returns the checkpoint, or empty. The same command then serves the
+  // first start and every restart, as torchrun --max_restarts re-runs it on every rank (the
+  // folder must be shared by the ranks, as for Resume).
+  std::filesystem::path ResumeLatest();
+
   // Trains until the schedule ends, train.max_steps is reached or a stop is requested.
   // Resume and Run first lock train.out_dir (util DirectoryLock, OUT/.m3vs.lock: a second trainer
   // into the folder fails with an IoError naming the holder's pid; held until destruction) and

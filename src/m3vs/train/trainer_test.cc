@@ -167,14 +167,21 @@ TEST(Trainer, ResumeMatchesAnUninterruptedRun) {
   const std::vector<double> full = Totals(a.Run(source));
   ASSERT_EQ(full.size(), 5u);
 
+  // ResumeLatest (m3vs train --auto-resume): a fresh start in an empty folder, then the newest
+  // checkpoint there.
   TrainConfig b_config = SmallConfig(dir / "b");
   b_config.train.max_steps = 2;
-  const TrainSummary first = Trainer(b_config).Run(source);
+  TrainSummary first;
+  {
+    Trainer b(b_config);  // holds the folder's lock until it is destroyed
+    EXPECT_TRUE(b.ResumeLatest().empty());
+    first = b.Run(source);
+  }
   ASSERT_EQ(first.steps.size(), 2u);
   ASSERT_TRUE(std::filesystem::exists(first.last_checkpoint));
   b_config.train.max_steps = 5;
   Trainer resumed(b_config);
-  resumed.Resume(dir / "b" / "checkpoints");
+  EXPECT_EQ(resumed.ResumeLatest(), first.last_checkpoint);
   const std::vector<double> rest = Totals(resumed.Run(source));
   ASSERT_EQ(rest.size(), 3u);  // steps 3..5, crossing the epoch boundary
   for (size_t i = 0; i < rest.size(); ++i) EXPECT_NEAR(rest[i], full[2 + i], 1e-5) << i;
