@@ -15,7 +15,8 @@
 #   4. RESTART: torchrun --max_restarts=1 and `m3vs train --auto-resume` (one command for the
 #      first start and every restart); once the step-EVERY checkpoint exists, kill -9 rank 1:
 #      torchrun restarts both ranks, the new attempt resumes from the newest checkpoint, and the
-#      run ends with exit 0 and the reference's rows.
+#      run ends with exit 0 and the reference's rows;
+#   5. the same with 3 ranks (global batch 3, its own uninterrupted reference), killing rank 2.
 # Prints a summary table, then "torchrun-faults: OK" when every check passed (exit 0); exit 1 on
 # a failed check, 2 when it cannot run; exit 0 with "skipped: no torchrun" without torchrun.
 # Every wait is bounded; every process it started is killed on exit.
@@ -101,12 +102,13 @@ torchrun_bg() {
     static) rdzv=(--master_addr=127.0.0.1 --master_port="$port") ;;
     *) rdzv=(--rdzv_backend=c10d --rdzv_endpoint="127.0.0.1:$port") ;;
   esac
-  "$PY" -m torch.distributed.run --nnodes=1 --nproc_per_node=2 --max_restarts="${RESTARTS:-0}" \
+  "$PY" -m torch.distributed.run --nnodes=1 --nproc_per_node="${NPROC:-2}" \
+    --max_restarts="${RESTARTS:-0}" \
     "${rdzv[@]}" \
     --monitor_interval="$MONITOR" --redirects=2 --tee=2 --log_dir="$log.ranks" \
     --no_python "$M3VS" train \
     --set data.root="$OUT/data" --set data.num_depth=16 --set data.interval_scale=12.7 \
-    --set data.batch_size=2 --set data.workers=1 --set data.max_val_samples=2 \
+    --set data.batch_size="${NPROC:-2}" --set data.workers=1 --set data.max_val_samples=2 \
     --set train.threads=1 --set train.seed=1 --set train.epochs=1 --set train.max_steps="$STEPS" \
     --set train.checkpoint_every="$EVERY" --set train.distributed_timeout_s="$TIMEOUT" \
     --set train.out_dir="$dir" "$@" </dev/null >"$log" 2>&1 &
@@ -290,22 +292,23 @@ fault_case() {
   VERIFIED=$((VERIFIED + 1))  # the newest, through the resume
 }
 
-# restart_case: kill -9 rank 1 under torchrun --max_restarts=1 with --auto-resume. Sets the S_*
-# figures.
+# restart_case NAME RANK REFERENCE: kill -9 rank RANK under torchrun --max_restarts=1 with
+# --auto-resume (NPROC ranks, global batch NPROC); the rows must equal REFERENCE's (a run of as
+# many ranks). Sets the S_* figures.
 restart_case() {
-  local dir=$OUT/restart log=$OUT/restart.log
+  local name=$1 rank=$2 ref=$3 dir=$OUT/$1 log=$OUT/$1.log
   S_RC=- S_SECS=- S_RESUMED=- S_ROWS=-
-  RESTARTS=1 torchrun_bg "$log" "$dir" --auto-resume || { fail "restart: torchrun did not start"; return; }
+  RESTARTS=1 torchrun_bg "$log" "$dir" --auto-resume || { fail "$name: torchrun did not start"; return; }
   local tr=$TR end=$(($(now_ms) + RUN_BOUND * 1000)) r1=
   local ckpt=$dir/checkpoints/step_$(printf %08d "$EVERY").ckpt
   while alive "$tr" && [ -z "$r1" ] && [ "$(now_ms)" -lt "$end" ]; do
-    r1=$(worker "$tr" 1)
+    r1=$(worker "$tr" "$rank")
     sleep 0.05
   done
   WORKERS+=($r1)
   while alive "$tr" && [ ! -e "$ckpt" ] && [ "$(now_ms)" -lt "$end" ]; do sleep 0.01; done
   if [ -z "$r1" ] || [ ! -e "$ckpt" ] || ! alive "$r1"; then
-    fail "restart: no step-$EVERY checkpoint with rank 1 running ($log)"
+    fail "$name: no step-$EVERY checkpoint with rank $rank running ($log)"
     wait_exit "$tr" 1
     return
   fi
@@ -315,20 +318,20 @@ restart_case() {
   wait_exit "$tr" "$RUN_BOUND"
   S_RC=$RC
   S_SECS=$(secs $(($(now_ms) - t_sig)))
-  [ "$RC" -eq 0 ] || fail "restart: torchrun exited $RC after its restart, not 0 ($log)"
+  [ "$RC" -eq 0 ] || fail "$name: torchrun exited $RC after its restart, not 0 ($log)"
   grep -q "no checkpoint in .*: starting fresh" "$(rank_log "$log" 0 0)" ||
-    fail "restart: the first attempt did not start fresh ($log)"
+    fail "$name: the first attempt did not start fresh ($log)"
   local second
   second=$(rank_log "$log" 0 1)
-  [ -n "$second" ] || { fail "restart: torchrun made no second attempt ($log)"; return; }
+  [ -n "$second" ] || { fail "$name: torchrun made no second attempt ($log)"; return; }
   S_RESUMED=$(grep -oE "resumed from .*step_[0-9]+\.ckpt at epoch [0-9]+, step [0-9]+" "$second" |
     head -1 | sed -E 's/.*(step_[0-9]+\.ckpt)/\1/')
-  [ -n "$S_RESUMED" ] || { fail "restart: the second attempt did not resume ($second)"; S_RESUMED=-; }
-  if cmp -s <(strip "$dir/metrics.jsonl") <(strip "$OUT/reference/metrics.jsonl"); then
+  [ -n "$S_RESUMED" ] || { fail "$name: the second attempt did not resume ($second)"; S_RESUMED=-; }
+  if cmp -s <(strip "$dir/metrics.jsonl") <(strip "$ref/metrics.jsonl"); then
     S_ROWS="$(wc -l <"$dir/metrics.jsonl") rows = reference"
   else
-    fail "restart: metrics.jsonl differs from the reference's (compare $dir/metrics.jsonl" \
-      "and $OUT/reference/metrics.jsonl without \"seconds\")"
+    fail "$name: metrics.jsonl differs from the reference's (compare $dir/metrics.jsonl" \
+      "and $ref/metrics.jsonl without \"seconds\")"
     S_ROWS="rows DIFFER"
   fi
 }
@@ -337,7 +340,19 @@ fault_case kill KILL
 K=("$R_RANK0" "$R_TORCHRUN" "$R_RC" "$R_WORKER" "$R_ROWS" "$VERIFIED" "$R_RESUME" "$R_MSG")
 fault_case hang STOP
 H=("$R_RANK0" "$R_TORCHRUN" "$R_RC" "$R_WORKER" "$R_ROWS" "$VERIFIED" "$R_RESUME" "$R_MSG")
-restart_case
+restart_case restart 1 "$OUT/reference"
+R2=("$S_RC" "$S_SECS" "$S_RESUMED" "$S_ROWS")
+# 5. Three ranks (global batch 3): an uninterrupted reference, then the restart case killing rank 2.
+NPROC=3 torchrun_fg "$OUT/reference3.log" "$OUT/reference3"
+R3=(- - - -)
+if [ "$RC" -ne 0 ] || ! grep -q "data-parallel training: 3 ranks" "$(rank_log "$OUT/reference3.log" 0)"; then
+  fail "the 3-rank reference run exited $RC or did not run on 3 ranks ($OUT/reference3.log)"
+elif [ "$(wc -l <"$OUT/reference3/metrics.jsonl")" -ne "$STEPS" ]; then
+  fail "the 3-rank reference logged $(wc -l <"$OUT/reference3/metrics.jsonl") rows, not $STEPS"
+else
+  NPROC=3 restart_case restart3 2 "$OUT/reference3"
+  R3=("$S_RC" "$S_SECS" "$S_RESUMED" "$S_ROWS")
+fi
 
 echo "torchrun-faults: 2 ranks (Gloo, 1 thread each), $STEPS steps, checkpoint every $EVERY," \
   "train.distributed_timeout_s=$TIMEOUT, torchrun --monitor_interval=$MONITOR"
@@ -352,11 +367,14 @@ printf '| %-28s | %-60s | %-60s |\n' "checkpoints verified" "${K[5]}" "${H[5]}"
 printf '| %-28s | %-60s | %-60s |\n' "resume (torchrun)" "${K[6]}" "${H[6]}"
 echo "torchrun-faults: kill: rank 0: ${K[7]}"
 echo "torchrun-faults: hang: rank 0: ${H[7]}"
-echo "torchrun-faults: restart (--max_restarts=1, --auto-resume, kill -9 rank 1): torchrun" \
-  "exit $S_RC, $S_SECS s after the kill; the second attempt resumed from $S_RESUMED; $S_ROWS"
+echo "torchrun-faults: restart (2 ranks, --max_restarts=1, --auto-resume, kill -9 rank 1):" \
+  "torchrun exit ${R2[0]}, ${R2[1]} s after the kill; the second attempt resumed from ${R2[2]};" \
+  "${R2[3]}"
+echo "torchrun-faults: restart (3 ranks, global batch 3, kill -9 rank 2): torchrun exit ${R3[0]}," \
+  "${R3[1]} s after the kill; the second attempt resumed from ${R3[2]}; ${R3[3]}"
 if [ "$failures" -gt 0 ]; then
   echo "torchrun-faults: FAIL ($failures failed checks; logs in $OUT)"
   exit 1
 fi
-rm -rf "$OUT"/{reference,kill,hang,restart}/checkpoints  # a few MB each; the logs stay
+rm -rf "$OUT"/{reference,reference3,kill,hang,restart,restart3}/checkpoints  # a few MB each; the logs stay
 echo "torchrun-faults: OK"
