@@ -142,6 +142,17 @@ torchrun_fg() {
 # Rows without their wall time (the JSON "seconds" field).
 strip() { sed -E 's/"seconds":[^,]*,//' "$1"; }
 ckpt_step() { local n; n=$(basename "$1" .ckpt); echo $((10#${n#step_})); }
+# rows_check NAME DIR REF: DIR's metrics.jsonl must equal REF's row for row (wall times aside);
+# ROWS says how it went.
+rows_check() {
+  if cmp -s <(strip "$2/metrics.jsonl") <(strip "$3/metrics.jsonl"); then
+    ROWS="$(wc -l <"$2/metrics.jsonl") rows = reference"
+  else
+    fail "$1: metrics.jsonl differs from the reference's (compare $2/metrics.jsonl and" \
+      "$3/metrics.jsonl without \"seconds\")"
+    ROWS="rows DIFFER"
+  fi
+}
 
 # 1. The reference.
 t0=$(now_ms)
@@ -282,13 +293,8 @@ fault_case() {
   grep -qE "resumed from .*step_$(printf %08d "$NEWEST").ckpt at epoch [0-9]+, step $NEWEST\$" \
     "$(rank_log "$OUT/$name-resume.log" 0)" ||
     fail "$name: the resume did not start from the newest checkpoint, step $NEWEST ($OUT/$name-resume.log)"
-  if cmp -s <(strip "$dir/metrics.jsonl") <(strip "$OUT/reference/metrics.jsonl"); then
-    R_RESUME="from step $NEWEST: $(wc -l <"$dir/metrics.jsonl") rows = reference"
-  else
-    fail "$name: metrics.jsonl after the resume differs from the reference's" \
-      "(compare $dir/metrics.jsonl and $OUT/reference/metrics.jsonl without \"seconds\")"
-    R_RESUME="from step $NEWEST: rows DIFFER"
-  fi
+  rows_check "$name" "$dir" "$OUT/reference"
+  R_RESUME="from step $NEWEST: $ROWS"
   VERIFIED=$((VERIFIED + 1))  # the newest, through the resume
 }
 
@@ -327,13 +333,8 @@ restart_case() {
   S_RESUMED=$(grep -oE "resumed from .*step_[0-9]+\.ckpt at epoch [0-9]+, step [0-9]+" "$second" |
     head -1 | sed -E 's/.*(step_[0-9]+\.ckpt)/\1/')
   [ -n "$S_RESUMED" ] || { fail "$name: the second attempt did not resume ($second)"; S_RESUMED=-; }
-  if cmp -s <(strip "$dir/metrics.jsonl") <(strip "$ref/metrics.jsonl"); then
-    S_ROWS="$(wc -l <"$dir/metrics.jsonl") rows = reference"
-  else
-    fail "$name: metrics.jsonl differs from the reference's (compare $dir/metrics.jsonl" \
-      "and $ref/metrics.jsonl without \"seconds\")"
-    S_ROWS="rows DIFFER"
-  fi
+  rows_check "$name" "$dir" "$ref"
+  S_ROWS=$ROWS
 }
 
 fault_case kill KILL
