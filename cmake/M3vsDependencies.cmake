@@ -7,6 +7,19 @@ if(M3VS_CCACHE)
 endif()
 
 find_package(Torch REQUIRED)
+# ATen's at::parallel_for is an inline template: without OpenMP (_OPENMP) in m3vs's own
+# translation units it runs its body on one thread, so the direct 3-D convolution, the fused cost
+# volume and the pixel sampler used one core of two. -fopenmp gives them ATen's pool (the same
+# libgomp as Debian's LibTorch). The clang fuzz build keeps them serial (its libomp is not
+# LibTorch's runtime).
+if(NOT M3VS_FUZZ)
+  find_package(OpenMP COMPONENTS CXX)
+  if(OpenMP_CXX_FOUND)
+    list(APPEND TORCH_LIBRARIES OpenMP::OpenMP_CXX)
+  else()
+    message(WARNING "OpenMP not found: m3vs's own kernels (at::parallel_for) run on one thread")
+  endif()
+endif()
 find_package(Threads REQUIRED)
 
 if(NOT M3VS_TORCH_ONLY)

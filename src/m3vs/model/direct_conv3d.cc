@@ -193,18 +193,20 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   p.dout = out[0];
   p.hout = out[1];
   p.wout = out[2];
-  // Cache tiles (measured, BENCHMARKS.md "Direct 3-D convolution"): where the input rows that
-  // one output row's taps read fit in 256 KB (a share of L2), whole planes, each thread taking
-  // a range of d and reusing rows from h to h + 1; wider rows (DTU size) in tiles of 96 x 1
-  // outputs, each thread sweeping d through one tile.
+  // Cache tiles (measured, BENCHMARKS.md "Direct 3-D convolution" and "OpenMP"): where the
+  // input rows that one output row's taps read fit in 256 KB (a share of L2), whole planes, each
+  // thread taking a range of d and reusing rows from h to h + 1, the next row prefetched; wider
+  // rows (conv0 at DTU size) one whole row per item, each thread sweeping d through it, the next
+  // plane prefetched. At DTU size the whole rows ran conv0 at 436 GFLOP/s, tiles of 96 x 1 at 386.
   const int64_t row_bytes = (p.win + p.kw) * int64_t{sizeof(float)};
   if (p.kd * p.kh * cin * row_bytes <= (256 << 10)) {
     p.tile_w = (out[2] + 95) / 96 * 96;
     p.tile_h = out[1];
   } else {
-    p.tile_w = 96;
+    p.tile_w = out[2];
     p.tile_h = 1;
   }
+  p.prefetch_stride = p.tile_h >= p.hout ? p.x_h : p.x_d;
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
   const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::RunRowsAvx512
                                                                    : direct_conv::RunRowsAvx2;
@@ -269,15 +271,19 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
   p.ph = static_cast<int>(o.padding[1]);
   p.pw = static_cast<int>(o.padding[2]);
   p.sd = p.sh = static_cast<int>(stride_dh);
-  // One partial sum per thread, added at the end: no atomics, a fixed order per thread count.
-  const int64_t threads = at::get_num_threads();
-  auto partial = at::zeros({threads, probe.numel()}, x.options().dtype(at::kDouble));
+  // One partial sum per chunk of items, one chunk per thread, added at the end: no atomics, a
+  // fixed order per thread count, and no reliance on which thread runs which chunk.
+  const int64_t items = p.Items();
+  const int64_t chunks = std::max<int64_t>(1, std::min<int64_t>(at::get_num_threads(), items));
+  auto partial = at::zeros({chunks, probe.numel()}, x.options().dtype(at::kDouble));
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
   const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::WeightGradAvx512
                                                                    : direct_conv::WeightGradAvx2;
   double* base = partial.data_ptr<double>();
-  at::parallel_for(0, p.Items(), 1, [&](int64_t begin, int64_t end) {
-    run(p, begin, end, base + at::get_thread_num() * probe.numel());
+  at::parallel_for(0, chunks, 1, [&](int64_t chunk_begin, int64_t chunk_end) {
+    for (int64_t c = chunk_begin; c < chunk_end; ++c) {
+      run(p, items * c / chunks, items * (c + 1) / chunks, base + c * probe.numel());
+    }
   });
 #endif
   return partial.sum(0).to(at::kFloat).view(probe.sizes());

@@ -41,6 +41,10 @@ struct Problem {
   int64_t TilesH() const { return (hout + tile_h - 1) / tile_h; }
   // Item r = ((b * TilesW() + tw) * TilesH() + th) * dout + d.
   int64_t Items() const { return batch * TilesW() * TilesH() * dout; }
+  // Elements from a tap's input row to the one that the next output row (whole-plane tiles,
+  // tile_h >= hout) or the next item's plane (smaller tiles, which sweep d) reads there, which
+  // the kernel prefetches; 0: no prefetch.
+  int64_t prefetch_stride = 0;
 };
 
 // Computes work items [begin, end) of p. One function per ISA; call only where the CPU has it.

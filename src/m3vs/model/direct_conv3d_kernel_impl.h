@@ -163,6 +163,15 @@ M3VS_DC_INLINE void Run(const Problem& p,
         if (ih < 0 || ih >= p.hin) continue;
         const float* row = xc + id * p.x_d + ih * p.x_h + w0;
         const float* wt = wc + (i * p.kh + j) * p.kw * OCB;
+        // The row that the next work item (or row) reads first where this one read its last
+        // tap: into L2 now, one item ahead. Too many rows are in flight for the hardware
+        // prefetchers to follow (Cin x taps), and without this conv0 waits on memory.
+        if (p.prefetch_stride != 0 && (p.tile_h >= p.hout ? j == p.kh - 1 : i == p.kd - 1)) {
+          M3VS_DC_UNROLL
+          for (int u = 0; u < WV + 2; ++u) {
+            __builtin_prefetch(row + p.prefetch_stride + (u - 1) * kL, 0, 2);
+          }
+        }
         if constexpr (kShifted) {
           typename Isa::V a[WV + 2];  // a[u]: inputs w0 + (u - 1) kL ...
           M3VS_DC_UNROLL

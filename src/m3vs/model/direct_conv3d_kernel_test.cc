@@ -83,14 +83,17 @@ std::unique_ptr<Forward> RandomForward(std::mt19937& rng) {
   p.x_b = p.cin * p.x_c;
   f->x_len = p.batch * p.x_b;
   f->x = Buffer(f->x_len, rng);
-  // Whole planes in one tile, or 96 x 1 tiles (the two layouts direct_conv3d.cc picks).
+  // Whole planes in one tile, or whole rows (the two layouts direct_conv3d.cc picks), or
+  // smaller tiles; the prefetch as direct_conv3d.cc sets it, or none. A prefetch past a buffer
+  // must never fault (nor be reported).
   if (Pick(rng, 0, 1) == 0) {
     p.tile_w = (p.wout + 95) / 96 * 96;
     p.tile_h = p.hout;
   } else {
-    p.tile_w = 96;
+    p.tile_w = Pick(rng, 0, 1) == 0 ? p.wout : 96;
     p.tile_h = Pick(rng, 1, 3);
   }
+  p.prefetch_stride = Pick(rng, 0, 3) == 0 ? 0 : p.tile_h >= p.hout ? p.x_h : p.x_d;
   const int64_t taps = int64_t{p.kd} * p.kh * p.kw;
   auto w = Buffer(p.cout * p.cin * taps, rng);
   f->w.assign(w.get(), w.get() + p.cout * p.cin * taps);

@@ -55,6 +55,7 @@ TEST(DirectConv3d, EqualsAtenOnTheUNetShapesAndOddOnes) {
   const std::vector<Case> cases = {
       {{1, 32, 4, 8, 40}, {8, 3, 3, 3}, {1, 1, 1}, true, true},    // conv0; W = 2.5 vectors
       {{1, 32, 3, 5, 64}, {8, 3, 3, 3}, {1, 1, 1}, false, false},  // runs of 3 and 1 vectors
+      {{1, 32, 3, 5, 240}, {8, 3, 3, 3}, {1, 1, 1}, true, true},   // rows past 256 KB: whole rows
       {{1, 8, 4, 6, 24}, {1, 3, 3, 3}, {1, 1, 1}, true, false},    // prob
       {{1, 8, 2, 3, 149}, {1, 3, 3, 3}, {1, 1, 1}, true, false},   // prob, runs + pairs + 1
       {{2, 3, 3, 4, 17}, {13, 2, 3, 1}, {0, 1, 0}, true, true},    // blocks 8 + 4 + 1, B = 2

@@ -64,10 +64,11 @@ std::pair<at::Tensor, at::Tensor> FoldBatchNorm(const at::Tensor& weight,
   return {folded.to(like.scalar_type()), bias.to(like.scalar_type())};
 }
 
-// The direct kernel's options for a stride-1 Conv3d call, and whether it is the faster choice
-// there: at most 8 output and at most 16 input channels (prob, conv11's parities). oneDNN is as
-// fast or faster on conv0 (32 -> 8; now in depth pairs) and on every wider or strided layer
-// (BENCHMARKS.md "Direct 3-D convolution").
+// The direct kernel's options for a stride-1 Conv3d call in float32 inference, and whether it is
+// the faster choice there: at most 8 output and at most 32 input channels (conv0, prob, conv11's
+// parities). On 2 threads it runs conv0 at 400-450 GFLOP/s against oneDNN's 155-175 (in depth
+// pairs, bf16 and under autograd, conv0 stays on oneDNN); oneDNN is faster on every wider or
+// strided layer (BENCHMARKS.md "Direct 3-D convolution" and "OpenMP").
 DirectConv3dOptions DirectOptions(at::IntArrayRef padding, bool relu) {
   DirectConv3dOptions o;
   o.padding = {padding[0], padding[1], padding[2]};
@@ -79,7 +80,7 @@ bool UseDirect(int64_t stride,
                const at::Tensor& x,
                const at::Tensor& weight,
                const DirectConv3dOptions& o) {
-  return stride == 1 && x.dim() == 5 && x.size(1) <= 16 && DirectConv3dApplies(x, weight, o);
+  return stride == 1 && x.dim() == 5 && x.size(1) <= 32 && DirectConv3dApplies(x, weight, o);
 }
 // The same layers under autograd (training): oneDNN's backward there runs at 7-33 GFLOP/s.
 bool UseDirectWithGrad(int64_t stride,
