@@ -87,7 +87,9 @@ bool DirectConv3dGradApplies(const at::Tensor& x,
     c10::AutoGradMode no_grad(false);  // the check below, as if outside autograd
     if (!DirectConv3dApplies(x, weight, options)) return false;
   }
-  if (x.size(1) > 16) return false;  // the input gradient's channels: at most two blocks of 8
+  // The input gradient's channels: up to 4 blocks of 8. conv0 (32 -> 8) at 640x512, D = 192,
+  // forward + backward: 584 ms through oneDNN's depth pairs, 495 ms here (BENCHMARKS.md).
+  if (x.size(1) > 32) return false;
   DirectConv3dOptions natural = options;
   natural.out_size = {-1, -1, -1};
   for (int axis = 0; axis < 3; ++axis) {

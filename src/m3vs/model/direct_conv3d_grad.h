@@ -13,7 +13,7 @@ namespace m3vs::model {
 
 // Whether DirectConv3dWithGrad computes this call: DirectConv3dApplies ignoring autograd, no
 // fused ReLU, and a transposed call the direct kernel computes too (front padding k - 1 - p in
-// [0, 2], at most 16 input channels, out_size at least the natural size).
+// [0, 2], at most 32 input channels, out_size at least the natural size).
 bool DirectConv3dGradApplies(const at::Tensor& x,
                              const at::Tensor& weight,
                              const DirectConv3dOptions& options);

@@ -250,7 +250,7 @@ TEST(DirectConv3dWeightGrad, StrideTwoAlongDepthAndHeightEqualsAten) {
 
 // Training layers that now run the kernel under autograd, in float against ATen in double: a
 // stride-2 convolution of few channels (conv1), a transposed convolution whose parities have 8
-// outputs (conv11), and prob.
+// outputs (conv11), conv0 (32 input channels: an input gradient of 4 blocks of 8), and prob.
 TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
   const auto kernels = HostKernels();
   if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
@@ -290,6 +290,12 @@ TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
         [&](auto& t) { return ConvTranspose3dStride2(t[0], t[1]); },
         [&](auto& t) { return at::conv_transpose3d(t[0], t[1], {}, 2, 1, 1); },
         {at::randn({1, 16, 3, 4, 9}), at::randn({16, 8, 3, 3, 3}) * 0.2});
+    check(
+        "conv0",
+        "DirectConv3dFunction",
+        [&](auto& t) { return Conv3d(t[0], t[1], {}, 1, pad); },
+        [&](auto& t) { return at::conv3d(t[0], t[1], {}, 1, pad); },
+        {at::randn({1, 32, 4, 6, 36}), at::randn({8, 32, 3, 3, 3}) * 0.1});
     check(
         "prob",
         "DirectConv3dFunction",
