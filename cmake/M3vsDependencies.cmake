@@ -10,8 +10,9 @@ find_package(Torch REQUIRED)
 # ATen's at::parallel_for is an inline template: without OpenMP (_OPENMP) in m3vs's own
 # translation units it runs its body on one thread, so the direct 3-D convolution, the fused cost
 # volume and the pixel sampler used one core of two. -fopenmp gives them ATen's pool (the same
-# libgomp as Debian's LibTorch). The clang fuzz build keeps them serial (its libomp is not
-# LibTorch's runtime).
+# libgomp as Debian's LibTorch; an official LibTorch bundles its own copy, so no m3vs kernel
+# relies on thread ids). The clang fuzz build keeps them serial (its libomp is not LibTorch's
+# runtime).
 if(NOT M3VS_FUZZ)
   find_package(OpenMP COMPONENTS CXX)
   if(OpenMP_CXX_FOUND)
