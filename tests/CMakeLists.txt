@@ -71,9 +71,10 @@ if(NOT M3VS_TORCH_ONLY)
       PASS_REGULAR_EXPRESSION "soak-train: OK")
   # Data-parallel faults under a real torchrun (scripts/torchrun-faults.sh, docs/reliability.md
   # "Distributed faults"): rank 1 killed, then stopped; rank 0 stops with the collective's error,
-  # and a torchrun --resume logs the uninterrupted run's rows; then rank 1 killed under
-  # --max_restarts=1 with --auto-resume, which torchrun restarts to the same rows. About 90 s (30
-  # of them torchrun's grace before it SIGKILLs the stopped rank); skipped without torchrun.
+  # and a torchrun --resume logs the uninterrupted run's rows; then rank 1 of 2, and rank 2 of 3,
+  # killed under --max_restarts=1 with --auto-resume, which torchrun restarts to the same rows.
+  # About 60-100 s (30 of them torchrun's grace before it SIGKILLs the stopped rank); skipped
+  # without torchrun.
   add_test(NAME torchrun_faults
       COMMAND env M3VS=$<TARGET_FILE:m3vs_cli> bash ${PROJECT_SOURCE_DIR}/scripts/torchrun-faults.sh
               ${PROJECT_BINARY_DIR}/torchrun_faults)

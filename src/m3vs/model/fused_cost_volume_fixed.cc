@@ -63,20 +63,13 @@ M3VS_ALWAYS_INLINE void LoadPixel(const S* src, V16f out[kN]) {
   }
 }
 
-// bfloat16 bits of v rounded to nearest even (NaN to 0x7FC0), as c10::BFloat16(float) and
-// Store8, in the high 16 bits of each lane (the low 16 are zero).
-M3VS_ALWAYS_INLINE V16u RoundToBFloat16High(V16f v) {
-  V16u u;
-  std::memcpy(&u, &v, sizeof u);
-  const V16u nan = reinterpret_cast<V16u>(V16i(v != v));
-  const V16u rounded = (u + (((u >> 16) & 1u) + 0x7FFFu)) & 0xFFFF0000u;
-  return (rounded & ~nan) | (0x7FC00000u & nan);
-}
-
 // The split pixel (even channels, odd channels) as 32 bfloat16 in channel order: lane i holds
 // channel 2 i in its low half and 2 i + 1 in its high half, which is memory order.
 M3VS_ALWAYS_INLINE void StorePixelBFloat16(uint16_t* dst, const V16f v[2]) {
-  const V16u bits = (RoundToBFloat16High(v[0]) >> 16) | RoundToBFloat16High(v[1]);
+  V16u even, odd;
+  RoundToBFloat16High<V16i>(v[0], even);
+  RoundToBFloat16High<V16i>(v[1], odd);
+  const V16u bits = (even >> 16) | odd;
   std::memcpy(dst, &bits, sizeof bits);
 }
 

@@ -90,6 +90,20 @@ typedef uint32_t V8u __attribute__((vector_size(32)));
 typedef int32_t V8i __attribute__((vector_size(32)));
 typedef uint16_t V8h __attribute__((vector_size(16)));
 
+// The bfloat16 bits of each lane of v (VF: float lanes; VI, VU: its signed and unsigned lanes),
+// rounded to nearest even and NaN to 0x7FC0 as c10::BFloat16(float) rounds, in the lane's high
+// 16 bits (the low 16 are zero). Store8 and the fixed-channel forward's whole-vector store share
+// it.
+// (Written to `out`: a vector return outside the AVX clones would draw GCC's -Wpsabi.)
+template <typename VI, typename VU, typename VF>
+M3VS_ALWAYS_INLINE void RoundToBFloat16High(const VF& v, VU& out) {
+  VU u;
+  std::memcpy(&u, &v, sizeof u);
+  const VU nan = reinterpret_cast<VU>(VI(v != v));
+  const VU rounded = (u + (((u >> 16) & 1u) + 0x7FFFu)) & 0xFFFF0000u;
+  out = (rounded & ~nan) | (0x7FC00000u & nan);
+}
+
 // 8 bfloat16 given as their bits, streamed as Store8 streams them.
 M3VS_ALWAYS_INLINE void StoreBits8(c10::BFloat16* dst, V8h h, bool stream) {
 #ifdef M3VS_STREAM_STORES
@@ -116,11 +130,9 @@ M3VS_ALWAYS_INLINE void Store8(float* dst, V8f v, bool stream) {
   std::memcpy(dst, &v, sizeof v);
 }
 M3VS_ALWAYS_INLINE void Store8(c10::BFloat16* dst, V8f v, bool stream) {
-  V8u u;
-  std::memcpy(&u, &v, sizeof u);
-  const V8u nan = reinterpret_cast<V8u>(V8i(v != v));
-  const V8u rounded = (u + (((u >> 16) & 1u) + 0x7FFFu)) >> 16;
-  StoreBits8(dst, __builtin_convertvector((rounded & ~nan) | (0x7FC0u & nan), V8h), stream);
+  V8u high;
+  RoundToBFloat16High<V8i>(v, high);
+  StoreBits8(dst, __builtin_convertvector(high >> 16, V8h), stream);
 }
 
 // out[k] = element k of the 8 rows src, src + c, ..., src + 7 c (8 floats each).
