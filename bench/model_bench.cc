@@ -132,6 +132,53 @@ BENCHMARK(BM_Conv3dLayer)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// The same layers in bf16 inference as Conv3d routes them: direct = 1 as it is (the direct
+// kernel's bf16 rows where the CPU has AVX512-BF16), direct = 0 with M3VS_CPU_BF16=0 (oneDNN's
+// bf16 convolution: conv0 in depth pairs, the others as they are). GFLOP/s of the real
+// multiply-adds.
+void BM_Conv3dLayerBf16(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t cin = state.range(0), cout = state.range(1), d = state.range(2), h = state.range(3),
+                w = state.range(4), slab = state.range(5), direct = state.range(6);
+  if (direct >= 1 && !m3vs::model::DirectConv3dTakesBf16()) {
+    state.SkipWithError("no AVX512-BF16 direct kernel on this CPU");
+    return;
+  }
+  if (direct == 0) setenv("M3VS_CPU_BF16", "0", 1);
+  torch::InferenceMode guard;
+  auto x = at::rand({1, cin, d + (slab ? 2 : 0), h, w}).to(at::kBFloat16);
+  auto weight = (at::randn({cout, cin, 3, 3, 3}) * 0.1).to(at::kBFloat16);
+  auto bias = at::randn({cout}).to(at::kBFloat16);
+  const std::vector<int64_t> padding{slab ? 0 : 1, 1, 1};
+  m3vs::model::DirectConv3dOptions o;  // direct = 2: the kernel on any channel count
+  o.max_out_channels = cout;
+  o.padding = {padding[0], padding[1], padding[2]};
+  for (auto _ : state) {
+    auto y = direct == 2 ? m3vs::model::DirectConv3d(x, weight, bias, o)
+                         : m3vs::model::Conv3d(x, weight, bias, 1, padding);
+    benchmark::DoNotOptimize(y.data_ptr());
+  }
+  unsetenv("M3VS_CPU_BF16");
+  const double flops = 2.0 * 27 * cin * cout * double(d) * h * w;
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.SetLabel(std::string(direct ? "direct bf16 " : "oneDNN bf16 ") + std::to_string(cin) +
+                 "->" + std::to_string(cout) + " " + std::to_string(d) + "x" + std::to_string(h) +
+                 "x" + std::to_string(w) + (slab ? " slab" : " volume"));
+}
+// conv0 as a 16-plane slab at 640x512 and at DTU size, prob as a slab, and 16 -> 8 at conv11's
+// input size (its parities have 1-2 taps per axis).
+BENCHMARK(BM_Conv3dLayerBf16)
+    ->ArgsProduct({{32}, {8}, {16}, {128}, {160}, {1}, {0, 1}})
+    ->ArgsProduct({{32}, {8}, {16}, {296}, {400}, {1}, {0, 1}})
+    ->ArgsProduct({{8}, {1}, {16}, {128}, {160}, {1}, {0, 1}})
+    ->ArgsProduct({{16}, {8}, {96}, {64}, {80}, {0}, {0, 1}})
+    ->ArgsProduct({{16}, {16}, {96}, {64}, {80}, {0}, {0, 2}})
+    ->ArgsProduct({{32}, {32}, {48}, {32}, {40}, {0}, {0, 2}})
+    ->ArgsProduct({{64}, {64}, {24}, {16}, {20}, {0}, {0, 2}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
 // One U-Net layer under autograd, as training runs it: forward, then backward of a random
 // upstream gradient into the input and the weight. range: Cin, Cout, D, H, W (the input's) and
 // op (0: Conv3d stride 1, 1: Conv3d stride 2, 2: ConvTranspose3dStride2). Counters: the

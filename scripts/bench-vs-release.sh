@@ -3,8 +3,8 @@
 # release (tools/release_bench.py: the cross-checked replica on Debian's python3-torch, or the
 # authors' code with --release-code DIR) and by `m3vs bench` (fp32 and bf16, --no-stages so the
 # peak RSS is the real call's), interleaved, one process per run, the same threads. Then one staged
-# fp32 `m3vs bench` per configuration gives each stage as a percentage of this machine's fp32 peak
-# (the fastest of its measured sgemm, conv2d and conv3d rates).
+# `m3vs bench` per configuration and precision (fp32, bf16) gives each stage as a percentage of
+# this machine's fp32 peak (the fastest of its measured sgemm, conv2d and conv3d rates).
 # Writes OUT/table.md (and every run's JSON) and prints the table.
 #
 # usage: scripts/bench-vs-release.sh [--out DIR] [--m3vs BIN] [--threads T] [--rounds N]
@@ -76,8 +76,11 @@ done
 for c in $configs; do
   read -r mode w h <<<"$(size_of "$c")"
   d="$(depths_of "$c")"
-  echo "== stages: $c (m3vs fp32, with this machine's peaks)" >&2
-  "$m3vs" bench --mode "$mode" --width "$w" --height "$h" --num-depth "$d" --precision fp32 \
-    --threads "$threads" --iters "$iters" --warmup 1 --json "$out/$c-m3vs-stages.json" >/dev/null
+  for p in fp32 bf16; do
+    echo "== stages: $c (m3vs $p, with this machine's peaks)" >&2
+    "$m3vs" bench --mode "$mode" --width "$w" --height "$h" --num-depth "$d" --precision "$p" \
+      --threads "$threads" --iters "$iters" --warmup 1 --json "$out/$c-m3vs-stages-$p.json" \
+      >/dev/null
+  done
 done
 /usr/bin/python3 "$here/tools/bench_table.py" "$out" $configs | tee "$out/table.md"

@@ -32,7 +32,7 @@ def main():
     out, configs = sys.argv[1], sys.argv[2:]
     machine = None
     for c in configs:
-        for r in runs(out, f"{c}-m3vs-stages.json"):
+        for r in runs(out, f"{c}-m3vs-stages*.json"):
             machine = machine or r.get("machine")
     lines = []
     if machine:
@@ -61,8 +61,11 @@ def main():
     lines.append("")
     lines.append(f"Rounds: {len(runs(out, configs[0] + '-release-r*.json'))} (median time, largest "
                  "peak RSS). Release: " + (rel[0]["source"] if rel else "?") + ".")
-    for c in configs:
-        st = runs(out, f"{c}-m3vs-stages.json")
+    # One staged run per configuration and precision (older folders: fp32 only, no suffix).
+    staged = [(c, p, f"{c}-m3vs-stages-{p}.json") for c in configs for p in ("fp32", "bf16")]
+    staged += [(c, "fp32", f"{c}-m3vs-stages.json") for c in configs]
+    for c, precision, pattern in staged:
+        st = runs(out, pattern)
         if not st or not machine:
             continue
         r = st[0]["runs"][0]
@@ -70,8 +73,8 @@ def main():
         peak = machine.get("fp32_peak_gflops") or max(
             machine["sgemm_gflops"], machine["conv2d_gflops"], machine["conv3d_gflops"])
         lines.append("")
-        lines.append(f"Stages of m3vs fp32, {NAMES[c]} (staged pass; % of this machine's fp32 "
-                     f"peak, {peak:.0f} GFLOP/s):")
+        lines.append(f"Stages of m3vs {precision}, {NAMES[c]} (staged pass; % of this machine's "
+                     f"fp32 peak, {peak:.0f} GFLOP/s):")
         lines.append("")
         lines.append("| stage | s | GFLOP | GFLOP/s | % peak |")
         lines.append("|---|---|---|---|---|")

@@ -29,12 +29,15 @@ set_source_files_properties(fused_cost_volume_fixed.cc PROPERTIES COMPILE_OPTION
 # without LibTorch in the sanitizer build of `make test-asan-core` (CI).
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND
    CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  add_library(m3vs_model_kernels STATIC direct_conv3d_avx512.cc direct_conv3d_avx2.cc)
+  add_library(m3vs_model_kernels STATIC
+      direct_conv3d_avx512.cc direct_conv3d_avx512bf16.cc direct_conv3d_avx2.cc)
   target_include_directories(m3vs_model_kernels PUBLIC
       $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/src> $<INSTALL_INTERFACE:include>)
   m3vs_set_warnings(m3vs_model_kernels)
   set_source_files_properties(direct_conv3d_avx512.cc PROPERTIES
       COMPILE_OPTIONS "-mavx512f;-mavx2;-mfma")
+  set_source_files_properties(direct_conv3d_avx512bf16.cc PROPERTIES
+      COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512vl;-mavx512bf16;-mavx2;-mfma")
   set_source_files_properties(direct_conv3d_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
   target_link_libraries(m3vs_model PUBLIC m3vs_model_kernels)
   set_source_files_properties(direct_conv3d.cc PROPERTIES

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "m3vs/model/direct_conv3d_kernel.h"
+#include "m3vs/util/cpu_features.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/logging.h"
 
@@ -40,7 +41,32 @@ Conv3dKernel BestHostKernel() {
   return Conv3dKernel::kAten;
 }
 
+// bf16 weights of (Cout, Cin, kD, kH, kW) in blocks of block_size channels from oc0, packed
+// [c][i][j][k][o] per input-channel pair: the bits of w[o, 2c] low, of w[o, 2c + 1] high.
+at::Tensor PackBf16Pairs(const at::Tensor& w, int64_t oc0, int64_t block) {
+  const auto part = w.narrow(0, oc0, block).to(at::kBFloat16);  // (o, Cin, kd, kh, kw)
+  const int64_t cin = part.size(1);
+  // (o, c, 2, kd, kh, kw) -> (c, kd, kh, kw, o, 2): the pair's two bf16 values adjacent.
+  auto pairs = part.view({block, cin / 2, 2, part.size(2), part.size(3), part.size(4)})
+                   .permute({1, 3, 4, 5, 0, 2})
+                   .contiguous();
+  // One 32-bit word per pair (little-endian: the even channel low). Flat first: a permuted
+  // tensor that already counts as contiguous keeps odd strides on its size-1 axes, which
+  // view(dtype) refuses.
+  return pairs.view(-1).view(at::kInt);
+}
+
 }  // namespace
+
+bool DirectConv3dTakesBf16() {
+#if defined(M3VS_HAVE_DIRECT_CONV3D)
+  return SelectedConv3dKernel() == Conv3dKernel::kAvx512 && __builtin_cpu_supports("avx512bf16") &&
+         __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl") &&
+         HostHasNativeBf16();
+#else
+  return false;
+#endif
+}
 
 std::string ToString(Conv3dKernel kernel) {
   switch (kernel) {
@@ -110,10 +136,12 @@ bool DirectConv3dApplies(const at::Tensor& x,
                          const DirectConv3dOptions& options) {
   if (c10::GradMode::is_enabled() || SelectedConv3dKernel() == Conv3dKernel::kAten) return false;
   if (!x.defined() || !weight.defined() || x.dim() != 5 || weight.dim() != 5) return false;
-  if (!x.device().is_cpu() || !weight.device().is_cpu() || x.scalar_type() != at::kFloat ||
-      weight.scalar_type() != at::kFloat || x.is_mkldnn()) {
-    return false;
-  }
+  if (!x.device().is_cpu() || !weight.device().is_cpu() || x.is_mkldnn()) return false;
+  const bool fp32 = x.scalar_type() == at::kFloat && weight.scalar_type() == at::kFloat;
+  const bool bf16 = x.scalar_type() == at::kBFloat16 &&
+                    (weight.scalar_type() == at::kBFloat16 || weight.scalar_type() == at::kFloat) &&
+                    x.size(1) % 2 == 0 && DirectConv3dTakesBf16();
+  if (!fp32 && !bf16) return false;
   if (x.stride(4) != 1 || weight.size(1) != x.size(1) || weight.size(0) < 1 ||
       weight.size(0) > options.max_out_channels) {
     return false;
@@ -135,15 +163,21 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   CheckArg(DirectConv3dApplies(x, weight, options),
            "DirectConv3d: not applicable to x " + std::to_string(x.dim()) + "-D, " +
                options.ToString() +
-               " (CPU float32 x (B, Cin, D, H, W) with contiguous rows, "
+               " (CPU float32 x (B, Cin, D, H, W) with contiguous rows, or bf16 with even Cin "
+               "where DirectConv3dTakesBf16, "
                "weight (Cout <= " +
                std::to_string(options.max_out_channels) +
                ", Cin, k <= 3, ...), padding <= 2, no autograd, a SIMD kernel selected)");
   const int64_t cout = weight.size(0), cin = weight.size(1);
   CheckArg(!bias.defined() || (bias.dim() == 1 && bias.size(0) == cout),
            "DirectConv3d: bias must be (Cout)");
+  const bool bf16 = x.scalar_type() == at::kBFloat16;
   direct_conv::Problem p;
-  p.x = x.data_ptr<float>();
+  if (bf16) {
+    p.x16 = reinterpret_cast<const uint16_t*>(x.data_ptr<at::BFloat16>());
+  } else {
+    p.x = x.data_ptr<float>();
+  }
   p.x_b = x.stride(0);
   p.x_c = x.stride(1);
   p.x_d = x.stride(2);
@@ -161,7 +195,8 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   p.pw = static_cast<int>(options.padding[2]);
   int64_t out[3];
   for (int axis = 0; axis < 3; ++axis) out[axis] = DirectConv3dOutSize(x, weight, options, axis);
-  // Output-channel blocks of 8, then 4, 2, 1; each block's weights as [ic][i][j][k][o].
+  // Output-channel blocks of 8, then 4, 2, 1; each block's weights as [ic][i][j][k][o] (bf16:
+  // per input-channel pair, PackBf16Pairs).
   std::vector<int64_t> oc0, offset;
   std::vector<int> size;
   std::vector<at::Tensor> packed;
@@ -169,7 +204,9 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   const auto w = weight.contiguous();
   for (int block = direct_conv::kMaxBlock; block >= 1; block /= 2) {
     while (cout - at_channel >= block) {
-      auto part = w.narrow(0, at_channel, block).permute({1, 2, 3, 4, 0}).contiguous().view(-1);
+      auto part =
+          bf16 ? PackBf16Pairs(w, at_channel, block)
+               : w.narrow(0, at_channel, block).permute({1, 2, 3, 4, 0}).contiguous().view(-1);
       oc0.push_back(at_channel);
       size.push_back(block);
       offset.push_back(at_offset);
@@ -185,10 +222,15 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   p.block_oc0 = oc0.data();
   p.block_size = size.data();
   p.block_offset = offset.data();
-  p.weights = weights.data_ptr<float>();
+  if (bf16) {
+    p.weight_pairs = reinterpret_cast<const uint32_t*>(weights.data_ptr<int32_t>());
+    p.y16 = reinterpret_cast<uint16_t*>(y.data_ptr<at::BFloat16>());
+  } else {
+    p.weights = weights.data_ptr<float>();
+    p.y = y.data_ptr<float>();
+  }
   p.bias = bias_f.defined() ? bias_f.data_ptr<float>() : nullptr;
   p.relu = options.relu;
-  p.y = y.data_ptr<float>();
   p.cout = cout;
   p.dout = out[0];
   p.hout = out[1];
@@ -198,7 +240,7 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   // thread taking a range of d and reusing rows from h to h + 1, the next row prefetched; wider
   // rows (conv0 at DTU size) one whole row per item, each thread sweeping d through it, the next
   // plane prefetched. At DTU size the whole rows ran conv0 at 436 GFLOP/s, tiles of 96 x 1 at 386.
-  const int64_t row_bytes = (p.win + p.kw) * int64_t{sizeof(float)};
+  const int64_t row_bytes = (p.win + p.kw) * (bf16 ? 2 : 4);
   if (p.kd * p.kh * cin * row_bytes <= (256 << 10)) {
     p.tile_w = (out[2] + 95) / 96 * 96;
     p.tile_h = out[1];
@@ -208,8 +250,9 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   }
   p.prefetch_stride = p.tile_h >= p.hout ? p.x_h : p.x_d;
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
-  const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::RunRowsAvx512
-                                                                   : direct_conv::RunRowsAvx2;
+  const auto run = bf16 ? direct_conv::RunRowsAvx512Bf16
+                   : SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::RunRowsAvx512
+                                                                     : direct_conv::RunRowsAvx2;
   at::parallel_for(0, p.Items(), 1, [&](int64_t begin, int64_t end) { run(p, begin, end); });
 #endif
   return y;
@@ -232,8 +275,8 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
   CheckArg(
       DirectConv3dApplies(x, probe, o),
       "DirectConv3dWeightGrad: not applicable (" + o.ToString() + "; see DirectConv3dApplies)");
-  CheckArg(g.device().is_cpu() && g.scalar_type() == at::kFloat && g.stride(4) == 1 &&
-               g.size(0) == x.size(0),
+  CheckArg(x.scalar_type() == at::kFloat && g.device().is_cpu() && g.scalar_type() == at::kFloat &&
+               g.stride(4) == 1 && g.size(0) == x.size(0),
            "DirectConv3dWeightGrad: g must be CPU float32 (B, Cout, D', H', W') with contiguous "
            "rows");
   for (int axis = 0; axis < 3; ++axis) {
@@ -299,28 +342,43 @@ bool StoreParityPair(const at::Tensor& dst,
       !y1.defined() || dst.dim() != 5 || y0.dim() != 5 || y0.sizes() != y1.sizes()) {
     return false;
   }
+  const auto type = dst.scalar_type();
+  if (type != at::kFloat && !(type == at::kBFloat16 && DirectConv3dTakesBf16())) return false;
   for (const auto* t : {&dst, &y0, &y1}) {
-    if (!t->device().is_cpu() || t->scalar_type() != at::kFloat || !t->is_contiguous()) {
-      return false;
-    }
+    if (!t->device().is_cpu() || t->scalar_type() != type || !t->is_contiguous()) return false;
   }
   for (int axis = 0; axis < 5; ++axis) {
     if (dst.size(axis) != (axis < 2 ? 1 : 2) * y0.size(axis)) return false;
   }
   if (a < 0 || a > 1 || p < 0 || p > 1) return false;
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
+  const int64_t depth = y0.size(2), height = y0.size(3), width = y0.size(4);
+  const int64_t rows = y0.size(0) * y0.size(1) * depth * height;
+  // Rows r of y0 and y1 -> row (2d + a, 2h + p) of dst, in elements of either dtype.
+  auto out_row = [&](int64_t r) {
+    const int64_t h = r % height, d = (r / height) % depth, bc = r / (height * depth);
+    return ((bc * 2 * depth + 2 * d + a) * 2 * height + 2 * h + p) * 2 * width;
+  };
+  if (type == at::kBFloat16) {
+    auto* out = reinterpret_cast<uint16_t*>(dst.data_ptr<at::BFloat16>());
+    const auto* even = reinterpret_cast<const uint16_t*>(y0.data_ptr<at::BFloat16>());
+    const auto* odd = reinterpret_cast<const uint16_t*>(y1.data_ptr<at::BFloat16>());
+    at::parallel_for(0, rows, 64, [&](int64_t begin, int64_t end) {
+      for (int64_t r = begin; r < end; ++r) {
+        direct_conv::InterleaveRowAvx512Bf16(
+            out + out_row(r), even + r * width, odd + r * width, width, add);
+      }
+    });
+    return true;
+  }
   const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512
                        ? direct_conv::InterleaveRowAvx512
                        : direct_conv::InterleaveRowAvx2;
-  const int64_t depth = y0.size(2), height = y0.size(3), width = y0.size(4);
-  const int64_t rows = y0.size(0) * y0.size(1) * depth * height;
   float* out = dst.data_ptr<float>();
   const float *even = y0.data_ptr<float>(), *odd = y1.data_ptr<float>();
   at::parallel_for(0, rows, 64, [&](int64_t begin, int64_t end) {
     for (int64_t r = begin; r < end; ++r) {
-      const int64_t h = r % height, d = (r / height) % depth, bc = r / (height * depth);
-      float* row = out + ((bc * 2 * depth + 2 * d + a) * 2 * height + 2 * h + p) * 2 * width;
-      run(row, even + r * width, odd + r * width, width, add);
+      run(out + out_row(r), even + r * width, odd + r * width, width, add);
     }
   });
   return true;

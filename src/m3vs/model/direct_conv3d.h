@@ -1,8 +1,9 @@
 // A direct (no im2col, no layout reorder) 3-D convolution for the U-Net's layers with few output
 // channels (conv0's 32 -> 8, prob's 8 -> 1, the parity convolutions of conv11), where oneDNN
 // pads the output channels to its 16-lane block. float32 on x86-64 CPUs with AVX-512F or
-// AVX2 + FMA, chosen at run time. Values (inference) and the weight gradient (training, with
-// direct_conv3d_grad.h). Design in docs/model.md.
+// AVX2 + FMA, chosen at run time, and bf16 (float32 sums) on AVX-512 CPUs with AVX512-BF16.
+// Values (inference) and the weight gradient (float32 training, with direct_conv3d_grad.h).
+// Design in docs/model.md.
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -22,6 +23,10 @@ std::string ToString(Conv3dKernel kernel);
 // every call; a choice the CPU lacks falls back to the best it has, with one warning), so tests
 // and benchmarks can compare the kernels on one machine.
 Conv3dKernel SelectedConv3dKernel();
+
+// Whether DirectConv3d also computes bf16 calls here: kAvx512 selected, the CPU has AVX512-BF16
+// (with AVX-512BW and VL), and M3VS_CPU_BF16 (util/cpu_features.h) does not force bf16 off.
+bool DirectConv3dTakesBf16();
 
 struct DirectConv3dOptions {
   std::array<int64_t, 3> padding{1, 1, 1};  // zeros before the first input along D, H, W
@@ -45,7 +50,8 @@ int64_t DirectConv3dOutSize(const at::Tensor& x,
                             int axis);
 
 // Whether DirectConv3d computes this call: a CPU float32 x (B, Cin, D, H, W) whose rows are
-// contiguous, weight (Cout, Cin, kD, kH, kW) float32 with 1 <= k <= 3 and Cout <=
+// contiguous, or a bf16 one with even Cin where DirectConv3dTakesBf16, weight (Cout, Cin, kD,
+// kH, kW) float32 (or bf16 for a bf16 x) with 1 <= k <= 3 and Cout <=
 // options.max_out_channels, padding in [0, 2], no autograd recording, and a kernel other than
 // kAten selected. Stride 1 only: strided layers stay with oneDNN (BENCHMARKS.md).
 bool DirectConv3dApplies(const at::Tensor& x,
@@ -55,7 +61,10 @@ bool DirectConv3dApplies(const at::Tensor& x,
 // y[b, o, d, h, w] = bias[o] + sum_{c, i, j, k} weight[o, c, i, j, k] *
 //   x[b, c, d - pD + i, h - pH + j, w - pW + k], zero outside x; then ReLU if asked.
 //   x (B, Cin, D, H, W), weight (Cout, Cin, kD, kH, kW), bias (Cout) or undefined
-//   -> (B, Cout, D', H', W') contiguous float32. Throws InvalidArgument where it does not apply.
+//   -> (B, Cout, D', H', W') contiguous, x's dtype. A bf16 call multiplies bf16 values (a float32
+//   weight is rounded to bf16 first, as oneDNN's bf16 convolution takes it), sums them and adds
+//   the bias in float32, and rounds y to bf16 (to nearest even). Throws InvalidArgument where it
+//   does not apply.
 at::Tensor DirectConv3d(const at::Tensor& x,
                         const at::Tensor& weight,
                         const at::Tensor& bias,
@@ -79,8 +88,9 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
 // (B, C, D, H, W), stored into (or, with add, added to) dst (B, C, 2D, 2H, 2W) at outputs
 // (2d + a, 2h + p, 2w + q), whole rows at a time: ATen's copy or add into the stride-2 parity
 // views runs a scalar loop (0.24 s of the DTU-size U-Net). Returns false, touching nothing,
-// where it does not apply: float32 CPU tensors, dst contiguous, y0 and y1 contiguous and of
-// that shape, and a SIMD kernel selected; the caller then uses the views.
+// where it does not apply: float32 CPU tensors (or bf16 where DirectConv3dTakesBf16; a bf16 add
+// rounds each float32 sum to bf16, as ATen's), dst contiguous, y0 and y1 contiguous and of that
+// shape, and a SIMD kernel selected; the caller then uses the views.
 bool StoreParityPair(const at::Tensor& dst,
                      int64_t a,
                      int64_t p,

@@ -7,7 +7,7 @@
 
 namespace m3vs::model::direct_conv {
 
-void RunRowsAvx2(const Problem& p, int64_t begin, int64_t end) { RunRows(p, begin, end); }
+void RunRowsAvx2(const Problem& p, int64_t begin, int64_t end) { RunRows<false>(p, begin, end); }
 
 void WeightGradAvx2(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
   WeightGrad(p, begin, end, dw);

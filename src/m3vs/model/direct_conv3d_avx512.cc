@@ -7,7 +7,7 @@
 
 namespace m3vs::model::direct_conv {
 
-void RunRowsAvx512(const Problem& p, int64_t begin, int64_t end) { RunRows(p, begin, end); }
+void RunRowsAvx512(const Problem& p, int64_t begin, int64_t end) { RunRows<false>(p, begin, end); }
 
 void WeightGradAvx512(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
   WeightGrad(p, begin, end, dw);

@@ -82,7 +82,7 @@ class DirectConv3dFunction : public torch::autograd::Function<DirectConv3dFuncti
 bool DirectConv3dGradApplies(const at::Tensor& x,
                              const at::Tensor& weight,
                              const DirectConv3dOptions& options) {
-  if (options.relu) return false;
+  if (options.relu || x.scalar_type() != at::kFloat) return false;  // float32 gradients only
   {
     c10::AutoGradMode no_grad(false);  // the check below, as if outside autograd
     if (!DirectConv3dApplies(x, weight, options)) return false;

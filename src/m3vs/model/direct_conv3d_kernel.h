@@ -45,11 +45,22 @@ struct Problem {
   // tile_h >= hout) or the next item's plane (smaller tiles, which sweep d) reads there, which
   // the kernel prefetches; 0: no prefetch.
   int64_t prefetch_stride = 0;
+
+  // bfloat16 (RunRowsAvx512Bf16 only): x16, weight_pairs and y16 replace x, weights and y, with
+  // the same strides and layouts; Cin is even. Input channels go in pairs (2c, 2c + 1), each
+  // vdpbf16ps multiplying 16 lanes of both at once: weight_pairs holds per block
+  // [c][i][j][k][o] the bf16 bits of w[o, 2c] (low half) and w[o, 2c + 1] (high half). Sums are
+  // float32, rounded to bf16 (to nearest even) on the store.
+  const uint16_t* x16 = nullptr;
+  const uint32_t* weight_pairs = nullptr;
+  uint16_t* y16 = nullptr;
 };
 
 // Computes work items [begin, end) of p. One function per ISA; call only where the CPU has it.
 void RunRowsAvx512(const Problem& p, int64_t begin, int64_t end);
 void RunRowsAvx2(const Problem& p, int64_t begin, int64_t end);
+// The bf16 rows: needs AVX-512F, BW, VL and BF16.
+void RunRowsAvx512Bf16(const Problem& p, int64_t begin, int64_t end);
 
 // The weight gradient of that correlation for an upstream gradient g of y's shape:
 // dw[o, ic, i, j, k] = sum_{b, d, h, w} g[b, o, d, h, w] x[b, ic, sd d - pd + i, sh h - ph + j,
@@ -75,6 +86,10 @@ struct WeightGradProblem {
 // transposed convolution written into one output row, in whole vectors.
 void InterleaveRowAvx512(float* out, const float* a, const float* b, int64_t n, bool add);
 void InterleaveRowAvx2(float* out, const float* a, const float* b, int64_t n, bool add);
+// The same on bf16 bits (AVX-512 with BF16): with add, each sum in float32, rounded to bf16 (to
+// nearest even) as ATen's bf16 add.
+void InterleaveRowAvx512Bf16(
+    uint16_t* out, const uint16_t* a, const uint16_t* b, int64_t n, bool add);
 
 // Adds the share of work items [begin, end) to dw (Cout, Cin, kd, kh, kw), in double.
 void WeightGradAvx512(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);

@@ -15,9 +15,11 @@
 
 #include <immintrin.h>
 
-// GCC 12 reports its own _mm512_undefined_ps() idiom (inside _mm512_max_ps) as maybe unused.
+// GCC 12 reports its own _mm512_undefined_ps() idiom (inside _mm512_max_ps and
+// _mm512_reduce_add_ps) as (maybe) uninitialized.
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 #endif
 
 #include <cstdint>
@@ -107,23 +109,103 @@ struct Isa {
 
 constexpr int kL = Isa::kLanes;
 
+// What Run reads and writes: float32 lanes (Src<false>), or (M3VS_DIRECT_CONV_BF16, AVX-512 with
+// BF16) pairs of bf16 input channels per 32-bit lane (Src<true>), each vdpbf16ps doing the
+// multiply-adds of both channels. The sums are float32 either way.
+template <bool kBf16>
+struct Src {
+  using T = float;  // x's and y's elements
+  using W = float;  // a packed weight
+  using V = typename Isa::V;
+  static constexpr int kChannels = 1;  // input channels per lane
+  static M3VS_DC_INLINE const T* X(const Problem& p) { return p.x; }
+  static M3VS_DC_INLINE const W* Weights(const Problem& p) { return p.weights; }
+  static M3VS_DC_INLINE T* Y(const Problem& p) { return p.y; }
+  static M3VS_DC_INLINE V Load(const T* row, int64_t) { return Isa::Load(row); }
+  static M3VS_DC_INLINE V MaskLoad(const T* row, int64_t, typename Isa::M m) {
+    return Isa::MaskLoad(row, m);
+  }
+  static M3VS_DC_INLINE V Broadcast(W w) { return Isa::Set1(w); }
+  static M3VS_DC_INLINE typename Isa::V Mac(V in, V wb, typename Isa::V acc) {
+    return Isa::Fma(in, wb, acc);
+  }
+  template <int kShift>
+  static M3VS_DC_INLINE V AlignRight(V hi, V lo) {
+    return Isa::template AlignRight<kShift>(hi, lo);
+  }
+  static M3VS_DC_INLINE void Store(T* p, typename Isa::V a) { Isa::Store(p, a); }
+  static M3VS_DC_INLINE void MaskStore(T* p, typename Isa::M m, typename Isa::V a) {
+    Isa::MaskStore(p, m, a);
+  }
+};
+
+#if defined(M3VS_DIRECT_CONV_BF16)
+template <>
+struct Src<true> {
+  using T = uint16_t;  // bf16 bits
+  using W = uint32_t;  // bf16 bits of w[o, 2c] (low) and w[o, 2c + 1] (high)
+  using V = __m512i;   // lane l: bf16 of channel 2c (low half) and 2c + 1 (high half)
+  static constexpr int kChannels = 2;
+  static M3VS_DC_INLINE const T* X(const Problem& p) { return p.x16; }
+  static M3VS_DC_INLINE const W* Weights(const Problem& p) { return p.weight_pairs; }
+  static M3VS_DC_INLINE T* Y(const Problem& p) { return p.y16; }
+  // 16 lanes of channel 2c (even) and of 2c + 1 (odd, x_c further): 16-bit elements 2l and
+  // 2l + 1 of the result are lane l of each.
+  static M3VS_DC_INLINE V Pairs(__m256i even, __m256i odd) {
+    // 32-bit lane l of the index: 16-bit elements l (of even) and 32 + l (of odd).
+    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const __m512i index =
+        _mm512_or_si512(lane, _mm512_slli_epi32(_mm512_add_epi32(lane, _mm512_set1_epi32(32)), 16));
+    return _mm512_permutex2var_epi16(
+        _mm512_zextsi256_si512(even), index, _mm512_zextsi256_si512(odd));
+  }
+  static M3VS_DC_INLINE V Load(const T* row, int64_t xc) {
+    return Pairs(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(row)),
+                 _mm256_loadu_si256(reinterpret_cast<const __m256i*>(row + xc)));
+  }
+  static M3VS_DC_INLINE V MaskLoad(const T* row, int64_t xc, __mmask16 m) {
+    return Pairs(_mm256_maskz_loadu_epi16(m, row), _mm256_maskz_loadu_epi16(m, row + xc));
+  }
+  static M3VS_DC_INLINE V Broadcast(W w) { return _mm512_set1_epi32(static_cast<int>(w)); }
+  static M3VS_DC_INLINE __m512 Mac(V in, V wb, __m512 acc) {
+    return _mm512_dpbf16_ps(acc, reinterpret_cast<__m512bh>(in), reinterpret_cast<__m512bh>(wb));
+  }
+  template <int kShift>
+  static M3VS_DC_INLINE V AlignRight(V hi, V lo) {
+    return _mm512_alignr_epi32(hi, lo, kShift);
+  }
+  // Rounded to nearest even, as ATen's float -> bf16 conversion.
+  static M3VS_DC_INLINE __m256i Round(__m512 a) {
+    return reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(a));
+  }
+  static M3VS_DC_INLINE void Store(T* p, __m512 a) {
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(p), Round(a));
+  }
+  static M3VS_DC_INLINE void MaskStore(T* p, __mmask16 m, __m512 a) {
+    _mm256_mask_storeu_epi16(p, m, Round(a));
+  }
+};
+#endif
+
 // One run of WV vectors of a block of OCB channels: outputs w0 .. w0 + WV * kL - 1 of row
-// (d, h). x: batch b's input; w: the block's packed weights [ic][i][j][k][o]; bias: the block's
-// first channel's bias or nullptr; y: output (b, oc0, d, h, 0); yc: y's channel stride.
-// kMasked: some lane of the run reads outside the input row or writes past wout.
-// kShifted (Problem::TapsK3): the three taps along W read one set of WV + 2 vectors, loaded at
-// multiples of the lanes from w0 - kL, and shifted by one lane either way in registers
-// (AlignRight), instead of two thirds of the loads straddling cache lines.
-template <int OCB, int WV, bool kMasked, bool kShifted>
+// (d, h). x: batch b's input; w: the block's packed weights [ic][i][j][k][o] (bf16: [c][...]
+// per channel pair); bias: the block's first channel's bias or nullptr; y: output (b, oc0, d, h,
+// 0); yc: y's channel stride. kMasked: some lane of the run reads outside the input row or
+// writes past wout. kShifted (Problem::TapsK3): the three taps along W read one set of WV + 2
+// vectors, loaded at multiples of the lanes from w0 - kL, and shifted by one lane either way in
+// registers (AlignRight), instead of two thirds of the loads straddling cache lines.
+template <int OCB, int WV, bool kMasked, bool kShifted, bool kBf16>
 M3VS_DC_INLINE void Run(const Problem& p,
-                        const float* x,
-                        const float* w,
+                        const typename Src<kBf16>::T* x,
+                        const typename Src<kBf16>::W* w,
                         const float* bias,
-                        float* y,
+                        typename Src<kBf16>::T* y,
                         int64_t yc,
                         int64_t d,
                         int64_t h,
                         int64_t w0) {
+  using S = Src<kBf16>;
+  using In = typename S::V;
   typename Isa::V acc[OCB][WV];
   M3VS_DC_UNROLL
   for (int o = 0; o < OCB; ++o) {
@@ -152,17 +234,18 @@ M3VS_DC_INLINE void Run(const Problem& p,
     }
   }
   const int taps = p.kd * p.kh * p.kw;
-  for (int64_t ic = 0; ic < p.cin; ++ic) {
-    const float* xc = x + ic * p.x_c;
-    const float* wc = w + ic * taps * OCB;
+  const int64_t xc_next = kBf16 ? p.x_c : 0;  // the pair's second channel
+  for (int64_t ic = 0; ic < p.cin; ic += S::kChannels) {
+    const typename S::T* xc = x + ic * p.x_c;
+    const typename S::W* wc = w + ic / S::kChannels * taps * OCB;
     for (int i = 0; i < p.kd; ++i) {
       const int64_t id = d + i - p.pd;
       if (id < 0 || id >= p.din) continue;
       for (int j = 0; j < p.kh; ++j) {
         const int64_t ih = h + j - p.ph;
         if (ih < 0 || ih >= p.hin) continue;
-        const float* row = xc + id * p.x_d + ih * p.x_h + w0;
-        const float* wt = wc + (i * p.kh + j) * p.kw * OCB;
+        const typename S::T* row = xc + id * p.x_d + ih * p.x_h + w0;
+        const typename S::W* wt = wc + (i * p.kh + j) * p.kw * OCB;
         // The row that the next work item (or row) reads first where this one read its last
         // tap: into L2 now, one item ahead. Too many rows are in flight for the hardware
         // prefetchers to follow (Cin x taps), and without this conv0 waits on memory.
@@ -170,60 +253,62 @@ M3VS_DC_INLINE void Run(const Problem& p,
           M3VS_DC_UNROLL
           for (int u = 0; u < WV + 2; ++u) {
             __builtin_prefetch(row + p.prefetch_stride + (u - 1) * kL, 0, 2);
+            if constexpr (kBf16)
+              __builtin_prefetch(row + xc_next + p.prefetch_stride + (u - 1) * kL, 0, 2);
           }
         }
         if constexpr (kShifted) {
-          typename Isa::V a[WV + 2];  // a[u]: inputs w0 + (u - 1) kL ...
+          In a[WV + 2];  // a[u]: inputs w0 + (u - 1) kL ...
           M3VS_DC_UNROLL
           for (int u = 0; u < WV + 2; ++u) {
             if constexpr (kMasked) {
-              a[u] = Isa::MaskLoad(row + (u - 1) * kL, amask[u]);
+              a[u] = S::MaskLoad(row + (u - 1) * kL, xc_next, amask[u]);
             } else {
-              a[u] = Isa::Load(row + (u - 1) * kL);
+              a[u] = S::Load(row + (u - 1) * kL, xc_next);
             }
           }
           M3VS_DC_UNROLL
           for (int o = 0; o < OCB; ++o) {  // tap 1: inputs w
-            const typename Isa::V wb = Isa::Set1(wt[OCB + o]);
+            const In wb = S::Broadcast(wt[OCB + o]);
             M3VS_DC_UNROLL
-            for (int v = 0; v < WV; ++v) acc[o][v] = Isa::Fma(a[v + 1], wb, acc[o][v]);
+            for (int v = 0; v < WV; ++v) acc[o][v] = S::Mac(a[v + 1], wb, acc[o][v]);
           }
-          typename Isa::V s[WV];
+          In s[WV];
           M3VS_DC_UNROLL
-          for (int v = 0; v < WV; ++v) s[v] = Isa::template AlignRight<kL - 1>(a[v + 1], a[v]);
+          for (int v = 0; v < WV; ++v) s[v] = S::template AlignRight<kL - 1>(a[v + 1], a[v]);
           M3VS_DC_UNROLL
           for (int o = 0; o < OCB; ++o) {  // tap 0: inputs w - 1
-            const typename Isa::V wb = Isa::Set1(wt[o]);
+            const In wb = S::Broadcast(wt[o]);
             M3VS_DC_UNROLL
-            for (int v = 0; v < WV; ++v) acc[o][v] = Isa::Fma(s[v], wb, acc[o][v]);
+            for (int v = 0; v < WV; ++v) acc[o][v] = S::Mac(s[v], wb, acc[o][v]);
           }
           M3VS_DC_UNROLL
-          for (int v = 0; v < WV; ++v) s[v] = Isa::template AlignRight<1>(a[v + 2], a[v + 1]);
+          for (int v = 0; v < WV; ++v) s[v] = S::template AlignRight<1>(a[v + 2], a[v + 1]);
           M3VS_DC_UNROLL
           for (int o = 0; o < OCB; ++o) {  // tap 2: inputs w + 1
-            const typename Isa::V wb = Isa::Set1(wt[2 * OCB + o]);
+            const In wb = S::Broadcast(wt[2 * OCB + o]);
             M3VS_DC_UNROLL
-            for (int v = 0; v < WV; ++v) acc[o][v] = Isa::Fma(s[v], wb, acc[o][v]);
+            for (int v = 0; v < WV; ++v) acc[o][v] = S::Mac(s[v], wb, acc[o][v]);
           }
           continue;
         }
         for (int k = 0; k < p.kw; ++k) {
           // Lane 0 of vector 0 of tap k; masked lanes never load.
-          const float* tap = row + k - p.pw;
-          typename Isa::V in[WV];
+          const typename S::T* tap = row + k - p.pw;
+          In in[WV];
           M3VS_DC_UNROLL
           for (int v = 0; v < WV; ++v) {
             if constexpr (kMasked) {
-              in[v] = Isa::MaskLoad(tap + v * kL, mask[k][v]);
+              in[v] = S::MaskLoad(tap + v * kL, xc_next, mask[k][v]);
             } else {
-              in[v] = Isa::Load(tap + v * kL);
+              in[v] = S::Load(tap + v * kL, xc_next);
             }
           }
           M3VS_DC_UNROLL
           for (int o = 0; o < OCB; ++o) {
-            const typename Isa::V wb = Isa::Set1(wt[k * OCB + o]);
+            const In wb = S::Broadcast(wt[k * OCB + o]);
             M3VS_DC_UNROLL
-            for (int v = 0; v < WV; ++v) acc[o][v] = Isa::Fma(in[v], wb, acc[o][v]);
+            for (int v = 0; v < WV; ++v) acc[o][v] = S::Mac(in[v], wb, acc[o][v]);
           }
         }
       }
@@ -234,31 +319,31 @@ M3VS_DC_INLINE void Run(const Problem& p,
     M3VS_DC_UNROLL
     for (int v = 0; v < WV; ++v) {
       const typename Isa::V r = p.relu ? Isa::Relu(acc[o][v]) : acc[o][v];
-      float* dst = y + o * yc + w0 + v * kL;
+      typename S::T* dst = y + o * yc + w0 + v * kL;
       if (!kMasked || w0 + (v + 1) * kL <= p.wout) {
-        Isa::Store(dst, r);
+        S::Store(dst, r);
       } else {
-        Isa::MaskStore(dst, Isa::Mask(0, p.wout - w0 - v * kL), r);
+        S::MaskStore(dst, Isa::Mask(0, p.wout - w0 - v * kL), r);
       }
     }
   }
 }
 
-template <int OCB, int WV>
+template <int OCB, int WV, bool kBf16>
 M3VS_DC_INLINE void RunAny(const Problem& p,
-                           const float* x,
-                           const float* w,
+                           const typename Src<kBf16>::T* x,
+                           const typename Src<kBf16>::W* w,
                            const float* bias,
-                           float* y,
+                           typename Src<kBf16>::T* y,
                            int64_t yc,
                            int64_t d,
                            int64_t h,
                            int64_t w0) {
   if (Isa::kAlign && p.TapsK3()) {  // whole vectors from w0 - kL to w0 + (WV + 1) kL
     if (w0 - kL >= 0 && w0 + (WV + 1) * kL <= p.win && w0 + WV * kL <= p.wout) {
-      Run<OCB, WV, false, true>(p, x, w, bias, y, yc, d, h, w0);
+      Run<OCB, WV, false, true, kBf16>(p, x, w, bias, y, yc, d, h, w0);
     } else {
-      Run<OCB, WV, true, true>(p, x, w, bias, y, yc, d, h, w0);
+      Run<OCB, WV, true, true, kBf16>(p, x, w, bias, y, yc, d, h, w0);
     }
     return;
   }
@@ -266,33 +351,37 @@ M3VS_DC_INLINE void RunAny(const Problem& p,
   const bool inside =
       w0 - p.pw >= 0 && w0 + WV * kL - 1 + (p.kw - 1) - p.pw < p.win && w0 + WV * kL <= p.wout;
   if (inside) {
-    Run<OCB, WV, false, false>(p, x, w, bias, y, yc, d, h, w0);
+    Run<OCB, WV, false, false, kBf16>(p, x, w, bias, y, yc, d, h, w0);
   } else {
-    Run<OCB, WV, true, false>(p, x, w, bias, y, yc, d, h, w0);
+    Run<OCB, WV, true, false, kBf16>(p, x, w, bias, y, yc, d, h, w0);
   }
 }
 
 // Outputs [w_begin, w_end) of row (b, d, h) of block n (w_begin a multiple of the lanes): runs of
 // Runs(OCB) vectors, then single vectors.
-template <int OCB>
+template <int OCB, bool kBf16>
 void Row(const Problem& p, int n, int64_t b, int64_t d, int64_t h, int64_t w_begin, int64_t w_end) {
+  using S = Src<kBf16>;
   constexpr int kRun = Isa::Runs(OCB);
-  const float* x = p.x + b * p.x_b;
-  const float* w = p.weights + p.block_offset[n];
+  const typename S::T* x = S::X(p) + b * p.x_b;
+  const typename S::W* w = S::Weights(p) + p.block_offset[n];
   const int64_t oc0 = p.block_oc0[n];
   const float* bias = p.bias ? p.bias + oc0 : nullptr;
   const int64_t yc = p.dout * p.hout * p.wout;
-  float* y = p.y + b * p.cout * yc + oc0 * yc + (d * p.hout + h) * p.wout;
+  typename S::T* y = S::Y(p) + b * p.cout * yc + oc0 * yc + (d * p.hout + h) * p.wout;
   const int64_t vectors = (w_end + kL - 1) / kL;
   int64_t v = w_begin / kL;
-  for (; v + kRun <= vectors; v += kRun) RunAny<OCB, kRun>(p, x, w, bias, y, yc, d, h, v * kL);
-  if constexpr (kRun > 3) {  // the rest in pairs: prob (8 -> 1) 50 -> 75 GFLOP/s at 640x512
-    for (; v + 2 <= vectors; v += 2) RunAny<OCB, 2>(p, x, w, bias, y, yc, d, h, v * kL);
+  for (; v + kRun <= vectors; v += kRun) {
+    RunAny<OCB, kRun, kBf16>(p, x, w, bias, y, yc, d, h, v * kL);
   }
-  for (; v < vectors; ++v) RunAny<OCB, 1>(p, x, w, bias, y, yc, d, h, v * kL);
+  if constexpr (kRun > 3) {  // the rest in pairs: prob (8 -> 1) 50 -> 75 GFLOP/s at 640x512
+    for (; v + 2 <= vectors; v += 2) RunAny<OCB, 2, kBf16>(p, x, w, bias, y, yc, d, h, v * kL);
+  }
+  for (; v < vectors; ++v) RunAny<OCB, 1, kBf16>(p, x, w, bias, y, yc, d, h, v * kL);
 }
 
 // Work items [begin, end) (Problem::Items): one tile of one plane each, every block.
+template <bool kBf16>
 void RunRows(const Problem& p, int64_t begin, int64_t end) {
   const int64_t tiles_w = p.TilesW(), tiles_h = p.TilesH();
   for (int64_t r = begin; r < end; ++r) {
@@ -304,16 +393,16 @@ void RunRows(const Problem& p, int64_t begin, int64_t end) {
       for (int n = 0; n < p.nblocks; ++n) {
         switch (p.block_size[n]) {
           case 8:
-            Row<8>(p, n, b, d, h, w0, w1);
+            Row<8, kBf16>(p, n, b, d, h, w0, w1);
             break;
           case 4:
-            Row<4>(p, n, b, d, h, w0, w1);
+            Row<4, kBf16>(p, n, b, d, h, w0, w1);
             break;
           case 2:
-            Row<2>(p, n, b, d, h, w0, w1);
+            Row<2, kBf16>(p, n, b, d, h, w0, w1);
             break;
           default:
-            Row<1>(p, n, b, d, h, w0, w1);
+            Row<1, kBf16>(p, n, b, d, h, w0, w1);
             break;
         }
       }

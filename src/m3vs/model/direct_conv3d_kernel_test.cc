@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <memory>
 #include <random>
 #include <string>
@@ -63,11 +64,11 @@ struct Forward {
   int64_t x_len = 0, y_len = 0;
 };
 
-std::unique_ptr<Forward> RandomForward(std::mt19937& rng) {
+std::unique_ptr<Forward> RandomForward(std::mt19937& rng, bool even_cin = false) {
   auto f = std::make_unique<Forward>();
   Problem& p = f->p;
   p.batch = Pick(rng, 1, 2);
-  p.cin = Pick(rng, 1, 6);
+  p.cin = even_cin ? 2 * Pick(rng, 1, 3) : Pick(rng, 1, 6);
   p.cout = Pick(rng, 1, 19);
   p.din = Pick(rng, 1, 4);
   p.hin = Pick(rng, 1, 5);
@@ -186,6 +187,85 @@ TEST(DirectConvKernel, RowsEqualAScalarReferenceOnRandomProblems) {
   }
 }
 
+// bf16 bits of f, rounded to nearest even (finite f), and back.
+uint16_t ToBf16(float f) {
+  uint32_t u = 0;
+  std::memcpy(&u, &f, 4);
+  return static_cast<uint16_t>((u + 0x7fffu + ((u >> 16) & 1u)) >> 16);
+}
+float FromBf16(uint16_t b) {
+  const uint32_t u = uint32_t{b} << 16;
+  float f = 0;
+  std::memcpy(&f, &u, 4);
+  return f;
+}
+
+TEST(DirectConvKernel, Bf16RowsEqualAScalarReferenceOnRandomProblems) {
+  if (!(__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bf16"))) {
+    GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  }
+  std::mt19937 rng(16);
+  for (int trial = 0; trial < 120; ++trial) {
+    auto f = RandomForward(rng, /*even_cin=*/true);
+    Problem& p = f->p;
+    // The inputs rounded to bf16 (so that the reference multiplies the same values), as bits in
+    // exact-size buffers; the packed weights [ic][t][o] as pairs [c][t][o] of channels 2c, 2c + 1.
+    std::unique_ptr<uint16_t[]> x16(new uint16_t[f->x_len]);
+    for (int64_t i = 0; i < f->x_len; ++i) {
+      x16[i] = ToBf16(f->x[i]);
+      f->x[i] = FromBf16(x16[i]);
+    }
+    for (float& v : f->w) v = FromBf16(ToBf16(v));
+    const int64_t taps = int64_t{p.kd} * p.kh * p.kw, n = p.cout * p.cin * taps;
+    std::unique_ptr<uint32_t[]> pairs(new uint32_t[n / 2]);
+    for (int nb = 0; nb < p.nblocks; ++nb) {
+      const int ocb = p.block_size[nb];
+      const float* w = f->weights.get() + p.block_offset[nb];
+      uint32_t* out = pairs.get() + p.block_offset[nb] / 2;
+      for (int64_t c = 0; c < p.cin / 2; ++c) {
+        for (int64_t t = 0; t < taps * ocb; ++t) {
+          const uint32_t even = ToBf16(w[(2 * c) * taps * ocb + t]);
+          const uint32_t odd = ToBf16(w[(2 * c + 1) * taps * ocb + t]);
+          out[c * taps * ocb + t] = even | odd << 16;
+        }
+      }
+    }
+    std::vector<int64_t> pair_offset(f->offset);  // in pairs
+    for (int64_t& v : pair_offset) v /= 2;
+    p.block_offset = pair_offset.data();
+    std::unique_ptr<uint16_t[]> y16(new uint16_t[f->y_len]);
+    p.x = nullptr;
+    p.weights = nullptr;
+    p.y = nullptr;
+    p.x16 = x16.get();
+    p.weight_pairs = pairs.get();
+    p.y16 = y16.get();
+    const int64_t split = p.Items() / 2;
+    RunRowsAvx512Bf16(p, 0, split);
+    RunRowsAvx512Bf16(p, split, p.Items());
+    p.x = f->x.get();  // for ForwardReference
+    int64_t i = 0, bad = 0;
+    for (int64_t b = 0; b < p.batch; ++b) {
+      for (int64_t o = 0; o < p.cout; ++o) {
+        for (int64_t d = 0; d < p.dout; ++d) {
+          for (int64_t h = 0; h < p.hout; ++h) {
+            for (int64_t w = 0; w < p.wout; ++w, ++i) {
+              const double ref = ForwardReference(*f, b, o, d, h, w), got = FromBf16(y16[i]);
+              // Half a bf16 step (at most 2^-8 relative) plus float32 sums.
+              if (!(std::fabs(got - ref) <= std::fabs(ref) / 256 + 1e-5) && bad++ < 3) {
+                ADD_FAILURE() << "trial " << trial << " y[" << b << "," << o << "," << d << "," << h
+                              << "," << w << "] = " << got << ", expected " << ref;
+              }
+            }
+          }
+        }
+      }
+    }
+    ASSERT_EQ(bad, 0) << "trial " << trial;
+  }
+}
+
 TEST(DirectConvKernel, WeightGradEqualsAScalarReferenceOnRandomProblems) {
   const auto isas = HostIsas();
   if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
@@ -279,6 +359,34 @@ TEST(DirectConvKernel, InterleaveRowStoresAndAddsBothParitiesExactly) {
         out.get(), a.get(), b.get(), n, add);
     for (int64_t i = 0; i < 2 * n; ++i) {
       ASSERT_EQ(out[i], ref[i]) << Name(isa) << " n " << n << " add " << add << " at " << i;
+    }
+  }
+}
+
+TEST(DirectConvKernel, Bf16InterleaveRowStoresExactlyAndAddsInFloat) {
+  if (!(__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bf16"))) {
+    GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  }
+  std::mt19937 rng(25);
+  for (int trial = 0; trial < 200; ++trial) {
+    const int64_t n = Pick(rng, 0, 70);
+    const bool add = trial % 2 == 1;
+    auto bits = [&](int64_t count) {  // exact-size bf16 buffers of random values
+      const auto f = Buffer(count, rng);
+      std::unique_ptr<uint16_t[]> v(new uint16_t[count]);
+      for (int64_t i = 0; i < count; ++i) v[i] = ToBf16(f[i]);
+      return v;
+    };
+    const auto a = bits(n), b = bits(n), out = bits(2 * n);
+    std::vector<uint16_t> ref(out.get(), out.get() + 2 * n);
+    for (int64_t i = 0; i < n; ++i) {
+      ref[2 * i] = add ? ToBf16(FromBf16(ref[2 * i]) + FromBf16(a[i])) : a[i];
+      ref[2 * i + 1] = add ? ToBf16(FromBf16(ref[2 * i + 1]) + FromBf16(b[i])) : b[i];
+    }
+    InterleaveRowAvx512Bf16(out.get(), a.get(), b.get(), n, add);
+    for (int64_t i = 0; i < 2 * n; ++i) {
+      ASSERT_EQ(out[i], ref[i]) << "n " << n << " add " << add << " at " << i;
     }
   }
 }

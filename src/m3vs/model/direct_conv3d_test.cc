@@ -81,6 +81,49 @@ TEST(DirectConv3d, EqualsAtenOnTheUNetShapesAndOddOnes) {
   }
 }
 
+// bf16: the kernel multiplies the bf16 values of x and of the weight (rounded), sums in float32
+// and rounds y once. Against the double reference on those rounded values, each output is off
+// by at most half a bf16 step (at most 2^-8 relative) plus float32 rounding of the sums.
+TEST(DirectConv3d, Bf16EqualsTheDoubleReferenceOnTheRoundedValues) {
+  if (!DirectConv3dTakesBf16()) GTEST_SKIP() << "no AVX512-BF16 kernel on this CPU";
+  const std::vector<Case> cases = {
+      {{1, 32, 4, 8, 40}, {8, 3, 3, 3}, {1, 1, 1}, true, true},    // conv0; W = 2.5 vectors
+      {{1, 32, 3, 5, 64}, {8, 3, 3, 3}, {1, 1, 1}, false, false},  // runs of 3 and 1 vectors
+      {{1, 32, 3, 5, 240}, {8, 3, 3, 3}, {1, 1, 1}, true, true},   // whole rows (> 256 KB)
+      {{1, 8, 2, 3, 149}, {1, 3, 3, 3}, {1, 1, 1}, true, false},   // prob, runs + pairs + 1
+      {{2, 4, 3, 4, 17}, {13, 2, 3, 1}, {0, 1, 0}, true, true},    // blocks 8 + 4 + 1, B = 2
+      {{1, 16, 3, 4, 20}, {8, 2, 1, 2}, {0, 0, 0}, true, false},   // a parity (2 taps)
+      {{1, 2, 1, 1, 1}, {7, 3, 3, 3}, {1, 1, 1}, true, false},     // one voxel: 4 + 2 + 1
+      {{1, 6, 3, 3, 9}, {6, 1, 2, 3}, {2, 0, 2}, false, true},     // padding 2, 4 + 2
+      {{1, 6, 3, 4, 5}, {3, 1, 1, 1}, {0, 0, 0}, true, false},     // one tap, blocks 2 + 1
+  };
+  torch::NoGradGuard no_grad;
+  for (const auto& c : cases) {
+    const auto x = at::randn(c.x).to(at::kBFloat16);
+    const auto w = at::randn({c.kernel[0], c.x[1], c.kernel[1], c.kernel[2], c.kernel[3]});
+    const auto b = c.bias ? at::randn({c.kernel[0]}) : at::Tensor();
+    DirectConv3dOptions o;
+    o.padding = c.pad;
+    o.relu = c.relu;
+    for (const auto& weight : {w, w.to(at::kBFloat16)}) {
+      ASSERT_TRUE(DirectConv3dApplies(x, weight, o)) << x.sizes();
+      const auto y = DirectConv3d(x, weight, b, o);
+      ASSERT_EQ(y.scalar_type(), at::kBFloat16);
+      const auto ref = Reference(x, w.to(at::kBFloat16), b, c.pad, c.pad, c.relu);
+      const auto scale = Reference(x.abs(), w.to(at::kBFloat16).abs(), {}, c.pad, c.pad, false);
+      const auto err = (y.to(at::kDouble) - ref).abs() - (ref.abs() / 256 + 2e-5 * scale);
+      EXPECT_LE(err.max().item<double>(), 0.0) << "x " << x.sizes() << " w " << w.sizes();
+    }
+  }
+  // Declined: odd Cin, and bf16 forced off (M3VS_CPU_BF16=0, as for a CPU without it).
+  auto x = at::randn({1, 3, 3, 3, 8}).to(at::kBFloat16);
+  EXPECT_FALSE(DirectConv3dApplies(x, at::randn({8, 3, 3, 3, 3}), {}));
+  ScopedEnv off("M3VS_CPU_BF16", "0");
+  EXPECT_FALSE(DirectConv3dTakesBf16());
+  EXPECT_FALSE(DirectConv3dApplies(
+      at::randn({1, 4, 3, 3, 8}).to(at::kBFloat16), at::randn({8, 4, 3, 3, 3}), {}));
+}
+
 TEST(DirectConv3d, ReadsADepthSlabOfALargerBufferInPlace) {
   const auto kernels = HostKernels();
   if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
@@ -376,6 +419,35 @@ TEST(StoreParityPair, StoresAndAddsTheTwoWidthParitiesLikeTheStridedViews) {
         dst, 0, 0, at::ones({1, 1, 2, 2, 4}).narrow(4, 0, 2), at::ones({1, 1, 2, 2, 2}), false));
     EXPECT_EQ(dst.abs().sum().item<double>(), 0.0);
   }
+}
+
+// bf16 (AVX512-BF16): the stores are exact, and each add is ATen's bf16 add (the float32 sum
+// rounded to bf16), bit for bit. W = 37: two vectors of 16 and a masked tail of 5.
+TEST(StoreParityPair, Bf16StoresAndAddsBitForBitLikeTheStridedViews) {
+  if (!DirectConv3dTakesBf16()) GTEST_SKIP() << "no AVX512-BF16 kernel on this CPU";
+  const int64_t b = 1, c = 2, d = 2, h = 3, w = 37;
+  for (bool add : {false, true}) {
+    for (int64_t a = 0; a < 2; ++a) {
+      for (int64_t p = 0; p < 2; ++p) {
+        auto y0 = at::randn({b, c, d, h, w}).to(at::kBFloat16);
+        auto y1 = at::randn({b, c, d, h, w}).to(at::kBFloat16);
+        auto dst = at::randn({b, c, 2 * d, 2 * h, 2 * w}).to(at::kBFloat16), expected = dst.clone();
+        auto view = expected.view({b, c, d, 2, h, 2, w, 2}).select(5, p).select(3, a);
+        if (add) {
+          view.select(5, 0).add_(y0);
+          view.select(5, 1).add_(y1);
+        } else {
+          view.select(5, 0).copy_(y0);
+          view.select(5, 1).copy_(y1);
+        }
+        ASSERT_TRUE(StoreParityPair(dst, a, p, y0, y1, add));
+        EXPECT_TRUE(at::equal(dst, expected)) << "add " << add << " a " << a << " p " << p;
+      }
+    }
+  }
+  ScopedEnv off("M3VS_CPU_BF16", "0");
+  auto y = at::ones({1, 1, 2, 2, 2}, at::kBFloat16);
+  EXPECT_FALSE(StoreParityPair(at::zeros({1, 1, 4, 4, 4}, at::kBFloat16), 0, 0, y, y, false));
 }
 
 }  // namespace

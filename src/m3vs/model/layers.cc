@@ -64,11 +64,12 @@ std::pair<at::Tensor, at::Tensor> FoldBatchNorm(const at::Tensor& weight,
   return {folded.to(like.scalar_type()), bias.to(like.scalar_type())};
 }
 
-// The direct kernel's options for a stride-1 Conv3d call in float32 inference, and whether it is
-// the faster choice there: at most 8 output and at most 32 input channels (conv0, prob, conv11's
-// parities). On 2 threads it runs conv0 at 410-450 GFLOP/s against oneDNN's 145-175 (in bf16,
-// conv0 stays on oneDNN in depth pairs; under autograd, UseDirectWithGrad); oneDNN is faster on
-// every wider or strided layer (BENCHMARKS.md "Direct 3-D convolution" and "OpenMP").
+// The direct kernel's options for a stride-1 Conv3d call in inference, and whether it is the
+// faster choice there: at most 8 output and at most 32 input channels (conv0, prob, conv11's
+// parities). On 2 threads it runs conv0 at 410-450 GFLOP/s in float32 against oneDNN's 145-175,
+// and at 720-780 in bf16 (AVX512-BF16) against oneDNN's 450-460 in depth pairs (under autograd:
+// UseDirectWithGrad, float32 only); oneDNN is faster on every wider or strided layer
+// (BENCHMARKS.md "Direct 3-D convolution", "OpenMP" and "bf16 direct kernel").
 DirectConv3dOptions DirectOptions(at::IntArrayRef padding, bool relu) {
   DirectConv3dOptions o;
   o.padding = {padding[0], padding[1], padding[2]};
