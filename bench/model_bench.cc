@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <string>
+#include <vector>
 
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/cost_volume.h"
@@ -181,19 +182,23 @@ BENCHMARK(BM_Conv3dLayerBf16)
 
 // One U-Net layer under autograd, as training runs it: forward, then backward of a random
 // upstream gradient into the input and the weight. range: Cin, Cout, D, H, W (the input's) and
-// op (0: Conv3d stride 1, 1: Conv3d stride 2, 2: ConvTranspose3dStride2). Counters: the
+// op (0: Conv3d stride 1, 1: Conv3d stride 2, 2: ConvTranspose3dStride2) and bf16 (1: x in
+// bf16, the float32 weight cast per call, as bf16 training runs the U-Net). Counters: the
 // forward's and backward's ms, and the backward's GFLOP/s (grad input + grad weight: 2x the
 // forward's multiply-adds).
 void BM_LayerGrad(benchmark::State& state) {
   m3vs::SetNumThreads(0);
   const int64_t cin = state.range(0), cout = state.range(1), d = state.range(2), h = state.range(3),
-                w = state.range(4), op = state.range(5);
-  auto x = at::rand({1, cin, d, h, w}).set_requires_grad(true);
+                w = state.range(4), op = state.range(5), bf16 = state.range(6);
+  auto x = at::rand({1, cin, d, h, w});
+  if (bf16 == 1) x = x.to(at::kBFloat16);
+  x.set_requires_grad(true);
   auto weight = (op == 2 ? at::randn({cin, cout, 3, 3, 3}) : at::randn({cout, cin, 3, 3, 3})) * 0.1;
   weight.set_requires_grad(true);
   auto run = [&] {
-    return op == 2 ? m3vs::model::ConvTranspose3dStride2(x, weight, {})
-                   : m3vs::model::Conv3d(x, weight, {}, op == 1 ? 2 : 1, {1, 1, 1});
+    const auto wt = weight.to(x.scalar_type());
+    return op == 2 ? m3vs::model::ConvTranspose3dStride2(x, wt, {})
+                   : m3vs::model::Conv3d(x, wt, {}, op == 1 ? 2 : 1, {1, 1, 1});
   };
   const auto upstream = at::randn_like(run().detach());
   double fwd = 0, bwd = 0;
@@ -216,23 +221,32 @@ void BM_LayerGrad(benchmark::State& state) {
   state.counters["bwd_GFLOP/s"] = 4 * macs / (bwd / n) / 1e9;
   const char* names[] = {"conv s1", "conv s2", "deconv s2"};
   state.SetLabel(std::string(names[op]) + " " + std::to_string(cin) + "->" + std::to_string(cout) +
-                 " in " + std::to_string(d) + "x" + std::to_string(h) + "x" + std::to_string(w));
+                 " in " + std::to_string(d) + "x" + std::to_string(h) + "x" + std::to_string(w) +
+                 (bf16 ? " bf16" : " fp32"));
 }
-// The training U-Net's layers at 640x512, D = 192 (1/4 features: 128x160).
-BENCHMARK(BM_LayerGrad)
-    ->Args({32, 8, 192, 128, 160, 0})  // conv0
-    ->Args({8, 16, 192, 128, 160, 1})  // conv1
-    ->Args({16, 16, 96, 64, 80, 0})    // conv2
-    ->Args({16, 32, 96, 64, 80, 1})    // conv3
-    ->Args({32, 32, 48, 32, 40, 0})    // conv4
-    ->Args({32, 64, 48, 32, 40, 1})    // conv5
-    ->Args({64, 64, 24, 16, 20, 0})    // conv6
-    ->Args({64, 32, 24, 16, 20, 2})    // conv7
-    ->Args({32, 16, 48, 32, 40, 2})    // conv9
-    ->Args({16, 8, 96, 64, 80, 2})     // conv11
-    ->Args({8, 1, 192, 128, 160, 0})   // prob
-    ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
+// The training U-Net's layers at 640x512, D = 192 (1/4 features: 128x160), fp32 then bf16.
+void UNetTrainingLayers(benchmark::internal::Benchmark* b) {
+  const std::vector<std::vector<int64_t>> layers = {
+      {32, 8, 192, 128, 160, 0},  // conv0
+      {8, 16, 192, 128, 160, 1},  // conv1
+      {16, 16, 96, 64, 80, 0},    // conv2
+      {16, 32, 96, 64, 80, 1},    // conv3
+      {32, 32, 48, 32, 40, 0},    // conv4
+      {32, 64, 48, 32, 40, 1},    // conv5
+      {64, 64, 24, 16, 20, 0},    // conv6
+      {64, 32, 24, 16, 20, 2},    // conv7
+      {32, 16, 48, 32, 40, 2},    // conv9
+      {16, 8, 96, 64, 80, 2},     // conv11
+      {8, 1, 192, 128, 160, 0},   // prob
+  };
+  for (int64_t bf16 : {0, 1}) {
+    for (auto args : layers) {
+      args.push_back(bf16);
+      b->Args(args);
+    }
+  }
+}
+BENCHMARK(BM_LayerGrad)->Apply(UNetTrainingLayers)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_VarianceCostVolume(benchmark::State& state) {
   m3vs::SetNumThreads(0);

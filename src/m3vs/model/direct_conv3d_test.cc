@@ -348,6 +348,59 @@ TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
   }
 }
 
+// bf16 under autograd: prob and conv11 run in float32 through the direct kernel's autograd
+// nodes, between casts (oneDNN's bf16 backward for them is a reference loop). Values and
+// gradients against float64 on the bf16 values, within bf16 rounding.
+TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {
+  if (HostKernels().empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  auto check = [](const char* what,
+                  const char* node,
+                  auto&& ours,
+                  auto&& reference,
+                  at::Tensor x,
+                  at::Tensor w) {
+    auto xb = x.to(at::kBFloat16).requires_grad_(), wm = w.clone().requires_grad_();
+    auto xd = xb.detach().to(at::kDouble).requires_grad_();
+    auto wd = w.to(at::kBFloat16).to(at::kDouble).requires_grad_();
+    auto y = ours(xb, wm.to(at::kBFloat16));  // as the model casts its float32 weights
+    auto expected = reference(xd, wd);
+    ASSERT_EQ(y.scalar_type(), at::kBFloat16) << what;
+    const auto inner = y.grad_fn()->next_edges().at(0).function;  // under the cast back
+    ASSERT_TRUE(inner && inner->name().find(node) != std::string::npos) << what;
+    auto close = [](const at::Tensor& got, const at::Tensor& want) {
+      const double scale = want.abs().max().item<double>();
+      return ((got.to(at::kDouble) - want).abs() - (want.abs() / 128 + 1e-3 * scale))
+                 .max()
+                 .item<double>() <= 0.0;
+    };
+    EXPECT_TRUE(close(y, expected)) << what;
+    const auto upstream = at::randn(expected.sizes(), at::kDouble).to(at::kBFloat16);
+    (y.to(at::kFloat) * upstream.to(at::kFloat)).sum().backward();
+    (expected * upstream.to(at::kDouble)).sum().backward();
+    EXPECT_TRUE(close(xb.grad(), xd.grad())) << what << " dx";
+    EXPECT_TRUE(close(wm.grad(), wd.grad())) << what << " dw";
+  };
+  torch::AutoGradMode grad(true);
+  check(
+      "prob",
+      "DirectConv3dFunction",
+      [](const at::Tensor& x, const at::Tensor& w) {
+        return Conv3d(x, w, {}, 1, {1, 1, 1});
+      },
+      [](const at::Tensor& x, const at::Tensor& w) { return at::conv3d(x, w, {}, 1, 1); },
+      at::randn({1, 8, 4, 6, 20}),
+      at::randn({1, 8, 3, 3, 3}) * 0.2);
+  check(
+      "conv11",
+      "InterleaveParities",
+      [](const at::Tensor& x, const at::Tensor& w) { return ConvTranspose3dStride2(x, w); },
+      [](const at::Tensor& x, const at::Tensor& w) {
+        return at::conv_transpose3d(x, w, {}, 2, 1, 1);
+      },
+      at::randn({1, 16, 3, 4, 9}),
+      at::randn({16, 8, 3, 3, 3}) * 0.2);
+}
+
 TEST(DirectConv3dWithGrad, UNetTrainingGradientsMatchTheAtenPath) {
   // CostRegNet in training mode (batch statistics), forward and backward: every layer through
   // oneDNN against the direct kernel where it now applies (prob, conv1, conv11's parities).

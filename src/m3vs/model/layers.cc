@@ -91,6 +91,16 @@ bool UseDirectWithGrad(int64_t stride,
   return stride == 1 && c10::GradMode::is_enabled() && DirectConv3dGradApplies(x, weight, o);
 }
 
+// bf16 under autograd with few channels (prob's 8 -> 1, conv11's parities 16 -> 8): oneDNN's
+// bf16 backward there is a reference loop (prob at 640x512, D = 192: 294 ms, 12 GFLOP/s), so
+// such a layer runs in float32 between two casts, through the direct kernel and its gradients
+// (42 ms in all; BENCHMARKS.md "bf16 direct kernel").
+bool Float32InTraining(const at::Tensor& x, int64_t in_channels, int64_t out_channels) {
+  return c10::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == at::kBFloat16 &&
+         in_channels <= 16 && out_channels <= 8 && SelectedConv3dKernel() != Conv3dKernel::kAten;
+}
+at::Tensor ToFloat(const at::Tensor& t) { return t.defined() ? t.to(at::kFloat) : t; }
+
 }  // namespace
 
 bool Inference(const torch::nn::Module& module) {
@@ -226,6 +236,10 @@ at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
                                   const at::Tensor& bias) {
   const auto [w, b] = TransposedConvWeights(x, weight, bias);
   if (x.is_cuda()) return at::conv_transpose3d(x, w, b, 2, 1, 1);
+  if (Float32InTraining(x, w.size(0), w.size(1))) {
+    return ConvTranspose3dStride2(x.to(at::kFloat), ToFloat(weight), ToFloat(bias))
+        .to(at::kBFloat16);
+  }
   if (c10::GradMode::is_enabled()) {
     std::vector<at::Tensor> ys(8);
     ForEachParity(x, w, b, /*relu=*/false, [&](int64_t a, int64_t p, int64_t q, at::Tensor y) {
@@ -414,6 +428,9 @@ at::Tensor Conv3d(const at::Tensor& x,
     const auto o = DirectOptions(padding, /*relu=*/false);
     if (UseDirect(stride, x, weight, o)) return DirectConv3d(x, weight, bias, o);
     if (UseDirectWithGrad(stride, x, weight, o)) return DirectConv3dWithGrad(x, weight, bias, o);
+  }
+  if (stride == 1 && Float32InTraining(x, x.size(1), weight.size(0))) {
+    return Conv3d(x.to(at::kFloat), ToFloat(weight), ToFloat(bias), 1, padding).to(at::kBFloat16);
   }
   if (UseDepthPairs(x, weight, stride, padding)) return Conv3dDepthPairs(x, weight, bias, padding);
   if (UseStride2WithGrad(x, weight, bias, stride, padding)) {
