@@ -135,8 +135,8 @@ BENCHMARK(BM_Conv3dLayer)
 
 // The same layers in bf16 inference as Conv3d routes them: direct = 1 as it is (the direct
 // kernel's bf16 rows where the CPU has AVX512-BF16), direct = 0 with M3VS_CPU_BF16=0 (oneDNN's
-// bf16 convolution: conv0 in depth pairs, the others as they are). GFLOP/s of the real
-// multiply-adds.
+// bf16 convolution: conv0 in depth pairs, the others as they are), direct = 2 the direct
+// kernel on a layer that Conv3d leaves to oneDNN. GFLOP/s of the real multiply-adds.
 void BM_Conv3dLayerBf16(benchmark::State& state) {
   m3vs::SetNumThreads(0);
   const int64_t cin = state.range(0), cout = state.range(1), d = state.range(2), h = state.range(3),
@@ -167,8 +167,8 @@ void BM_Conv3dLayerBf16(benchmark::State& state) {
                  "->" + std::to_string(cout) + " " + std::to_string(d) + "x" + std::to_string(h) +
                  "x" + std::to_string(w) + (slab ? " slab" : " volume"));
 }
-// conv0 as a 16-plane slab at 640x512 and at DTU size, prob as a slab, and 16 -> 8 at conv11's
-// input size (its parities have 1-2 taps per axis).
+// conv0 as a 16-plane slab at 640x512 and at DTU size, prob as a slab, 16 -> 8 at conv11's
+// input size (its parities have 1-2 taps per axis), then conv2, conv4 and conv6.
 BENCHMARK(BM_Conv3dLayerBf16)
     ->ArgsProduct({{32}, {8}, {16}, {128}, {160}, {1}, {0, 1}})
     ->ArgsProduct({{32}, {8}, {16}, {296}, {400}, {1}, {0, 1}})

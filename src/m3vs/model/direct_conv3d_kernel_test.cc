@@ -200,11 +200,14 @@ float FromBf16(uint16_t b) {
   return f;
 }
 
+// The bf16 bodies' ISA (the same check as direct_conv3d.cc's DirectConv3dTakesBf16).
+bool HostHasBf16() {
+  return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+         __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bf16");
+}
+
 TEST(DirectConvKernel, Bf16RowsEqualAScalarReferenceOnRandomProblems) {
-  if (!(__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
-        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bf16"))) {
-    GTEST_SKIP() << "no AVX512-BF16 on this CPU";
-  }
+  if (!HostHasBf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
   std::mt19937 rng(16);
   for (int trial = 0; trial < 120; ++trial) {
     auto f = RandomForward(rng, /*even_cin=*/true);
@@ -364,10 +367,7 @@ TEST(DirectConvKernel, InterleaveRowStoresAndAddsBothParitiesExactly) {
 }
 
 TEST(DirectConvKernel, Bf16InterleaveRowStoresExactlyAndAddsInFloat) {
-  if (!(__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
-        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bf16"))) {
-    GTEST_SKIP() << "no AVX512-BF16 on this CPU";
-  }
+  if (!HostHasBf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
   std::mt19937 rng(25);
   for (int trial = 0; trial < 200; ++trial) {
     const int64_t n = Pick(rng, 0, 70);

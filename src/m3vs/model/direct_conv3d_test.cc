@@ -432,6 +432,27 @@ TEST(DirectConv3dWithGrad, UNetTrainingGradientsMatchTheAtenPath) {
   }
 }
 
+// What StoreParityPair must leave in dst: parities (a, p, 0) = y0 and (a, p, 1) = y1 stored
+// (or added) through ATen's stride-2 views of a copy.
+at::Tensor ThroughTheViews(const at::Tensor& dst,
+                           int64_t a,
+                           int64_t p,
+                           const at::Tensor& y0,
+                           const at::Tensor& y1,
+                           bool add) {
+  auto expected = dst.clone();
+  const int64_t b = y0.size(0), c = y0.size(1), d = y0.size(2), h = y0.size(3), w = y0.size(4);
+  auto view = expected.view({b, c, d, 2, h, 2, w, 2}).select(5, p).select(3, a);
+  for (int64_t q = 0; q < 2; ++q) {
+    if (add) {
+      view.select(5, q).add_(q == 0 ? y0 : y1);
+    } else {
+      view.select(5, q).copy_(q == 0 ? y0 : y1);
+    }
+  }
+  return expected;
+}
+
 TEST(StoreParityPair, StoresAndAddsTheTwoWidthParitiesLikeTheStridedViews) {
   const auto kernels = HostKernels();
   if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
@@ -443,15 +464,8 @@ TEST(StoreParityPair, StoresAndAddsTheTwoWidthParitiesLikeTheStridedViews) {
       for (int64_t a = 0; a < 2; ++a) {
         for (int64_t p = 0; p < 2; ++p) {
           auto y0 = at::randn({b, c, d, h, w}), y1 = at::randn({b, c, d, h, w});
-          auto dst = at::randn({b, c, 2 * d, 2 * h, 2 * w}), expected = dst.clone();
-          auto view = expected.view({b, c, d, 2, h, 2, w, 2}).select(5, p).select(3, a);
-          if (add) {
-            view.select(5, 0).add_(y0);
-            view.select(5, 1).add_(y1);
-          } else {
-            view.select(5, 0).copy_(y0);
-            view.select(5, 1).copy_(y1);
-          }
+          auto dst = at::randn({b, c, 2 * d, 2 * h, 2 * w});
+          const auto expected = ThroughTheViews(dst, a, p, y0, y1, add);
           ASSERT_TRUE(StoreParityPair(dst, a, p, y0, y1, add)) << kernel;
           EXPECT_TRUE(at::equal(dst, expected))
               << kernel << " add " << add << " a " << a << " p " << p;
@@ -484,15 +498,8 @@ TEST(StoreParityPair, Bf16StoresAndAddsBitForBitLikeTheStridedViews) {
       for (int64_t p = 0; p < 2; ++p) {
         auto y0 = at::randn({b, c, d, h, w}).to(at::kBFloat16);
         auto y1 = at::randn({b, c, d, h, w}).to(at::kBFloat16);
-        auto dst = at::randn({b, c, 2 * d, 2 * h, 2 * w}).to(at::kBFloat16), expected = dst.clone();
-        auto view = expected.view({b, c, d, 2, h, 2, w, 2}).select(5, p).select(3, a);
-        if (add) {
-          view.select(5, 0).add_(y0);
-          view.select(5, 1).add_(y1);
-        } else {
-          view.select(5, 0).copy_(y0);
-          view.select(5, 1).copy_(y1);
-        }
+        auto dst = at::randn({b, c, 2 * d, 2 * h, 2 * w}).to(at::kBFloat16);
+        const auto expected = ThroughTheViews(dst, a, p, y0, y1, add);
         ASSERT_TRUE(StoreParityPair(dst, a, p, y0, y1, add));
         EXPECT_TRUE(at::equal(dst, expected)) << "add " << add << " a " << a << " p " << p;
       }
