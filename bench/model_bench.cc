@@ -180,6 +180,44 @@ BENCHMARK(BM_Conv3dLayerBf16)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// A 3x3 stride-1 2-D convolution of the feature net (inference, BatchNorm folded, ReLU) on V = 3
+// views: direct = 0 through at::conv2d (oneDNN), 1 through the direct kernel on (B, C, 1, H, W)
+// views (one plane). range: Cin, Cout, H, W.
+void BM_Conv2dLayer(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t cin = state.range(0), cout = state.range(1), h = state.range(2), w = state.range(3),
+                direct = state.range(4);
+  torch::InferenceMode guard;
+  auto x = at::rand({3, cin, h, w});
+  auto weight = at::randn({cout, cin, 3, 3}) * 0.1, bias = at::randn({cout});
+  m3vs::model::DirectConv3dOptions o;
+  o.padding = {0, 1, 1};
+  o.relu = true;
+  o.max_out_channels = cout;
+  for (auto _ : state) {
+    auto y =
+        direct == 1
+            ? m3vs::model::DirectConv3d(x.unsqueeze(2), weight.unsqueeze(2), bias, o).squeeze(2)
+            : at::conv2d(x, weight, bias, 1, 1).relu_();
+    benchmark::DoNotOptimize(y.data_ptr());
+  }
+  const double flops = 2.0 * 9 * cin * cout * 3.0 * h * w;
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.SetLabel(std::string(direct ? "direct " : "oneDNN ") + std::to_string(cin) + "->" +
+                 std::to_string(cout) + " 3 x " + std::to_string(h) + "x" + std::to_string(w));
+}
+// The release feature net's conv0 (3 -> 8) and conv1 (8 -> 8) at 640x512 and at DTU size, and
+// conv3 (16 -> 16) at half of each.
+BENCHMARK(BM_Conv2dLayer)
+    ->ArgsProduct({{3}, {8}, {512}, {640}, {0, 1}})
+    ->ArgsProduct({{3}, {8}, {1184}, {1600}, {0, 1}})
+    ->ArgsProduct({{8}, {8}, {512}, {640}, {0, 1}})
+    ->ArgsProduct({{8}, {8}, {1184}, {1600}, {0, 1}})
+    ->ArgsProduct({{16}, {16}, {256}, {320}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
 // One U-Net layer under autograd, as training runs it: forward, then backward of a random
 // upstream gradient into the input and the weight. range: Cin, Cout, D, H, W (the input's) and
 // op (0: Conv3d stride 1, 1: Conv3d stride 2, 2: ConvTranspose3dStride2) and bf16 (1: x in

@@ -5,6 +5,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include <sstream>
+#include <stdexcept>
 
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
@@ -33,9 +34,19 @@ void FlattenJson(const nlohmann::json& j, const std::string& prefix, FlatConfig*
   }
 }
 
-void FlattenYaml(const YAML::Node& n, const std::string& prefix, FlatConfig* out) {
+// Deeper nesting than any m3vs config has is refused, never recursed into: a YAML alias inside
+// its own anchor (`a: &x {b: *x}`) makes the node graph a cycle, and a deep JSON file would
+// otherwise exhaust the stack.
+constexpr int kMaxConfigDepth = 64;
+const std::string kTooDeep =
+    "nested deeper than " + std::to_string(kMaxConfigDepth) + " levels (or a cyclic alias)";
+
+void FlattenYaml(const YAML::Node& n, const std::string& prefix, FlatConfig* out, int depth = 0) {
+  if (depth > kMaxConfigDepth) throw YAML::Exception(n.Mark(), kTooDeep);
   if (n.IsMap()) {
-    for (const auto& kv : n) FlattenYaml(kv.second, Join(prefix, kv.first.as<std::string>()), out);
+    for (const auto& kv : n) {
+      FlattenYaml(kv.second, Join(prefix, kv.first.as<std::string>()), out, depth + 1);
+    }
   } else if (n.IsSequence()) {
     std::string s;
     for (size_t i = 0; i < n.size(); ++i) s += (i ? "," : "") + n[i].as<std::string>();
@@ -89,7 +100,11 @@ FlatConfig ParseConfig(const std::string& text,
   switch (format) {
     case ConfigFormat::kJson:
       try {
-        FlattenJson(nlohmann::json::parse(text), "", &out);
+        const auto too_deep = [](int depth, nlohmann::json::parse_event_t, nlohmann::json&) {
+          if (depth > kMaxConfigDepth) throw std::length_error(kTooDeep);
+          return true;
+        };
+        FlattenJson(nlohmann::json::parse(text, too_deep), "", &out);
       } catch (const nlohmann::json::parse_error& e) {
         // e.byte is the offset; count lines up to it for a path:line message.
         const size_t upto = std::min<size_t>(e.byte, text.size());
@@ -97,6 +112,8 @@ FlatConfig ParseConfig(const std::string& text,
         throw FormatError(path, line, std::string("invalid JSON: ") + e.what());
       } catch (const nlohmann::json::exception& e) {
         // The other parse failures (out_of_range.406: a number that overflows a double).
+        throw FormatError(path, 0, std::string("invalid JSON: ") + e.what());
+      } catch (const std::length_error& e) {
         throw FormatError(path, 0, std::string("invalid JSON: ") + e.what());
       }
       break;

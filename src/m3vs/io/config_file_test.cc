@@ -50,6 +50,32 @@ TEST(ConfigFile, SyntaxErrorsNameTheLine) {
   EXPECT_THROW(ConfigFormatFromPath("x.ini"), InvalidArgument);
 }
 
+// Found by fuzz/fuzz_config_yaml (fuzz/regressions/config_yaml/): an alias inside its own anchor
+// makes yaml-cpp's node graph a cycle, and flattening it recursed until the stack overflowed.
+// Deep nesting in JSON likewise stops at 64 levels with a FormatError.
+TEST(ConfigFile, CyclicAliasesAndDeepNestingAreFormatErrors) {
+  try {
+    ParseConfig("model:\n  a: &x {b: 1, c: *x}\n", ConfigFormat::kYaml, "cycle.yaml");
+    FAIL();
+  } catch (const FormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("cyclic alias"), std::string::npos) << e.what();
+  }
+  std::string deep_yaml, deep_json;
+  for (int i = 0; i < 80; ++i) {
+    deep_yaml += std::string(2 * i, ' ') + "k" + std::to_string(i) + ":\n";
+    deep_json += "{\"k\": ";
+  }
+  deep_yaml += std::string(160, ' ') + "v: 1\n";
+  deep_json += "1" + std::string(80, '}');
+  EXPECT_THROW(ParseConfig(deep_yaml, ConfigFormat::kYaml, "deep.yaml"), FormatError);
+  EXPECT_THROW(ParseConfig(deep_json, ConfigFormat::kJson, "deep.json"), FormatError);
+  // 64 levels still parse (no m3vs config has more than 3).
+  std::string ok_json;
+  for (int i = 0; i < 60; ++i) ok_json += "{\"k\": ";
+  ok_json += "1" + std::string(60, '}');
+  EXPECT_EQ(ParseConfig(ok_json, ConfigFormat::kJson, "ok.json").size(), 1u);
+}
+
 // Found by fuzz/fuzz_config_json: a number that overflows a double escaped as nlohmann's
 // out_of_range (406), not a FormatError (fuzz/regressions/config_json/).
 TEST(ConfigFile, JsonNumberOverflowIsAFormatError) {

@@ -1,0 +1,6 @@
+# scal¥¥¥¥¥¥¥¥¥¥e:t
+a~chors: &a {:0x f: *a
+}
+r`f: *a
+bolck: |
+lnluxt
