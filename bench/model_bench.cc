@@ -207,14 +207,17 @@ void BM_Conv2dLayer(benchmark::State& state) {
   state.SetLabel(std::string(direct ? "direct " : "oneDNN ") + std::to_string(cin) + "->" +
                  std::to_string(cout) + " 3 x " + std::to_string(h) + "x" + std::to_string(w));
 }
-// The release feature net's conv0 (3 -> 8) and conv1 (8 -> 8) at 640x512 and at DTU size, and
-// conv3 (16 -> 16) at half of each.
+// The release feature net's conv0 (3 -> 8) and conv1 (8 -> 8) at 640x512 and at DTU size,
+// conv3 (16 -> 16) at half and conv6 (32 -> 32) at a quarter of each.
 BENCHMARK(BM_Conv2dLayer)
     ->ArgsProduct({{3}, {8}, {512}, {640}, {0, 1}})
     ->ArgsProduct({{3}, {8}, {1184}, {1600}, {0, 1}})
     ->ArgsProduct({{8}, {8}, {512}, {640}, {0, 1}})
     ->ArgsProduct({{8}, {8}, {1184}, {1600}, {0, 1}})
     ->ArgsProduct({{16}, {16}, {256}, {320}, {0, 1}})
+    ->ArgsProduct({{16}, {16}, {592}, {800}, {0, 1}})
+    ->ArgsProduct({{32}, {32}, {128}, {160}, {0, 1}})
+    ->ArgsProduct({{32}, {32}, {296}, {400}, {0, 1}})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

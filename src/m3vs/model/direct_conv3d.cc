@@ -249,6 +249,13 @@ at::Tensor DirectConv3d(const at::Tensor& x,
     p.tile_h = 1;
   }
   p.prefetch_stride = p.tile_h >= p.hout ? p.x_h : p.x_d;
+  if (p.dout == 1 && p.tile_h > 16) {
+    // One plane (a 2-D convolution on (B, C, 1, H, W) views): whole planes would be B items for
+    // all the threads (3 views: 3 items on 2 threads), so 16-row tiles, which sweep their rows
+    // in cache without a prefetch (the feature net's 8 -> 8 at DTU size: 20.1 -> 18.7 ms).
+    p.tile_h = 16;
+    p.prefetch_stride = 0;
+  }
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
   const auto run = bf16 ? direct_conv::RunRowsAvx512Bf16
                    : SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::RunRowsAvx512

@@ -124,6 +124,38 @@ TEST(DirectConv3d, Bf16EqualsTheDoubleReferenceOnTheRoundedValues) {
       at::randn({1, 4, 3, 3, 8}).to(at::kBFloat16), at::randn({8, 4, 3, 3, 3}), {}));
 }
 
+// The feature nets' 3x3 layers in inference: the direct kernel on one-plane views (16-row
+// tiles), against ATen's conv2d in double; a 5x5 stride-2 layer goes to ATen as it is.
+TEST(Conv2dInference, EqualsAtenOnTheFeatureNetLayers) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  struct Layer {
+    int64_t cin, cout, k, stride, pad, h, w;
+    bool relu;
+  };
+  const std::vector<Layer> layers = {
+      {3, 8, 3, 1, 1, 37, 50, true},    // conv0 (odd sizes: 3 tiles of 16 rows, a ragged row)
+      {8, 8, 3, 1, 1, 16, 48, true},    // conv1
+      {16, 16, 3, 1, 1, 20, 24, true},  // conv3
+      {32, 32, 3, 1, 1, 8, 20, false},  // the release's last layer (bias, no ReLU)
+      {8, 16, 5, 2, 2, 16, 20, true},   // conv2: oneDNN
+  };
+  torch::NoGradGuard no_grad;
+  for (const char* kernel : kernels) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    for (const auto& l : layers) {
+      const auto x = at::randn({3, l.cin, l.h, l.w});
+      const auto w = at::randn({l.cout, l.cin, l.k, l.k}) * 0.2, b = at::randn({l.cout});
+      auto expected =
+          at::conv2d(x.to(at::kDouble), w.to(at::kDouble), b.to(at::kDouble), l.stride, l.pad);
+      if (l.relu) expected = expected.relu();
+      EXPECT_ALLCLOSE(
+          Conv2dInference(x, w, b, l.stride, l.pad, l.relu).to(at::kDouble), expected, 1e-4, 1e-4)
+          << kernel << " " << l.cin << " -> " << l.cout << " k" << l.k;
+    }
+  }
+}
+
 TEST(DirectConv3d, ReadsADepthSlabOfALargerBufferInPlace) {
   const auto kernels = HostKernels();
   if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";

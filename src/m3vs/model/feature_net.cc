@@ -1,6 +1,7 @@
 #include "m3vs/model/feature_net.h"
 
 #include <ATen/ATen.h>
+#include <c10/core/GradMode.h>
 
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
@@ -16,6 +17,14 @@ nn::Conv2d Conv1x1(int64_t in_channels, int64_t out_channels) {
 
 // A plain Conv2d that also accepts inputs of another floating dtype (bf16 inference).
 at::Tensor ApplyConv(nn::Conv2d& conv, const at::Tensor& x, int64_t padding = 0) {
+  if (!conv->is_training() && !c10::GradMode::is_enabled()) {
+    return Conv2dInference(x,
+                           conv->weight.to(x.scalar_type()),
+                           conv->bias.to(x.scalar_type()),
+                           /*stride=*/1,
+                           padding,
+                           /*relu=*/false);
+  }
   if (x.scalar_type() == conv->weight.scalar_type()) return conv(x);
   return at::conv2d(x,
                     conv->weight.to(x.scalar_type()),

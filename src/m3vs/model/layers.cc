@@ -459,6 +459,27 @@ at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const 
   return Conv3d(x, weight, bias, 1, kDepthSlabPadding);
 }
 
+at::Tensor Conv2dInference(const at::Tensor& x,
+                           const at::Tensor& weight,
+                           const at::Tensor& bias,
+                           int64_t stride,
+                           int64_t padding,
+                           bool relu) {
+  CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
+  CheckShape(weight, {kAnyDim, x.size(1), kAnyDim, kAnyDim}, "weight");
+  if (stride == 1 && padding == 1 && weight.size(2) == 3 && weight.size(3) == 3 &&
+      x.size(1) <= 32 && weight.size(0) <= 32) {
+    DirectConv3dOptions o;
+    o.padding = {0, 1, 1};
+    o.relu = relu;
+    o.max_out_channels = 32;
+    const auto x5 = x.unsqueeze(2), w5 = weight.unsqueeze(2);
+    if (DirectConv3dApplies(x5, w5, o)) return DirectConv3d(x5, w5, bias, o).squeeze(2);
+  }
+  auto y = at::conv2d(x, weight, bias, stride, padding);
+  return relu ? y.relu_() : y;
+}
+
 ConvBnReLU2dImpl::ConvBnReLU2dImpl(int64_t in_channels,
                                    int64_t out_channels,
                                    int64_t kernel,
@@ -479,8 +500,7 @@ at::Tensor ConvBnReLU2dImpl::forward(const at::Tensor& x, int64_t views) {
            "ConvBnReLU2d: the batch must hold `views` equal groups");
   if (Inference(*this)) {  // eval statistics: one pass less over every activation
     auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
-    auto y = at::conv2d(x, w, b, stride_, padding_);
-    return relu_ ? y.relu_() : y;
+    return Conv2dInference(x, w, b, stride_, padding_, relu_);
   }
   const bool same = x.scalar_type() == conv->weight.scalar_type();
   const auto y = same ? conv(x) : at::conv2d(x, Cast(conv->weight, x), {}, stride_, padding_);

@@ -70,6 +70,19 @@ bool Conv3dUsesDepthPairs(const at::Tensor& x,
 // slower for prob's 8 -> 1 channels at 640x512): this is Conv3d with padding (0, 1, 1).
 at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias);
 
+// at::conv2d(x, weight, bias, stride, padding), then ReLU if asked, without autograd. A 3x3
+// stride-1 CPU convolution with padding 1 and at most 32 input and 32 output channels runs in
+// the direct kernel on (B, C, 1, H, W) views: the feature nets' full-resolution layers, where
+// oneDNN runs 3 -> 8 at 60 GFLOP/s and the direct kernel at 280-340 (BENCHMARKS.md, "Feature
+// net in the direct kernel").
+//   x (B, Cin, H, W), weight (Cout, Cin, kH, kW), bias (Cout) or undefined -> (B, Cout, H', W')
+at::Tensor Conv2dInference(const at::Tensor& x,
+                           const at::Tensor& weight,
+                           const at::Tensor& bias,
+                           int64_t stride,
+                           int64_t padding,
+                           bool relu);
+
 // Conv2d(bias=false) -> BatchNorm2d -> ReLU (or no ReLU when relu = false).
 class ConvBnReLU2dImpl : public torch::nn::Module {
  public:
