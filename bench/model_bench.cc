@@ -13,6 +13,7 @@
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/cost_volume.h"
 #include "m3vs/model/direct_conv3d.h"
+#include "m3vs/model/direct_conv3d_grad.h"
 #include "m3vs/model/layers.h"
 #include "m3vs/model/m3vsnet.h"
 #include "m3vs/util/cpu_allocator.h"
@@ -218,6 +219,42 @@ BENCHMARK(BM_Conv2dLayer)
     ->ArgsProduct({{16}, {16}, {592}, {800}, {0, 1}})
     ->ArgsProduct({{32}, {32}, {128}, {160}, {0, 1}})
     ->ArgsProduct({{32}, {32}, {296}, {400}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+// The same 2-D layers under autograd (no bias, no ReLU: training's conv before its BatchNorm),
+// forward + backward into x (except conv0's images) and the weight: direct = 0 at::conv2d
+// (oneDNN), 1 DirectConv3dWithGrad on one-plane views.
+void BM_Conv2dLayerGrad(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t cin = state.range(0), cout = state.range(1), h = state.range(2), w = state.range(3),
+                direct = state.range(4);
+  auto x = at::rand({3, cin, h, w}).set_requires_grad(cin != 3);
+  auto weight = (at::randn({cout, cin, 3, 3}) * 0.1).set_requires_grad(true);
+  m3vs::model::DirectConv3dOptions o;
+  o.padding = {0, 1, 1};
+  o.max_out_channels = cout;
+  auto run = [&] {
+    return direct == 1
+               ? m3vs::model::DirectConv3dWithGrad(x.unsqueeze(2), weight.unsqueeze(2), {}, o)
+                     .squeeze(2)
+               : at::conv2d(x, weight, {}, 1, 1);
+  };
+  const auto upstream = at::randn_like(run().detach());
+  for (auto _ : state) {
+    weight.mutable_grad() = at::Tensor();
+    if (x.requires_grad()) x.mutable_grad() = at::Tensor();
+    run().backward(upstream);
+    benchmark::DoNotOptimize(weight.grad().data_ptr());
+  }
+  state.SetLabel(std::string(direct ? "direct " : "oneDNN ") + std::to_string(cin) + "->" +
+                 std::to_string(cout) + " 3 x " + std::to_string(h) + "x" + std::to_string(w));
+}
+BENCHMARK(BM_Conv2dLayerGrad)
+    ->ArgsProduct({{3}, {8}, {512}, {640}, {0, 1}})
+    ->ArgsProduct({{8}, {8}, {512}, {640}, {0, 1}})
+    ->ArgsProduct({{16}, {16}, {256}, {320}, {0, 1}})
+    ->ArgsProduct({{32}, {32}, {128}, {160}, {0, 1}})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

@@ -156,6 +156,44 @@ TEST(Conv2dInference, EqualsAtenOnTheFeatureNetLayers) {
   }
 }
 
+// The same layers under autograd (ConvBnReLU2d's training convolution): values and the x and
+// weight gradients against ATen in double; 8 -> 8 takes the direct kernel's autograd node,
+// 32 -> 32 and the 5x5 stride-2 layer stay with ATen.
+TEST(Conv2dTraining, ValuesAndGradientsEqualAten) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  struct Layer {
+    int64_t cin, cout, k, stride, pad;
+    const char* node;
+  };
+  const std::vector<Layer> layers = {{3, 8, 3, 1, 1, "DirectConv3dFunction"},
+                                     {8, 8, 3, 1, 1, "DirectConv3dFunction"},
+                                     {32, 32, 3, 1, 1, "Convolution"},
+                                     {8, 16, 5, 2, 2, "Convolution"}};
+  torch::AutoGradMode grad(true);
+  for (const char* kernel : kernels) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    for (const auto& l : layers) {
+      const auto x0 = at::randn({3, l.cin, 19, 36}),
+                 w0 = at::randn({l.cout, l.cin, l.k, l.k}) * 0.2;
+      auto x = x0.clone().requires_grad_(), w = w0.clone().requires_grad_();
+      auto xd = x0.to(at::kDouble).requires_grad_(), wd = w0.to(at::kDouble).requires_grad_();
+      const auto y = Conv2dTraining(x, w, l.stride, l.pad);
+      const auto expected = at::conv2d(xd, wd, {}, l.stride, l.pad);
+      const auto inner = y.grad_fn()->name().find("Squeeze") != std::string::npos
+                             ? y.grad_fn()->next_edges().at(0).function
+                             : y.grad_fn();
+      EXPECT_NE(inner->name().find(l.node), std::string::npos) << inner->name();
+      EXPECT_ALLCLOSE(y.to(at::kDouble), expected, 1e-4, 1e-4) << kernel << " " << l.cin;
+      const auto upstream = at::randn(expected.sizes(), at::kDouble);
+      (y * upstream.to(at::kFloat)).sum().backward();
+      (expected * upstream).sum().backward();
+      EXPECT_ALLCLOSE(x.grad().to(at::kDouble), xd.grad(), 1e-3, 1e-4) << kernel << " dx";
+      EXPECT_ALLCLOSE(w.grad().to(at::kDouble), wd.grad(), 1e-3, 1e-4) << kernel << " dw";
+    }
+  }
+}
+
 TEST(DirectConv3d, ReadsADepthSlabOfALargerBufferInPlace) {
   const auto kernels = HostKernels();
   if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";

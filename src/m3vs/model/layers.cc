@@ -459,6 +459,21 @@ at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const 
   return Conv3d(x, weight, bias, 1, kDepthSlabPadding);
 }
 
+at::Tensor Conv2dTraining(const at::Tensor& x,
+                          const at::Tensor& weight,
+                          int64_t stride,
+                          int64_t padding) {
+  if (c10::GradMode::is_enabled() && stride == 1 && padding == 1 && x.dim() == 4 &&
+      weight.dim() == 4 && weight.size(2) == 3 && weight.size(3) == 3 && weight.size(0) <= 16) {
+    DirectConv3dOptions o;
+    o.padding = {0, 1, 1};
+    o.max_out_channels = 16;
+    const auto x5 = x.unsqueeze(2), w5 = weight.unsqueeze(2);
+    if (DirectConv3dGradApplies(x5, w5, o)) return DirectConv3dWithGrad(x5, w5, {}, o).squeeze(2);
+  }
+  return at::conv2d(x, weight, {}, stride, padding);
+}
+
 at::Tensor Conv2dInference(const at::Tensor& x,
                            const at::Tensor& weight,
                            const at::Tensor& bias,
@@ -503,7 +518,7 @@ at::Tensor ConvBnReLU2dImpl::forward(const at::Tensor& x, int64_t views) {
     return Conv2dInference(x, w, b, stride_, padding_, relu_);
   }
   const bool same = x.scalar_type() == conv->weight.scalar_type();
-  const auto y = same ? conv(x) : at::conv2d(x, Cast(conv->weight, x), {}, stride_, padding_);
+  const auto y = Conv2dTraining(x, same ? conv->weight : Cast(conv->weight, x), stride_, padding_);
   auto normalise = [&](const at::Tensor& t) { return same ? bn(t) : BatchNormCast(t, bn); };
   at::Tensor out;
   if (views == 1 || !bn->is_training()) {

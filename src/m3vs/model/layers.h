@@ -70,6 +70,16 @@ bool Conv3dUsesDepthPairs(const at::Tensor& x,
 // slower for prob's 8 -> 1 channels at 640x512): this is Conv3d with padding (0, 1, 1).
 at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias);
 
+// at::conv2d(x, weight, {}, stride, padding), differentiable: the training path of ConvBnReLU2d
+// (no bias: a BatchNorm follows). Under autograd a 3x3 stride-1 CPU float32 convolution with
+// padding 1, at most 32 input and 16 output channels runs in DirectConv3dWithGrad on one-plane
+// views (the release net's conv1, 8 -> 8 at 640x512: forward + backward 40.5 -> 9.7 ms; its
+// 32 -> 32 layers were faster on oneDNN).
+at::Tensor Conv2dTraining(const at::Tensor& x,
+                          const at::Tensor& weight,
+                          int64_t stride,
+                          int64_t padding);
+
 // at::conv2d(x, weight, bias, stride, padding), then ReLU if asked, without autograd. A 3x3
 // stride-1 CPU convolution with padding 1 and at most 32 input and 32 output channels runs in
 // the direct kernel on (B, C, 1, H, W) views: the feature nets' full-resolution layers, where
