@@ -152,6 +152,30 @@ double ForwardReference(const Forward& f, int64_t b, int64_t o, int64_t d, int64
   return p.relu && sum < 0 ? 0.0 : sum;
 }
 
+// The outputs of f (in y's layout, got(i) the i-th) that miss ForwardReference by more than
+// tol(ref), the first three reported as failures.
+template <typename Got, typename Tol>
+int64_t Misses(const Forward& f, Got got, Tol tol, const std::string& what) {
+  const Problem& p = f.p;
+  int64_t i = 0, bad = 0;
+  for (int64_t b = 0; b < p.batch; ++b) {
+    for (int64_t o = 0; o < p.cout; ++o) {
+      for (int64_t d = 0; d < p.dout; ++d) {
+        for (int64_t h = 0; h < p.hout; ++h) {
+          for (int64_t w = 0; w < p.wout; ++w, ++i) {
+            const double ref = ForwardReference(f, b, o, d, h, w), y = got(i);
+            if (!(std::fabs(y - ref) <= tol(ref)) && bad++ < 3) {
+              ADD_FAILURE() << what << " y[" << b << "," << o << "," << d << "," << h << "," << w
+                            << "] = " << y << ", expected " << ref;
+            }
+          }
+        }
+      }
+    }
+  }
+  return bad;
+}
+
 TEST(DirectConvKernel, RowsEqualAScalarReferenceOnRandomProblems) {
   const auto isas = HostIsas();
   if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
@@ -165,23 +189,11 @@ TEST(DirectConvKernel, RowsEqualAScalarReferenceOnRandomProblems) {
       const int64_t split = p.Items() / 2;
       (isa == Isa::kAvx512 ? RunRowsAvx512 : RunRowsAvx2)(p, 0, split);
       (isa == Isa::kAvx512 ? RunRowsAvx512 : RunRowsAvx2)(p, split, p.Items());
-      int64_t i = 0, bad = 0;
-      for (int64_t b = 0; b < p.batch; ++b) {
-        for (int64_t o = 0; o < p.cout; ++o) {
-          for (int64_t d = 0; d < p.dout; ++d) {
-            for (int64_t h = 0; h < p.hout; ++h) {
-              for (int64_t w = 0; w < p.wout; ++w, ++i) {
-                const double ref = ForwardReference(*f, b, o, d, h, w);
-                if (!(std::fabs(f->y[i] - ref) <= 1e-4 * (1 + std::fabs(ref))) && bad++ < 3) {
-                  ADD_FAILURE() << Name(isa) << " trial " << trial << " y[" << b << "," << o << ","
-                                << d << "," << h << "," << w << "] = " << f->y[i] << ", expected "
-                                << ref;
-                }
-              }
-            }
-          }
-        }
-      }
+      const int64_t bad = Misses(
+          *f,
+          [&](int64_t i) { return double{f->y[i]}; },
+          [](double ref) { return 1e-4 * (1 + std::fabs(ref)); },
+          Name(isa) + " trial " + std::to_string(trial));
       ASSERT_EQ(bad, 0) << Name(isa) << " trial " << trial;
     }
   }
@@ -248,23 +260,12 @@ TEST(DirectConvKernel, Bf16RowsEqualAScalarReferenceOnRandomProblems) {
     RunRowsAvx512Bf16(p, 0, split);
     RunRowsAvx512Bf16(p, split, p.Items());
     p.x = f->x.get();  // for ForwardReference
-    int64_t i = 0, bad = 0;
-    for (int64_t b = 0; b < p.batch; ++b) {
-      for (int64_t o = 0; o < p.cout; ++o) {
-        for (int64_t d = 0; d < p.dout; ++d) {
-          for (int64_t h = 0; h < p.hout; ++h) {
-            for (int64_t w = 0; w < p.wout; ++w, ++i) {
-              const double ref = ForwardReference(*f, b, o, d, h, w), got = FromBf16(y16[i]);
-              // Half a bf16 step (at most 2^-8 relative) plus float32 sums.
-              if (!(std::fabs(got - ref) <= std::fabs(ref) / 256 + 1e-5) && bad++ < 3) {
-                ADD_FAILURE() << "trial " << trial << " y[" << b << "," << o << "," << d << "," << h
-                              << "," << w << "] = " << got << ", expected " << ref;
-              }
-            }
-          }
-        }
-      }
-    }
+    // Half a bf16 step (at most 2^-8 relative) plus float32 sums.
+    const int64_t bad = Misses(
+        *f,
+        [&](int64_t i) { return double{FromBf16(y16[i])}; },
+        [](double ref) { return std::fabs(ref) / 256 + 1e-5; },
+        "bf16 trial " + std::to_string(trial));
     ASSERT_EQ(bad, 0) << "trial " << trial;
   }
 }

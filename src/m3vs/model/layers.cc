@@ -6,6 +6,7 @@
 #include <torch/nn/functional/activation.h>
 
 #include <array>
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -99,7 +100,6 @@ bool Float32InTraining(const at::Tensor& x, int64_t in_channels, int64_t out_cha
   return c10::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == at::kBFloat16 &&
          in_channels <= 16 && out_channels <= 8 && SelectedConv3dKernel() != Conv3dKernel::kAten;
 }
-at::Tensor ToFloat(const at::Tensor& t) { return t.defined() ? t.to(at::kFloat) : t; }
 
 }  // namespace
 
@@ -237,8 +237,8 @@ at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
   const auto [w, b] = TransposedConvWeights(x, weight, bias);
   if (x.is_cuda()) return at::conv_transpose3d(x, w, b, 2, 1, 1);
   if (Float32InTraining(x, w.size(0), w.size(1))) {
-    return ConvTranspose3dStride2(x.to(at::kFloat), ToFloat(weight), ToFloat(bias))
-        .to(at::kBFloat16);
+    const auto xf = x.to(at::kFloat);
+    return ConvTranspose3dStride2(xf, Cast(weight, xf), Cast(bias, xf)).to(at::kBFloat16);
   }
   if (c10::GradMode::is_enabled()) {
     std::vector<at::Tensor> ys(8);
@@ -430,7 +430,8 @@ at::Tensor Conv3d(const at::Tensor& x,
     if (UseDirectWithGrad(stride, x, weight, o)) return DirectConv3dWithGrad(x, weight, bias, o);
   }
   if (stride == 1 && Float32InTraining(x, x.size(1), weight.size(0))) {
-    return Conv3d(x.to(at::kFloat), ToFloat(weight), ToFloat(bias), 1, padding).to(at::kBFloat16);
+    const auto xf = x.to(at::kFloat);
+    return Conv3d(xf, Cast(weight, xf), Cast(bias, xf), 1, padding).to(at::kBFloat16);
   }
   if (UseDepthPairs(x, weight, stride, padding)) return Conv3dDepthPairs(x, weight, bias, padding);
   if (UseStride2WithGrad(x, weight, bias, stride, padding)) {
@@ -459,17 +460,40 @@ at::Tensor Conv3dDepthSlab(const at::Tensor& x, const at::Tensor& weight, const 
   return Conv3d(x, weight, bias, 1, kDepthSlabPadding);
 }
 
+namespace {
+
+// The 2-D convolutions that Conv2dInference and Conv2dTraining give to the direct kernel, on
+// (B, C, 1, H, W) views: 3x3, stride 1, padding 1, at most 32 input and max_out output channels.
+// Returns the kernel's options for them, or nullopt.
+std::optional<DirectConv3dOptions> OnePlaneOptions(const at::Tensor& x,
+                                                   const at::Tensor& weight,
+                                                   int64_t stride,
+                                                   int64_t padding,
+                                                   int64_t max_out,
+                                                   bool relu) {
+  if (stride != 1 || padding != 1 || x.dim() != 4 || weight.dim() != 4 || weight.size(2) != 3 ||
+      weight.size(3) != 3 || x.size(1) > 32 || weight.size(0) > max_out) {
+    return std::nullopt;
+  }
+  DirectConv3dOptions o;
+  o.padding = {0, 1, 1};
+  o.relu = relu;
+  o.max_out_channels = max_out;
+  return o;
+}
+
+}  // namespace
+
 at::Tensor Conv2dTraining(const at::Tensor& x,
                           const at::Tensor& weight,
                           int64_t stride,
                           int64_t padding) {
-  if (c10::GradMode::is_enabled() && stride == 1 && padding == 1 && x.dim() == 4 &&
-      weight.dim() == 4 && weight.size(2) == 3 && weight.size(3) == 3 && weight.size(0) <= 16) {
-    DirectConv3dOptions o;
-    o.padding = {0, 1, 1};
-    o.max_out_channels = 16;
+  const auto o = OnePlaneOptions(x, weight, stride, padding, /*max_out=*/16, /*relu=*/false);
+  if (o && c10::GradMode::is_enabled()) {
     const auto x5 = x.unsqueeze(2), w5 = weight.unsqueeze(2);
-    if (DirectConv3dGradApplies(x5, w5, o)) return DirectConv3dWithGrad(x5, w5, {}, o).squeeze(2);
+    if (DirectConv3dGradApplies(x5, w5, *o)) {
+      return DirectConv3dWithGrad(x5, w5, {}, *o).squeeze(2);
+    }
   }
   return at::conv2d(x, weight, {}, stride, padding);
 }
@@ -482,14 +506,9 @@ at::Tensor Conv2dInference(const at::Tensor& x,
                            bool relu) {
   CheckShape(x, {kAnyDim, kAnyDim, kAnyDim, kAnyDim}, "x");
   CheckShape(weight, {kAnyDim, x.size(1), kAnyDim, kAnyDim}, "weight");
-  if (stride == 1 && padding == 1 && weight.size(2) == 3 && weight.size(3) == 3 &&
-      x.size(1) <= 32 && weight.size(0) <= 32) {
-    DirectConv3dOptions o;
-    o.padding = {0, 1, 1};
-    o.relu = relu;
-    o.max_out_channels = 32;
+  if (const auto o = OnePlaneOptions(x, weight, stride, padding, /*max_out=*/32, relu)) {
     const auto x5 = x.unsqueeze(2), w5 = weight.unsqueeze(2);
-    if (DirectConv3dApplies(x5, w5, o)) return DirectConv3d(x5, w5, bias, o).squeeze(2);
+    if (DirectConv3dApplies(x5, w5, *o)) return DirectConv3d(x5, w5, bias, *o).squeeze(2);
   }
   auto y = at::conv2d(x, weight, bias, stride, padding);
   return relu ? y.relu_() : y;
