@@ -181,6 +181,80 @@ BENCHMARK(BM_Conv3dLayerBf16)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// A transposed convolution of the U-Net's decoder in inference, added after ReLU into its skip
+// sum (ConvTranspose3dStride2ReluAdd). path 0: as the U-Net runs it, each W-parity pair in one
+// pass of the direct kernel straight into the sum (DirectConv3dParityPair); 1: the 8 parities
+// through the direct kernel, then StoreParityPair adding each pair (conv11 before the pairs);
+// 2: M3VS_CONV3D=aten, every parity through oneDNN (conv9 and conv7 before the pairs). range:
+// Cin, Cout, D, H, W of the input, bf16, path. GFLOP/s of the real multiply-adds.
+void BM_ConvTransposeLayer(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t cin = state.range(0), cout = state.range(1), d = state.range(2), h = state.range(3),
+                w = state.range(4), path = state.range(6);
+  const auto type = state.range(5) != 0 ? at::kBFloat16 : at::kFloat;
+  if (type == at::kBFloat16 && !m3vs::model::DirectConv3dTakesBf16()) {
+    state.SkipWithError("no AVX512-BF16 direct kernel on this CPU");
+    return;
+  }
+  if (path == 2) setenv("M3VS_CONV3D", "aten", 1);
+  torch::InferenceMode guard;
+  auto x = at::rand({1, cin, d, h, w}).to(type);
+  auto weight = (at::randn({cin, cout, 3, 3, 3}) * 0.1).to(type), bias = at::randn({cout});
+  auto sum = at::rand({1, cout, 2 * d, 2 * h, 2 * w}).to(type);
+  // path 1: the parities' correlation kernels, (a, p, q) at 4a + 2p + q.
+  std::vector<at::Tensor> kernels;
+  const auto taps = weight.transpose(0, 1).reshape({cout, cin, 27});
+  for (int n = 0; n < 8; ++n) {
+    std::vector<int64_t> index;
+    const std::vector<int64_t> axis[2] = {{1}, {2, 0}};
+    for (int64_t i : axis[n >> 2]) {
+      for (int64_t j : axis[(n >> 1) & 1]) {
+        for (int64_t k : axis[n & 1]) index.push_back(i * 9 + j * 3 + k);
+      }
+    }
+    kernels.push_back(taps.index_select(2, at::tensor(index))
+                          .view({cout, cin, n >> 2 ? 2 : 1, (n >> 1) & 1 ? 2 : 1, n & 1 ? 2 : 1}));
+  }
+  m3vs::model::DirectConv3dOptions o;
+  o.padding = {0, 0, 0};
+  o.out_size = {d, h, w};
+  o.relu = true;
+  o.max_out_channels = cout;
+  const auto b = bias.to(type);
+  for (auto _ : state) {
+    if (path == 1) {
+      for (int n = 0; n < 8; n += 2) {
+        m3vs::model::StoreParityPair(sum,
+                                     n >> 2,
+                                     (n >> 1) & 1,
+                                     m3vs::model::DirectConv3d(x, kernels[n], b, o),
+                                     m3vs::model::DirectConv3d(x, kernels[n + 1], b, o),
+                                     /*add=*/true);
+      }
+    } else {
+      m3vs::model::ConvTranspose3dStride2ReluAdd(x, weight, bias, sum);
+    }
+    benchmark::DoNotOptimize(sum.data_ptr());
+  }
+  unsetenv("M3VS_CONV3D");
+  const double flops = 2.0 * 27 * cin * cout * double(d) * h * w;
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  const char* names[] = {"pairs", "parities+store", "aten"};
+  state.SetLabel(std::string(names[path]) + (type == at::kBFloat16 ? " bf16 " : " fp32 ") +
+                 std::to_string(cin) + "->" + std::to_string(cout) + " " + std::to_string(d) + "x" +
+                 std::to_string(h) + "x" + std::to_string(w));
+}
+// conv11, conv9 and conv7 at 640x512 (D = 192), then conv11 and conv9 at DTU size.
+BENCHMARK(BM_ConvTransposeLayer)
+    ->ArgsProduct({{16}, {8}, {96}, {64}, {80}, {0, 1}, {0, 1, 2}})
+    ->ArgsProduct({{32}, {16}, {48}, {32}, {40}, {0, 1}, {0, 1, 2}})
+    ->ArgsProduct({{64}, {32}, {24}, {16}, {20}, {0, 1}, {0, 1, 2}})
+    ->ArgsProduct({{16}, {8}, {96}, {148}, {200}, {0, 1}, {0, 1}})
+    ->ArgsProduct({{32}, {16}, {48}, {74}, {100}, {0, 1}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
 // A 3x3 stride-1 2-D convolution of the feature net (inference, BatchNorm folded, ReLU) on V = 3
 // views: direct = 0 through at::conv2d (oneDNN), 1 through the direct kernel on (B, C, 1, H, W)
 // views (one plane). range: Cin, Cout, H, W.

@@ -155,24 +155,27 @@ bool DirectConv3dApplies(const at::Tensor& x,
   return true;
 }
 
-at::Tensor DirectConv3d(const at::Tensor& x,
-                        const at::Tensor& weight,
-                        const at::Tensor& bias,
-                        const DirectConv3dOptions& options) {
-  options.Check();
-  CheckArg(DirectConv3dApplies(x, weight, options),
-           "DirectConv3d: not applicable to x " + std::to_string(x.dim()) + "-D, " +
-               options.ToString() +
-               " (CPU float32 x (B, Cin, D, H, W) with contiguous rows, or bf16 with even Cin "
-               "where DirectConv3dTakesBf16, "
-               "weight (Cout <= " +
-               std::to_string(options.max_out_channels) +
-               ", Cin, k <= 3, ...), padding <= 2, no autograd, a SIMD kernel selected)");
-  const int64_t cout = weight.size(0), cin = weight.size(1);
-  CheckArg(!bias.defined() || (bias.dim() == 1 && bias.size(0) == cout),
-           "DirectConv3d: bias must be (Cout)");
-  const bool bf16 = x.scalar_type() == at::kBFloat16;
+namespace {
+
+// A DirectConv3d call's Problem and the tensors it points into (weights packed per block). The
+// output (y or y16) is the caller's to set.
+struct Prepared {
   direct_conv::Problem p;
+  std::vector<int64_t> oc0, offset;
+  std::vector<int> size;
+  at::Tensor weights, bias;
+  int64_t out[3] = {0, 0, 0};
+};
+
+// Fills `prep` for a call that DirectConv3dApplies to (the caller has checked).
+void Prepare(const at::Tensor& x,
+             const at::Tensor& weight,
+             const at::Tensor& bias,
+             const DirectConv3dOptions& options,
+             Prepared& prep) {
+  const int64_t cout = weight.size(0), cin = weight.size(1);
+  const bool bf16 = x.scalar_type() == at::kBFloat16;
+  auto& p = prep.p;
   if (bf16) {
     p.x16 = reinterpret_cast<const uint16_t*>(x.data_ptr<at::BFloat16>());
   } else {
@@ -193,12 +196,10 @@ at::Tensor DirectConv3d(const at::Tensor& x,
   p.pd = static_cast<int>(options.padding[0]);
   p.ph = static_cast<int>(options.padding[1]);
   p.pw = static_cast<int>(options.padding[2]);
-  int64_t out[3];
+  int64_t* out = prep.out;
   for (int axis = 0; axis < 3; ++axis) out[axis] = DirectConv3dOutSize(x, weight, options, axis);
   // Output-channel blocks of 8, then 4, 2, 1; each block's weights as [ic][i][j][k][o] (bf16:
   // per input-channel pair, PackBf16Pairs).
-  std::vector<int64_t> oc0, offset;
-  std::vector<int> size;
   std::vector<at::Tensor> packed;
   int64_t at_channel = 0, at_offset = 0;
   const auto w = weight.contiguous();
@@ -207,29 +208,26 @@ at::Tensor DirectConv3d(const at::Tensor& x,
       auto part =
           bf16 ? PackBf16Pairs(w, at_channel, block)
                : w.narrow(0, at_channel, block).permute({1, 2, 3, 4, 0}).contiguous().view(-1);
-      oc0.push_back(at_channel);
-      size.push_back(block);
-      offset.push_back(at_offset);
+      prep.oc0.push_back(at_channel);
+      prep.size.push_back(block);
+      prep.offset.push_back(at_offset);
       at_offset += part.numel();
       at_channel += block;
       packed.push_back(std::move(part));
     }
   }
-  const auto weights = at::cat(packed);
-  const auto bias_f = bias.defined() ? bias.to(at::kFloat).contiguous() : at::Tensor();
-  auto y = at::empty({p.batch, cout, out[0], out[1], out[2]}, x.options());
-  p.nblocks = static_cast<int>(oc0.size());
-  p.block_oc0 = oc0.data();
-  p.block_size = size.data();
-  p.block_offset = offset.data();
+  prep.weights = at::cat(packed);
+  prep.bias = bias.defined() ? bias.to(at::kFloat).contiguous() : at::Tensor();
+  p.nblocks = static_cast<int>(prep.oc0.size());
+  p.block_oc0 = prep.oc0.data();
+  p.block_size = prep.size.data();
+  p.block_offset = prep.offset.data();
   if (bf16) {
-    p.weight_pairs = reinterpret_cast<const uint32_t*>(weights.data_ptr<int32_t>());
-    p.y16 = reinterpret_cast<uint16_t*>(y.data_ptr<at::BFloat16>());
+    p.weight_pairs = reinterpret_cast<const uint32_t*>(prep.weights.data_ptr<int32_t>());
   } else {
-    p.weights = weights.data_ptr<float>();
-    p.y = y.data_ptr<float>();
+    p.weights = prep.weights.data_ptr<float>();
   }
-  p.bias = bias_f.defined() ? bias_f.data_ptr<float>() : nullptr;
+  p.bias = prep.bias.defined() ? prep.bias.data_ptr<float>() : nullptr;
   p.relu = options.relu;
   p.cout = cout;
   p.dout = out[0];
@@ -256,13 +254,95 @@ at::Tensor DirectConv3d(const at::Tensor& x,
     p.tile_h = 16;
     p.prefetch_stride = 0;
   }
+}
+
+void RunPrepared(const direct_conv::Problem& p) {
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
-  const auto run = bf16 ? direct_conv::RunRowsAvx512Bf16
+  const auto run = p.x16 != nullptr ? direct_conv::RunRowsAvx512Bf16
                    : SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::RunRowsAvx512
                                                                      : direct_conv::RunRowsAvx2;
   at::parallel_for(0, p.Items(), 1, [&](int64_t begin, int64_t end) { run(p, begin, end); });
+#else
+  (void)p;
 #endif
+}
+
+}  // namespace
+
+at::Tensor DirectConv3d(const at::Tensor& x,
+                        const at::Tensor& weight,
+                        const at::Tensor& bias,
+                        const DirectConv3dOptions& options) {
+  options.Check();
+  CheckArg(DirectConv3dApplies(x, weight, options),
+           "DirectConv3d: not applicable to x " + std::to_string(x.dim()) + "-D, " +
+               options.ToString() +
+               " (CPU float32 x (B, Cin, D, H, W) with contiguous rows, or bf16 with even Cin "
+               "where DirectConv3dTakesBf16, "
+               "weight (Cout <= " +
+               std::to_string(options.max_out_channels) +
+               ", Cin, k <= 3, ...), padding <= 2, no autograd, a SIMD kernel selected)");
+  CheckArg(!bias.defined() || (bias.dim() == 1 && bias.size(0) == weight.size(0)),
+           "DirectConv3d: bias must be (Cout)");
+  Prepared prep;
+  Prepare(x, weight, bias, options, prep);
+  auto y =
+      at::empty({x.size(0), weight.size(0), prep.out[0], prep.out[1], prep.out[2]}, x.options());
+  if (x.scalar_type() == at::kBFloat16) {
+    prep.p.y16 = reinterpret_cast<uint16_t*>(y.data_ptr<at::BFloat16>());
+  } else {
+    prep.p.y = y.data_ptr<float>();
+  }
+  RunPrepared(prep.p);
   return y;
+}
+
+bool DirectConv3dParityPair(const at::Tensor& x,
+                            const at::Tensor& k0,
+                            const at::Tensor& k1,
+                            const at::Tensor& bias,
+                            bool relu,
+                            const at::Tensor& dst,
+                            int64_t a,
+                            int64_t p,
+                            bool add) {
+  if (!x.defined() || !k0.defined() || !k1.defined() || !dst.defined() || x.dim() != 5 ||
+      k0.dim() != 5 || k1.dim() != 5 || dst.dim() != 5 || k0.size(4) != 1 || k1.size(4) != 2 ||
+      k0.sizes().slice(0, 4) != k1.sizes().slice(0, 4) || a < 0 || a > 1 || p < 0 || p > 1) {
+    return false;
+  }
+  const int64_t c = k1.size(0);
+  if (bias.defined() && (bias.dim() != 1 || bias.size(0) != c)) return false;
+  if (!dst.device().is_cpu() || dst.scalar_type() != x.scalar_type() || !dst.is_contiguous() ||
+      dst.size(0) != x.size(0) || dst.size(1) != c) {
+    return false;
+  }
+  for (int axis = 0; axis < 3; ++axis) {
+    if (dst.size(2 + axis) != 2 * x.size(2 + axis)) return false;
+  }
+  DirectConv3dOptions o;
+  o.padding = {0, 0, 0};
+  o.out_size = {x.size(2), x.size(3), x.size(4)};
+  o.relu = relu;
+  o.max_out_channels = 2 * c;
+  // (2C, Cin, ka, kp, 2): channel 2c + q is parity q, parity 0's kernel with a zero second tap.
+  const auto combined = at::stack({at::constant_pad_nd(k0.to(k1.scalar_type()), {0, 1}), k1}, 1)
+                            .reshape({2 * c, k1.size(1), k1.size(2), k1.size(3), 2});
+  if (!DirectConv3dApplies(x, combined, o)) return false;
+  const auto pair_bias = bias.defined() ? bias.view({c, 1}).expand({c, 2}).reshape({2 * c}) : bias;
+  Prepared prep;
+  Prepare(x, combined, pair_bias, o, prep);
+  prep.p.pairs = true;
+  prep.p.dst_add = add;
+  prep.p.pa = static_cast<int>(a);
+  prep.p.pp = static_cast<int>(p);
+  if (x.scalar_type() == at::kBFloat16) {
+    prep.p.y16 = reinterpret_cast<uint16_t*>(dst.data_ptr<at::BFloat16>());
+  } else {
+    prep.p.y = dst.data_ptr<float>();
+  }
+  RunPrepared(prep.p);
+  return true;
 }
 
 at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,

@@ -98,4 +98,24 @@ bool StoreParityPair(const at::Tensor& dst,
                      const at::Tensor& y1,
                      bool add);
 
+// The same two W-parities computed in one pass over x and stored (or added) straight into dst,
+// without y0 and y1 (DirectConv3d twice and StoreParityPair wrote and read them back: conv11 of
+// the 640x512 U-Net moved 0.75 GB that way). y_q = ReLU (if relu) of bias + the correlation of
+// x with kq, zeros past x's end:
+//   x (B, Cin, D, H, W) as DirectConv3d's; k0 (C, Cin, ka, kp, 1) reads x[w] and k1 (C, Cin,
+//   ka, kp, 2) reads x[w] and x[w + 1] along W, both x[d .. d + ka) and x[h .. h + kp); bias (C)
+//   or undefined; dst (B, C, 2D, 2H, 2W) contiguous, x's dtype, not overlapping x.
+// The values equal DirectConv3d's y0, y1 followed by StoreParityPair, bit for bit (a bf16 y is
+// rounded before the add). Returns false, touching nothing, where DirectConv3dApplies would be
+// false for x and the (2C, Cin, ka, kp, 2) kernel of both, or dst does not fit.
+bool DirectConv3dParityPair(const at::Tensor& x,
+                            const at::Tensor& k0,
+                            const at::Tensor& k1,
+                            const at::Tensor& bias,
+                            bool relu,
+                            const at::Tensor& dst,
+                            int64_t a,
+                            int64_t p,
+                            bool add);
+
 }  // namespace m3vs::model

@@ -54,6 +54,14 @@ struct Problem {
   const uint16_t* x16 = nullptr;
   const uint32_t* weight_pairs = nullptr;
   uint16_t* y16 = nullptr;
+
+  // Parity pairs (DirectConv3dParityPair): output channel 2c + q is W-parity q of channel c of
+  // a stride-2 transposed convolution's parity (pa, pp, q); kw = 2, pw = 0, and channel 2c's
+  // second W tap is never multiplied (its weight is zero). The store interleaves each pair
+  // along W and writes (adds, with dst_add) row (2d + pa, 2h + pp) of y (y16), which is then
+  // (B, Cout / 2, 2 Dout, 2 Hout, 2 Wout); ReLU comes before the add. Blocks are 8, 4 or 2.
+  bool pairs = false, dst_add = false;
+  int pa = 0, pp = 0;
 };
 
 // Computes work items [begin, end) of p. One function per ISA; call only where the CPU has it.

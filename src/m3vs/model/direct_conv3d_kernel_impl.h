@@ -44,6 +44,15 @@ struct Isa {
   static M3VS_DC_INLINE V Load(const float* p) { return _mm512_loadu_ps(p); }
   static M3VS_DC_INLINE V MaskLoad(const float* p, M m) { return _mm512_maskz_loadu_ps(m, p); }
   static M3VS_DC_INLINE V Fma(V a, V b, V c) { return _mm512_fmadd_ps(a, b, c); }
+  static M3VS_DC_INLINE V Add(V a, V b) { return _mm512_add_ps(a, b); }
+  // lo:hi = a[0], b[0], a[1], b[1], ... (the W-parity pair's interleave).
+  static M3VS_DC_INLINE void Interleave(V a, V b, V& lo, V& hi) {
+    const __m512i l = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
+    const __m512i h =
+        _mm512_setr_epi32(8, 24, 9, 25, 10, 26, 11, 27, 12, 28, 13, 29, 14, 30, 15, 31);
+    lo = _mm512_permutex2var_ps(a, l, b);
+    hi = _mm512_permutex2var_ps(a, h, b);
+  }
   static M3VS_DC_INLINE V Relu(V a) { return _mm512_max_ps(a, Zero()); }
   static M3VS_DC_INLINE void Store(float* p, V a) { _mm512_storeu_ps(p, a); }
   static M3VS_DC_INLINE void MaskStore(float* p, M m, V a) { _mm512_mask_storeu_ps(p, m, a); }
@@ -78,6 +87,12 @@ struct Isa {
   static M3VS_DC_INLINE V Load(const float* p) { return _mm256_loadu_ps(p); }
   static M3VS_DC_INLINE V MaskLoad(const float* p, M m) { return _mm256_maskload_ps(p, m); }
   static M3VS_DC_INLINE V Fma(V a, V b, V c) { return _mm256_fmadd_ps(a, b, c); }
+  static M3VS_DC_INLINE V Add(V a, V b) { return _mm256_add_ps(a, b); }
+  static M3VS_DC_INLINE void Interleave(V a, V b, V& lo, V& hi) {
+    const __m256 l = _mm256_unpacklo_ps(a, b), h = _mm256_unpackhi_ps(a, b);
+    lo = _mm256_permute2f128_ps(l, h, 0x20);
+    hi = _mm256_permute2f128_ps(l, h, 0x31);
+  }
   static M3VS_DC_INLINE V Relu(V a) { return _mm256_max_ps(a, Zero()); }
   static M3VS_DC_INLINE void Store(float* p, V a) { _mm256_storeu_ps(p, a); }
   static M3VS_DC_INLINE void MaskStore(float* p, M m, V a) { _mm256_maskstore_ps(p, m, a); }
@@ -137,6 +152,27 @@ struct Src {
   static M3VS_DC_INLINE void MaskStore(T* p, typename Isa::M m, typename Isa::V a) {
     Isa::MaskStore(p, m, a);
   }
+  // Outputs r0[l] at dst[2 l] and r1[l] at dst[2 l + 1] for l < n (or added to them).
+  static M3VS_DC_INLINE void StorePair(T* dst, V r0, V r1, int64_t n, bool add) {
+    V lo, hi;
+    Isa::Interleave(r0, r1, lo, hi);
+    if (n >= kL) {
+      if (add) {
+        lo = Isa::Add(lo, Isa::Load(dst));
+        hi = Isa::Add(hi, Isa::Load(dst + kL));
+      }
+      Isa::Store(dst, lo);
+      Isa::Store(dst + kL, hi);
+      return;
+    }
+    const typename Isa::M m0 = Isa::Mask(0, 2 * n), m1 = Isa::Mask(0, 2 * n - kL);
+    if (add) {
+      lo = Isa::Add(lo, Isa::MaskLoad(dst, m0));
+      hi = Isa::Add(hi, Isa::MaskLoad(dst + kL, m1));
+    }
+    Isa::MaskStore(dst, m0, lo);
+    Isa::MaskStore(dst + kL, m1, hi);
+  }
 };
 
 #if defined(M3VS_DIRECT_CONV_BF16)
@@ -184,6 +220,22 @@ struct Src<true> {
   static M3VS_DC_INLINE void MaskStore(T* p, __mmask16 m, __m512 a) {
     _mm256_mask_storeu_epi16(p, m, Round(a));
   }
+  static M3VS_DC_INLINE __m512 Widen(__m256i bits) {
+    return _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(bits), 16));
+  }
+  // As Src<false>'s: each parity rounded to bf16 first (as DirectConv3d's y), an add in float32
+  // rounded once (as ATen's bf16 add).
+  static M3VS_DC_INLINE void StorePair(T* dst, __m512 r0, __m512 r1, int64_t n, bool add) {
+    __m512 lo, hi;
+    Isa::Interleave(Widen(Round(r0)), Widen(Round(r1)), lo, hi);
+    const __mmask16 m0 = Isa::Mask(0, 2 * n), m1 = Isa::Mask(0, 2 * n - kL);
+    if (add) {
+      lo = _mm512_add_ps(lo, Widen(_mm256_maskz_loadu_epi16(m0, dst)));
+      hi = _mm512_add_ps(hi, Widen(_mm256_maskz_loadu_epi16(m1, dst + kL)));
+    }
+    _mm256_mask_storeu_epi16(dst, m0, Round(lo));
+    _mm256_mask_storeu_epi16(dst + kL, m1, Round(hi));
+  }
 };
 #endif
 
@@ -193,8 +245,10 @@ struct Src<true> {
 // 0); yc: y's channel stride. kMasked: some lane of the run reads outside the input row or
 // writes past wout. kShifted (Problem::TapsK3): the three taps along W read one set of WV + 2
 // vectors, loaded at multiples of the lanes from w0 - kL, and shifted by one lane either way in
-// registers (AlignRight), instead of two thirds of the loads straddling cache lines.
-template <int OCB, int WV, bool kMasked, bool kShifted, bool kBf16>
+// registers (AlignRight), instead of two thirds of the loads straddling cache lines. kPairs
+// (Problem::pairs): channels 2c + q are a W-parity pair, stored interleaved (yc: y's channel
+// stride there, in dst channels).
+template <int OCB, int WV, bool kMasked, bool kShifted, bool kBf16, bool kPairs>
 M3VS_DC_INLINE void Run(const Problem& p,
                         const typename Src<kBf16>::T* x,
                         const typename Src<kBf16>::W* w,
@@ -231,6 +285,13 @@ M3VS_DC_INLINE void Run(const Problem& p,
         const int64_t in_end = p.win - s;
         mask[k][v] = Isa::Mask(-s, in_end < out_end ? in_end : out_end);
       }
+    }
+  }
+  if constexpr (kPairs) {  // the dst lines that the store reads (or owns) at the end
+    M3VS_DC_UNROLL
+    for (int c = 0; c < OCB / 2; ++c) {
+      M3VS_DC_UNROLL
+      for (int v = 0; v < 2 * WV; ++v) __builtin_prefetch(y + c * yc + 2 * w0 + v * kL, 1, 3);
     }
   }
   const int taps = p.kd * p.kh * p.kw;
@@ -292,6 +353,27 @@ M3VS_DC_INLINE void Run(const Problem& p,
           }
           continue;
         }
+        if constexpr (kPairs) {  // taps w (every channel) and w + 1 (parity 1's only)
+          M3VS_DC_UNROLL
+          for (int k = 0; k < 2; ++k) {
+            In in[WV];
+            M3VS_DC_UNROLL
+            for (int v = 0; v < WV; ++v) {
+              if constexpr (kMasked) {
+                in[v] = S::MaskLoad(row + k + v * kL, xc_next, mask[k][v]);
+              } else {
+                in[v] = S::Load(row + k + v * kL, xc_next);
+              }
+            }
+            M3VS_DC_UNROLL
+            for (int o = k; o < OCB; o += 1 + k) {
+              const In wb = S::Broadcast(wt[k * OCB + o]);
+              M3VS_DC_UNROLL
+              for (int v = 0; v < WV; ++v) acc[o][v] = S::Mac(in[v], wb, acc[o][v]);
+            }
+          }
+          continue;
+        }
         for (int k = 0; k < p.kw; ++k) {
           // Lane 0 of vector 0 of tap k; masked lanes never load.
           const typename S::T* tap = row + k - p.pw;
@@ -314,6 +396,19 @@ M3VS_DC_INLINE void Run(const Problem& p,
       }
     }
   }
+  if constexpr (kPairs) {
+    M3VS_DC_UNROLL
+    for (int c = 0; c < OCB / 2; ++c) {
+      M3VS_DC_UNROLL
+      for (int v = 0; v < WV; ++v) {
+        const typename Isa::V r0 = p.relu ? Isa::Relu(acc[2 * c][v]) : acc[2 * c][v];
+        const typename Isa::V r1 = p.relu ? Isa::Relu(acc[2 * c + 1][v]) : acc[2 * c + 1][v];
+        const int64_t n = kMasked ? p.wout - w0 - v * kL : kL;
+        S::StorePair(y + c * yc + 2 * (w0 + v * kL), r0, r1, n, p.dst_add);
+      }
+    }
+    return;
+  }
   M3VS_DC_UNROLL
   for (int o = 0; o < OCB; ++o) {
     M3VS_DC_UNROLL
@@ -329,7 +424,7 @@ M3VS_DC_INLINE void Run(const Problem& p,
   }
 }
 
-template <int OCB, int WV, bool kBf16>
+template <int OCB, int WV, bool kBf16, bool kPairs>
 M3VS_DC_INLINE void RunAny(const Problem& p,
                            const typename Src<kBf16>::T* x,
                            const typename Src<kBf16>::W* w,
@@ -339,27 +434,29 @@ M3VS_DC_INLINE void RunAny(const Problem& p,
                            int64_t d,
                            int64_t h,
                            int64_t w0) {
-  if (Isa::kAlign && p.TapsK3()) {  // whole vectors from w0 - kL to w0 + (WV + 1) kL
-    if (w0 - kL >= 0 && w0 + (WV + 1) * kL <= p.win && w0 + WV * kL <= p.wout) {
-      Run<OCB, WV, false, true, kBf16>(p, x, w, bias, y, yc, d, h, w0);
-    } else {
-      Run<OCB, WV, true, true, kBf16>(p, x, w, bias, y, yc, d, h, w0);
+  if constexpr (!kPairs) {
+    if (Isa::kAlign && p.TapsK3()) {  // whole vectors from w0 - kL to w0 + (WV + 1) kL
+      if (w0 - kL >= 0 && w0 + (WV + 1) * kL <= p.win && w0 + WV * kL <= p.wout) {
+        Run<OCB, WV, false, true, kBf16, false>(p, x, w, bias, y, yc, d, h, w0);
+      } else {
+        Run<OCB, WV, true, true, kBf16, false>(p, x, w, bias, y, yc, d, h, w0);
+      }
+      return;
     }
-    return;
   }
   // Unmasked only when every lane reads inside the row and writes below wout.
   const bool inside =
       w0 - p.pw >= 0 && w0 + WV * kL - 1 + (p.kw - 1) - p.pw < p.win && w0 + WV * kL <= p.wout;
   if (inside) {
-    Run<OCB, WV, false, false, kBf16>(p, x, w, bias, y, yc, d, h, w0);
+    Run<OCB, WV, false, false, kBf16, kPairs>(p, x, w, bias, y, yc, d, h, w0);
   } else {
-    Run<OCB, WV, true, false, kBf16>(p, x, w, bias, y, yc, d, h, w0);
+    Run<OCB, WV, true, false, kBf16, kPairs>(p, x, w, bias, y, yc, d, h, w0);
   }
 }
 
 // Outputs [w_begin, w_end) of row (b, d, h) of block n (w_begin a multiple of the lanes): runs of
 // Runs(OCB) vectors, then single vectors.
-template <int OCB, bool kBf16>
+template <int OCB, bool kBf16, bool kPairs>
 void Row(const Problem& p, int n, int64_t b, int64_t d, int64_t h, int64_t w_begin, int64_t w_end) {
   using S = Src<kBf16>;
   constexpr int kRun = Isa::Runs(OCB);
@@ -367,22 +464,28 @@ void Row(const Problem& p, int n, int64_t b, int64_t d, int64_t h, int64_t w_beg
   const typename S::W* w = S::Weights(p) + p.block_offset[n];
   const int64_t oc0 = p.block_oc0[n];
   const float* bias = p.bias ? p.bias + oc0 : nullptr;
-  const int64_t yc = p.dout * p.hout * p.wout;
+  int64_t yc = p.dout * p.hout * p.wout;
   typename S::T* y = S::Y(p) + b * p.cout * yc + oc0 * yc + (d * p.hout + h) * p.wout;
+  if constexpr (kPairs) {  // dst channel oc0 / 2, row (2d + pa, 2h + pp)
+    yc = 8 * p.dout * p.hout * p.wout;
+    y = S::Y(p) + (b * (p.cout / 2) + oc0 / 2) * yc +
+        ((2 * d + p.pa) * 2 * p.hout + 2 * h + p.pp) * 2 * p.wout;
+  }
   const int64_t vectors = (w_end + kL - 1) / kL;
   int64_t v = w_begin / kL;
   for (; v + kRun <= vectors; v += kRun) {
-    RunAny<OCB, kRun, kBf16>(p, x, w, bias, y, yc, d, h, v * kL);
+    RunAny<OCB, kRun, kBf16, kPairs>(p, x, w, bias, y, yc, d, h, v * kL);
   }
   if constexpr (kRun > 3) {  // the rest in pairs: prob (8 -> 1) 50 -> 75 GFLOP/s at 640x512
-    for (; v + 2 <= vectors; v += 2) RunAny<OCB, 2, kBf16>(p, x, w, bias, y, yc, d, h, v * kL);
+    for (; v + 2 <= vectors; v += 2)
+      RunAny<OCB, 2, kBf16, kPairs>(p, x, w, bias, y, yc, d, h, v * kL);
   }
-  for (; v < vectors; ++v) RunAny<OCB, 1, kBf16>(p, x, w, bias, y, yc, d, h, v * kL);
+  for (; v < vectors; ++v) RunAny<OCB, 1, kBf16, kPairs>(p, x, w, bias, y, yc, d, h, v * kL);
 }
 
 // Work items [begin, end) (Problem::Items): one tile of one plane each, every block.
-template <bool kBf16>
-void RunRows(const Problem& p, int64_t begin, int64_t end) {
+template <bool kBf16, bool kPairs>
+void RunRowsOf(const Problem& p, int64_t begin, int64_t end) {
   const int64_t tiles_w = p.TilesW(), tiles_h = p.TilesH();
   for (int64_t r = begin; r < end; ++r) {
     const int64_t d = r % p.dout, th = (r / p.dout) % tiles_h;
@@ -393,20 +496,29 @@ void RunRows(const Problem& p, int64_t begin, int64_t end) {
       for (int n = 0; n < p.nblocks; ++n) {
         switch (p.block_size[n]) {
           case 8:
-            Row<8, kBf16>(p, n, b, d, h, w0, w1);
+            Row<8, kBf16, kPairs>(p, n, b, d, h, w0, w1);
             break;
           case 4:
-            Row<4, kBf16>(p, n, b, d, h, w0, w1);
+            Row<4, kBf16, kPairs>(p, n, b, d, h, w0, w1);
             break;
           case 2:
-            Row<2, kBf16>(p, n, b, d, h, w0, w1);
+            Row<2, kBf16, kPairs>(p, n, b, d, h, w0, w1);
             break;
-          default:
-            Row<1, kBf16>(p, n, b, d, h, w0, w1);
+          default:  // a parity pair's blocks are even
+            if constexpr (!kPairs) Row<1, kBf16, false>(p, n, b, d, h, w0, w1);
             break;
         }
       }
     }
+  }
+}
+
+template <bool kBf16>
+void RunRows(const Problem& p, int64_t begin, int64_t end) {
+  if (p.pairs) {
+    RunRowsOf<kBf16, true>(p, begin, end);
+  } else {
+    RunRowsOf<kBf16, false>(p, begin, end);
   }
 }
 

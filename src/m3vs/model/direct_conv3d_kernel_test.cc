@@ -62,19 +62,28 @@ struct Forward {
   std::vector<int> size;
   std::vector<float> w;  // (Cout, Cin, kd, kh, kw) for the reference
   int64_t x_len = 0, y_len = 0;
+  std::vector<float> y_before;  // pairs: dst as it was before the call
 };
 
-std::unique_ptr<Forward> RandomForward(std::mt19937& rng, bool even_cin = false) {
+// pairs: a parity-pair problem (Problem::pairs), Cout even, kw = 2 with channel 2c's second W
+// tap zero, y the exact-size dst (B, Cout / 2, 2 Dout, 2 Hout, 2 Wout) of random values.
+std::unique_ptr<Forward> RandomForward(std::mt19937& rng,
+                                       bool even_cin = false,
+                                       bool pairs = false) {
   auto f = std::make_unique<Forward>();
   Problem& p = f->p;
   p.batch = Pick(rng, 1, 2);
   p.cin = even_cin ? 2 * Pick(rng, 1, 3) : Pick(rng, 1, 6);
-  p.cout = Pick(rng, 1, 19);
+  p.cout = pairs ? 2 * Pick(rng, 1, 10) : Pick(rng, 1, 19);
   p.din = Pick(rng, 1, 4);
   p.hin = Pick(rng, 1, 5);
   p.win = Pick(rng, 1, 120);
   PickTapsAndPadding(rng, p);
-  if (Pick(rng, 0, 1) == 1) p.kw = 3, p.pw = 1;  // the three-tap path (TapsK3) half the time
+  if (pairs) {
+    p.kw = 2, p.pw = 0;
+  } else if (Pick(rng, 0, 1) == 1) {
+    p.kw = 3, p.pw = 1;  // the three-tap path (TapsK3) half the time
+  }
   p.dout = std::max<int64_t>(1, p.din + 2 * p.pd - p.kd + 1) + Pick(rng, 0, 1);
   p.hout = std::max<int64_t>(1, p.hin + 2 * p.ph - p.kh + 1) + Pick(rng, 0, 1);
   p.wout = std::max<int64_t>(1, p.win + 2 * p.pw - p.kw + 1) + Pick(rng, 0, 2);
@@ -98,6 +107,11 @@ std::unique_ptr<Forward> RandomForward(std::mt19937& rng, bool even_cin = false)
   const int64_t taps = int64_t{p.kd} * p.kh * p.kw;
   auto w = Buffer(p.cout * p.cin * taps, rng);
   f->w.assign(w.get(), w.get() + p.cout * p.cin * taps);
+  if (pairs) {  // parity 0 reads one tap along W
+    for (int64_t o = 0; o < p.cout; o += 2) {
+      for (int64_t t = 1; t < p.cin * taps; t += 2) f->w[o * p.cin * taps + t] = 0;
+    }
+  }
   // Blocks of 8, 4, 2, 1 output channels, each packed [ic][i][j][k][o].
   f->weights.reset(new float[p.cout * p.cin * taps]);
   int64_t at = 0, packed = 0;
@@ -129,6 +143,15 @@ std::unique_ptr<Forward> RandomForward(std::mt19937& rng, bool even_cin = false)
   p.x = f->x.get();
   f->y_len = p.batch * p.cout * p.dout * p.hout * p.wout;
   f->y.reset(new float[f->y_len]);
+  if (pairs) {
+    f->y_len *= 4;
+    f->y = Buffer(f->y_len, rng);
+    f->y_before.assign(f->y.get(), f->y.get() + f->y_len);
+    p.pairs = true;
+    p.dst_add = Pick(rng, 0, 1) == 1;
+    p.pa = Pick(rng, 0, 1);
+    p.pp = Pick(rng, 0, 1);
+  }
   p.y = f->y.get();
   return f;
 }
@@ -199,6 +222,67 @@ TEST(DirectConvKernel, RowsEqualAScalarReferenceOnRandomProblems) {
   }
 }
 
+// A parity-pair problem's dst: element (b, c, 2d + pa, 2h + pp, 2w + q) is y[b, 2c + q, d, h, w]
+// (ForwardReference; plus the value before the call with dst_add), every other element is
+// untouched. Returns the misses (dst element i got(i), tol(ref, expected)), the first three
+// reported as failures.
+template <typename Got, typename Tol>
+int64_t PairMisses(const Forward& f, Got got, Tol tol, const std::string& what) {
+  const Problem& p = f.p;
+  std::vector<char> written(f.y_len, 0);
+  int64_t bad = 0;
+  for (int64_t b = 0; b < p.batch; ++b) {
+    for (int64_t o = 0; o < p.cout; ++o) {
+      for (int64_t d = 0; d < p.dout; ++d) {
+        for (int64_t h = 0; h < p.hout; ++h) {
+          for (int64_t w = 0; w < p.wout; ++w) {
+            const int64_t i =
+                (((b * (p.cout / 2) + o / 2) * 2 * p.dout + 2 * d + p.pa) * 2 * p.hout + 2 * h +
+                 p.pp) *
+                    2 * p.wout +
+                2 * w + o % 2;
+            written[i] = 1;
+            const double ref = ForwardReference(f, b, o, d, h, w);
+            const double expected = ref + (p.dst_add ? f.y_before[i] : 0.0), y = got(i);
+            if (!(std::fabs(y - expected) <= tol(ref, expected)) && bad++ < 3) {
+              ADD_FAILURE() << what << " y[" << b << "," << o << "," << d << "," << h << "," << w
+                            << "] = " << y << ", expected " << expected;
+            }
+          }
+        }
+      }
+    }
+  }
+  for (int64_t i = 0; i < f.y_len; ++i) {
+    if (!written[i] && !(got(i) == f.y_before[i]) && bad++ < 3) {
+      ADD_FAILURE() << what << " dst element " << i << " changed outside the parity pair";
+    }
+  }
+  return bad;
+}
+
+TEST(DirectConvKernel, ParityPairsEqualAScalarReferenceOnRandomProblems) {
+  const auto isas = HostIsas();
+  if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
+  std::mt19937 rng(26);
+  for (int trial = 0; trial < 120; ++trial) {
+    auto f = RandomForward(rng, /*even_cin=*/false, /*pairs=*/true);
+    const Problem& p = f->p;
+    for (Isa isa : isas) {
+      std::copy(f->y_before.begin(), f->y_before.end(), f->y.get());
+      const int64_t split = p.Items() / 2;
+      (isa == Isa::kAvx512 ? RunRowsAvx512 : RunRowsAvx2)(p, 0, split);
+      (isa == Isa::kAvx512 ? RunRowsAvx512 : RunRowsAvx2)(p, split, p.Items());
+      const int64_t bad = PairMisses(
+          *f,
+          [&](int64_t i) { return double{f->y[i]}; },
+          [](double, double expected) { return 1e-4 * (1 + std::fabs(expected)); },
+          Name(isa) + " trial " + std::to_string(trial));
+      ASSERT_EQ(bad, 0) << Name(isa) << " trial " << trial << " add " << p.dst_add;
+    }
+  }
+}
+
 // bf16 bits of f, rounded to nearest even (finite f), and back.
 uint16_t ToBf16(float f) {
   uint32_t u = 0;
@@ -218,55 +302,88 @@ bool HostHasBf16() {
          __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bf16");
 }
 
+// f as a bf16 problem: the inputs rounded to bf16 (so that the reference multiplies the same
+// values), as bits in exact-size buffers; the packed weights [ic][t][o] as pairs [c][t][o] of
+// channels 2c, 2c + 1; y16 of y's size (pairs: dst's values before the call, rounded).
+struct Bf16Problem {
+  std::unique_ptr<uint16_t[]> x16, y16;
+  std::unique_ptr<uint32_t[]> pairs;
+  std::vector<int64_t> pair_offset;
+};
+
+std::unique_ptr<Bf16Problem> ToBf16Problem(Forward& f) {
+  Problem& p = f.p;
+  auto b = std::make_unique<Bf16Problem>();
+  b->x16.reset(new uint16_t[f.x_len]);
+  for (int64_t i = 0; i < f.x_len; ++i) {
+    b->x16[i] = ToBf16(f.x[i]);
+    f.x[i] = FromBf16(b->x16[i]);
+  }
+  for (float& v : f.w) v = FromBf16(ToBf16(v));
+  const int64_t taps = int64_t{p.kd} * p.kh * p.kw, n = p.cout * p.cin * taps;
+  b->pairs.reset(new uint32_t[n / 2]);
+  for (int nb = 0; nb < p.nblocks; ++nb) {
+    const int ocb = p.block_size[nb];
+    const float* w = f.weights.get() + p.block_offset[nb];
+    uint32_t* out = b->pairs.get() + p.block_offset[nb] / 2;
+    for (int64_t c = 0; c < p.cin / 2; ++c) {
+      for (int64_t t = 0; t < taps * ocb; ++t) {
+        const uint32_t even = ToBf16(w[(2 * c) * taps * ocb + t]);
+        const uint32_t odd = ToBf16(w[(2 * c + 1) * taps * ocb + t]);
+        out[c * taps * ocb + t] = even | odd << 16;
+      }
+    }
+  }
+  b->pair_offset = f.offset;  // in pairs
+  for (int64_t& v : b->pair_offset) v /= 2;
+  p.block_offset = b->pair_offset.data();
+  b->y16.reset(new uint16_t[f.y_len]);
+  for (float& v : f.y_before) v = FromBf16(ToBf16(v));
+  for (size_t i = 0; i < f.y_before.size(); ++i) b->y16[i] = ToBf16(f.y_before[i]);
+  p.x = nullptr;
+  p.weights = nullptr;
+  p.y = nullptr;
+  p.x16 = b->x16.get();
+  p.weight_pairs = b->pairs.get();
+  p.y16 = b->y16.get();
+  const int64_t split = p.Items() / 2;
+  RunRowsAvx512Bf16(p, 0, split);
+  RunRowsAvx512Bf16(p, split, p.Items());
+  p.x = f.x.get();  // for ForwardReference
+  return b;
+}
+
 TEST(DirectConvKernel, Bf16RowsEqualAScalarReferenceOnRandomProblems) {
   if (!HostHasBf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
   std::mt19937 rng(16);
   for (int trial = 0; trial < 120; ++trial) {
     auto f = RandomForward(rng, /*even_cin=*/true);
-    Problem& p = f->p;
-    // The inputs rounded to bf16 (so that the reference multiplies the same values), as bits in
-    // exact-size buffers; the packed weights [ic][t][o] as pairs [c][t][o] of channels 2c, 2c + 1.
-    std::unique_ptr<uint16_t[]> x16(new uint16_t[f->x_len]);
-    for (int64_t i = 0; i < f->x_len; ++i) {
-      x16[i] = ToBf16(f->x[i]);
-      f->x[i] = FromBf16(x16[i]);
-    }
-    for (float& v : f->w) v = FromBf16(ToBf16(v));
-    const int64_t taps = int64_t{p.kd} * p.kh * p.kw, n = p.cout * p.cin * taps;
-    std::unique_ptr<uint32_t[]> pairs(new uint32_t[n / 2]);
-    for (int nb = 0; nb < p.nblocks; ++nb) {
-      const int ocb = p.block_size[nb];
-      const float* w = f->weights.get() + p.block_offset[nb];
-      uint32_t* out = pairs.get() + p.block_offset[nb] / 2;
-      for (int64_t c = 0; c < p.cin / 2; ++c) {
-        for (int64_t t = 0; t < taps * ocb; ++t) {
-          const uint32_t even = ToBf16(w[(2 * c) * taps * ocb + t]);
-          const uint32_t odd = ToBf16(w[(2 * c + 1) * taps * ocb + t]);
-          out[c * taps * ocb + t] = even | odd << 16;
-        }
-      }
-    }
-    std::vector<int64_t> pair_offset(f->offset);  // in pairs
-    for (int64_t& v : pair_offset) v /= 2;
-    p.block_offset = pair_offset.data();
-    std::unique_ptr<uint16_t[]> y16(new uint16_t[f->y_len]);
-    p.x = nullptr;
-    p.weights = nullptr;
-    p.y = nullptr;
-    p.x16 = x16.get();
-    p.weight_pairs = pairs.get();
-    p.y16 = y16.get();
-    const int64_t split = p.Items() / 2;
-    RunRowsAvx512Bf16(p, 0, split);
-    RunRowsAvx512Bf16(p, split, p.Items());
-    p.x = f->x.get();  // for ForwardReference
+    const auto b = ToBf16Problem(*f);
     // Half a bf16 step (at most 2^-8 relative) plus float32 sums.
     const int64_t bad = Misses(
         *f,
-        [&](int64_t i) { return double{FromBf16(y16[i])}; },
+        [&](int64_t i) { return double{FromBf16(b->y16[i])}; },
         [](double ref) { return std::fabs(ref) / 256 + 1e-5; },
         "bf16 trial " + std::to_string(trial));
     ASSERT_EQ(bad, 0) << "trial " << trial;
+  }
+}
+
+TEST(DirectConvKernel, Bf16ParityPairsEqualAScalarReferenceOnRandomProblems) {
+  if (!HostHasBf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  std::mt19937 rng(27);
+  for (int trial = 0; trial < 120; ++trial) {
+    auto f = RandomForward(rng, /*even_cin=*/true, /*pairs=*/true);
+    const auto b = ToBf16Problem(*f);
+    // y rounded, then (with an add) the sum rounded: half a step of each.
+    const int64_t bad = PairMisses(
+        *f,
+        [&](int64_t i) { return double{FromBf16(b->y16[i])}; },
+        [](double ref, double expected) {
+          return (std::fabs(ref) + std::fabs(expected)) / 256 + 1e-5;
+        },
+        "bf16 trial " + std::to_string(trial));
+    ASSERT_EQ(bad, 0) << "trial " << trial << " add " << f->p.dst_add;
   }
 }
 

@@ -4,6 +4,7 @@
 #include <torch/csrc/autograd/grad_mode.h>
 
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "m3vs/model/cost_regularization.h"
@@ -578,6 +579,116 @@ TEST(StoreParityPair, Bf16StoresAndAddsBitForBitLikeTheStridedViews) {
   ScopedEnv off("M3VS_CPU_BF16", "0");
   auto y = at::ones({1, 1, 2, 2, 2}, at::kBFloat16);
   EXPECT_FALSE(StoreParityPair(at::zeros({1, 1, 4, 4, 4}, at::kBFloat16), 0, 0, y, y, false));
+}
+
+// DirectConv3dParityPair: bit for bit DirectConv3d's two parities followed by StoreParityPair,
+// on every kernel this CPU runs and in bf16 where it has AVX512-BF16: widths of whole vectors
+// and masked tails, channel counts whose pairs fill blocks of 8 + 4 + 2, B = 2, with and
+// without the add and the ReLU.
+TEST(DirectConv3dParityPair, EqualsTwoParitiesAndTheirStoreBitForBit) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  torch::NoGradGuard no_grad;
+  std::vector<std::pair<const char*, at::ScalarType>> runs;
+  for (const char* kernel : kernels) runs.emplace_back(kernel, at::kFloat);
+  if (DirectConv3dTakesBf16()) runs.emplace_back("avx512", at::kBFloat16);
+  int checked = 0;
+  for (const auto& [kernel, type] : runs) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    for (int64_t w : {5, 16, 21, 40}) {
+      for (int64_t c : {1, 3, 7}) {  // pairs of 2, 6 (4 + 2), 14 (8 + 4 + 2) channels
+        const bool add = (w + c) % 2 == 0, relu = c != 3;
+        const int64_t b = 2, cin = 6, d = 3, h = 4;
+        auto x = at::randn({b, cin, d, h, w}).to(type);
+        auto bias = at::randn({c}).to(type);
+        for (int64_t a = 0; a < 2; ++a) {
+          for (int64_t p = 0; p < 2; ++p) {
+            auto k0 = at::randn({c, cin, a + 1, p + 1, 1}).to(type);
+            auto k1 = at::randn({c, cin, a + 1, p + 1, 2}).to(type);
+            DirectConv3dOptions o;
+            o.padding = {0, 0, 0};
+            o.out_size = {d, h, w};
+            o.relu = relu;
+            auto expected = at::randn({b, c, 2 * d, 2 * h, 2 * w}).to(type);
+            auto dst = expected.clone();
+            ASSERT_TRUE(StoreParityPair(
+                expected, a, p, DirectConv3d(x, k0, bias, o), DirectConv3d(x, k1, bias, o), add));
+            ASSERT_TRUE(DirectConv3dParityPair(x, k0, k1, bias, relu, dst, a, p, add));
+            EXPECT_TRUE(at::equal(dst, expected))
+                << kernel << " " << type << " w " << w << " c " << c << " a " << a << " p " << p;
+            ++checked;
+          }
+        }
+      }
+    }
+  }
+  EXPECT_GE(checked, 48);
+}
+
+TEST(DirectConv3dParityPair, DeclinesWhatItDoesNotComputeAndTouchesNothing) {
+  if (HostKernels().empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  torch::NoGradGuard no_grad;
+  const auto x = at::randn({1, 4, 2, 3, 5});
+  const auto k0 = at::randn({2, 4, 1, 1, 1}), k1 = at::randn({2, 4, 1, 1, 2});
+  auto dst = at::zeros({1, 2, 4, 6, 10});
+  EXPECT_FALSE(DirectConv3dParityPair(x, k1, k1, {}, false, dst, 0, 0, false));  // k0 kW 2
+  EXPECT_FALSE(DirectConv3dParityPair(x, k0, k0, {}, false, dst, 0, 0, false));  // k1 kW 1
+  EXPECT_FALSE(DirectConv3dParityPair(x, k0, k1, at::ones({3}), false, dst, 0, 0, false));
+  EXPECT_FALSE(DirectConv3dParityPair(x, k0, k1, {}, false, dst, 2, 0, false));  // a
+  auto wrong = at::zeros({1, 2, 4, 6, 11});
+  EXPECT_FALSE(DirectConv3dParityPair(x, k0, k1, {}, false, wrong, 0, 0, false));
+  auto strided = at::zeros({1, 2, 4, 6, 20}).narrow(4, 0, 10);
+  EXPECT_FALSE(DirectConv3dParityPair(x, k0, k1, {}, false, strided, 0, 0, false));
+  auto as_double = at::zeros({1, 2, 4, 6, 10}, at::kDouble);
+  EXPECT_FALSE(DirectConv3dParityPair(x.to(at::kDouble),
+                                      k0.to(at::kDouble),
+                                      k1.to(at::kDouble),
+                                      {},
+                                      false,
+                                      as_double,
+                                      0,
+                                      0,
+                                      false));
+  {
+    ScopedEnv env("M3VS_CONV3D", "aten");
+    EXPECT_FALSE(DirectConv3dParityPair(x, k0, k1, {}, false, dst, 0, 0, false));
+  }
+  {
+    c10::AutoGradMode grad(true);
+    EXPECT_FALSE(DirectConv3dParityPair(x, k0, k1, {}, false, dst, 0, 0, false));
+  }
+  EXPECT_EQ(dst.abs().sum().item<double>(), 0.0);
+  EXPECT_EQ(wrong.abs().sum().item<double>(), 0.0);
+  ASSERT_TRUE(DirectConv3dParityPair(x, k0, k1, {}, false, dst, 0, 0, false));
+  EXPECT_GT(dst.abs().sum().item<double>(), 0.0);
+}
+
+// The U-Net's three transposed convolutions in inference, where every parity pair runs in the
+// kernel straight into its output (or skip sum), against ATen's conv_transpose3d in double.
+TEST(DirectConv3dParityPair, TransposedConvolutionsEqualAtenInDouble) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  torch::NoGradGuard no_grad;
+  struct Shape {
+    int64_t cin, cout, d, h, w;
+  };
+  // conv7, conv9, conv11 at small sizes; W = 3 and 10: masked tails.
+  const std::vector<Shape> shapes = {{64, 32, 2, 2, 3}, {32, 16, 3, 4, 10}, {16, 8, 4, 4, 16}};
+  for (const char* kernel : kernels) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    for (const auto& s : shapes) {
+      auto x = at::randn({1, s.cin, s.d, s.h, s.w});
+      auto w = at::randn({s.cin, s.cout, 3, 3, 3}) * 0.1, b = at::randn({s.cout});
+      const auto y =
+          at::conv_transpose3d(x.to(at::kDouble), w.to(at::kDouble), b.to(at::kDouble), 2, 1, 1);
+      EXPECT_ALLCLOSE(ConvTranspose3dStride2(x, w, b).to(at::kDouble), y, 1e-4, 1e-4)
+          << kernel << " Cin " << s.cin;
+      auto skip = at::randn({1, s.cout, 2 * s.d, 2 * s.h, 2 * s.w});
+      const auto expected = skip.to(at::kDouble) + y.relu();
+      ConvTranspose3dStride2ReluAdd(x, w, b, skip);
+      EXPECT_ALLCLOSE(skip.to(at::kDouble), expected, 1e-4, 1e-4) << kernel << " Cin " << s.cin;
+    }
+  }
 }
 
 }  // namespace

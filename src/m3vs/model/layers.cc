@@ -109,6 +109,60 @@ bool Inference(const torch::nn::Module& module) {
 
 namespace {
 
+// Taps of the (Cout, Cin, 3, 3, 3) correlation kernel read by parity 0 ({1}) and parity 1
+// ({2, 0}) along each axis.
+const std::vector<int64_t> kAxisTaps[2] = {{1}, {2, 0}};
+
+// Parity (a, p, q)'s correlation kernel (Cout, Cin, ka, kp, kq) from the transposed weight's
+// taps, kernel (Cout, Cin, 27): one gather per parity (and one backward node under autograd)
+// instead of one per axis.
+at::Tensor ParityKernel(const at::Tensor& kernel, int64_t a, int64_t p, int64_t q) {
+  std::vector<int64_t> index;
+  for (int64_t ka : kAxisTaps[a]) {
+    for (int64_t kp : kAxisTaps[p]) {
+      for (int64_t kq : kAxisTaps[q]) index.push_back(ka * 9 + kp * 3 + kq);
+    }
+  }
+  const auto opts = at::TensorOptions().dtype(at::kLong).device(kernel.device());
+  return kernel.index_select(2, at::tensor(index, opts))
+      .view({kernel.size(0),
+             kernel.size(1),
+             static_cast<int64_t>(kAxisTaps[a].size()),
+             static_cast<int64_t>(kAxisTaps[p].size()),
+             static_cast<int64_t>(kAxisTaps[q].size())});
+}
+
+// (Cout, Cin, 27) taps of the transposed weight w (Cin, Cout, 3, 3, 3) as a correlation kernel.
+at::Tensor CorrelationTaps(const at::Tensor& w) {
+  return w.transpose(0, 1).reshape({w.size(1), w.size(0), 27});
+}
+
+// Inference: the 8 parities as 4 W-parity pairs, each computed in one pass of the direct kernel
+// straight into dst (B, Cout, 2D, 2H, 2W) (or added to it, after ReLU when `relu`), with no
+// parity tensors in between: conv11 at 640x512 27 -> 18 ms (fp32), 19 -> 11 ms (bf16), and
+// conv9 and conv7, which oneDNN ran at 90-190 GFLOP/s, faster too (BENCHMARKS.md "Parity
+// pairs"). False, with nothing written, where DirectConv3dParityPair does not apply.
+bool ParityPairsInto(const at::Tensor& x,
+                     const at::Tensor& w,
+                     const at::Tensor& b,
+                     bool relu,
+                     const at::Tensor& dst,
+                     bool add) {
+  if (c10::GradMode::is_enabled() || !x.device().is_cpu()) return false;
+  const auto kernel = CorrelationTaps(w);
+  for (int64_t a = 0; a < 2; ++a) {
+    for (int64_t p = 0; p < 2; ++p) {
+      const bool done = DirectConv3dParityPair(
+          x, ParityKernel(kernel, a, p, 0), ParityKernel(kernel, a, p, 1), b, relu, dst, a, p, add);
+      if (done) continue;
+      // Every pair has the first one's dtypes and sizes but ka, kp.
+      if (a != 0 || p != 0) throw Error("ParityPairsInto: a later parity pair was refused");
+      return false;
+    }
+  }
+  return true;
+}
+
 // Runs the 8 parity convolutions of ConvTranspose3dStride2 and hands each result, y
 // (B, Cout, D, H, W), to emit(a, p, q, y): y holds outputs 2m + (a, p, q) along (D, H, W),
 // after ReLU when `relu`.
@@ -116,12 +170,7 @@ template <typename Emit>
 void ForEachParity(
     const at::Tensor& x, const at::Tensor& w, const at::Tensor& b, bool relu, Emit emit) {
   const int64_t size[3] = {x.size(2), x.size(3), x.size(4)};
-  // Taps of the (Cout, Cin, 3, 3, 3) correlation kernel read by parity 0 ({1}) and parity 1
-  // ({2, 0}) along each axis, as indices into its 27 taps: one gather per parity (and one
-  // backward node under autograd) instead of one per axis.
-  const std::vector<int64_t> axis_taps[2] = {{1}, {2, 0}};
-  const auto kernel = w.transpose(0, 1).reshape({w.size(1), w.size(0), 27});
-  const auto opts = at::TensorOptions().dtype(at::kLong).device(x.device());
+  const auto kernel = CorrelationTaps(w);
   // x[m + 1] = 0 past the end. Every parity reads this one contiguous tensor: along an axis of
   // one tap it computes one plane, row or column too many, which is dropped; a narrowed input
   // would be copied by every convolution instead.
@@ -129,18 +178,7 @@ void ForEachParity(
   for (int64_t a = 0; a < 2; ++a) {
     for (int64_t p = 0; p < 2; ++p) {
       for (int64_t q = 0; q < 2; ++q) {
-        std::vector<int64_t> index;
-        for (int64_t ka : axis_taps[a]) {
-          for (int64_t kp : axis_taps[p]) {
-            for (int64_t kq : axis_taps[q]) index.push_back(ka * 9 + kp * 3 + kq);
-          }
-        }
-        const auto k = kernel.index_select(2, at::tensor(index, opts))
-                           .view({w.size(1),
-                                  w.size(0),
-                                  static_cast<int64_t>(axis_taps[a].size()),
-                                  static_cast<int64_t>(axis_taps[p].size()),
-                                  static_cast<int64_t>(axis_taps[q].size())});
+        const auto k = ParityKernel(kernel, a, p, q);
         // Few output channels: the direct kernel reads x in place, zeros past its end.
         auto direct = DirectOptions(kNoPadding, relu);
         direct.out_size = {size[0], size[1], size[2]};
@@ -249,6 +287,7 @@ at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
   }
   auto out =
       at::empty({x.size(0), w.size(1), 2 * x.size(2), 2 * x.size(3), 2 * x.size(4)}, x.options());
+  if (ParityPairsInto(x, w, b, /*relu=*/false, out, /*add=*/false)) return out;
   at::Tensor even;  // parity (a, p, 0), stored with (a, p, 1)
   ForEachParity(x, w, b, /*relu=*/false, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
     if (q == 0) {
@@ -272,6 +311,7 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
     sum.add_(at::conv_transpose3d(x, w, b, 2, 1, 1).relu_());
     return;
   }
+  if (ParityPairsInto(x, w, b, /*relu=*/true, sum, /*add=*/true)) return;
   at::Tensor even;  // parity (a, p, 0), added with (a, p, 1)
   ForEachParity(x, w, b, /*relu=*/true, [&](int64_t a, int64_t p, int64_t q, const at::Tensor& y) {
     if (q == 0) {
