@@ -412,11 +412,11 @@ bool RunBackwardFixed(
     const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad) {
   if (!FixedApplies(p)) return false;
   FixedScratch scratch(p);
-  for (int64_t row = begin; row < end; ++row) {
+  for (int64_t i = begin; i < end; ++i) {
     if (p.c == 32) {
-      BackwardRowC32(p, row, grad_out, scratch, grad);
+      BackwardRowC32(p, p.DepthFastRow(i), grad_out, scratch, grad);
     } else {
-      BackwardRowC16(p, row, grad_out, scratch, grad);
+      BackwardRowC16(p, p.DepthFastRow(i), grad_out, scratch, grad);
     }
   }
   return true;

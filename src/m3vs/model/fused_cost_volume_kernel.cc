@@ -280,8 +280,9 @@ void RunForwardAs(const at::Tensor& features,
   });
 }
 
-// The rows are split into `chunks` contiguous ranges, each with its own zeroed gradient buffer
-// (race-free, and a fixed summation order whatever the scheduling), summed at the end.
+// The rows, in DepthFastRow order, are split into `chunks` contiguous ranges, each with its own
+// zeroed gradient buffer (race-free, and a fixed summation order whatever the scheduling),
+// summed at the end.
 template <typename T>
 at::Tensor RunBackwardAs(const at::Tensor& features,
                          const at::Tensor& hom,
@@ -305,7 +306,9 @@ at::Tensor RunBackwardAs(const at::Tensor& features,
         if (BackwardFixed(p, go, row_begin, row_end, grad)) continue;
       }
       if (!scratch) scratch.emplace(p);
-      for (int64_t row = row_begin; row < row_end; ++row) BackwardRow(p, row, go, *scratch, grad);
+      for (int64_t i = row_begin; i < row_end; ++i) {
+        BackwardRow(p, p.DepthFastRow(i), go, *scratch, grad);
+      }
     }
   });
   auto grad = chunks == 1 ? bufs.select(0, 0) : bufs.sum(0);

@@ -52,6 +52,14 @@ struct Problem {
   int64_t Plane() const { return hs * ws * c; }
   int64_t Sink() const { return b * v * Plane(); }
   int64_t Rows() const { return b * d * h; }
+  // The backward's item i -> output row (b, d, y) = (b * d + d) * h + y, depth fastest: the
+  // samples of consecutive depths at one reference row fall near one another in the sources, so
+  // the gradient lines they scatter into stay in cache (BM_CostVolumeKernel D = 48, fwd + bwd:
+  // 37 -> 30 ms with y fastest before).
+  int64_t DepthFastRow(int64_t i) const {
+    const int64_t per_batch = d * h, rest = i % per_batch;
+    return (i / per_batch * d + rest % d) * h + rest / d;
+  }
 };
 
 M3VS_ALWAYS_INLINE float Widen(float x) { return x; }
@@ -202,9 +210,9 @@ constexpr int64_t kFixedRowChunk = 64;
 // pixel indices beyond int32, or a compiler without vector extensions).
 bool ForwardFixed(const Problem<float>& p, float* out);
 bool ForwardFixed(const Problem<float, c10::BFloat16>& p, c10::BFloat16* out);
-// The fixed-channel backward of output rows [begin, end) of the contiguous upstream gradient
-// grad_out, added into grad (B, V, Hf, Wf, C) + sink as BackwardRow does; false (nothing done)
-// where it does not apply.
+// The fixed-channel backward of items [begin, end) (output rows p.DepthFastRow(i)) of the
+// contiguous upstream gradient grad_out, added into grad (B, V, Hf, Wf, C) + sink as BackwardRow
+// does; false (nothing done) where it does not apply.
 bool BackwardFixed(
     const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad);
 
