@@ -396,11 +396,11 @@ bool RunFixed(const Problem<float, S>& p, S* out) {
   if (!FixedApplies(p)) return false;
   at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
     FixedScratch scratch(p);
-    for (int64_t row = begin; row < end; ++row) {
+    for (int64_t i = begin; i < end; ++i) {
       if (p.c == 32) {
-        ForwardRowC32(p, row, scratch, out);
+        ForwardRowC32(p, p.DepthFastRow(i), scratch, out);
       } else {
-        ForwardRowC16(p, row, scratch, out);
+        ForwardRowC16(p, p.DepthFastRow(i), scratch, out);
       }
     }
     FenceStreams(p.stream);

@@ -255,7 +255,7 @@ Problem<T, S> MakeProblem(const at::Tensor& feat_cl,
 }
 
 // T: compute type; S: stored feature type and OutT: output element type (both T, or both
-// c10::BFloat16 with T = float). Parallel over output rows.
+// c10::BFloat16 with T = float). Parallel over output rows, in DepthFastRow order.
 // feat: ChannelsLast(features) in S.
 template <typename T, typename S, typename OutT>
 void RunForwardAs(const at::Tensor& features,
@@ -275,7 +275,7 @@ void RunForwardAs(const at::Tensor& features,
   }
   at::parallel_for(0, p.Rows(), 1, [&](int64_t begin, int64_t end) {
     RowScratch<T> scratch(p);
-    for (int64_t row = begin; row < end; ++row) ForwardRow(p, row, scratch, o);
+    for (int64_t i = begin; i < end; ++i) ForwardRow(p, p.DepthFastRow(i), scratch, o);
     FenceStreams(p.stream);
   });
 }

@@ -52,10 +52,12 @@ struct Problem {
   int64_t Plane() const { return hs * ws * c; }
   int64_t Sink() const { return b * v * Plane(); }
   int64_t Rows() const { return b * d * h; }
-  // The backward's item i -> output row (b, d, y) = (b * d + d) * h + y, depth fastest: the
-  // samples of consecutive depths at one reference row fall near one another in the sources, so
-  // the gradient lines they scatter into stay in cache (BM_CostVolumeKernel D = 48, fwd + bwd:
-  // 37 -> 30 ms with y fastest before).
+  // Item i -> output row (b, d, y) = (b * d + d) * h + y, depth fastest, in which both kernels
+  // visit the rows: the samples of consecutive depths at one reference row fall near one another
+  // in the sources, so the feature lines they gather (and the gradient lines the backward
+  // scatters into) stay in cache. With y fastest before: BM_CostVolumeKernel D = 48 fwd + bwd
+  // 37 -> 29 ms; the 640x512 inference's cost volume (16-plane slabs) 34-36 -> 28-29 ms (fp32),
+  // 24-27 -> 21-22 ms (bf16).
   int64_t DepthFastRow(int64_t i) const {
     const int64_t per_batch = d * h, rest = i % per_batch;
     return (i / per_batch * d + rest % d) * h + rest / d;
