@@ -419,42 +419,59 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
   return partial.sum(0).to(at::kFloat).view(probe.sizes());
 }
 
+namespace {
+
+// Whether full (B, C, 2D, 2H, 2W) and the parities y0, y1 (B, C, D, H, W) suit the row kernels:
+// float32 CPU tensors (or bf16 where DirectConv3dTakesBf16), all contiguous, a SIMD kernel
+// selected, a and p in {0, 1}.
+bool ParityPairFits(
+    const at::Tensor& full, int64_t a, int64_t p, const at::Tensor& y0, const at::Tensor& y1) {
+  if (SelectedConv3dKernel() == Conv3dKernel::kAten || !full.defined() || !y0.defined() ||
+      !y1.defined() || full.dim() != 5 || y0.dim() != 5 || y0.sizes() != y1.sizes()) {
+    return false;
+  }
+  const auto type = full.scalar_type();
+  if (type != at::kFloat && !(type == at::kBFloat16 && DirectConv3dTakesBf16())) return false;
+  for (const auto* t : {&full, &y0, &y1}) {
+    if (!t->device().is_cpu() || t->scalar_type() != type || !t->is_contiguous()) return false;
+  }
+  for (int axis = 0; axis < 5; ++axis) {
+    if (full.size(axis) != (axis < 2 ? 1 : 2) * y0.size(axis)) return false;
+  }
+  return a >= 0 && a <= 1 && p >= 0 && p <= 1;
+}
+
+// Calls row(r, at) for every row r of the parities (B, C, D, H, W), in parallel, with `at` the
+// element offset of its row (2d + a, 2h + p) in the full tensor.
+template <typename Row>
+void ForEachParityRow(const at::Tensor& y0, int64_t a, int64_t p, Row row) {
+  const int64_t depth = y0.size(2), height = y0.size(3), width = y0.size(4);
+  const int64_t rows = y0.size(0) * y0.size(1) * depth * height;
+  at::parallel_for(0, rows, 64, [&](int64_t begin, int64_t end) {
+    for (int64_t r = begin; r < end; ++r) {
+      const int64_t h = r % height, d = (r / height) % depth, bc = r / (height * depth);
+      row(r, ((bc * 2 * depth + 2 * d + a) * 2 * height + 2 * h + p) * 2 * width);
+    }
+  });
+}
+
+}  // namespace
+
 bool StoreParityPair(const at::Tensor& dst,
                      int64_t a,
                      int64_t p,
                      const at::Tensor& y0,
                      const at::Tensor& y1,
                      bool add) {
-  if (SelectedConv3dKernel() == Conv3dKernel::kAten || !dst.defined() || !y0.defined() ||
-      !y1.defined() || dst.dim() != 5 || y0.dim() != 5 || y0.sizes() != y1.sizes()) {
-    return false;
-  }
-  const auto type = dst.scalar_type();
-  if (type != at::kFloat && !(type == at::kBFloat16 && DirectConv3dTakesBf16())) return false;
-  for (const auto* t : {&dst, &y0, &y1}) {
-    if (!t->device().is_cpu() || t->scalar_type() != type || !t->is_contiguous()) return false;
-  }
-  for (int axis = 0; axis < 5; ++axis) {
-    if (dst.size(axis) != (axis < 2 ? 1 : 2) * y0.size(axis)) return false;
-  }
-  if (a < 0 || a > 1 || p < 0 || p > 1) return false;
+  if (!ParityPairFits(dst, a, p, y0, y1)) return false;
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
-  const int64_t depth = y0.size(2), height = y0.size(3), width = y0.size(4);
-  const int64_t rows = y0.size(0) * y0.size(1) * depth * height;
-  // Rows r of y0 and y1 -> row (2d + a, 2h + p) of dst, in elements of either dtype.
-  auto out_row = [&](int64_t r) {
-    const int64_t h = r % height, d = (r / height) % depth, bc = r / (height * depth);
-    return ((bc * 2 * depth + 2 * d + a) * 2 * height + 2 * h + p) * 2 * width;
-  };
-  if (type == at::kBFloat16) {
+  const int64_t width = y0.size(4);
+  if (dst.scalar_type() == at::kBFloat16) {
     auto* out = reinterpret_cast<uint16_t*>(dst.data_ptr<at::BFloat16>());
     const auto* even = reinterpret_cast<const uint16_t*>(y0.data_ptr<at::BFloat16>());
     const auto* odd = reinterpret_cast<const uint16_t*>(y1.data_ptr<at::BFloat16>());
-    at::parallel_for(0, rows, 64, [&](int64_t begin, int64_t end) {
-      for (int64_t r = begin; r < end; ++r) {
-        direct_conv::InterleaveRowAvx512Bf16(
-            out + out_row(r), even + r * width, odd + r * width, width, add);
-      }
+    ForEachParityRow(y0, a, p, [&](int64_t r, int64_t at) {
+      direct_conv::InterleaveRowAvx512Bf16(out + at, even + r * width, odd + r * width, width, add);
     });
     return true;
   }
@@ -463,10 +480,36 @@ bool StoreParityPair(const at::Tensor& dst,
                        : direct_conv::InterleaveRowAvx2;
   float* out = dst.data_ptr<float>();
   const float *even = y0.data_ptr<float>(), *odd = y1.data_ptr<float>();
-  at::parallel_for(0, rows, 64, [&](int64_t begin, int64_t end) {
-    for (int64_t r = begin; r < end; ++r) {
-      run(out + out_row(r), even + r * width, odd + r * width, width, add);
-    }
+  ForEachParityRow(y0, a, p, [&](int64_t r, int64_t at) {
+    run(out + at, even + r * width, odd + r * width, width, add);
+  });
+  return true;
+#else
+  return false;
+#endif
+}
+
+bool LoadParityPair(
+    const at::Tensor& src, int64_t a, int64_t p, const at::Tensor& y0, const at::Tensor& y1) {
+  if (!ParityPairFits(src, a, p, y0, y1)) return false;
+#if defined(M3VS_HAVE_DIRECT_CONV3D)
+  const int64_t width = y0.size(4);
+  if (src.scalar_type() == at::kBFloat16) {
+    const auto* in = reinterpret_cast<const uint16_t*>(src.data_ptr<at::BFloat16>());
+    auto* even = reinterpret_cast<uint16_t*>(y0.data_ptr<at::BFloat16>());
+    auto* odd = reinterpret_cast<uint16_t*>(y1.data_ptr<at::BFloat16>());
+    ForEachParityRow(y0, a, p, [&](int64_t r, int64_t at) {
+      direct_conv::DeinterleaveRowAvx512Bf16(even + r * width, odd + r * width, in + at, width);
+    });
+    return true;
+  }
+  const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512
+                       ? direct_conv::DeinterleaveRowAvx512
+                       : direct_conv::DeinterleaveRowAvx2;
+  const float* in = src.data_ptr<float>();
+  float *even = y0.data_ptr<float>(), *odd = y1.data_ptr<float>();
+  ForEachParityRow(y0, a, p, [&](int64_t r, int64_t at) {
+    run(even + r * width, odd + r * width, in + at, width);
   });
   return true;
 #else

@@ -98,6 +98,13 @@ bool StoreParityPair(const at::Tensor& dst,
                      const at::Tensor& y1,
                      bool add);
 
+// The inverse of StoreParityPair (its gradient): y0 and y1 (B, C, D, H, W) get the parities
+// (a, p, 0) and (a, p, 1) of src (B, C, 2D, 2H, 2W), whole rows at a time (ATen's copy out of
+// the stride-2 views, which InterleaveParities' backward made, is a scalar loop: 8 x 3-4 ms for
+// conv11 at 640x512). Exact; returns false, touching nothing, where StoreParityPair would.
+bool LoadParityPair(
+    const at::Tensor& src, int64_t a, int64_t p, const at::Tensor& y0, const at::Tensor& y1);
+
 // The same two W-parities computed in one pass over x and stored (or added) straight into dst,
 // without y0 and y1 (DirectConv3d twice and StoreParityPair wrote and read them back: conv11 of
 // the 640x512 U-Net moved 0.75 GB that way). y_q = ReLU (if relu) of bias + the correlation of

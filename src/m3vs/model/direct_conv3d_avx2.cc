@@ -17,4 +17,8 @@ void InterleaveRowAvx2(float* out, const float* a, const float* b, int64_t n, bo
   InterleaveRow(out, a, b, n, add);
 }
 
+void DeinterleaveRowAvx2(float* a, float* b, const float* in, int64_t n) {
+  DeinterleaveRow(a, b, in, n);
+}
+
 }  // namespace m3vs::model::direct_conv

@@ -17,4 +17,8 @@ void InterleaveRowAvx512(float* out, const float* a, const float* b, int64_t n, 
   InterleaveRow(out, a, b, n, add);
 }
 
+void DeinterleaveRowAvx512(float* a, float* b, const float* in, int64_t n) {
+  DeinterleaveRow(a, b, in, n);
+}
+
 }  // namespace m3vs::model::direct_conv

@@ -48,4 +48,19 @@ void InterleaveRowAvx512Bf16(
   }
 }
 
+void DeinterleaveRowAvx512Bf16(uint16_t* a, uint16_t* b, const uint16_t* in, int64_t n) {
+  int64_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    // 32-bit lane l holds in[2 (i + l)] (low half) and in[2 (i + l) + 1] (high half).
+    const __m512i v = _mm512_loadu_si512(in + 2 * i);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(a + i), _mm512_cvtepi32_epi16(v));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(b + i),
+                        _mm512_cvtepi32_epi16(_mm512_srli_epi32(v, 16)));
+  }
+  for (; i < n; ++i) {
+    a[i] = in[2 * i];
+    b[i] = in[2 * i + 1];
+  }
+}
+
 }  // namespace m3vs::model::direct_conv

@@ -98,6 +98,10 @@ void InterleaveRowAvx2(float* out, const float* a, const float* b, int64_t n, bo
 // nearest even) as ATen's bf16 add.
 void InterleaveRowAvx512Bf16(
     uint16_t* out, const uint16_t* a, const uint16_t* b, int64_t n, bool add);
+// The inverse, a[i] = in[2 i] and b[i] = in[2 i + 1] for i < n: the interleave's gradient.
+void DeinterleaveRowAvx512(float* a, float* b, const float* in, int64_t n);
+void DeinterleaveRowAvx2(float* a, float* b, const float* in, int64_t n);
+void DeinterleaveRowAvx512Bf16(uint16_t* a, uint16_t* b, const uint16_t* in, int64_t n);
 
 // Adds the share of work items [begin, end) to dw (Cout, Cin, kd, kh, kw), in double.
 void WeightGradAvx512(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);

@@ -462,7 +462,7 @@ TEST(DirectConvKernel, WeightGradEqualsAScalarReferenceOnRandomProblems) {
   EXPECT_GT(checked, 100);
 }
 
-TEST(DirectConvKernel, InterleaveRowStoresAndAddsBothParitiesExactly) {
+TEST(DirectConvKernel, InterleaveRowStoresAndAddsBothParitiesExactlyAndDeinterleaveUndoesIt) {
   const auto isas = HostIsas();
   if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
   std::mt19937 rng(24);
@@ -481,10 +481,18 @@ TEST(DirectConvKernel, InterleaveRowStoresAndAddsBothParitiesExactly) {
     for (int64_t i = 0; i < 2 * n; ++i) {
       ASSERT_EQ(out[i], ref[i]) << Name(isa) << " n " << n << " add " << add << " at " << i;
     }
+    // The inverse takes the row apart again, into exact-size buffers.
+    const auto even = Buffer(n, rng), odd = Buffer(n, rng);
+    (isa == Isa::kAvx512 ? DeinterleaveRowAvx512 : DeinterleaveRowAvx2)(
+        even.get(), odd.get(), out.get(), n);
+    for (int64_t i = 0; i < n; ++i) {
+      ASSERT_EQ(even[i], ref[2 * i]) << Name(isa) << " deinterleave n " << n << " at " << i;
+      ASSERT_EQ(odd[i], ref[2 * i + 1]) << Name(isa) << " deinterleave n " << n << " at " << i;
+    }
   }
 }
 
-TEST(DirectConvKernel, Bf16InterleaveRowStoresExactlyAndAddsInFloat) {
+TEST(DirectConvKernel, Bf16InterleaveRowStoresExactlyAndAddsInFloatAndDeinterleaveUndoesIt) {
   if (!HostHasBf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
   std::mt19937 rng(25);
   for (int trial = 0; trial < 200; ++trial) {
@@ -505,6 +513,12 @@ TEST(DirectConvKernel, Bf16InterleaveRowStoresExactlyAndAddsInFloat) {
     InterleaveRowAvx512Bf16(out.get(), a.get(), b.get(), n, add);
     for (int64_t i = 0; i < 2 * n; ++i) {
       ASSERT_EQ(out[i], ref[i]) << "n " << n << " add " << add << " at " << i;
+    }
+    const auto even = bits(n), odd = bits(n);
+    DeinterleaveRowAvx512Bf16(even.get(), odd.get(), out.get(), n);
+    for (int64_t i = 0; i < n; ++i) {
+      ASSERT_EQ(even[i], ref[2 * i]) << "deinterleave n " << n << " at " << i;
+      ASSERT_EQ(odd[i], ref[2 * i + 1]) << "deinterleave n " << n << " at " << i;
     }
   }
 }

@@ -581,6 +581,37 @@ TEST(StoreParityPair, Bf16StoresAndAddsBitForBitLikeTheStridedViews) {
   EXPECT_FALSE(StoreParityPair(at::zeros({1, 1, 4, 4, 4}, at::kBFloat16), 0, 0, y, y, false));
 }
 
+// LoadParityPair: exactly the stride-2 views' contiguous copies, float32 on every kernel and bf16
+// where the CPU has AVX512-BF16; W = 21 and 37: whole vectors and a scalar tail.
+TEST(LoadParityPair, EqualsTheStridedViewsCopied) {
+  const auto kernels = HostKernels();
+  if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
+  std::vector<std::pair<const char*, at::ScalarType>> runs;
+  for (const char* kernel : kernels) runs.emplace_back(kernel, at::kFloat);
+  if (DirectConv3dTakesBf16()) runs.emplace_back("avx512", at::kBFloat16);
+  for (const auto& [kernel, type] : runs) {
+    ScopedEnv env("M3VS_CONV3D", kernel);
+    for (int64_t w : {21, 37}) {
+      const int64_t b = 2, c = 3, d = 2, h = 3;
+      const auto src = at::randn({b, c, 2 * d, 2 * h, 2 * w}).to(type);
+      const auto view = src.view({b, c, d, 2, h, 2, w, 2});
+      for (int64_t a = 0; a < 2; ++a) {
+        for (int64_t p = 0; p < 2; ++p) {
+          auto y0 = at::zeros({b, c, d, h, w}, src.options()), y1 = at::zeros_like(y0);
+          ASSERT_TRUE(LoadParityPair(src, a, p, y0, y1)) << kernel;
+          EXPECT_TRUE(at::equal(y0, view.select(7, 0).select(5, p).select(3, a).contiguous()));
+          EXPECT_TRUE(at::equal(y1, view.select(7, 1).select(5, p).select(3, a).contiguous()));
+        }
+      }
+    }
+  }
+  auto y = at::zeros({1, 1, 2, 2, 2});
+  EXPECT_FALSE(LoadParityPair(at::ones({1, 1, 4, 4, 5}), 0, 0, y, y));  // sizes
+  EXPECT_FALSE(LoadParityPair(at::ones({1, 1, 4, 4, 4}), 0, 2, y, y));  // p
+  EXPECT_FALSE(LoadParityPair(at::ones({1, 1, 4, 4, 4}, at::kDouble), 0, 0, y, y));
+  EXPECT_EQ(y.abs().sum().item<double>(), 0.0);
+}
+
 // DirectConv3dParityPair: bit for bit DirectConv3d's two parities followed by StoreParityPair,
 // on every kernel this CPU runs and in bf16 where it has AVX512-BF16: widths of whole vectors
 // and masked tails, channel counts whose pairs fill blocks of 8 + 4 + 2, B = 2, with and

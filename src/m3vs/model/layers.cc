@@ -262,7 +262,16 @@ class InterleaveParities : public torch::autograd::Function<InterleaveParities> 
     variable_list grads(8);
     if (!grad_outputs[0].defined()) return grads;
     const auto g = grad_outputs[0].contiguous();
-    for (int n = 0; n < 8; ++n) grads[n] = ParityView(g, n >> 2, (n >> 1) & 1, n & 1).contiguous();
+    const std::vector<int64_t> sizes{
+        g.size(0), g.size(1), g.size(2) / 2, g.size(3) / 2, g.size(4) / 2};
+    for (int n = 0; n < 8; n += 2) {
+      const int64_t a = n >> 2, p = (n >> 1) & 1;
+      grads[n] = at::empty(sizes, g.options());
+      grads[n + 1] = at::empty(sizes, g.options());
+      if (LoadParityPair(g, a, p, grads[n], grads[n + 1])) continue;
+      grads[n] = ParityView(g, a, p, 0).contiguous();
+      grads[n + 1] = ParityView(g, a, p, 1).contiguous();
+    }
     return grads;
   }
 };
