@@ -8,6 +8,22 @@
 namespace m3vs::model::direct_conv {
 namespace {
 
+// The masks of one vector of outputs w .. w + kL - 1 of a row: x[k] the lanes whose input
+// w + l + k - pw lies inside x's row and whose output lies below wout (the rest load zero), g
+// the lanes below wout. The same for every row, so a tile computes them once per vector.
+struct StepMasks {
+  typename Isa::M x[3], g;
+};
+StepMasks MasksAt(const WeightGradProblem& p, int64_t w) {
+  StepMasks m;
+  for (int k = 0; k < p.kw; ++k) {
+    const int64_t s = w + k - p.pw, in_end = p.win - s, out_end = p.wout - w;
+    m.x[k] = Isa::Mask(-s, in_end < out_end ? in_end : out_end);
+  }
+  m.g = Isa::Mask(0, p.wout - w);
+  return m;
+}
+
 // One vector of outputs w .. w + kL - 1 of a row: acc[o][k] += g[o] * x[. + k - pw].
 // xrow: the input row; grow: the block's first upstream row; gc: g's channel stride.
 template <int OCB, int KW, bool kMasked>
@@ -15,14 +31,14 @@ M3VS_DC_INLINE void WeightGradStep(const WeightGradProblem& p,
                                    const float* xrow,
                                    const float* grow,
                                    int64_t w,
+                                   const StepMasks& masks,
                                    typename Isa::V (&acc)[OCB][KW]) {
   typename Isa::V in[KW];
   M3VS_DC_UNROLL
   for (int k = 0; k < KW; ++k) {
     const int64_t s = w + k - p.pw;
-    if constexpr (kMasked) {  // lanes inside x's row and below wout; the rest load zero
-      const int64_t in_end = p.win - s, out_end = p.wout - w;
-      in[k] = Isa::MaskLoad(xrow + s, Isa::Mask(-s, in_end < out_end ? in_end : out_end));
+    if constexpr (kMasked) {
+      in[k] = Isa::MaskLoad(xrow + s, masks.x[k]);
     } else {
       in[k] = Isa::Load(xrow + s);
     }
@@ -30,8 +46,10 @@ M3VS_DC_INLINE void WeightGradStep(const WeightGradProblem& p,
   M3VS_DC_UNROLL
   for (int o = 0; o < OCB; ++o) {
     const float* go = grow + o * p.g_c + w;
-    const typename Isa::V gv =
-        kMasked ? Isa::MaskLoad(go, Isa::Mask(0, p.wout - w)) : Isa::Load(go);
+    typename Isa::V gv = kMasked ? Isa::MaskLoad(go, masks.g) : Isa::Load(go);
+    // In a register once, for its KW multiplies: GCC otherwise folds the load into each FMA,
+    // KW loads of g instead of one (conv0's weight gradient 222 -> 211 ms at 640x512).
+    asm("" : "+v"(gv));
     M3VS_DC_UNROLL
     for (int k = 0; k < KW; ++k) acc[o][k] = Isa::Fma(gv, in[k], acc[o][k]);
   }
@@ -53,18 +71,28 @@ void WeightGradTile(const WeightGradProblem& p,
     M3VS_DC_UNROLL
     for (int k = 0; k < KW; ++k) acc[o][k] = Isa::Zero();
   }
+  // Only the first and the last two vectors of a row can need masks (padding <= 2, kw <= 3).
+  const int64_t vectors = (p.wout + kL - 1) / kL;
+  const StepMasks first = MasksAt(p, 0);
+  const StepMasks last[2] = {MasksAt(p, vectors >= 2 ? (vectors - 2) * kL : 0),
+                             MasksAt(p, (vectors - 1) * kL)};
   for (int64_t r = r0; r < r1; ++r) {
     const int64_t h = r % p.hout, d = (r / p.hout) % p.dout, b = r / (p.hout * p.dout);
     const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j;
     if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin) continue;
     const float* xrow = p.x + b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
     const float* grow = p.g + b * p.g_b + o0 * p.g_c + d * p.g_d + h * p.g_h;
-    for (int64_t w = 0; w < p.wout; w += kL) {
+    for (int64_t v = 0; v < vectors; ++v) {
+      const int64_t w = v * kL;
       const bool inside = w - p.pw >= 0 && w + kL - 1 + (KW - 1) - p.pw < p.win && w + kL <= p.wout;
       if (inside) {
-        WeightGradStep<OCB, KW, false>(p, xrow, grow, w, acc);
+        WeightGradStep<OCB, KW, false>(p, xrow, grow, w, first, acc);
+      } else if (v >= vectors - 2) {
+        WeightGradStep<OCB, KW, true>(p, xrow, grow, w, last[v - (vectors - 2)], acc);
+      } else if (v == 0) {
+        WeightGradStep<OCB, KW, true>(p, xrow, grow, w, first, acc);
       } else {
-        WeightGradStep<OCB, KW, true>(p, xrow, grow, w, acc);
+        WeightGradStep<OCB, KW, true>(p, xrow, grow, w, MasksAt(p, w), acc);
       }
     }
   }
