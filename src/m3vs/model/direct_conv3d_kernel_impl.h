@@ -45,6 +45,7 @@ struct Isa {
   static M3VS_DC_INLINE V MaskLoad(const float* p, M m) { return _mm512_maskz_loadu_ps(m, p); }
   static M3VS_DC_INLINE V Fma(V a, V b, V c) { return _mm512_fmadd_ps(a, b, c); }
   static M3VS_DC_INLINE V Add(V a, V b) { return _mm512_add_ps(a, b); }
+  static M3VS_DC_INLINE V Keep(V a, M m) { return _mm512_maskz_mov_ps(m, a); }  // 0 outside m
   // lo:hi = a[0], b[0], a[1], b[1], ... (the W-parity pair's interleave).
   static M3VS_DC_INLINE void Interleave(V a, V b, V& lo, V& hi) {
     const __m512i l = _mm512_setr_epi32(0, 16, 1, 17, 2, 18, 3, 19, 4, 20, 5, 21, 6, 22, 7, 23);
@@ -88,6 +89,7 @@ struct Isa {
   static M3VS_DC_INLINE V MaskLoad(const float* p, M m) { return _mm256_maskload_ps(p, m); }
   static M3VS_DC_INLINE V Fma(V a, V b, V c) { return _mm256_fmadd_ps(a, b, c); }
   static M3VS_DC_INLINE V Add(V a, V b) { return _mm256_add_ps(a, b); }
+  static M3VS_DC_INLINE V Keep(V a, M m) { return _mm256_and_ps(a, _mm256_castsi256_ps(m)); }
   static M3VS_DC_INLINE void Interleave(V a, V b, V& lo, V& hi) {
     const __m256 l = _mm256_unpacklo_ps(a, b), h = _mm256_unpackhi_ps(a, b);
     lo = _mm256_permute2f128_ps(l, h, 0x20);

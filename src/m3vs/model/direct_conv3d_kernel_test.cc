@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <memory>
 #include <random>
 #include <string>
@@ -401,6 +402,7 @@ TEST(DirectConvKernel, WeightGradEqualsAScalarReferenceOnRandomProblems) {
     p.hin = Pick(rng, 1, 5);
     p.win = Pick(rng, 1, 40);
     PickTapsAndPadding(rng, p);
+    if (Pick(rng, 0, 1) == 1) p.kw = 3, p.pw = 1;  // the shifted three-tap rows half the time
     p.sd = p.sh = Pick(rng, 1, 2);
     p.dout = (p.din + 2 * p.pd - p.kd) / p.sd + 1;
     p.hout = (p.hin + 2 * p.ph - p.kh) / p.sh + 1;
@@ -460,6 +462,32 @@ TEST(DirectConvKernel, WeightGradEqualsAScalarReferenceOnRandomProblems) {
     }
   }
   EXPECT_GT(checked, 100);
+}
+
+// A non-finite input reaches only the taps that read it: x = 1 but x[19] = inf in a row of 20
+// (the shifted three-tap rows, their last vector partial). Tap 0 reads x[w - 1] for w < 20 and
+// never x[19] (a lane past the row's end must not multiply it by a masked zero: NaN).
+TEST(DirectConvKernel, WeightGradKeepsAnInfiniteInputToTheTapsThatReadIt) {
+  const auto isas = HostIsas();
+  if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
+  WeightGradProblem p;
+  p.batch = p.cin = p.cout = p.din = p.hin = p.dout = p.hout = 1;
+  p.win = p.wout = 20;
+  p.kd = p.kh = 1;
+  p.pd = p.ph = 0;
+  p.x_h = p.x_d = p.x_c = p.x_b = p.g_h = p.g_d = p.g_c = p.g_b = 20;
+  std::unique_ptr<float[]> x(new float[20]), g(new float[20]);
+  for (int i = 0; i < 20; ++i) x[i] = g[i] = 1.0f;
+  x[19] = std::numeric_limits<float>::infinity();
+  p.x = x.get();
+  p.g = g.get();
+  for (Isa isa : isas) {
+    double dw[3] = {0, 0, 0};
+    (isa == Isa::kAvx512 ? WeightGradAvx512 : WeightGradAvx2)(p, 0, p.Items(), dw);
+    EXPECT_EQ(dw[0], 19.0) << Name(isa);
+    EXPECT_TRUE(std::isinf(dw[1]) && dw[1] > 0) << Name(isa) << " " << dw[1];
+    EXPECT_TRUE(std::isinf(dw[2]) && dw[2] > 0) << Name(isa) << " " << dw[2];
+  }
 }
 
 TEST(DirectConvKernel, InterleaveRowStoresAndAddsBothParitiesExactlyAndDeinterleaveUndoesIt) {

@@ -55,6 +55,47 @@ M3VS_DC_INLINE void WeightGradStep(const WeightGradProblem& p,
   }
 }
 
+// One row of the three taps w - 1, w, w + 1 (kw = 3, pw = 1) from whole vectors: each step
+// loads the next vector of x once, at a multiple of the lanes, and shifts it by one lane either
+// way in registers (AlignRight) instead of three loads, two of them straddling cache lines
+// (at 640x512, D = 192: conv0's weight gradient 174 -> 170 ms, prob's 20.4 -> 18.4 ms). Lanes
+// outside x's row load zero; past wout g's mask zeroes the products, and x's lanes there, as
+// WeightGradStep's masks do.
+template <int OCB>
+M3VS_DC_INLINE void WeightGradRowK3(const WeightGradProblem& p,
+                                    const float* xrow,
+                                    const float* grow,
+                                    int64_t vectors,
+                                    typename Isa::V (&acc)[OCB][3]) {
+  using V = typename Isa::V;
+  // lo: x[w - kL .. w - 1], mid: x[w .. w + kL - 1] of the vector at w.
+  V lo = Isa::Zero();
+  V mid = p.win >= kL ? Isa::Load(xrow) : Isa::MaskLoad(xrow, Isa::Mask(0, p.win));
+  for (int64_t v = 0; v < vectors; ++v) {
+    const int64_t w = v * kL, next = w + kL;
+    const V hi = next + kL <= p.win ? Isa::Load(xrow + next)
+                                    : Isa::MaskLoad(xrow + next, Isa::Mask(0, p.win - next));
+    V in[3] = {
+        Isa::template AlignRight<kL - 1>(mid, lo), mid, Isa::template AlignRight<1>(hi, mid)};
+    const bool full = next <= p.wout;
+    const typename Isa::M gm = Isa::Mask(0, p.wout - w);
+    if (!full) {
+      M3VS_DC_UNROLL
+      for (int k = 0; k < 3; ++k) in[k] = Isa::Keep(in[k], gm);
+    }
+    M3VS_DC_UNROLL
+    for (int o = 0; o < OCB; ++o) {
+      const float* go = grow + o * p.g_c + w;
+      V gv = full ? Isa::Load(go) : Isa::MaskLoad(go, gm);
+      asm("" : "+v"(gv));
+      M3VS_DC_UNROLL
+      for (int k = 0; k < 3; ++k) acc[o][k] = Isa::Fma(gv, in[k], acc[o][k]);
+    }
+    lo = mid;
+    mid = hi;
+  }
+}
+
 // Rows [r0, r1) of g, input channel ic, taps (i, j, 0 .. KW - 1), channels o0 .. o0 + OCB - 1.
 template <int OCB, int KW>
 void WeightGradTile(const WeightGradProblem& p,
@@ -82,6 +123,12 @@ void WeightGradTile(const WeightGradProblem& p,
     if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin) continue;
     const float* xrow = p.x + b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
     const float* grow = p.g + b * p.g_b + o0 * p.g_c + d * p.g_d + h * p.g_h;
+    if constexpr (KW == 3 && Isa::kAlign) {
+      if (p.pw == 1) {
+        WeightGradRowK3<OCB>(p, xrow, grow, vectors, acc);
+        continue;
+      }
+    }
     for (int64_t v = 0; v < vectors; ++v) {
       const int64_t w = v * kL;
       const bool inside = w - p.pw >= 0 && w + kL - 1 + (KW - 1) - p.pw < p.win && w + kL <= p.wout;
