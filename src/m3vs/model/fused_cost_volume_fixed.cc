@@ -220,12 +220,14 @@ struct FixedScratch {
   std::vector<float> tile;       // (kFixedRowChunk, C): variances (forward), upstream gradient
   std::vector<uint16_t> bits;    // (kFixedRowChunk, C): bfloat16 variances (forward, C = 32)
   std::vector<float> vals;       // (V - 1, C): one pixel's source samples (backward)
+  std::vector<float> wide;       // (C, kFixedRowChunk): a bfloat16 upstream gradient, widened
   template <typename S>
   explicit FixedScratch(const Problem<float, S>& p)
       : taps(p.v - 1, ColumnTaps(p.w)),
         tile(kFixedRowChunk * p.c),
         bits(std::is_same_v<S, c10::BFloat16> ? kFixedRowChunk * p.c : 0),
-        vals((p.v - 1) * p.c) {}
+        vals((p.v - 1) * p.c),
+        wide(kFixedRowChunk * p.c) {}
 };
 
 M3VS_ALWAYS_INLINE void Store16(float* dst, V16f v) { std::memcpy(dst, &v, sizeof v); }
@@ -244,6 +246,18 @@ M3VS_ALWAYS_INLINE void GatherColumns(const float* src, int64_t stride, int64_t 
   for (int ch = 0; ch < kC; ++ch) {
     for (int64_t x = full; x < n; ++x) dst[x * kC + ch] = src[ch * stride + x];
   }
+}
+
+// The same from bfloat16 rows: each row's n values widened into `wide` (C, kFixedRowChunk) first.
+template <int kC>
+M3VS_ALWAYS_INLINE void GatherColumns(
+    const c10::BFloat16* src, int64_t stride, int64_t n, float* wide, float* dst) {
+  for (int ch = 0; ch < kC; ++ch) {
+    const c10::BFloat16* row = src + ch * stride;
+    float* out = wide + ch * kFixedRowChunk;
+    for (int64_t x = 0; x < n; ++x) out[x] = Widen(row[x]);
+  }
+  GatherColumns<kC>(wide, kFixedRowChunk, n, dst);
 }
 
 // One source view's bilinear sample of column x (C = kC), as in the forward.
@@ -322,9 +336,9 @@ M3VS_ALWAYS_INLINE void ForwardRowFixedImpl(const Problem<float, S>& p,
 // to the reference pixel and to the 4 taps of each source sample (outside corners to the sink,
 // which is dropped). The upstream rows are transposed to (w, C) in 8 x 8 tiles (the generic
 // kernel gathers them one value at a time) and a pixel's mean stays in registers.
-template <int kC>
+template <int kC, typename G>
 M3VS_ALWAYS_INLINE void BackwardRowFixedImpl(
-    const Problem<float>& p, int64_t row, const float* grad_out, FixedScratch& r, float* grad) {
+    const Problem<float>& p, int64_t row, const G* grad_out, FixedScratch& r, float* grad) {
   constexpr int kN = kC / 16;
   const auto inv_v = static_cast<float>(1.0 / static_cast<double>(p.v));
   const auto two_inv_v = static_cast<float>(2.0 / static_cast<double>(p.v));
@@ -333,13 +347,17 @@ M3VS_ALWAYS_INLINE void BackwardRowFixedImpl(
   const float* ref = p.feat + ref_off;
   float* grad_ref = grad + ref_off;
   for (int64_t v = 1; v < p.v; ++v) ProjectColumns(p, b, v, d, y, r.taps[v - 1]);
-  const float* go = grad_out + (b * kC * p.d + d) * p.h * w + y * w;
+  const G* go = grad_out + (b * kC * p.d + d) * p.h * w + y * w;
   const int64_t channel_stride = p.d * p.h * w;
   float* gt = r.tile.data();
   float* vals = r.vals.data();
   for (int64_t x0 = 0; x0 < w; x0 += kFixedRowChunk) {
     const int64_t x1 = std::min(w, x0 + kFixedRowChunk);
-    GatherColumns<kC>(go + x0, channel_stride, x1 - x0, gt);
+    if constexpr (std::is_same_v<G, float>) {
+      GatherColumns<kC>(go + x0, channel_stride, x1 - x0, gt);
+    } else {
+      GatherColumns<kC>(go + x0, channel_stride, x1 - x0, r.wide.data(), gt);
+    }
     for (int64_t x = x0; x < x1; ++x) {
       V16f mean[kN], g[kN];
       for (int n = 0; n < kN; ++n) mean[n] = Load16(ref + x * kC + 16 * n);
@@ -371,14 +389,16 @@ M3VS_ALWAYS_INLINE void BackwardRowFixedImpl(
   }
 }
 
-M3VS_VECTOR_CLONES void BackwardRowC16(
-    const Problem<float>& p, int64_t row, const float* grad_out, FixedScratch& r, float* grad) {
-  BackwardRowFixedImpl<16>(p, row, grad_out, r, grad);
-}
-M3VS_VECTOR_CLONES void BackwardRowC32(
-    const Problem<float>& p, int64_t row, const float* grad_out, FixedScratch& r, float* grad) {
-  BackwardRowFixedImpl<32>(p, row, grad_out, r, grad);
-}
+#define M3VS_FIXED_BACKWARD_CLONES(C, G)                                                       \
+  M3VS_VECTOR_CLONES void BackwardRowC##C(                                                     \
+      const Problem<float>& p, int64_t row, const G* grad_out, FixedScratch& r, float* grad) { \
+    BackwardRowFixedImpl<C>(p, row, grad_out, r, grad);                                        \
+  }
+M3VS_FIXED_BACKWARD_CLONES(16, float)
+M3VS_FIXED_BACKWARD_CLONES(32, float)
+M3VS_FIXED_BACKWARD_CLONES(16, c10::BFloat16)
+M3VS_FIXED_BACKWARD_CLONES(32, c10::BFloat16)
+#undef M3VS_FIXED_BACKWARD_CLONES
 
 #define M3VS_FIXED_ROW_CLONES(C, S)                                       \
   M3VS_VECTOR_CLONES void ForwardRowC##C(                                 \
@@ -408,8 +428,9 @@ bool RunFixed(const Problem<float, S>& p, S* out) {
   return true;
 }
 
+template <typename G>
 bool RunBackwardFixed(
-    const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad) {
+    const Problem<float>& p, const G* grad_out, int64_t begin, int64_t end, float* grad) {
   if (!FixedApplies(p)) return false;
   FixedScratch scratch(p);
   for (int64_t i = begin; i < end; ++i) {
@@ -426,7 +447,8 @@ template <typename S>
 bool RunFixed(const Problem<float, S>&, S*) {
   return false;
 }
-bool RunBackwardFixed(const Problem<float>&, const float*, int64_t, int64_t, float*) {
+template <typename G>
+bool RunBackwardFixed(const Problem<float>&, const G*, int64_t, int64_t, float*) {
   return false;
 }
 #endif
@@ -440,6 +462,21 @@ bool ForwardFixed(const Problem<float, c10::BFloat16>& p, c10::BFloat16* out) {
 bool BackwardFixed(
     const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad) {
   return RunBackwardFixed(p, grad_out, begin, end, grad);
+}
+bool BackwardFixed(const Problem<float>& p,
+                   const c10::BFloat16* grad_out,
+                   int64_t begin,
+                   int64_t end,
+                   float* grad) {
+  return RunBackwardFixed(p, grad_out, begin, end, grad);
+}
+bool BackwardFixedApplies(const Problem<float>& p) {
+#ifdef M3VS_SHUFFLEVECTOR
+  return FixedApplies(p);
+#else
+  (void)p;
+  return false;
+#endif
 }
 
 }  // namespace m3vs::model::fused_kernel

@@ -291,8 +291,17 @@ at::Tensor RunBackwardAs(const at::Tensor& features,
                          const at::Tensor& grad_out) {
   auto feat = ChannelsLast(features, c10::CppTypeToScalarType<T>::value);
   const auto p = MakeProblem<T>(feat, features, hom, depths, win);
-  at::Tensor go_tensor = grad_out.to(feat.scalar_type()).contiguous();
-  const T* go = go_tensor.data_ptr<T>();
+  // A bfloat16 gradient goes to the fixed-channel kernel as it is; anything else in T.
+  at::Tensor go_tensor;
+  const c10::BFloat16* go16 = nullptr;
+  if constexpr (std::is_same_v<T, float>) {
+    if (grad_out.scalar_type() == at::kBFloat16 && BackwardFixedApplies(p)) {
+      go_tensor = grad_out.contiguous();
+      go16 = go_tensor.data_ptr<c10::BFloat16>();
+    }
+  }
+  if (go16 == nullptr) go_tensor = grad_out.to(feat.scalar_type()).contiguous();
+  const T* go = go16 == nullptr ? go_tensor.data_ptr<T>() : nullptr;
   const int64_t rows = p.Rows(), buf_size = p.Sink() + p.c;
   const int64_t chunks = std::max<int64_t>(1, std::min<int64_t>(at::get_num_threads(), rows));
   at::Tensor bufs = at::zeros({chunks, buf_size}, feat.options());
@@ -303,7 +312,10 @@ at::Tensor RunBackwardAs(const at::Tensor& features,
       const int64_t row_begin = rows * chunk / chunks, row_end = rows * (chunk + 1) / chunks;
       T* grad = base + chunk * buf_size;
       if constexpr (std::is_same_v<T, float>) {
-        if (BackwardFixed(p, go, row_begin, row_end, grad)) continue;
+        if (go16 != nullptr ? BackwardFixed(p, go16, row_begin, row_end, grad)
+                            : BackwardFixed(p, go, row_begin, row_end, grad)) {
+          continue;
+        }
       }
       if (!scratch) scratch.emplace(p);
       for (int64_t i = row_begin; i < row_end; ++i) {

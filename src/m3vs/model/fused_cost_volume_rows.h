@@ -217,5 +217,14 @@ bool ForwardFixed(const Problem<float, c10::BFloat16>& p, c10::BFloat16* out);
 // does; false (nothing done) where it does not apply.
 bool BackwardFixed(
     const Problem<float>& p, const float* grad_out, int64_t begin, int64_t end, float* grad);
+// The same from a bfloat16 upstream gradient (bf16 training), read as it is: converting the whole
+// volume's gradient to float32 first took 18 ms and 503 MB at 640x512, D = 192.
+bool BackwardFixed(const Problem<float>& p,
+                   const c10::BFloat16* grad_out,
+                   int64_t begin,
+                   int64_t end,
+                   float* grad);
+// Whether BackwardFixed computes p (and so takes a bfloat16 gradient as it is).
+bool BackwardFixedApplies(const Problem<float>& p);
 
 }  // namespace m3vs::model::fused_kernel

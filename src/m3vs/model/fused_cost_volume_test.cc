@@ -308,6 +308,14 @@ TEST(FusedCostVolumeTest, GradientFixedChannelsEqualsAtenPath) {
       auto exact_bf16 =
           FeatureGradient(rig, bf16_in.to(at::kDouble), upstream, CostVolumeKernel::kAten, win);
       EXPECT_ALLCLOSE(bf16, exact_bf16, 1e-2, 1e-2);
+      // The bf16 upstream gradient is read as it is: the same float32 computation as from its
+      // float32 copy, bit for bit.
+      auto from_float = FeatureGradient(rig,
+                                        bf16_in.to(at::kFloat),
+                                        upstream.to(at::kBFloat16).to(at::kDouble),
+                                        CostVolumeKernel::kFused,
+                                        win);
+      EXPECT_TRUE(at::equal(bf16, from_float.to(at::kBFloat16)));
     }
   }
 }
