@@ -2,6 +2,9 @@
 
 #include <ATen/ATen.h>
 
+#include <utility>
+#include <vector>
+
 #include "m3vs/geometry/camera.h"
 #include "m3vs/geometry/homography_warp.h"
 #include "m3vs/loss/pixel_loss.h"
@@ -142,6 +145,28 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
       r.feature_per_layer.push_back(zero);
     }
   }
+  // What each VGG layer's term shares across the source views: the reference features in the
+  // depth's dtype (converted once, not once per source), the depth at the layer's scale and the
+  // intrinsics of that scale.
+  struct FeatureLayer {
+    at::Tensor ref, depth, k;  // (B, C, H / s, W / s), (B, H / s, W / s), (B, V, 3, 3)
+  };
+  std::vector<FeatureLayer> feature_layers;
+  if (o.feature.enabled) {
+    for (const auto& layer : o.feature.layers) {
+      const int index = layer.index, stride = VggLayerStride(index);
+      const auto& maps = in.features->Get(index);
+      FeatureLayer f;
+      f.ref = maps.select(1, 0).to(in.depth.dtype());
+      // Each layer uses the intrinsics of its own scale; the release's layer-22 bug kept K/4.
+      const double scale =
+          (o.feature.release_layer22_intrinsics && index == 22) ? 1.0 / kGridStride : 1.0 / stride;
+      f.k = geometry::ScaleIntrinsics(in.intrinsics, scale);
+      f.depth =
+          DepthAtLayer(in.depth, stride, f.ref.size(2), f.ref.size(3), o.feature.depth_resampling);
+      feature_layers.push_back(std::move(f));
+    }
+  }
 
   for (int64_t src = 1; src < v; ++src) {
     const auto src_from_ref =
@@ -162,30 +187,21 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
     }
     if (o.feature.enabled) {
       for (size_t l = 0; l < o.feature.layers.size(); ++l) {
-        const int index = o.feature.layers[l].index;
-        const int stride = VggLayerStride(index);
-        const auto& maps = in.features->Get(index);
-        const auto ref_f = maps.select(1, 0).to(in.depth.dtype());  // (B, C, H / s, W / s)
-        const auto src_f = maps.select(1, src).to(in.depth.dtype());
-        const int64_t fh = ref_f.size(2);
-        const int64_t fw = ref_f.size(3);
-        // Each layer uses the intrinsics of its own scale; the release's layer-22 bug kept K/4.
-        const double scale = (o.feature.release_layer22_intrinsics && index == 22)
-                                 ? 1.0 / kGridStride
-                                 : 1.0 / stride;
-        const auto k_layer = geometry::ScaleIntrinsics(in.intrinsics, scale);
-        const auto depth_l = DepthAtLayer(in.depth, stride, fh, fw, o.feature.depth_resampling);
-        const auto warp = geometry::WarpByDepth(depth_l,
-                                                k_layer.select(1, 0),
-                                                k_layer.select(1, src),
+        const auto& f = feature_layers[l];
+        const auto src_f = in.features->Get(o.feature.layers[l].index)
+                               .select(1, src)
+                               .to(in.depth.dtype());  // (B, C, H / s, W / s)
+        const auto warp = geometry::WarpByDepth(f.depth,
+                                                f.k.select(1, 0),
+                                                f.k.select(1, src),
                                                 src_from_ref,
-                                                fh,
-                                                fw,
+                                                f.ref.size(2),
+                                                f.ref.size(3),
                                                 o.min_depth);
         const auto warped = SampleWarped(src_f, warp);
         const auto valid = ValidOf(warp, warped, o.valid_mask);
         r.feature_per_layer[l] = r.feature_per_layer[l] +
-                                 MaskedMean(ApplyPenalty(ref_f - warped, o.feature.penalty), valid);
+                                 MaskedMean(ApplyPenalty(f.ref - warped, o.feature.penalty), valid);
       }
     }
   }
