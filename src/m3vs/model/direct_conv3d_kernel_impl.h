@@ -485,6 +485,141 @@ void Row(const Problem& p, int n, int64_t b, int64_t d, int64_t h, int64_t w_beg
   for (; v < vectors; ++v) RunAny<OCB, 1, kBf16, kPairs>(p, x, w, bias, y, yc, d, h, v * kL);
 }
 
+// A single output channel (prob's 8 -> 1) with three taps along W (Problem::TapsK3), kR output
+// rows h0 .. h0 + kR - 1 at once: each input row is loaded and shifted once and feeds every
+// output row whose taps along H read it (kR + kh - 1 input rows for kR outputs, not kR x kh).
+// One channel makes Run load and shift kh input rows per 3 x WV multiply-adds, and the shifts
+// bound it (prob at 640x512: 145 GFLOP/s, a third of conv0's rate).
+template <int kR, int WV, bool kMasked, bool kBf16>
+M3VS_DC_INLINE void RunRowsK3(const Problem& p,
+                              const typename Src<kBf16>::T* x,
+                              const typename Src<kBf16>::W* w,
+                              const float* bias,
+                              typename Src<kBf16>::T* y,
+                              int64_t d,
+                              int64_t h0,
+                              int64_t w0) {
+  using S = Src<kBf16>;
+  using In = typename S::V;
+  typename Isa::V acc[kR][WV];
+  M3VS_DC_UNROLL
+  for (int r = 0; r < kR; ++r) {
+    const typename Isa::V init = bias ? Isa::Set1(bias[0]) : Isa::Zero();
+    M3VS_DC_UNROLL
+    for (int v = 0; v < WV; ++v) acc[r][v] = init;
+  }
+  typename Isa::M amask[WV + 2];  // kMasked: lanes of a[u] inside [0, win)
+  if constexpr (kMasked) {
+    M3VS_DC_UNROLL
+    for (int u = 0; u < WV + 2; ++u) {
+      const int64_t s = w0 + (u - 1) * kL;
+      amask[u] = Isa::Mask(-s, p.win - s);
+    }
+  }
+  const int taps = p.kd * p.kh * 3;
+  const int64_t xc_next = kBf16 ? p.x_c : 0;
+  for (int64_t ic = 0; ic < p.cin; ic += S::kChannels) {
+    const typename S::T* xc = x + ic * p.x_c;
+    const typename S::W* wc = w + ic / S::kChannels * taps;
+    for (int i = 0; i < p.kd; ++i) {
+      const int64_t id = d + i - p.pd;
+      if (id < 0 || id >= p.din) continue;
+      for (int64_t ih = h0 - p.ph; ih < h0 + kR - 1 + p.kh - p.ph; ++ih) {
+        if (ih < 0 || ih >= p.hin) continue;
+        const typename S::T* row = xc + id * p.x_d + ih * p.x_h + w0;
+        // As Run's prefetch: whole planes fetch the rows that the next kR output rows read and
+        // these do not (kR rows ahead of the last kR read here), smaller tiles the next item's
+        // plane. Without it the whole-volume prob (training) waited on memory: 10.9 -> 18.9 ms.
+        const bool planes = p.tile_h >= p.hout;
+        if (p.prefetch_stride != 0 &&
+            (planes ? ih + kR > h0 + kR - 2 + p.kh - p.ph : i == p.kd - 1)) {
+          const int64_t ahead = planes ? kR * p.x_h : p.prefetch_stride;
+          M3VS_DC_UNROLL
+          for (int u = 0; u < WV + 2; ++u) {
+            __builtin_prefetch(row + ahead + (u - 1) * kL, 0, 2);
+            if constexpr (kBf16) __builtin_prefetch(row + xc_next + ahead + (u - 1) * kL, 0, 2);
+          }
+        }
+        In a[WV + 2];  // a[u]: inputs w0 + (u - 1) kL ...
+        M3VS_DC_UNROLL
+        for (int u = 0; u < WV + 2; ++u) {
+          if constexpr (kMasked) {
+            a[u] = S::MaskLoad(row + (u - 1) * kL, xc_next, amask[u]);
+          } else {
+            a[u] = S::Load(row + (u - 1) * kL, xc_next);
+          }
+        }
+        In left[WV], right[WV];  // inputs w - 1 and w + 1
+        M3VS_DC_UNROLL
+        for (int v = 0; v < WV; ++v) {
+          left[v] = S::template AlignRight<kL - 1>(a[v + 1], a[v]);
+          right[v] = S::template AlignRight<1>(a[v + 2], a[v + 1]);
+        }
+        M3VS_DC_UNROLL
+        for (int r = 0; r < kR; ++r) {
+          const int64_t j = ih - (h0 + r) + p.ph;  // output row h0 + r's tap along H
+          if (j < 0 || j >= p.kh) continue;
+          const typename S::W* wt = wc + (i * p.kh + j) * 3;
+          const In w0b = S::Broadcast(wt[0]), w1b = S::Broadcast(wt[1]), w2b = S::Broadcast(wt[2]);
+          M3VS_DC_UNROLL
+          for (int v = 0; v < WV; ++v) {
+            acc[r][v] = S::Mac(left[v], w0b, acc[r][v]);
+            acc[r][v] = S::Mac(a[v + 1], w1b, acc[r][v]);
+            acc[r][v] = S::Mac(right[v], w2b, acc[r][v]);
+          }
+        }
+      }
+    }
+  }
+  M3VS_DC_UNROLL
+  for (int r = 0; r < kR; ++r) {
+    M3VS_DC_UNROLL
+    for (int v = 0; v < WV; ++v) {
+      const typename Isa::V out = p.relu ? Isa::Relu(acc[r][v]) : acc[r][v];
+      typename S::T* dst = y + r * p.wout + w0 + v * kL;
+      if (!kMasked || w0 + (v + 1) * kL <= p.wout) {
+        S::Store(dst, out);
+      } else {
+        S::MaskStore(dst, Isa::Mask(0, p.wout - w0 - v * kL), out);
+      }
+    }
+  }
+}
+
+template <int N>
+struct Vectors {
+  static constexpr int value = N;
+};
+
+// Output rows [h0, h0 + kR) of the single-channel problem, outputs [w_begin, w_end): runs of 4
+// vectors, then single ones (unmasked only where every lane reads inside the row).
+template <int kR, bool kBf16>
+void RowsK3(const Problem& p, int64_t b, int64_t d, int64_t h0, int64_t w_begin, int64_t w_end) {
+  using S = Src<kBf16>;
+  const typename S::T* x = S::X(p) + b * p.x_b;
+  const typename S::W* w = S::Weights(p) + p.block_offset[0];
+  typename S::T* y = S::Y(p) + b * p.cout * p.dout * p.hout * p.wout + (d * p.hout + h0) * p.wout;
+  const int64_t vectors = (w_end + kL - 1) / kL;
+  auto run = [&](auto wv, int64_t v) {
+    constexpr int kWV = decltype(wv)::value;
+    const int64_t w0 = v * kL;
+    if (w0 - kL >= 0 && w0 + (kWV + 1) * kL <= p.win && w0 + kWV * kL <= p.wout) {
+      RunRowsK3<kR, kWV, false, kBf16>(p, x, w, p.bias, y, d, h0, w0);
+    } else {
+      RunRowsK3<kR, kWV, true, kBf16>(p, x, w, p.bias, y, d, h0, w0);
+    }
+  };
+  int64_t v = w_begin / kL;
+  for (; v + 4 <= vectors; v += 4) run(Vectors<4>{}, v);
+  for (; v < vectors; ++v) run(Vectors<1>{}, v);
+}
+
+// Whether RowsK3 computes p's rows: one output channel, three taps along W with padding 1, and
+// in-register lane shifts (AVX-512).
+inline bool UsesRowsK3(const Problem& p) {
+  return Isa::kAlign && p.nblocks == 1 && p.block_size[0] == 1 && p.TapsK3() && !p.pairs;
+}
+
 // Work items [begin, end) (Problem::Items): one tile of one plane each, every block.
 template <bool kBf16, bool kPairs>
 void RunRowsOf(const Problem& p, int64_t begin, int64_t end) {
@@ -494,7 +629,13 @@ void RunRowsOf(const Problem& p, int64_t begin, int64_t end) {
     const int64_t tw = (r / (p.dout * tiles_h)) % tiles_w, b = r / (p.dout * tiles_h * tiles_w);
     const int64_t w0 = tw * p.tile_w, w1 = w0 + p.tile_w < p.wout ? w0 + p.tile_w : p.wout;
     const int64_t h1 = (th + 1) * p.tile_h < p.hout ? (th + 1) * p.tile_h : p.hout;
-    for (int64_t h = th * p.tile_h; h < h1; ++h) {
+    int64_t h = th * p.tile_h;
+    if constexpr (!kPairs) {
+      if (UsesRowsK3(p)) {  // three output rows at a time, then the rest one by one
+        for (; h + 3 <= h1; h += 3) RowsK3<3, kBf16>(p, b, d, h, w0, w1);
+      }
+    }
+    for (; h < h1; ++h) {
       for (int n = 0; n < p.nblocks; ++n) {
         switch (p.block_size[n]) {
           case 8:

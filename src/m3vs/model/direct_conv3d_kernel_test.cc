@@ -76,6 +76,7 @@ std::unique_ptr<Forward> RandomForward(std::mt19937& rng,
   p.batch = Pick(rng, 1, 2);
   p.cin = even_cin ? 2 * Pick(rng, 1, 3) : Pick(rng, 1, 6);
   p.cout = pairs ? 2 * Pick(rng, 1, 10) : Pick(rng, 1, 19);
+  if (!pairs && Pick(rng, 0, 3) == 0) p.cout = 1;  // prob's single channel (RowsK3) often
   p.din = Pick(rng, 1, 4);
   p.hin = Pick(rng, 1, 5);
   p.win = Pick(rng, 1, 120);
