@@ -422,6 +422,42 @@ TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
 // bf16 under autograd: prob and conv11 run in float32 through the direct kernel's autograd
 // nodes, between casts (oneDNN's bf16 backward for them is a reference loop). Values and
 // gradients against float64 on the bf16 values, within bf16 rounding.
+// conv0 (32 -> 8) in bf16 training where the CPU has AVX512-BF16: the forward and the input
+// gradient from the direct kernel's bf16 rows, the weight gradient from oneDNN's depth pairs
+// folded back; values, dx, dw and the bias gradient against float64 on the bf16 values.
+TEST(DirectConv3dWithGrad, Bf16TrainingConv0InTheDirectKernel) {
+  if (!DirectConv3dTakesBf16()) GTEST_SKIP() << "no AVX512-BF16 kernel on this CPU";
+  torch::AutoGradMode grad(true);
+  auto xb = at::randn({1, 32, 6, 5, 20}).to(at::kBFloat16).requires_grad_();
+  auto w = (at::randn({8, 32, 3, 3, 3}) * 0.1).requires_grad_();
+  auto b = at::randn({8}).requires_grad_();
+  auto y = Conv3d(xb, w.to(at::kBFloat16), b.to(at::kBFloat16), 1, {1, 1, 1});
+  ASSERT_EQ(y.scalar_type(), at::kBFloat16);
+  ASSERT_TRUE(y.grad_fn() &&
+              y.grad_fn()->name().find("Bf16DirectConvFunction") != std::string::npos)
+      << (y.grad_fn() ? y.grad_fn()->name() : "no node");
+  auto xd = xb.detach().to(at::kDouble).requires_grad_();
+  auto wd = w.detach().to(at::kBFloat16).to(at::kDouble).requires_grad_();
+  auto bd = b.detach().to(at::kBFloat16).to(at::kDouble).requires_grad_();
+  auto expected = at::conv3d(xd, wd, bd, 1, 1);
+  auto close = [](const at::Tensor& got, const at::Tensor& want, double of_scale = 1e-3) {
+    const double scale = want.abs().max().item<double>();
+    return ((got.to(at::kDouble) - want).abs() - (want.abs() / 128 + of_scale * scale))
+               .max()
+               .item<double>() <= 0.0;
+  };
+  EXPECT_TRUE(close(y, expected));
+  const auto upstream = at::randn(expected.sizes(), at::kDouble).to(at::kBFloat16);
+  (y.to(at::kFloat) * upstream.to(at::kFloat)).sum().backward();
+  (expected * upstream.to(at::kDouble)).sum().backward();
+  EXPECT_TRUE(close(xb.grad(), xd.grad())) << "dx";
+  // oneDNN's bf16 weight gradient (as before this kernel) rounds partial sums to bf16: an entry
+  // that is small against them is off by up to a bf16 step of theirs (1.3e-3 of the largest
+  // entry here), so its bound is looser.
+  EXPECT_TRUE(close(w.grad(), wd.grad(), 5e-3)) << "dw";
+  EXPECT_TRUE(close(b.grad(), bd.grad())) << "db";
+}
+
 TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {
   if (HostKernels().empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
   auto check = [](const char* what,
