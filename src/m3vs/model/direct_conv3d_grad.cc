@@ -64,9 +64,7 @@ class DirectConv3dFunction : public torch::autograd::Function<DirectConv3dFuncti
       o.padding[axis] = padding[axis];
       o.out_size[axis] = gc.size(2 + axis);
     }
-    if (ctx->needs_input_grad(0)) {
-      grad_x = DirectConv3d(gc, TransposedWeight(weight), {}, TransposedOptions(x, weight, o));
-    }
+    if (ctx->needs_input_grad(0)) grad_x = DirectConv3dInputGrad(gc, x, weight, o.padding);
     if (ctx->needs_input_grad(1)) {
       grad_w = DirectConv3dWeightGrad(x, gc, {weight.size(2), weight.size(3), weight.size(4)}, o);
     }
@@ -101,6 +99,17 @@ bool DirectConv3dGradApplies(const at::Tensor& x,
     }
   }
   return true;
+}
+
+at::Tensor DirectConv3dInputGrad(const at::Tensor& g,
+                                 const at::Tensor& x,
+                                 const at::Tensor& weight,
+                                 std::array<int64_t, 3> padding) {
+  c10::AutoGradMode no_grad(false);  // a gradient, not itself differentiated
+  DirectConv3dOptions o;
+  o.padding = padding;
+  return DirectConv3d(
+      g.contiguous(), TransposedWeight(weight), {}, TransposedOptions(x, weight, o));
 }
 
 at::Tensor DirectConv3dWithGrad(const at::Tensor& x,

@@ -7,6 +7,8 @@
 
 #include <ATen/core/Tensor.h>
 
+#include <array>
+
 #include "m3vs/model/direct_conv3d.h"
 
 namespace m3vs::model {
@@ -26,5 +28,14 @@ at::Tensor DirectConv3dWithGrad(const at::Tensor& x,
                                 const at::Tensor& weight,
                                 const at::Tensor& bias,
                                 const DirectConv3dOptions& options);
+
+// DirectConv3d's input gradient for an upstream gradient g (B, Cout, D', H', W') of a call with
+// this padding: the stride-1 correlation of g with the weight flipped along D, H, W and its
+// channel axes swapped, front padding k - 1 - p, x's size (B, Cin, D, H, W). In x's dtype
+// (float32, or bf16 where DirectConv3dTakesBf16); no autograd recording.
+at::Tensor DirectConv3dInputGrad(const at::Tensor& g,
+                                 const at::Tensor& x,
+                                 const at::Tensor& weight,
+                                 std::array<int64_t, 3> padding);
 
 }  // namespace m3vs::model

@@ -484,13 +484,7 @@ class Bf16DirectConvFunction : public torch::autograd::Function<Bf16DirectConvFu
     const auto g = grad_outputs[0].contiguous();
     c10::AutoGradMode no_grad(false);
     if (ctx->needs_input_grad(0)) {
-      DirectConv3dOptions t;
-      for (int axis = 0; axis < 3; ++axis) {
-        t.padding[axis] = weight.size(2 + axis) - 1 - padding[axis];
-        t.out_size[axis] = x.size(2 + axis);
-      }
-      t.max_out_channels = x.size(1);
-      grad_x = DirectConv3d(g, weight.transpose(0, 1).flip({2, 3, 4}).contiguous(), {}, t);
+      grad_x = DirectConv3dInputGrad(g, x, weight, {padding[0], padding[1], padding[2]});
     }
     if (ctx->needs_input_grad(1)) {
       // The depth-pair form's upstream gradient, (B, 2 Cout, D / 2, H, W): channel 2o + a holds
