@@ -241,6 +241,41 @@ struct Src<true> {
 };
 #endif
 
+// The WV + 2 vectors of inputs w0 + (u - 1) kL, u = 0 .. WV + 1, of one input row that the
+// three-tap rows load at multiples of the lanes and shift in registers (Run's kShifted, RunRowsK3):
+// the lanes inside [0, win), their loads (a pair's second channel xc_next further in bf16; masked
+// where kMasked) and their prefetch `ahead` elements further.
+template <int WV>
+M3VS_DC_INLINE void RowMasks(const Problem& p, int64_t w0, typename Isa::M (&amask)[WV + 2]) {
+  M3VS_DC_UNROLL
+  for (int u = 0; u < WV + 2; ++u) {
+    const int64_t s = w0 + (u - 1) * kL;
+    amask[u] = Isa::Mask(-s, p.win - s);
+  }
+}
+template <int WV, bool kMasked, bool kBf16>
+M3VS_DC_INLINE void LoadRow(const typename Src<kBf16>::T* row,
+                            int64_t xc_next,
+                            const typename Isa::M (&amask)[WV + 2],
+                            typename Src<kBf16>::V (&a)[WV + 2]) {
+  M3VS_DC_UNROLL
+  for (int u = 0; u < WV + 2; ++u) {
+    if constexpr (kMasked) {
+      a[u] = Src<kBf16>::MaskLoad(row + (u - 1) * kL, xc_next, amask[u]);
+    } else {
+      a[u] = Src<kBf16>::Load(row + (u - 1) * kL, xc_next);
+    }
+  }
+}
+template <int WV, bool kBf16>
+M3VS_DC_INLINE void PrefetchRow(const typename Src<kBf16>::T* row, int64_t xc_next, int64_t ahead) {
+  M3VS_DC_UNROLL
+  for (int u = 0; u < WV + 2; ++u) {
+    __builtin_prefetch(row + ahead + (u - 1) * kL, 0, 2);
+    if constexpr (kBf16) __builtin_prefetch(row + xc_next + ahead + (u - 1) * kL, 0, 2);
+  }
+}
+
 // One run of WV vectors of a block of OCB channels: outputs w0 .. w0 + WV * kL - 1 of row
 // (d, h). x: batch b's input; w: the block's packed weights [ic][i][j][k][o] (bf16: [c][...]
 // per channel pair); bias: the block's first channel's bias or nullptr; y: output (b, oc0, d, h,
@@ -274,11 +309,7 @@ M3VS_DC_INLINE void Run(const Problem& p,
   typename Isa::M mask[3][WV];
   typename Isa::M amask[WV + 2];  // kShifted: lanes of a[u] inside [0, win)
   if constexpr (kMasked && kShifted) {
-    M3VS_DC_UNROLL
-    for (int u = 0; u < WV + 2; ++u) {
-      const int64_t s = w0 + (u - 1) * kL;
-      amask[u] = Isa::Mask(-s, p.win - s);
-    }
+    RowMasks<WV>(p, w0, amask);
   } else if constexpr (kMasked) {
     for (int k = 0; k < p.kw; ++k) {
       M3VS_DC_UNROLL
@@ -313,23 +344,11 @@ M3VS_DC_INLINE void Run(const Problem& p,
         // tap: into L2 now, one item ahead. Too many rows are in flight for the hardware
         // prefetchers to follow (Cin x taps), and without this conv0 waits on memory.
         if (p.prefetch_stride != 0 && (p.tile_h >= p.hout ? j == p.kh - 1 : i == p.kd - 1)) {
-          M3VS_DC_UNROLL
-          for (int u = 0; u < WV + 2; ++u) {
-            __builtin_prefetch(row + p.prefetch_stride + (u - 1) * kL, 0, 2);
-            if constexpr (kBf16)
-              __builtin_prefetch(row + xc_next + p.prefetch_stride + (u - 1) * kL, 0, 2);
-          }
+          PrefetchRow<WV, kBf16>(row, xc_next, p.prefetch_stride);
         }
         if constexpr (kShifted) {
           In a[WV + 2];  // a[u]: inputs w0 + (u - 1) kL ...
-          M3VS_DC_UNROLL
-          for (int u = 0; u < WV + 2; ++u) {
-            if constexpr (kMasked) {
-              a[u] = S::MaskLoad(row + (u - 1) * kL, xc_next, amask[u]);
-            } else {
-              a[u] = S::Load(row + (u - 1) * kL, xc_next);
-            }
-          }
+          LoadRow<WV, kMasked, kBf16>(row, xc_next, amask, a);
           M3VS_DC_UNROLL
           for (int o = 0; o < OCB; ++o) {  // tap 1: inputs w
             const In wb = S::Broadcast(wt[OCB + o]);
@@ -509,13 +528,7 @@ M3VS_DC_INLINE void RunRowsK3(const Problem& p,
     for (int v = 0; v < WV; ++v) acc[r][v] = init;
   }
   typename Isa::M amask[WV + 2];  // kMasked: lanes of a[u] inside [0, win)
-  if constexpr (kMasked) {
-    M3VS_DC_UNROLL
-    for (int u = 0; u < WV + 2; ++u) {
-      const int64_t s = w0 + (u - 1) * kL;
-      amask[u] = Isa::Mask(-s, p.win - s);
-    }
-  }
+  if constexpr (kMasked) RowMasks<WV>(p, w0, amask);
   const int taps = p.kd * p.kh * 3;
   const int64_t xc_next = kBf16 ? p.x_c : 0;
   for (int64_t ic = 0; ic < p.cin; ic += S::kChannels) {
@@ -533,22 +546,10 @@ M3VS_DC_INLINE void RunRowsK3(const Problem& p,
         const bool planes = p.tile_h >= p.hout;
         if (p.prefetch_stride != 0 &&
             (planes ? ih + kR > h0 + kR - 2 + p.kh - p.ph : i == p.kd - 1)) {
-          const int64_t ahead = planes ? kR * p.x_h : p.prefetch_stride;
-          M3VS_DC_UNROLL
-          for (int u = 0; u < WV + 2; ++u) {
-            __builtin_prefetch(row + ahead + (u - 1) * kL, 0, 2);
-            if constexpr (kBf16) __builtin_prefetch(row + xc_next + ahead + (u - 1) * kL, 0, 2);
-          }
+          PrefetchRow<WV, kBf16>(row, xc_next, planes ? kR * p.x_h : p.prefetch_stride);
         }
         In a[WV + 2];  // a[u]: inputs w0 + (u - 1) kL ...
-        M3VS_DC_UNROLL
-        for (int u = 0; u < WV + 2; ++u) {
-          if constexpr (kMasked) {
-            a[u] = S::MaskLoad(row + (u - 1) * kL, xc_next, amask[u]);
-          } else {
-            a[u] = S::Load(row + (u - 1) * kL, xc_next);
-          }
-        }
+        LoadRow<WV, kMasked, kBf16>(row, xc_next, amask, a);
         In left[WV], right[WV];  // inputs w - 1 and w + 1
         M3VS_DC_UNROLL
         for (int v = 0; v < WV; ++v) {
