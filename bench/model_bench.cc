@@ -255,6 +255,36 @@ BENCHMARK(BM_ConvTransposeLayer)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// The direct kernel's weight gradient alone (DirectConv3dWeightGrad, float32 training), k3 with
+// padding 1 on a whole (1, Cin, D, H, W) volume: conv0 (32 -> 8) and prob (8 -> 1) at 640x512,
+// D = 192. GFLOP/s of the real multiply-adds.
+void BM_WeightGrad(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t cin = state.range(0), cout = state.range(1), d = state.range(2), h = state.range(3),
+                w = state.range(4);
+  if (m3vs::model::SelectedConv3dKernel() == m3vs::model::Conv3dKernel::kAten) {
+    state.SkipWithError("no AVX2/AVX-512 direct kernel on this CPU");
+    return;
+  }
+  torch::NoGradGuard no_grad;
+  auto x = at::rand({1, cin, d, h, w}), g = at::randn({1, cout, d, h, w});
+  m3vs::model::DirectConv3dOptions o;
+  o.max_out_channels = cout;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(m3vs::model::DirectConv3dWeightGrad(x, g, {3, 3, 3}, o).data_ptr());
+  }
+  const double flops = 2.0 * 27 * cin * cout * double(d) * h * w;
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
+  state.SetLabel(std::to_string(cin) + "->" + std::to_string(cout) + " " + std::to_string(d) + "x" +
+                 std::to_string(h) + "x" + std::to_string(w));
+}
+BENCHMARK(BM_WeightGrad)
+    ->Args({32, 8, 192, 128, 160})
+    ->Args({8, 1, 192, 128, 160})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
 // A 3x3 stride-1 2-D convolution of the feature net (inference, BatchNorm folded, ReLU) on V = 3
 // views: direct = 0 through at::conv2d (oneDNN), 1 through the direct kernel on (B, C, 1, H, W)
 // views (one plane). range: Cin, Cout, H, W.
