@@ -9,6 +9,7 @@
 #include <cstdlib>
 
 #include "m3vs/loss/multi_metric_loss.h"
+#include "m3vs/util/cpu_allocator.h"
 #include "m3vs/util/logging.h"
 #include "m3vs/util/system.h"
 
@@ -123,6 +124,7 @@ BENCHMARK(BM_VggForwardThreeViews)->Unit(benchmark::kMillisecond)->Iterations(2)
 }  // namespace
 
 int main(int argc, char** argv) {
+  m3vs::InstallCachingCpuAllocator();  // as m3vs train: page faults would dominate otherwise
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   SetThreads();

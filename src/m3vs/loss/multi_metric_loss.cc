@@ -8,6 +8,7 @@
 #include "m3vs/geometry/camera.h"
 #include "m3vs/geometry/homography_warp.h"
 #include "m3vs/loss/pixel_loss.h"
+#include "m3vs/loss/pixel_sampler.h"
 #include "m3vs/loss/reproject.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
@@ -49,6 +50,36 @@ at::Tensor SourceFromReference(const at::Tensor& ref_extrinsics, const at::Tenso
                                      ref_extrinsics.to(at::kDouble),
                                      geometry::TransformInverse::kGeneral)
       .to(ref_extrinsics.scalar_type());
+}
+
+// What each VGG layer's term shares across the source views: the reference features in the
+// depth's dtype (converted once, not once per source), the depth at the layer's scale and the
+// intrinsics of that scale. On the CPU, every view's features channels-last instead, for the
+// fused term (SampledPenaltySumCpu).
+struct LayerInputs {
+  at::Tensor ref, depth, k;  // (B, C, H / s, W / s), (B, H / s, W / s), (B, V, 3, 3)
+  at::Tensor views;          // (B, V, H / s, W / s, C) where fused, else undefined
+};
+
+// One source view's feature term of one layer: the mean penalty of ref - warped source over the
+// valid elements. maps (B, V, C, H / s, W / s) is the layer's features.
+at::Tensor FeatureTerm(const LayerInputs& f,
+                       const at::Tensor& maps,
+                       int64_t src,
+                       const geometry::DepthWarp& warp,
+                       Penalty penalty,
+                       ValidMask rule) {
+  if (f.views.defined()) {
+    const auto s = SampledPenaltySumCpu(f.views.select(1, 0),
+                                        f.views.select(1, src),
+                                        warp.pixels.select(-1, 0),
+                                        warp.pixels.select(-1, 1),
+                                        rule == ValidMask::kRelease ? at::Tensor() : warp.valid,
+                                        penalty);
+    return s.sum / s.count.clamp_min(1.0);
+  }
+  const auto warped = SampleWarped(maps.select(1, src).to(f.depth.dtype()), warp);
+  return MaskedMean(ApplyPenalty(f.ref - warped, penalty), ValidOf(warp, warped, rule));
 }
 
 }  // namespace
@@ -145,25 +176,24 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
       r.feature_per_layer.push_back(zero);
     }
   }
-  // What each VGG layer's term shares across the source views: the reference features in the
-  // depth's dtype (converted once, not once per source), the depth at the layer's scale and the
-  // intrinsics of that scale.
-  struct FeatureLayer {
-    at::Tensor ref, depth, k;  // (B, C, H / s, W / s), (B, H / s, W / s), (B, V, 3, 3)
-  };
-  std::vector<FeatureLayer> feature_layers;
+  std::vector<LayerInputs> feature_layers;
   if (o.feature.enabled) {
+    const auto t = in.depth.scalar_type();
     for (const auto& layer : o.feature.layers) {
       const int index = layer.index, stride = VggLayerStride(index);
       const auto& maps = in.features->Get(index);
-      FeatureLayer f;
-      f.ref = maps.select(1, 0).to(in.depth.dtype());
+      LayerInputs f;
+      if (PixelSamplerSupports(maps) && (t == at::kFloat || t == at::kDouble)) {
+        f.views = maps.permute({0, 1, 3, 4, 2}).to(t).contiguous();
+      } else {
+        f.ref = maps.select(1, 0).to(t);
+      }
       // Each layer uses the intrinsics of its own scale; the release's layer-22 bug kept K/4.
       const double scale =
           (o.feature.release_layer22_intrinsics && index == 22) ? 1.0 / kGridStride : 1.0 / stride;
       f.k = geometry::ScaleIntrinsics(in.intrinsics, scale);
       f.depth =
-          DepthAtLayer(in.depth, stride, f.ref.size(2), f.ref.size(3), o.feature.depth_resampling);
+          DepthAtLayer(in.depth, stride, maps.size(3), maps.size(4), o.feature.depth_resampling);
       feature_layers.push_back(std::move(f));
     }
   }
@@ -188,20 +218,16 @@ LossResult MultiMetricLoss::Compute(const LossInputs& in) const {
     if (o.feature.enabled) {
       for (size_t l = 0; l < o.feature.layers.size(); ++l) {
         const auto& f = feature_layers[l];
-        const auto src_f = in.features->Get(o.feature.layers[l].index)
-                               .select(1, src)
-                               .to(in.depth.dtype());  // (B, C, H / s, W / s)
+        const auto& maps = in.features->Get(o.feature.layers[l].index);
         const auto warp = geometry::WarpByDepth(f.depth,
                                                 f.k.select(1, 0),
                                                 f.k.select(1, src),
                                                 src_from_ref,
-                                                f.ref.size(2),
-                                                f.ref.size(3),
+                                                maps.size(3),
+                                                maps.size(4),
                                                 o.min_depth);
-        const auto warped = SampleWarped(src_f, warp);
-        const auto valid = ValidOf(warp, warped, o.valid_mask);
         r.feature_per_layer[l] = r.feature_per_layer[l] +
-                                 MaskedMean(ApplyPenalty(f.ref - warped, o.feature.penalty), valid);
+                                 FeatureTerm(f, maps, src, warp, o.feature.penalty, o.valid_mask);
       }
     }
   }

@@ -7,6 +7,7 @@
 #include <limits>
 
 #include "m3vs/geometry/homography_warp.h"
+#include "m3vs/loss/pixel_loss.h"
 #include "m3vs/loss/reproject.h"
 #include "m3vs/util/errors.h"
 
@@ -87,6 +88,89 @@ TEST(PixelSampler, SourcesThatNeedGradientsGoToGridSample) {
   torch::NoGradGuard no_grad;  // without autograd the same source is a constant
   EXPECT_TRUE(PixelSamplerSupports(source));
   EXPECT_THROW(SampleAtPixelsCpu(source, x, y.narrow(2, 0, 3)), InvalidArgument);
+}
+
+// NCHW <-> channels-last (B, h, w, C).
+at::Tensor Last(const at::Tensor& t) { return t.permute({0, 2, 3, 1}).contiguous(); }
+
+// The fused feature term against the composition it replaces, for both penalties and both mask
+// rules: C = 19 (a tail only) and 40 (two 16-channel steps and a tail), positions inside, on the
+// border, outside and one NaN, and differences on both sides of SmoothL1's |d| = 1.
+TEST(SampledPenaltySum, EqualsTheComposedTermInValueCountAndPositionGradients) {
+  at::manual_seed(3);
+  for (int64_t c : {19, 40}) {
+    for (auto penalty : {Penalty::kL1, Penalty::kSmoothL1}) {
+      for (bool release : {false, true}) {
+        SCOPED_TRACE(::testing::Message()
+                     << "C " << c << " penalty " << ToString(penalty) << " release " << release);
+        const auto source = at::randn({2, c, 7, 9}, at::kDouble);
+        const auto ref = at::randn({2, c, 5, 6}, at::kDouble) * 1.5;
+        auto [x, y] = Positions(at::kDouble);
+        {
+          torch::NoGradGuard no_grad;
+          x[1][4][5] = std::numeric_limits<double>::quiet_NaN();
+        }
+        const auto valid = at::rand({2, 5, 6}) < 0.7;
+        auto x_ref = x.detach().clone().requires_grad_(),
+             y_ref = y.detach().clone().requires_grad_();
+
+        const auto fused = SampledPenaltySumCpu(
+            Last(ref), Last(source), x, y, release ? at::Tensor() : valid, penalty);
+        const auto sampled = SampleAtPixelsCpu(source, x_ref, y_ref);
+        const auto mask =
+            release ? (sampled.detach() > 0).to(at::kDouble) : valid.unsqueeze(1).to(at::kDouble);
+        const auto expected_sum = (ApplyPenalty(ref - sampled, penalty) * mask).sum();
+        const double expected_count =
+            mask.sum().item<double>() * static_cast<double>(c / mask.size(1));
+
+        EXPECT_NEAR(fused.sum.item<double>(), expected_sum.item<double>(), 1e-10);
+        EXPECT_EQ(fused.count.item<double>(), expected_count);
+        EXPECT_FALSE(fused.count.requires_grad());
+        (fused.sum * 0.75).backward();
+        (expected_sum * 0.75).backward();
+        EXPECT_ALLCLOSE(x.grad(), x_ref.grad(), 1e-10, 1e-10);
+        EXPECT_ALLCLOSE(y.grad(), y_ref.grad(), 1e-10, 1e-10);
+        EXPECT_GT(x.grad().abs().sum().item<double>(), 0.0);
+        EXPECT_GT(y.grad().abs().sum().item<double>(), 0.0);
+        EXPECT_EQ(x.grad()[1][4][5].item<double>(), 0.0);  // the NaN position
+      }
+    }
+  }
+}
+
+TEST(SampledPenaltySum, Float32AgreesWithFloat64) {
+  at::manual_seed(4);
+  const auto source = at::randn({1, 7, 9, 128}), ref = at::randn({1, 5, 6, 128});
+  auto [x, y] = Positions(at::kFloat);
+  const auto valid = at::ones({1, 5, 6}, at::kBool);
+  const auto x1 = x.narrow(0, 0, 1), y1 = y.narrow(0, 0, 1);
+  const auto f = SampledPenaltySumCpu(ref, source, x1, y1, valid, Penalty::kL1);
+  const auto d = SampledPenaltySumCpu(ref.to(at::kDouble),
+                                      source.to(at::kDouble),
+                                      x1.to(at::kDouble),
+                                      y1.to(at::kDouble),
+                                      valid,
+                                      Penalty::kL1);
+  EXPECT_EQ(f.sum.scalar_type(), at::kFloat);
+  EXPECT_NEAR(f.sum.item<double>(), d.sum.item<double>(), 1e-4 * d.sum.item<double>());
+  EXPECT_EQ(f.count.item<double>(), 30.0 * 128.0);
+}
+
+TEST(SampledPenaltySum, RejectsBadShapesAndMapsThatNeedGradients) {
+  const auto source = at::randn({1, 7, 9, 4}, at::kDouble),
+             ref = at::randn({1, 5, 6, 4}, at::kDouble);
+  const auto x = at::zeros({1, 5, 6}, at::kDouble), y = at::zeros({1, 5, 6}, at::kDouble);
+  const auto valid = at::ones({1, 5, 6}, at::kBool);
+  EXPECT_THROW(SampledPenaltySumCpu(ref, source.narrow(3, 0, 3), x, y, valid, Penalty::kL1),
+               InvalidArgument);
+  EXPECT_THROW(SampledPenaltySumCpu(ref, source, x.narrow(2, 0, 5), y, valid, Penalty::kL1),
+               InvalidArgument);
+  EXPECT_THROW(SampledPenaltySumCpu(ref, source, x, y, valid.to(at::kFloat), Penalty::kL1),
+               InvalidArgument);
+  EXPECT_THROW(SampledPenaltySumCpu(ref.to(at::kFloat), source, x, y, valid, Penalty::kL1),
+               InvalidArgument);
+  const auto needs_grad = source.clone().requires_grad_();
+  EXPECT_THROW(SampledPenaltySumCpu(ref, needs_grad, x, y, valid, Penalty::kL1), InvalidArgument);
 }
 
 }  // namespace

@@ -193,7 +193,9 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
       at::tensor({0.229, 0.224, 0.225}, opts.dtype(at::kDouble)).to(opts).view({1, 3, 1, 1});
   // Computes in the parameters' dtype (a bf16 VGG runs bf16 convolutions); taps come back in the
   // images' dtype.
-  at::Tensor x = ((images - mean) / stdev).to(convs_.front()->weight.scalar_type());
+  at::Tensor x = ((images - mean) / stdev)
+                     .to(convs_.front()->weight.scalar_type())
+                     .contiguous(at::MemoryFormat::ChannelsLast);
   std::map<int, at::Tensor> taps;
   const auto kinds = LayerKinds();
   size_t conv = 0;
