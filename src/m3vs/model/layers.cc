@@ -611,6 +611,56 @@ std::optional<DirectConv3dOptions> OnePlaneOptions(const at::Tensor& x,
   return o;
 }
 
+// Training BatchNorm with statistics per view: y (V * G, C, H, W) view-major, as V calls of bn
+// on each view's G images (the release runs the feature net one view at a time), computed as
+// one batch_norm over (G, V * C, H, W) with gamma and beta repeated V times. The per-view
+// narrow and cat cost a copy of every activation in the forward and, in the backward, V
+// zero-filled full-size gradients summed (feature net backward at 640x512, V = 3: BENCHMARKS.md
+// "Fused feature term"). The running statistics get the V updates one after another, as V calls
+// would make them, and num_batches_tracked counts V. Then the ReLU where `relu`.
+bool BatchNormPerViewApplies(const nn::BatchNorm2d& bn) {
+  const auto& o = bn->options;
+  return o.affine() && o.track_running_stats() && o.momentum().has_value();
+}
+
+at::Tensor BatchNormPerView(const at::Tensor& y, nn::BatchNorm2d& bn, int64_t views, bool relu) {
+  const int64_t g = y.size(0) / views, c = y.size(1), h = y.size(2), w = y.size(3);
+  const auto grouped =
+      g == 1 ? y.reshape({1, views * c, h, w})
+             : y.view({views, g, c, h, w}).transpose(0, 1).reshape({g, views * c, h, w});
+  const double momentum = *bn->options.momentum();
+  auto mean = bn->running_mean.repeat({views}), var = bn->running_var.repeat({views});
+  auto out = at::batch_norm(grouped,
+                            bn->weight.repeat({views}),
+                            bn->bias.repeat({views}),
+                            mean,
+                            var,
+                            /*training=*/true,
+                            momentum,
+                            bn->options.eps(),
+                            /*cudnn_enabled=*/true);
+  {
+    // Slot v holds keep * r + momentum * stat_v from the same r; view by view, r becomes
+    // keep * r + momentum * stat_v in turn.
+    torch::NoGradGuard no_grad;
+    const double keep = 1.0 - momentum;
+    for (auto [running, slots] :
+         {std::pair{bn->running_mean, mean}, std::pair{bn->running_var, var}}) {
+      const auto start = running.clone();
+      const auto per_view = slots.view({views, c});
+      for (int64_t v = 0; v < views; ++v) {
+        running.mul_(keep).add_(per_view[v] - start * keep);
+      }
+    }
+    bn->num_batches_tracked.add_(views);
+  }
+  // The ReLU in place before the view back: in place on a view, autograd would clone the whole
+  // gradient for it (CopySlices).
+  if (relu) out.relu_();
+  if (g == 1) return out.view(y.sizes());
+  return out.view({g, views, c, h, w}).transpose(0, 1).reshape(y.sizes());
+}
+
 }  // namespace
 
 at::Tensor Conv2dTraining(const at::Tensor& x,
@@ -671,6 +721,8 @@ at::Tensor ConvBnReLU2dImpl::forward(const at::Tensor& x, int64_t views) {
   at::Tensor out;
   if (views == 1 || !bn->is_training()) {
     out = normalise(y);
+  } else if (same && BatchNormPerViewApplies(bn)) {
+    return BatchNormPerView(y, bn, views, relu_);
   } else {
     const int64_t group = x.size(0) / views;
     std::vector<at::Tensor> parts;

@@ -171,6 +171,57 @@ TEST(ConvBnReLU2d, FoldedInferenceEqualsUnfolded) {
   }
 }
 
+// Training with views > 1 against the definition: bn called on each view's group in turn, its
+// outputs concatenated (values, the input and parameter gradients, the running statistics
+// after two steps, num_batches_tracked), for groups of 1 and 2 images.
+TEST(ConvBnReLU2d, PerViewBatchNormEqualsOneCallPerView) {
+  for (int64_t group : {1, 2}) {
+    SCOPED_TRACE(group);
+    at::manual_seed(5);
+    ConvBnReLU2d conv(3, 6, 3, 1, 1);
+    RandomizeBatchNorm(conv->bn);
+    ConvBnReLU2d ref(3, 6, 3, 1, 1);
+    {
+      torch::NoGradGuard no_grad;
+      for (auto [a, b] : {std::pair{ref->conv->weight, conv->conv->weight},
+                          std::pair{ref->bn->weight, conv->bn->weight},
+                          std::pair{ref->bn->bias, conv->bn->bias},
+                          std::pair{ref->bn->running_mean, conv->bn->running_mean},
+                          std::pair{ref->bn->running_var, conv->bn->running_var}}) {
+        a.copy_(b);
+      }
+    }
+    conv->train();
+    ref->train();
+    const int64_t views = 3;
+    for (int step = 0; step < 2; ++step) {
+      // Views of different statistics, so one shared normalisation would differ.
+      auto x = (at::randn({views * group, 3, 7, 8}) *
+                at::arange(1, views + 1).repeat_interleave(group).view({-1, 1, 1, 1}))
+                   .requires_grad_();
+      auto xr = x.detach().clone().requires_grad_();
+      const auto y = conv->forward(x, views);
+      const auto yc = ref->conv(xr);
+      std::vector<at::Tensor> parts;
+      for (int64_t v = 0; v < views; ++v) parts.push_back(ref->bn(yc.narrow(0, v * group, group)));
+      const auto expected = at::cat(parts).relu();
+      EXPECT_ALLCLOSE(y, expected, 1e-5, 1e-5);
+      const auto up = at::randn(y.sizes());
+      (y * up).sum().backward();
+      (expected * up).sum().backward();
+      EXPECT_ALLCLOSE(x.grad(), xr.grad(), 1e-4, 1e-5);
+      EXPECT_ALLCLOSE(conv->conv->weight.grad(), ref->conv->weight.grad(), 1e-4, 1e-4);
+      EXPECT_ALLCLOSE(conv->bn->weight.grad(), ref->bn->weight.grad(), 1e-4, 1e-4);
+      EXPECT_ALLCLOSE(conv->bn->bias.grad(), ref->bn->bias.grad(), 1e-4, 1e-4);
+      EXPECT_ALLCLOSE(conv->bn->running_mean, ref->bn->running_mean, 1e-6, 1e-6);
+      EXPECT_ALLCLOSE(conv->bn->running_var, ref->bn->running_var, 1e-6, 1e-6);
+      EXPECT_EQ(conv->bn->num_batches_tracked.item<int64_t>(),
+                ref->bn->num_batches_tracked.item<int64_t>());
+    }
+    EXPECT_EQ(conv->bn->num_batches_tracked.item<int64_t>(), 2 * views);
+  }
+}
+
 TEST(ConvBnReLU3d, FoldedInferenceEqualsUnfolded) {
   ConvBnReLU3d conv(4, 6, 2);
   RandomizeBatchNorm(conv->bn);
