@@ -362,10 +362,13 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
   CheckArg(
       DirectConv3dApplies(x, probe, o),
       "DirectConv3dWeightGrad: not applicable (" + o.ToString() + "; see DirectConv3dApplies)");
-  CheckArg(x.scalar_type() == at::kFloat && g.device().is_cpu() && g.scalar_type() == at::kFloat &&
-               g.stride(4) == 1 && g.size(0) == x.size(0),
-           "DirectConv3dWeightGrad: g must be CPU float32 (B, Cout, D', H', W') with contiguous "
-           "rows");
+  const bool bf16 = x.scalar_type() == at::kBFloat16;
+  CheckArg(!bf16 || (DirectConv3dTakesBf16() && kernel[2] == 3 && o.padding[2] == 1),
+           "DirectConv3dWeightGrad: bf16 needs AVX512-BF16 and kW = 3 with W padding 1");
+  CheckArg((x.scalar_type() == at::kFloat || bf16) && g.device().is_cpu() &&
+               g.scalar_type() == x.scalar_type() && g.stride(4) == 1 && g.size(0) == x.size(0),
+           "DirectConv3dWeightGrad: g must be a CPU (B, Cout, D', H', W') of x's dtype (float32, "
+           "or bf16) with contiguous rows");
   for (int axis = 0; axis < 3; ++axis) {
     const int64_t stride = axis < 2 ? stride_dh : 1;
     const int64_t out = stride == 1
@@ -375,12 +378,17 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
              "DirectConv3dWeightGrad: g's size must be the forward's output size");
   }
   direct_conv::WeightGradProblem p;
-  p.x = x.data_ptr<float>();
+  if (bf16) {
+    p.x_bf16 = reinterpret_cast<const uint16_t*>(x.data_ptr<at::BFloat16>());
+    p.g_bf16 = reinterpret_cast<const uint16_t*>(g.data_ptr<at::BFloat16>());
+  } else {
+    p.x = x.data_ptr<float>();
+    p.g = g.data_ptr<float>();
+  }
   p.x_b = x.stride(0);
   p.x_c = x.stride(1);
   p.x_d = x.stride(2);
   p.x_h = x.stride(3);
-  p.g = g.data_ptr<float>();
   p.g_b = g.stride(0);
   p.g_c = g.stride(1);
   p.g_d = g.stride(2);
@@ -407,8 +415,9 @@ at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
   const int64_t chunks = std::max<int64_t>(1, std::min<int64_t>(at::get_num_threads(), items));
   auto partial = at::zeros({chunks, probe.numel()}, x.options().dtype(at::kDouble));
 #if defined(M3VS_HAVE_DIRECT_CONV3D)
-  const auto run = SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::WeightGradAvx512
-                                                                   : direct_conv::WeightGradAvx2;
+  const auto run = bf16 ? direct_conv::WeightGradAvx512Bf16
+                   : SelectedConv3dKernel() == Conv3dKernel::kAvx512 ? direct_conv::WeightGradAvx512
+                                                                     : direct_conv::WeightGradAvx2;
   double* base = partial.data_ptr<double>();
   at::parallel_for(0, chunks, 1, [&](int64_t chunk_begin, int64_t chunk_end) {
     for (int64_t c = chunk_begin; c < chunk_end; ++c) {

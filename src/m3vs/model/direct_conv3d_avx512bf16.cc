@@ -63,4 +63,115 @@ void DeinterleaveRowAvx512Bf16(uint16_t* a, uint16_t* b, const uint16_t* in, int
   }
 }
 
+namespace {
+
+// Lanes l of 32 with lo <= l < hi.
+M3VS_DC_INLINE __mmask32 Lanes(int64_t lo, int64_t hi) {
+  lo = lo < 0 ? 0 : lo;
+  hi = hi > 32 ? 32 : hi;
+  if (hi <= lo) return 0;
+  return static_cast<__mmask32>(((uint64_t{1} << (hi - lo)) - 1) << lo);
+}
+
+// The lanes of outputs w .. w + 31 of a row: g those below wout; x[k] those of g whose input
+// w + l + k - 1 lies inside x's row (the rest load zero, so a non-finite x past wout is never
+// multiplied by a masked g).
+struct Bf16Masks {
+  __mmask32 x[3], g;
+};
+Bf16Masks Bf16MasksAt(const WeightGradProblem& p, int64_t w) {
+  Bf16Masks m;
+  m.g = Lanes(0, p.wout - w);
+  for (int k = 0; k < 3; ++k) m.x[k] = Lanes(1 - w - k, p.win + 1 - w - k) & m.g;
+  return m;
+}
+
+// acc[o][k] += g[o][w ..] . x[w + k - 1 ..], 16 pairs of adjacent outputs per vdpbf16ps.
+template <int OCB, bool kMasked>
+M3VS_DC_INLINE void Bf16WeightGradStep(const uint16_t* xrow,
+                                       const uint16_t* grow,
+                                       int64_t gc,
+                                       int64_t w,
+                                       const Bf16Masks& m,
+                                       __m512 (&acc)[OCB][3]) {
+  __m512i in[3];
+  M3VS_DC_UNROLL
+  for (int k = 0; k < 3; ++k) {
+    const uint16_t* src = xrow + w + k - 1;
+    in[k] = kMasked ? _mm512_maskz_loadu_epi16(m.x[k], src) : _mm512_loadu_si512(src);
+  }
+  M3VS_DC_UNROLL
+  for (int o = 0; o < OCB; ++o) {
+    const uint16_t* go = grow + o * gc + w;
+    __m512i gv = kMasked ? _mm512_maskz_loadu_epi16(m.g, go) : _mm512_loadu_si512(go);
+    asm("" : "+v"(gv));  // one load for its three products (see WeightGradStep)
+    M3VS_DC_UNROLL
+    for (int k = 0; k < 3; ++k) {
+      acc[o][k] = _mm512_dpbf16_ps(
+          acc[o][k], reinterpret_cast<__m512bh>(gv), reinterpret_cast<__m512bh>(in[k]));
+    }
+  }
+}
+
+// Rows [r0, r1) of g, input channel ic, taps (i, j, 0 .. 2), channels o0 .. o0 + OCB - 1.
+template <int OCB>
+void Bf16WeightGradTile(const WeightGradProblem& p,
+                        int64_t r0,
+                        int64_t r1,
+                        int64_t ic,
+                        int i,
+                        int j,
+                        int64_t o0,
+                        double* dw) {
+  __m512 acc[OCB][3];
+  M3VS_DC_UNROLL
+  for (int o = 0; o < OCB; ++o) {
+    M3VS_DC_UNROLL
+    for (int k = 0; k < 3; ++k) acc[o][k] = _mm512_setzero_ps();
+  }
+  const int64_t steps = (p.wout + 31) / 32;
+  for (int64_t r = r0; r < r1; ++r) {
+    const int64_t h = r % p.hout, d = (r / p.hout) % p.dout, b = r / (p.hout * p.dout);
+    const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j;
+    if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin) continue;
+    const uint16_t* xrow = p.x_bf16 + b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
+    const uint16_t* grow = p.g_bf16 + b * p.g_b + o0 * p.g_c + d * p.g_d + h * p.g_h;
+    for (int64_t s = 0; s < steps; ++s) {
+      const int64_t w = 32 * s;
+      if (w >= 1 && w + 33 <= p.win && w + 32 <= p.wout) {
+        Bf16WeightGradStep<OCB, false>(xrow, grow, p.g_c, w, Bf16Masks{}, acc);
+      } else {
+        Bf16WeightGradStep<OCB, true>(xrow, grow, p.g_c, w, Bf16MasksAt(p, w), acc);
+      }
+    }
+  }
+  const int64_t taps = int64_t{p.kd} * p.kh * 3;
+  M3VS_DC_UNROLL
+  for (int o = 0; o < OCB; ++o) {
+    double* out = dw + ((o0 + o) * p.cin + ic) * taps + (i * p.kh + j) * 3;
+    M3VS_DC_UNROLL
+    for (int k = 0; k < 3; ++k) out[k] += _mm512_reduce_add_ps(acc[o][k]);
+  }
+}
+
+}  // namespace
+
+void WeightGradAvx512Bf16(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
+  for (int64_t item = begin; item < end; ++item) {
+    const int64_t r0 = item * p.rows_per_item;
+    const int64_t r1 = r0 + p.rows_per_item < p.Rows() ? r0 + p.rows_per_item : p.Rows();
+    for (int64_t ic = 0; ic < p.cin; ++ic) {
+      for (int i = 0; i < p.kd; ++i) {
+        for (int j = 0; j < p.kh; ++j) {
+          int64_t o0 = 0;
+          for (; o0 + 8 <= p.cout; o0 += 8) Bf16WeightGradTile<8>(p, r0, r1, ic, i, j, o0, dw);
+          for (; o0 + 4 <= p.cout; o0 += 4) Bf16WeightGradTile<4>(p, r0, r1, ic, i, j, o0, dw);
+          for (; o0 + 2 <= p.cout; o0 += 2) Bf16WeightGradTile<2>(p, r0, r1, ic, i, j, o0, dw);
+          for (; o0 < p.cout; ++o0) Bf16WeightGradTile<1>(p, r0, r1, ic, i, j, o0, dw);
+        }
+      }
+    }
+  }
+}
+
 }  // namespace m3vs::model::direct_conv

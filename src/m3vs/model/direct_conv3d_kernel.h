@@ -86,6 +86,9 @@ struct WeightGradProblem {
   int pd = 1, ph = 1, pw = 1;
   int sd = 1, sh = 1;  // strides along D and H: the input row of (d, h, i, j) is sd d - pd + i, ...
   int64_t rows_per_item = 16;
+  // WeightGradAvx512Bf16 reads x and g as bf16 bits here instead (the same layouts and strides).
+  const uint16_t* x_bf16 = nullptr;
+  const uint16_t* g_bf16 = nullptr;
   int64_t Rows() const { return batch * dout * hout; }
   int64_t Items() const { return (Rows() + rows_per_item - 1) / rows_per_item; }
 };
@@ -106,5 +109,9 @@ void DeinterleaveRowAvx512Bf16(uint16_t* a, uint16_t* b, const uint16_t* in, int
 // Adds the share of work items [begin, end) to dw (Cout, Cin, kd, kh, kw), in double.
 void WeightGradAvx512(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);
 void WeightGradAvx2(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);
+// The same from bf16 x and g (x_bf16, g_bf16) for kw = 3 and pw = 1 (AVX-512 with BF16): 32
+// outputs of a row per step, vdpbf16ps multiplying pairs of adjacent outputs, so each product is
+// exact and the sums are float32 per lane (denormal products flush to zero, as vdpbf16ps does).
+void WeightGradAvx512Bf16(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw);
 
 }  // namespace m3vs::model::direct_conv

@@ -389,78 +389,124 @@ TEST(DirectConvKernel, Bf16ParityPairsEqualAScalarReferenceOnRandomProblems) {
   }
 }
 
+// A random weight-gradient problem (x, g of exact sizes, contiguous rows); three_taps: kw = 3,
+// pw = 1 always (the bf16 body's case), else half the time (the shifted three-tap rows).
+struct WeightGradCase {
+  WeightGradProblem p;
+  std::unique_ptr<float[]> x, g;
+};
+bool RandomWeightGrad(std::mt19937& rng, bool three_taps, WeightGradCase& c) {
+  WeightGradProblem& p = c.p;
+  p.batch = Pick(rng, 1, 2);
+  p.cin = Pick(rng, 1, 5);
+  p.cout = Pick(rng, 1, 11);
+  p.din = Pick(rng, 1, 5);
+  p.hin = Pick(rng, 1, 5);
+  p.win = Pick(rng, 1, three_taps ? 80 : 40);
+  PickTapsAndPadding(rng, p);
+  if (three_taps || Pick(rng, 0, 1) == 1) p.kw = 3, p.pw = 1;
+  p.sd = p.sh = Pick(rng, 1, 2);
+  p.dout = (p.din + 2 * p.pd - p.kd) / p.sd + 1;
+  p.hout = (p.hin + 2 * p.ph - p.kh) / p.sh + 1;
+  p.wout = p.win + 2 * p.pw - p.kw + 1 + Pick(rng, 0, 2);
+  if (p.dout < 1 || p.hout < 1 || p.wout < 1) return false;
+  p.rows_per_item = Pick(rng, 1, 20);
+  p.x_h = p.win;
+  p.x_d = p.hin * p.win;
+  p.x_c = p.din * p.x_d;
+  p.x_b = p.cin * p.x_c;
+  p.g_h = p.wout;
+  p.g_d = p.hout * p.wout;
+  p.g_c = p.dout * p.g_d;
+  p.g_b = p.cout * p.g_c;
+  c.x = Buffer(p.batch * p.x_b, rng);
+  c.g = Buffer(p.batch * p.g_b, rng);
+  p.x = c.x.get();
+  p.g = c.g.get();
+  return true;
+}
+
+// dw against the sum in double over every output of g[..] x[..] (zero outside x).
+void ExpectWeightGrad(const WeightGradCase& c, const double* dw, const std::string& what) {
+  const WeightGradProblem& p = c.p;
+  for (int64_t o = 0; o < p.cout; ++o) {
+    for (int64_t ic = 0; ic < p.cin; ++ic) {
+      for (int i = 0; i < p.kd; ++i) {
+        for (int j = 0; j < p.kh; ++j) {
+          for (int k = 0; k < p.kw; ++k) {
+            double ref = 0;
+            for (int64_t b = 0; b < p.batch; ++b) {
+              for (int64_t d = 0; d < p.dout; ++d) {
+                for (int64_t h = 0; h < p.hout; ++h) {
+                  for (int64_t w = 0; w < p.wout; ++w) {
+                    const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j,
+                                  iw = w - p.pw + k;
+                    if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin || iw < 0 || iw >= p.win) {
+                      continue;
+                    }
+                    ref += double{c.g[b * p.g_b + o * p.g_c + d * p.g_d + h * p.g_h + w]} *
+                           c.x[b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h + iw];
+                  }
+                }
+              }
+            }
+            const double got = dw[(((o * p.cin + ic) * p.kd + i) * p.kh + j) * p.kw + k];
+            ASSERT_NEAR(got, ref, 1e-4 * (1 + std::fabs(ref)))
+                << what << " dw[" << o << "," << ic << "," << i << "," << j << "," << k
+                << "] stride " << p.sd;
+          }
+        }
+      }
+    }
+  }
+}
+
 TEST(DirectConvKernel, WeightGradEqualsAScalarReferenceOnRandomProblems) {
   const auto isas = HostIsas();
   if (isas.empty()) GTEST_SKIP() << "no AVX2/AVX-512 on this CPU";
   std::mt19937 rng(14);
   int checked = 0;
   for (int trial = 0; trial < 200; ++trial) {
-    WeightGradProblem p;
-    p.batch = Pick(rng, 1, 2);
-    p.cin = Pick(rng, 1, 5);
-    p.cout = Pick(rng, 1, 11);
-    p.din = Pick(rng, 1, 5);
-    p.hin = Pick(rng, 1, 5);
-    p.win = Pick(rng, 1, 40);
-    PickTapsAndPadding(rng, p);
-    if (Pick(rng, 0, 1) == 1) p.kw = 3, p.pw = 1;  // the shifted three-tap rows half the time
-    p.sd = p.sh = Pick(rng, 1, 2);
-    p.dout = (p.din + 2 * p.pd - p.kd) / p.sd + 1;
-    p.hout = (p.hin + 2 * p.ph - p.kh) / p.sh + 1;
-    p.wout = p.win + 2 * p.pw - p.kw + 1 + Pick(rng, 0, 2);
-    if (p.dout < 1 || p.hout < 1 || p.wout < 1) continue;
-    p.rows_per_item = Pick(rng, 1, 20);
-    p.x_h = p.win;
-    p.x_d = p.hin * p.win;
-    p.x_c = p.din * p.x_d;
-    p.x_b = p.cin * p.x_c;
-    p.g_h = p.wout;
-    p.g_d = p.hout * p.wout;
-    p.g_c = p.dout * p.g_d;
-    p.g_b = p.cout * p.g_c;
-    const auto x = Buffer(p.batch * p.x_b, rng);
-    const auto g = Buffer(p.batch * p.g_b, rng);
-    p.x = x.get();
-    p.g = g.get();
-    const int64_t taps = int64_t{p.kd} * p.kh * p.kw, n = p.cout * p.cin * taps;
+    WeightGradCase c;
+    if (!RandomWeightGrad(rng, /*three_taps=*/false, c)) continue;
+    const auto& p = c.p;
+    const int64_t n = p.cout * p.cin * int64_t{p.kd} * p.kh * p.kw;
     for (Isa isa : isas) {
       std::unique_ptr<double[]> dw(new double[n]());
       const int64_t split = p.Items() / 3;
       (isa == Isa::kAvx512 ? WeightGradAvx512 : WeightGradAvx2)(p, 0, split, dw.get());
       (isa == Isa::kAvx512 ? WeightGradAvx512 : WeightGradAvx2)(p, split, p.Items(), dw.get());
-      for (int64_t o = 0; o < p.cout; ++o) {
-        for (int64_t c = 0; c < p.cin; ++c) {
-          for (int i = 0; i < p.kd; ++i) {
-            for (int j = 0; j < p.kh; ++j) {
-              for (int k = 0; k < p.kw; ++k) {
-                double ref = 0;
-                for (int64_t b = 0; b < p.batch; ++b) {
-                  for (int64_t d = 0; d < p.dout; ++d) {
-                    for (int64_t h = 0; h < p.hout; ++h) {
-                      for (int64_t w = 0; w < p.wout; ++w) {
-                        const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j,
-                                      iw = w - p.pw + k;
-                        if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin || iw < 0 ||
-                            iw >= p.win) {
-                          continue;
-                        }
-                        ref += double{g[b * p.g_b + o * p.g_c + d * p.g_d + h * p.g_h + w]} *
-                               x[b * p.x_b + c * p.x_c + id * p.x_d + ih * p.x_h + iw];
-                      }
-                    }
-                  }
-                }
-                const double got = dw[(((o * p.cin + c) * p.kd + i) * p.kh + j) * p.kw + k];
-                ASSERT_NEAR(got, ref, 1e-4 * (1 + std::fabs(ref)))
-                    << Name(isa) << " trial " << trial << " dw[" << o << "," << c << "," << i << ","
-                    << j << "," << k << "] stride " << p.sd;
-              }
-            }
-          }
-        }
-      }
+      ExpectWeightGrad(c, dw.get(), Name(isa) + " trial " + std::to_string(trial));
       ++checked;
     }
+  }
+  EXPECT_GT(checked, 100);
+}
+
+// The bf16 body on the same problems with kw = 3, pw = 1 and rows up to 80 (partial and whole
+// 32-output steps): x and g rounded to bf16, the reference multiplying the rounded values.
+TEST(DirectConvKernel, Bf16WeightGradEqualsAScalarReferenceOnRandomProblems) {
+  if (!HostHasBf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  std::mt19937 rng(15);
+  int checked = 0;
+  for (int trial = 0; trial < 200; ++trial) {
+    WeightGradCase c;
+    if (!RandomWeightGrad(rng, /*three_taps=*/true, c)) continue;
+    auto& p = c.p;
+    const int64_t nx = p.batch * p.x_b, ng = p.batch * p.g_b;
+    std::unique_ptr<uint16_t[]> x16(new uint16_t[nx]), g16(new uint16_t[ng]);
+    for (int64_t i = 0; i < nx; ++i) c.x[i] = FromBf16(x16[i] = ToBf16(c.x[i]));
+    for (int64_t i = 0; i < ng; ++i) c.g[i] = FromBf16(g16[i] = ToBf16(c.g[i]));
+    p.x = nullptr, p.g = nullptr;  // the bf16 body must not read the float32 pointers
+    p.x_bf16 = x16.get();
+    p.g_bf16 = g16.get();
+    const int64_t n = p.cout * p.cin * int64_t{p.kd} * p.kh * 3;
+    std::unique_ptr<double[]> dw(new double[n]());
+    const int64_t split = p.Items() / 3;
+    WeightGradAvx512Bf16(p, 0, split, dw.get());
+    WeightGradAvx512Bf16(p, split, p.Items(), dw.get());
+    ExpectWeightGrad(c, dw.get(), "bf16 trial " + std::to_string(trial));
+    ++checked;
   }
   EXPECT_GT(checked, 100);
 }

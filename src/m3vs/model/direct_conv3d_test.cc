@@ -451,10 +451,9 @@ TEST(DirectConv3dWithGrad, Bf16TrainingConv0InTheDirectKernel) {
   (y.to(at::kFloat) * upstream.to(at::kFloat)).sum().backward();
   (expected * upstream.to(at::kDouble)).sum().backward();
   EXPECT_TRUE(close(xb.grad(), xd.grad())) << "dx";
-  // oneDNN's bf16 weight gradient (as before this kernel) rounds partial sums to bf16: an entry
-  // that is small against them is off by up to a bf16 step of theirs (1.3e-3 of the largest
-  // entry here), so its bound is looser.
-  EXPECT_TRUE(close(w.grad(), wd.grad(), 5e-3)) << "dw";
+  // The direct bf16 weight gradient's products are exact and its sums float32, so dw meets the
+  // same bound (oneDNN's, which rounded partial sums to bf16, needed 5e-3 of the largest entry).
+  EXPECT_TRUE(close(w.grad(), wd.grad())) << "dw";
   EXPECT_TRUE(close(b.grad(), bd.grad())) << "db";
 }
 

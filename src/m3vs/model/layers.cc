@@ -456,12 +456,12 @@ at::Tensor Conv3dDepthPairs(const at::Tensor& x,
   return y.view({b, cout, 2, m, h, w}).permute({0, 1, 3, 2, 4, 5}).reshape({b, cout, 2 * m, h, w});
 }
 
-// conv0 (32 -> 8) under autograd in bf16 where the CPU has AVX512-BF16: the forward and the
-// input gradient (the correlation of g with the flipped, transposed weight: 8 -> 32) in the
-// direct kernel's bf16 rows, and only the weight gradient from oneDNN, on the depth-pair form
-// (its rate there: 130 ms at 640x512, D = 192, which no direct bf16 weight gradient exists to
-// beat). oneDNN's depth pairs took 105 ms forward and 92 ms for the input gradient; the
-// direct kernel 76 and 71 (BENCHMARKS.md "Parity pairs").
+// conv0 (32 -> 8) under autograd in bf16 where the CPU has AVX512-BF16: the forward, the input
+// gradient (the correlation of g with the flipped, transposed weight: 8 -> 32) and the weight
+// gradient in the direct kernel's bf16 rows. oneDNN's depth pairs took 105 ms forward and 92 ms
+// for the input gradient, the direct kernel 76 and 71 (BENCHMARKS.md "Parity pairs"); oneDNN's
+// weight gradient on the depth-pair form (kept for kW != 3) 167-247 ms, the direct one
+// BENCHMARKS.md "Fused feature term".
 class Bf16DirectConvFunction : public torch::autograd::Function<Bf16DirectConvFunction> {
  public:
   static at::Tensor forward(AutogradContext* ctx,
@@ -486,7 +486,14 @@ class Bf16DirectConvFunction : public torch::autograd::Function<Bf16DirectConvFu
     if (ctx->needs_input_grad(0)) {
       grad_x = DirectConv3dInputGrad(g, x, weight, {padding[0], padding[1], padding[2]});
     }
-    if (ctx->needs_input_grad(1)) {
+    if (ctx->needs_input_grad(1) && weight.size(4) == 3 && padding[2] == 1) {
+      // The direct kernel's bf16 weight gradient: exact products (vdpbf16ps), float32 sums.
+      grad_w = DirectConv3dWeightGrad(x.contiguous(),
+                                      g.to(x.scalar_type()),
+                                      {weight.size(2), weight.size(3), weight.size(4)},
+                                      DirectOptions(padding, /*relu=*/false))
+                   .to(weight.scalar_type());
+    } else if (ctx->needs_input_grad(1)) {
       // The depth-pair form's upstream gradient, (B, 2 Cout, D / 2, H, W): channel 2o + a holds
       // planes 2m + a of channel o; its weight gradient folds back onto w's 3 taps at offset a.
       const int64_t b = g.size(0), cout = g.size(1), m = g.size(2) / 2;
