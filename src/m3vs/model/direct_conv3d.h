@@ -75,10 +75,11 @@ at::Tensor DirectConv3d(const at::Tensor& x,
 // (zero outside x). x as DirectConv3d's, g (B, Cout, D', H', W') of x's dtype with contiguous
 // rows (bf16 where DirectConv3dTakesBf16 and kW = 3 with W padding 1: exact products summed in
 // float32 per lane), kernel the weight's (kD, kH, kW); options' padding and out_size as in the
-// forward call (D', H', W' must be its output size). stride_dh > 1: the forward's stride along D and H (x's rows
-// sd d - pD + i, sh h - pH + j; D' and H' as for that stride; W's stride stays 1, so a caller
-// with stride 2 along W passes g with zeros between its columns). -> (Cout, Cin, kD, kH, kW)
-// float32, summed in double. Throws InvalidArgument where DirectConv3dApplies would be false.
+// forward call (D', H', W' must be its output size). stride_dh > 1: the forward's stride along D
+// and H (x's rows sd d - pD + i, sh h - pH + j; D' and H' as for that stride; W's stride stays 1,
+// so a caller with stride 2 along W passes g with zeros between its columns). -> (Cout, Cin, kD,
+// kH, kW) float32, summed in double. Throws InvalidArgument where DirectConv3dApplies would be
+// false.
 at::Tensor DirectConv3dWeightGrad(const at::Tensor& x,
                                   const at::Tensor& g,
                                   std::array<int64_t, 3> kernel,
