@@ -8,6 +8,7 @@ m3vs_add_module(loss TORCH SRCS
   pixel_sampler.cc
   reproject.cc
   vgg16.cc
+  window_sum.cc
   DEPS m3vs_geometry m3vs_util
 )
 m3vs_add_test(loss_test TORCH SRCS
@@ -16,5 +17,6 @@ m3vs_add_test(loss_test TORCH SRCS
   pixel_sampler_test.cc
   release_loss_test.cc
   vgg16_test.cc
+  window_sum_test.cc
   DEPS m3vs_loss
 )

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <vector>
 
+#include "m3vs/loss/window_sum.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/tensor_checks.h"
 
@@ -53,23 +54,6 @@ at::Tensor WindowFactor(SsimWindow window, const at::TensorOptions& options) {
   }
   for (double& v : g) v /= sum;
   return at::tensor(g, at::kDouble).to(options);
-}
-
-// Per-channel 2-D convolution with the separable window g g^T, zero padding k / 2: two 1-D passes
-// (exact, since the zeros outside factor out too), channels folded into the batch (one
-// single-channel convolution instead of a grouped one, which is much faster on CPU).
-at::Tensor WindowConv(const at::Tensor& t, const at::Tensor& factor) {
-  const int64_t k = factor.size(0);
-  const auto wy = factor.view({1, 1, k, 1});
-  const auto wx = factor.view({1, 1, 1, k});
-  const std::vector<int64_t> ones = {1, 1};
-  const std::vector<int64_t> pad_y = {k / 2, 0};
-  const std::vector<int64_t> pad_x = {0, k / 2};
-  const at::Tensor no_bias;
-  const auto flat = t.reshape({t.size(0) * t.size(1), 1, t.size(2), t.size(3)});
-  const auto y = at::conv2d(flat, wy, no_bias, at::IntArrayRef(ones), at::IntArrayRef(pad_y));
-  const auto xy = at::conv2d(y, wx, no_bias, at::IntArrayRef(ones), at::IntArrayRef(pad_x));
-  return xy.view(t.sizes());
 }
 
 }  // namespace
@@ -121,8 +105,7 @@ at::Tensor MaskedSsimMap(const at::Tensor& x,
   // One depthwise pass over [M, Mx, My, Mx^2, My^2, Mxy] (6 groups of C channels, M repeated).
   const auto mx = m * x;
   const auto my = m * y;
-  const auto sums =
-      WindowConv(at::cat({m.expand_as(x), mx, my, mx * x, my * y, mx * y}, 1), factor);
+  const auto sums = WindowSum(at::cat({m.expand_as(x), mx, my, mx * x, my * y, mx * y}, 1), factor);
   const auto stat = sums.split(c, 1);
   const auto weight = stat[0].clamp_min(1e-8);
   const auto mu_x = stat[1] / weight;
@@ -151,7 +134,7 @@ at::Tensor SsimLoss(const at::Tensor& ref,
   const auto b = warped.masked_select(sel);
   const auto factor = WindowFactor(options.window, ref.options().requires_grad(false));
   const auto strip = [](const at::Tensor& t) { return t.view({1, 1, 1, -1}); };
-  const auto conv = [&](const at::Tensor& t) { return WindowConv(t, factor); };
+  const auto conv = [&](const at::Tensor& t) { return WindowSum(t, factor); };
   const auto sa = strip(a);
   const auto sb = strip(b);
   const auto mu_a = conv(sa);
