@@ -255,19 +255,26 @@ BENCHMARK(BM_ConvTransposeLayer)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
-// The direct kernel's weight gradient alone (DirectConv3dWeightGrad, float32 training), k3 with
-// padding 1 on a whole (1, Cin, D, H, W) volume: conv0 (32 -> 8) and prob (8 -> 1) at 640x512,
-// D = 192. GFLOP/s of the real multiply-adds.
+// The direct kernel's weight gradient alone (DirectConv3dWeightGrad), k3 with padding 1 on a
+// whole (1, Cin, D, H, W) volume: conv0 (32 -> 8) and prob (8 -> 1) at 640x512, D = 192, in
+// float32 (range 5 = 0) and conv0 in bf16 (1: bf16 training, where the CPU has AVX512-BF16).
+// GFLOP/s of the real multiply-adds.
 void BM_WeightGrad(benchmark::State& state) {
   m3vs::SetNumThreads(0);
   const int64_t cin = state.range(0), cout = state.range(1), d = state.range(2), h = state.range(3),
                 w = state.range(4);
+  const bool bf16 = state.range(5) == 1;
   if (m3vs::model::SelectedConv3dKernel() == m3vs::model::Conv3dKernel::kAten) {
     state.SkipWithError("no AVX2/AVX-512 direct kernel on this CPU");
     return;
   }
+  if (bf16 && !m3vs::model::DirectConv3dTakesBf16()) {
+    state.SkipWithError("no AVX512-BF16 on this CPU");
+    return;
+  }
   torch::NoGradGuard no_grad;
-  auto x = at::rand({1, cin, d, h, w}), g = at::randn({1, cout, d, h, w});
+  const auto type = bf16 ? at::kBFloat16 : at::kFloat;
+  auto x = at::rand({1, cin, d, h, w}).to(type), g = at::randn({1, cout, d, h, w}).to(type);
   m3vs::model::DirectConv3dOptions o;
   o.max_out_channels = cout;
   for (auto _ : state) {
@@ -277,11 +284,12 @@ void BM_WeightGrad(benchmark::State& state) {
   state.counters["GFLOP/s"] =
       benchmark::Counter(flops * state.iterations() / 1e9, benchmark::Counter::kIsRate);
   state.SetLabel(std::to_string(cin) + "->" + std::to_string(cout) + " " + std::to_string(d) + "x" +
-                 std::to_string(h) + "x" + std::to_string(w));
+                 std::to_string(h) + "x" + std::to_string(w) + (bf16 ? " bf16" : " fp32"));
 }
 BENCHMARK(BM_WeightGrad)
-    ->Args({32, 8, 192, 128, 160})
-    ->Args({8, 1, 192, 128, 160})
+    ->Args({32, 8, 192, 128, 160, 0})
+    ->Args({8, 1, 192, 128, 160, 0})
+    ->Args({32, 8, 192, 128, 160, 1})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
