@@ -131,11 +131,10 @@ void Bf16WeightGradTile(const WeightGradProblem& p,
   }
   const int64_t steps = (p.wout + 31) / 32;
   for (int64_t r = r0; r < r1; ++r) {
-    const int64_t h = r % p.hout, d = (r / p.hout) % p.dout, b = r / (p.hout * p.dout);
-    const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j;
-    if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin) continue;
-    const uint16_t* xrow = p.x_bf16 + b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
-    const uint16_t* grow = p.g_bf16 + b * p.g_b + o0 * p.g_c + d * p.g_d + h * p.g_h;
+    int64_t x_at, g_at;
+    if (!WeightGradRows(p, r, ic, i, j, o0, x_at, g_at)) continue;
+    const uint16_t* xrow = p.x_bf16 + x_at;
+    const uint16_t* grow = p.g_bf16 + g_at;
     for (int64_t s = 0; s < steps; ++s) {
       const int64_t w = 32 * s;
       if (w >= 1 && w + 33 <= p.win && w + 32 <= p.wout) {
@@ -154,24 +153,20 @@ void Bf16WeightGradTile(const WeightGradProblem& p,
   }
 }
 
+// The blocks of WeightGradAvx512Bf16's loop (ForEachWeightGradTile).
+struct Bf16Tiles {
+  const WeightGradProblem& p;
+  double* dw;
+  template <int OCB>
+  void Run(int64_t r0, int64_t r1, int64_t ic, int i, int j, int64_t o0) const {
+    Bf16WeightGradTile<OCB>(p, r0, r1, ic, i, j, o0, dw);
+  }
+};
+
 }  // namespace
 
 void WeightGradAvx512Bf16(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
-  for (int64_t item = begin; item < end; ++item) {
-    const int64_t r0 = item * p.rows_per_item;
-    const int64_t r1 = r0 + p.rows_per_item < p.Rows() ? r0 + p.rows_per_item : p.Rows();
-    for (int64_t ic = 0; ic < p.cin; ++ic) {
-      for (int i = 0; i < p.kd; ++i) {
-        for (int j = 0; j < p.kh; ++j) {
-          int64_t o0 = 0;
-          for (; o0 + 8 <= p.cout; o0 += 8) Bf16WeightGradTile<8>(p, r0, r1, ic, i, j, o0, dw);
-          for (; o0 + 4 <= p.cout; o0 += 4) Bf16WeightGradTile<4>(p, r0, r1, ic, i, j, o0, dw);
-          for (; o0 + 2 <= p.cout; o0 += 2) Bf16WeightGradTile<2>(p, r0, r1, ic, i, j, o0, dw);
-          for (; o0 < p.cout; ++o0) Bf16WeightGradTile<1>(p, r0, r1, ic, i, j, o0, dw);
-        }
-      }
-    }
-  }
+  ForEachWeightGradTile<8>(p, begin, end, Bf16Tiles{p, dw});
 }
 
 }  // namespace m3vs::model::direct_conv

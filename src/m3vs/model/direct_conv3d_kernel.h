@@ -93,6 +93,52 @@ struct WeightGradProblem {
   int64_t Items() const { return (Rows() + rows_per_item - 1) / rows_per_item; }
 };
 
+// Where upstream row r (b, d, h) of channel o0 and its input row for taps (i, j) of channel ic
+// start, in elements of g and x; false where that input row is padding.
+inline bool WeightGradRows(const WeightGradProblem& p,
+                           int64_t r,
+                           int64_t ic,
+                           int i,
+                           int j,
+                           int64_t o0,
+                           int64_t& x_at,
+                           int64_t& g_at) {
+  const int64_t h = r % p.hout, d = (r / p.hout) % p.dout, b = r / (p.hout * p.dout);
+  const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j;
+  if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin) return false;
+  x_at = b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
+  g_at = b * p.g_b + o0 * p.g_c + d * p.g_d + h * p.g_h;
+  return true;
+}
+
+// The weight gradient's loop over work items [begin, end): each item's rows, every input channel
+// and tap row (i, j), output channels in blocks of 8 (where kMaxBlock >= 8), 4, 2 and 1, each
+// block one tiles.Run<OCB>(r0, r1, ic, i, j, o0). Tiles: a type with internal linkage per ISA
+// file, so that each file's instantiation is its own.
+template <int kMaxBlock, typename Tiles>
+inline void ForEachWeightGradTile(const WeightGradProblem& p,
+                                  int64_t begin,
+                                  int64_t end,
+                                  const Tiles& tiles) {
+  for (int64_t item = begin; item < end; ++item) {
+    const int64_t r0 = item * p.rows_per_item;
+    const int64_t r1 = r0 + p.rows_per_item < p.Rows() ? r0 + p.rows_per_item : p.Rows();
+    for (int64_t ic = 0; ic < p.cin; ++ic) {
+      for (int i = 0; i < p.kd; ++i) {
+        for (int j = 0; j < p.kh; ++j) {
+          int64_t o0 = 0;
+          if constexpr (kMaxBlock >= 8) {
+            for (; o0 + 8 <= p.cout; o0 += 8) tiles.template Run<8>(r0, r1, ic, i, j, o0);
+          }
+          for (; o0 + 4 <= p.cout; o0 += 4) tiles.template Run<4>(r0, r1, ic, i, j, o0);
+          for (; o0 + 2 <= p.cout; o0 += 2) tiles.template Run<2>(r0, r1, ic, i, j, o0);
+          for (; o0 < p.cout; ++o0) tiles.template Run<1>(r0, r1, ic, i, j, o0);
+        }
+      }
+    }
+  }
+}
+
 // out[2 i] = a[i], out[2 i + 1] = b[i] for i < n (or += with add): two W-parities of a
 // transposed convolution written into one output row, in whole vectors.
 void InterleaveRowAvx512(float* out, const float* a, const float* b, int64_t n, bool add);

@@ -118,11 +118,10 @@ void WeightGradTile(const WeightGradProblem& p,
   const StepMasks last[2] = {MasksAt(p, vectors >= 2 ? (vectors - 2) * kL : 0),
                              MasksAt(p, (vectors - 1) * kL)};
   for (int64_t r = r0; r < r1; ++r) {
-    const int64_t h = r % p.hout, d = (r / p.hout) % p.dout, b = r / (p.hout * p.dout);
-    const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j;
-    if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin) continue;
-    const float* xrow = p.x + b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
-    const float* grow = p.g + b * p.g_b + o0 * p.g_c + d * p.g_d + h * p.g_h;
+    int64_t x_at, g_at;
+    if (!WeightGradRows(p, r, ic, i, j, o0, x_at, g_at)) continue;
+    const float* xrow = p.x + x_at;
+    const float* grow = p.g + g_at;
     if constexpr (KW == 3 && Isa::kAlign) {
       if (p.pw == 1) {
         WeightGradRowK3<OCB>(p, xrow, grow, vectors, acc);
@@ -174,24 +173,18 @@ void WeightGradBlock(const WeightGradProblem& p,
   }
 }
 
-void WeightGrad(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
-  for (int64_t item = begin; item < end; ++item) {
-    const int64_t r0 = item * p.rows_per_item;
-    const int64_t r1 = r0 + p.rows_per_item < p.Rows() ? r0 + p.rows_per_item : p.Rows();
-    for (int64_t ic = 0; ic < p.cin; ++ic) {
-      for (int i = 0; i < p.kd; ++i) {
-        for (int j = 0; j < p.kh; ++j) {
-          int64_t o0 = 0;
-          for (; Isa::kWeightGradBlock >= 8 && o0 + 8 <= p.cout; o0 += 8) {
-            WeightGradBlock<Isa::kWeightGradBlock >= 8 ? 8 : 4>(p, r0, r1, ic, i, j, o0, dw);
-          }
-          for (; o0 + 4 <= p.cout; o0 += 4) WeightGradBlock<4>(p, r0, r1, ic, i, j, o0, dw);
-          for (; o0 + 2 <= p.cout; o0 += 2) WeightGradBlock<2>(p, r0, r1, ic, i, j, o0, dw);
-          for (; o0 < p.cout; ++o0) WeightGradBlock<1>(p, r0, r1, ic, i, j, o0, dw);
-        }
-      }
-    }
+// The blocks of WeightGrad's loop (ForEachWeightGradTile).
+struct Tiles {
+  const WeightGradProblem& p;
+  double* dw;
+  template <int OCB>
+  void Run(int64_t r0, int64_t r1, int64_t ic, int i, int j, int64_t o0) const {
+    WeightGradBlock<OCB>(p, r0, r1, ic, i, j, o0, dw);
   }
+};
+
+void WeightGrad(const WeightGradProblem& p, int64_t begin, int64_t end, double* dw) {
+  ForEachWeightGradTile<Isa::kWeightGradBlock>(p, begin, end, Tiles{p, dw});
 }
 
 }  // namespace
