@@ -45,6 +45,31 @@ struct Taps {
   T Weight(int k) const { return ((k & 1) ? wx : 1 - wx) * ((k >> 1) ? wy : 1 - wy); }
 };
 
+// What the backward passes read of one pixel: its four corner runs (a run of zeros outside) and
+// weights.
+template <typename T>
+struct Corners {
+  const T* v[4];
+  T w[4];
+  T wx, wy;
+
+  Corners(const T* plane, const T* zero, T x, T y, int64_t hs, int64_t ws, int64_t c) {
+    const Taps<T> t(x, y, hs, ws);
+    for (int k = 0; k < 4; ++k) {
+      v[k] = t.at[k] < 0 ? zero : plane + t.at[k] * c;
+      w[k] = t.Weight(k);
+    }
+    wx = t.wx;
+    wy = t.wy;
+  }
+  // The bilinear sample of channel ch, summed in Forward's order (bit for bit its value).
+  T Sample(int64_t ch) const {
+    T s = 0;
+    for (int k = 0; k < 4; ++k) s += w[k] * v[k][ch];
+    return s;
+  }
+};
+
 // src (B, hs, ws, C) channels-last, x and y (B, n) -> out (B, n, C).
 template <typename T>
 void Forward(const at::Tensor& src, const at::Tensor& x, const at::Tensor& y, at::Tensor& out) {
@@ -88,10 +113,8 @@ void Backward(const at::Tensor& src,
   at::parallel_for(0, b * n, 256, [&](int64_t begin, int64_t end) {
     std::vector<T> zero(c, T(0));
     for (int64_t i = begin; i < end; ++i) {
-      const Taps<T> t(px[i], py[i], hs, ws);
-      const T* plane = s + (i / n) * hs * ws * c;
-      const T* v[4];
-      for (int k = 0; k < 4; ++k) v[k] = t.at[k] < 0 ? zero.data() : plane + t.at[k] * c;
+      const Corners<T> t(s + (i / n) * hs * ws * c, zero.data(), px[i], py[i], hs, ws, c);
+      const T* const* v = t.v;
       const T* __restrict__ gi = g + i * c;
       T dx = 0, dy = 0;
       for (int64_t ch = 0; ch < c; ++ch) {
@@ -171,32 +194,8 @@ T PenaltySlope(T d) {
   return static_cast<T>((d > 0) - (d < 0));
 }
 
-// What both passes read of one pixel: its four corner runs (a run of zeros outside) and weights.
-template <typename T>
-struct Corners {
-  const T* v[4];
-  T w[4];
-  T wx, wy;
-
-  Corners(const T* plane, const T* zero, T x, T y, int64_t hs, int64_t ws, int64_t c) {
-    const Taps<T> t(x, y, hs, ws);
-    for (int k = 0; k < 4; ++k) {
-      v[k] = t.at[k] < 0 ? zero : plane + t.at[k] * c;
-      w[k] = t.Weight(k);
-    }
-    wx = t.wx;
-    wy = t.wy;
-  }
-  // The bilinear sample of channel ch, summed in Forward's order (bit for bit its value).
-  T Sample(int64_t ch) const {
-    T s = 0;
-    for (int k = 0; k < 4; ++k) s += w[k] * v[k][ch];
-    return s;
-  }
-};
-
 struct PenaltyProblem {
-  at::Tensor ref, src, x, y, valid;  // (B * n, C), (B, hs, ws, C), (B * n), (B * n), bool or {}
+  at::Tensor ref, src, x, y, valid;  // (B * n, C), (B, hs, ws, C), (B * n), (B * n), bool or empty
   int64_t n, hs, ws, c;
 };
 
