@@ -58,7 +58,7 @@ class DirectConv3dFunction : public torch::autograd::Function<DirectConv3dFuncti
     at::Tensor grad_x, grad_w, grad_b;
     const auto& g = grad_outputs[0];
     if (!g.defined()) return {grad_x, grad_w, grad_b, at::Tensor()};
-    const auto gc = g.contiguous();
+    const auto gc = g.to(x.scalar_type()).contiguous();
     DirectConv3dOptions o;
     for (int axis = 0; axis < 3; ++axis) {
       o.padding[axis] = padding[axis];
@@ -66,11 +66,11 @@ class DirectConv3dFunction : public torch::autograd::Function<DirectConv3dFuncti
     }
     if (ctx->needs_input_grad(0)) grad_x = DirectConv3dInputGrad(gc, x, weight, o.padding);
     if (ctx->needs_input_grad(1)) {
-      grad_w = DirectConv3dWeightGrad(x, gc, {weight.size(2), weight.size(3), weight.size(4)}, o);
+      // float32 sums (double across tiles); bf16: exact products (vdpbf16ps), float32 sums.
+      grad_w = DirectConv3dWeightGrad(x, gc, {weight.size(2), weight.size(3), weight.size(4)}, o)
+                   .to(weight.scalar_type());
     }
-    if (ctx->needs_input_grad(2)) {
-      grad_b = gc.sum({0, 2, 3, 4});
-    }
+    if (ctx->needs_input_grad(2)) grad_b = gc.sum({0, 2, 3, 4});
     return {grad_x, grad_w, grad_b, at::Tensor()};
   }
 };
@@ -80,7 +80,12 @@ class DirectConv3dFunction : public torch::autograd::Function<DirectConv3dFuncti
 bool DirectConv3dGradApplies(const at::Tensor& x,
                              const at::Tensor& weight,
                              const DirectConv3dOptions& options) {
-  if (options.relu || x.scalar_type() != at::kFloat) return false;  // float32 gradients only
+  if (options.relu || x.dim() != 5 || weight.dim() != 5) return false;
+  // bf16: where the direct kernel has a bf16 weight gradient (kW = 3, W padding 1) and the input
+  // gradient's bf16 call its even channel count.
+  const bool bf16 = x.scalar_type() == at::kBFloat16 && DirectConv3dTakesBf16() &&
+                    weight.size(4) == 3 && options.padding[2] == 1 && weight.size(0) % 2 == 0;
+  if (x.scalar_type() != at::kFloat && !bf16) return false;
   {
     c10::AutoGradMode no_grad(false);  // the check below, as if outside autograd
     if (!DirectConv3dApplies(x, weight, options)) return false;

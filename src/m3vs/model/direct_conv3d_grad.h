@@ -1,8 +1,9 @@
 // DirectConv3d under autograd, for training: the values, the input gradient and the weight
 // gradient come from the direct kernel (DirectConv3d, DirectConv3dWeightGrad), the bias gradient
-// from a sum. oneDNN's backward for so few channels runs a reference weight gradient (prob's
-// 8 -> 1: 7 GFLOP/s); prob's backward goes 466 -> 65 ms at 640x512 (BENCHMARKS.md "The U-Net in
-// training, and conv0 in depth pairs").
+// from a sum; float32, or bf16 where the CPU has AVX512-BF16 (conv0 in bf16 training). oneDNN's
+// backward for so few channels runs a reference weight gradient (prob's 8 -> 1: 7 GFLOP/s);
+// prob's backward goes 466 -> 65 ms at 640x512 (BENCHMARKS.md "The U-Net in training, and conv0
+// in depth pairs"), conv0's bf16 one 697 -> 486 ms ("Fused feature term ...").
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -15,7 +16,9 @@ namespace m3vs::model {
 
 // Whether DirectConv3dWithGrad computes this call: DirectConv3dApplies ignoring autograd, no
 // fused ReLU, and a transposed call the direct kernel computes too (front padding k - 1 - p in
-// [0, 2], at most 32 input channels, out_size at least the natural size).
+// [0, 2], at most 32 input channels, out_size at least the natural size). A bf16 x also needs
+// DirectConv3dTakesBf16, kW = 3 with W padding 1 (the bf16 weight gradient's rows) and an even
+// Cout (the input gradient's bf16 call pairs its channels).
 bool DirectConv3dGradApplies(const at::Tensor& x,
                              const at::Tensor& weight,
                              const DirectConv3dOptions& options);

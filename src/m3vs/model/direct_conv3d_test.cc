@@ -422,9 +422,9 @@ TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
 // bf16 under autograd: prob and conv11 run in float32 through the direct kernel's autograd
 // nodes, between casts (oneDNN's bf16 backward for them is a reference loop). Values and
 // gradients against float64 on the bf16 values, within bf16 rounding.
-// conv0 (32 -> 8) in bf16 training where the CPU has AVX512-BF16: the forward and the input
-// gradient from the direct kernel's bf16 rows, the weight gradient from oneDNN's depth pairs
-// folded back; values, dx, dw and the bias gradient against float64 on the bf16 values.
+// conv0 (32 -> 8) in bf16 training where the CPU has AVX512-BF16: the forward, the input
+// gradient and the weight gradient from the direct kernel's bf16 rows (DirectConv3dWithGrad);
+// values, dx, dw and the bias gradient against float64 on the bf16 values.
 TEST(DirectConv3dWithGrad, Bf16TrainingConv0InTheDirectKernel) {
   if (!DirectConv3dTakesBf16()) GTEST_SKIP() << "no AVX512-BF16 kernel on this CPU";
   torch::AutoGradMode grad(true);
@@ -433,8 +433,7 @@ TEST(DirectConv3dWithGrad, Bf16TrainingConv0InTheDirectKernel) {
   auto b = at::randn({8}).requires_grad_();
   auto y = Conv3d(xb, w.to(at::kBFloat16), b.to(at::kBFloat16), 1, {1, 1, 1});
   ASSERT_EQ(y.scalar_type(), at::kBFloat16);
-  ASSERT_TRUE(y.grad_fn() &&
-              y.grad_fn()->name().find("Bf16DirectConvFunction") != std::string::npos)
+  ASSERT_TRUE(y.grad_fn() && y.grad_fn()->name().find("DirectConv3dFunction") != std::string::npos)
       << (y.grad_fn() ? y.grad_fn()->name() : "no node");
   auto xd = xb.detach().to(at::kDouble).requires_grad_();
   auto wd = w.detach().to(at::kBFloat16).to(at::kDouble).requires_grad_();
@@ -455,6 +454,53 @@ TEST(DirectConv3dWithGrad, Bf16TrainingConv0InTheDirectKernel) {
   // same bound (oneDNN's, which rounded partial sums to bf16, needed 5e-3 of the largest entry).
   EXPECT_TRUE(close(w.grad(), wd.grad())) << "dw";
   EXPECT_TRUE(close(b.grad(), bd.grad())) << "db";
+}
+
+// Which bf16 calls the direct autograd node takes: kW = 3 with W padding 1 (its bf16 weight
+// gradient) and an even Cout (its input gradient's bf16 call); the others (prob's 8 -> 1, a
+// kW = 1 depth-pair call) go elsewhere, and the kW = 1 one still has oneDNN's right gradients.
+TEST(DirectConv3dWithGrad, Bf16TakesOnlyWhatItsBf16GradientsCompute) {
+  if (!DirectConv3dTakesBf16()) GTEST_SKIP() << "no AVX512-BF16 kernel on this CPU";
+  const auto bf = at::TensorOptions().dtype(at::kBFloat16);
+  DirectConv3dOptions o;
+  EXPECT_TRUE(
+      DirectConv3dGradApplies(at::zeros({1, 32, 4, 4, 8}, bf), at::zeros({8, 32, 3, 3, 3}, bf), o));
+  EXPECT_FALSE(
+      DirectConv3dGradApplies(at::zeros({1, 8, 4, 4, 8}, bf), at::zeros({1, 8, 3, 3, 3}, bf), o))
+      << "odd Cout";
+  EXPECT_FALSE(
+      DirectConv3dGradApplies(at::zeros({1, 31, 4, 4, 8}, bf), at::zeros({8, 31, 3, 3, 3}, bf), o))
+      << "odd Cin";
+  DirectConv3dOptions narrow;
+  narrow.padding = {1, 1, 0};
+  EXPECT_FALSE(DirectConv3dGradApplies(
+      at::zeros({1, 32, 4, 4, 8}, bf), at::zeros({8, 32, 3, 3, 1}, bf), narrow))
+      << "kW = 1";
+  EXPECT_TRUE(
+      DirectConv3dGradApplies(at::zeros({1, 32, 4, 4, 8}), at::zeros({8, 32, 3, 3, 1}), narrow))
+      << "float32 kW = 1";
+
+  torch::AutoGradMode grad(true);
+  auto xb = at::randn({1, 32, 6, 5, 9}).to(at::kBFloat16).requires_grad_();
+  auto w = (at::randn({8, 32, 3, 3, 1}) * 0.1).to(at::kBFloat16).requires_grad_();
+  auto y = Conv3d(xb, w, {}, 1, {1, 1, 0});
+  ASSERT_TRUE(y.grad_fn() && y.grad_fn()->name().find("DirectConv3dFunction") == std::string::npos)
+      << y.grad_fn()->name();
+  auto xd = xb.detach().to(at::kDouble).requires_grad_();
+  auto wd = w.detach().to(at::kDouble).requires_grad_();
+  auto expected = at::conv3d(xd, wd, {}, 1, at::IntArrayRef{1, 1, 0});
+  const auto upstream = at::randn(expected.sizes(), at::kDouble).to(at::kBFloat16);
+  (y.to(at::kFloat) * upstream.to(at::kFloat)).sum().backward();
+  (expected * upstream.to(at::kDouble)).sum().backward();
+  auto close = [](const at::Tensor& got, const at::Tensor& want, double of_scale) {
+    const double scale = want.abs().max().item<double>();
+    return ((got.to(at::kDouble) - want).abs() - (want.abs() / 128 + of_scale * scale))
+               .max()
+               .item<double>() <= 0.0;
+  };
+  EXPECT_TRUE(close(y, expected, 1e-3));
+  EXPECT_TRUE(close(xb.grad(), xd.grad(), 5e-3)) << "dx";
+  EXPECT_TRUE(close(w.grad(), wd.grad(), 5e-3)) << "dw";
 }
 
 TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {

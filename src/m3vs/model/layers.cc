@@ -69,7 +69,7 @@ std::pair<at::Tensor, at::Tensor> FoldBatchNorm(const at::Tensor& weight,
 // faster choice there: at most 8 output and at most 32 input channels (conv0, prob, conv11's
 // parities). On 2 threads it runs conv0 at 410-450 GFLOP/s in float32 against oneDNN's 145-175,
 // and at 720-780 in bf16 (AVX512-BF16) against oneDNN's 450-460 in depth pairs (under autograd:
-// UseDirectWithGrad, float32 only); oneDNN is faster on every wider or strided layer
+// UseDirectWithGrad, bf16 for conv0 only); oneDNN is faster on every wider or strided layer
 // (BENCHMARKS.md "Direct 3-D convolution", "OpenMP" and "bf16 direct kernel").
 DirectConv3dOptions DirectOptions(at::IntArrayRef padding, bool relu) {
   DirectConv3dOptions o;
@@ -456,87 +456,6 @@ at::Tensor Conv3dDepthPairs(const at::Tensor& x,
   return y.view({b, cout, 2, m, h, w}).permute({0, 1, 3, 2, 4, 5}).reshape({b, cout, 2 * m, h, w});
 }
 
-// conv0 (32 -> 8) under autograd in bf16 where the CPU has AVX512-BF16: the forward, the input
-// gradient (the correlation of g with the flipped, transposed weight: 8 -> 32) and the weight
-// gradient in the direct kernel's bf16 rows. oneDNN's depth pairs took 105 ms forward and 92 ms
-// for the input gradient, the direct kernel 76 and 71 (BENCHMARKS.md "Parity pairs"); oneDNN's
-// weight gradient on the depth-pair form (kept for kW != 3) 167-247 ms, the direct one
-// BENCHMARKS.md "Fused feature term".
-class Bf16DirectConvFunction : public torch::autograd::Function<Bf16DirectConvFunction> {
- public:
-  static at::Tensor forward(AutogradContext* ctx,
-                            const at::Tensor& x,
-                            const at::Tensor& weight,
-                            const at::Tensor& bias,
-                            std::array<int64_t, 3> padding) {
-    ctx->save_for_backward({x, weight});
-    ctx->saved_data["padding"] = std::vector<int64_t>(padding.begin(), padding.end());
-    c10::AutoGradMode no_grad(false);
-    auto o = DirectOptions(padding, /*relu=*/false);
-    return DirectConv3d(x, weight, bias, o);
-  }
-  static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
-    const auto saved = ctx->get_saved_variables();
-    const auto &x = saved[0], &weight = saved[1];
-    const auto padding = ctx->saved_data["padding"].toIntVector();
-    at::Tensor grad_x, grad_w, grad_b;
-    if (!grad_outputs[0].defined()) return {grad_x, grad_w, grad_b, at::Tensor()};
-    const auto g = grad_outputs[0].contiguous();
-    c10::AutoGradMode no_grad(false);
-    if (ctx->needs_input_grad(0)) {
-      grad_x = DirectConv3dInputGrad(g, x, weight, {padding[0], padding[1], padding[2]});
-    }
-    if (ctx->needs_input_grad(1) && weight.size(4) == 3 && padding[2] == 1) {
-      // The direct kernel's bf16 weight gradient: exact products (vdpbf16ps), float32 sums.
-      grad_w = DirectConv3dWeightGrad(x.contiguous(),
-                                      g.to(x.scalar_type()),
-                                      {weight.size(2), weight.size(3), weight.size(4)},
-                                      DirectOptions(padding, /*relu=*/false))
-                   .to(weight.scalar_type());
-    } else if (ctx->needs_input_grad(1)) {
-      // The depth-pair form's upstream gradient, (B, 2 Cout, D / 2, H, W): channel 2o + a holds
-      // planes 2m + a of channel o; its weight gradient folds back onto w's 3 taps at offset a.
-      const int64_t b = g.size(0), cout = g.size(1), m = g.size(2) / 2;
-      const auto pairs_g = g.view({b, cout, m, 2, g.size(3), g.size(4)})
-                               .permute({0, 1, 3, 2, 4, 5})
-                               .reshape({b, 2 * cout, m, g.size(3), g.size(4)});
-      const auto pairs_w = at::empty({2 * cout, weight.size(1), 4, weight.size(3), weight.size(4)},
-                                     weight.options());
-      const std::array<int64_t, 3> strides{2, 1, 1}, ones{1, 1, 1}, zeros{0, 0, 0};
-      const auto grads = at::convolution_backward(pairs_g,
-                                                  x.contiguous(),
-                                                  pairs_w,
-                                                  c10::nullopt,
-                                                  strides,
-                                                  padding,
-                                                  ones,
-                                                  false,
-                                                  zeros,
-                                                  1,
-                                                  {false, true, false});
-      const auto dw = std::get<1>(grads)
-                          .to(at::kFloat)
-                          .view({cout, 2, weight.size(1), 4, weight.size(3), weight.size(4)});
-      grad_w = (dw.select(1, 0).narrow(2, 0, 3) + dw.select(1, 1).narrow(2, 1, 3))
-                   .to(weight.scalar_type());
-    }
-    if (ctx->needs_input_grad(2)) grad_b = g.sum({0, 2, 3, 4}).to(g.scalar_type());
-    return {grad_x, grad_w, grad_b, at::Tensor()};
-  }
-};
-
-bool UseBf16DirectWithGrad(const at::Tensor& x,
-                           const at::Tensor& weight,
-                           int64_t stride,
-                           at::IntArrayRef padding) {
-  if (!c10::GradMode::is_enabled() || x.scalar_type() != at::kBFloat16 ||
-      !UseDepthPairs(x, weight, stride, padding) || x.size(1) > 32) {
-    return false;
-  }
-  c10::AutoGradMode no_grad(false);  // DirectConv3dApplies' check, as if outside autograd
-  return DirectConv3dApplies(x, weight, DirectOptions(padding, /*relu=*/false));
-}
-
 }  // namespace
 
 bool Conv3dUsesDepthPairs(const at::Tensor& x,
@@ -562,12 +481,6 @@ at::Tensor Conv3d(const at::Tensor& x,
   if (stride == 1 && Float32InTraining(x, x.size(1), weight.size(0))) {
     const auto xf = x.to(at::kFloat);
     return Conv3d(xf, Cast(weight, xf), Cast(bias, xf), 1, padding).to(at::kBFloat16);
-  }
-  if (UseBf16DirectWithGrad(x, weight, stride, padding)) {
-    // LibTorch 1.13's Function::apply records every tensor argument: no undefined ones.
-    const auto b = bias.defined() ? bias : at::zeros({weight.size(0)}, weight.options());
-    const std::array<int64_t, 3> pad{padding[0], padding[1], padding[2]};
-    return Bf16DirectConvFunction::apply(x, weight, b, pad);
   }
   if (UseDepthPairs(x, weight, stride, padding)) return Conv3dDepthPairs(x, weight, bias, padding);
   if (UseStride2WithGrad(x, weight, bias, stride, padding)) {
