@@ -1,7 +1,8 @@
 // Loss speed at the paper's training size: 640x512 images, B = 1, V = 3 (1 reference + 2
 // sources), depth at 160x128, DTU-like cameras. Each term is timed alone (forward only, and the
 // total also forward + backward), plus the VGG16 forward of all three views (layers 8/15/22,
-// random weights: the speed does not depend on them). See BENCHMARKS.md "Loss".
+// random weights: the speed does not depend on them) and its convolutions one by one, ATen's
+// against oneDNN's Winograd. See BENCHMARKS.md "Loss" and "Winograd VGG16".
 #include <ATen/ATen.h>
 #include <benchmark/benchmark.h>
 #include <torch/autograd.h>
@@ -9,6 +10,7 @@
 #include <cstdlib>
 
 #include "m3vs/loss/multi_metric_loss.h"
+#include "m3vs/loss/vgg16_winograd.h"
 #include "m3vs/util/cpu_allocator.h"
 #include "m3vs/util/logging.h"
 #include "m3vs/util/system.h"
@@ -111,15 +113,56 @@ BENCHMARK(BM_TermForwardBackward)
     ->DenseRange(0, 4)
     ->Unit(benchmark::kMillisecond);
 
+// path 1: oneDNN's Winograd convolutions where built (vgg16_winograd.h), 0: ATen's.
 void BM_VggForwardThreeViews(benchmark::State& state) {
   SetThreads();
+  setenv("M3VS_VGG_WINOGRAD", state.range(0) ? "1" : "0", 1);
   const auto& images = Data().images;
+  ComputeVggFeatures(Vgg(), images, {8, 15, 22});  // the oneDNN plan, outside the timing
   for (auto _ : state) {
     const auto f = ComputeVggFeatures(Vgg(), images, {8, 15, 22});
     benchmark::DoNotOptimize(f.maps[2].data_ptr());
   }
+  unsetenv("M3VS_VGG_WINOGRAD");
+  state.counters["GFLOP/s"] = benchmark::Counter(
+      546.979e9 * static_cast<double>(state.iterations()), benchmark::Counter::kIsRate);
 }
-BENCHMARK(BM_VggForwardThreeViews)->Unit(benchmark::kMillisecond)->Iterations(2);
+BENCHMARK(BM_VggForwardThreeViews)
+    ->ArgName("winograd")
+    ->DenseRange(0, 1)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(2);
+
+// One VGG16 conv + ReLU on one image at the size it runs at for a 640x512 input, channels-last
+// float32: ATen's (oneDNN direct) against VggWinograd's. Args: Cin, Cout, H, W, winograd.
+void BM_VggConv(benchmark::State& state) {
+  SetThreads();
+  const int64_t cin = state.range(0), cout = state.range(1), h = state.range(2), w = state.range(3);
+  const auto x = at::rand({1, cin, h, w}).contiguous(at::MemoryFormat::ChannelsLast);
+  const std::vector<VggStep> steps{{at::randn({cout, cin, 3, 3}) * 0.05, at::zeros({cout}), true}};
+  VggWinograd runner;
+  c10::NoGradGuard no_grad;
+  auto once = [&] {
+    if (state.range(4)) return runner.Run(x, steps).value().front();
+    return at::conv2d(x, steps[0].weight, steps[0].bias, 1, 1).relu_();
+  };
+  if (state.range(4) && !runner.Run(x, steps)) {
+    state.SkipWithError("VggWinograd does not run in this build");
+    return;
+  }
+  for (auto _ : state) benchmark::DoNotOptimize(once().data_ptr());
+  state.counters["GFLOP/s"] =
+      benchmark::Counter(2.0 * 9 * cin * cout * h * w * static_cast<double>(state.iterations()),
+                         benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_VggConv)
+    ->ArgNames({"cin", "cout", "h", "w", "winograd"})
+    ->ArgsProduct({{64}, {64}, {512}, {640}, {0, 1}})
+    ->ArgsProduct({{128}, {128}, {256}, {320}, {0, 1}})
+    ->ArgsProduct({{256}, {256}, {128}, {160}, {0, 1}})
+    ->ArgsProduct({{512}, {512}, {64}, {80}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)
+    ->MinTime(0.5);
 
 }  // namespace
 

@@ -14,6 +14,7 @@
 #include <set>
 #include <sstream>
 
+#include "m3vs/loss/vgg16_winograd.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 #include "m3vs/util/logging.h"
@@ -198,6 +199,31 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
                      .contiguous(at::MemoryFormat::ChannelsLast);
   std::map<int, at::Tensor> taps;
   const auto kinds = LayerKinds();
+  if (!c10::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == at::kFloat) {
+    // Frozen and float32 on the CPU: oneDNN's Winograd convolutions (vgg16_winograd.h).
+    std::vector<VggStep> steps;
+    size_t conv = 0;
+    for (int i = 0; i <= deepest; ++i) {
+      if (kinds[i] == Kind::kConv) {
+        const bool tap = std::count(layers.begin(), layers.end(), i + 1) > 0;  // its ReLU
+        steps.push_back({convs_[conv]->weight, convs_[conv]->bias, tap});
+        ++conv;
+      } else if (kinds[i] == Kind::kPool) {
+        steps.push_back({});
+      }
+    }
+    if (auto outs = winograd_->Run(x, steps)) {
+      size_t next = 0;
+      for (int i = 0; i <= deepest; ++i) {
+        if (kinds[i] == Kind::kRelu && std::count(layers.begin(), layers.end(), i)) {
+          taps[i] = (*outs)[next++].to(images.scalar_type());
+        }
+      }
+      std::vector<at::Tensor> out;
+      for (int l : layers) out.push_back(taps.at(l));
+      return out;
+    }
+  }
   size_t conv = 0;
   for (int i = 0; i <= deepest; ++i) {
     switch (kinds[i]) {

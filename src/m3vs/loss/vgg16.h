@@ -17,9 +17,12 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
+
+#include "m3vs/loss/vgg16_winograd.h"
 
 namespace m3vs::loss {
 
@@ -51,6 +54,8 @@ class Vgg16Impl : public torch::nn::Module {
   // "torchvision:<path>" or "random(seed=<n>)".
   const std::string& source() const { return source_; }
   bool is_random() const { return is_random_; }
+  // The frozen float32 CPU forward's oneDNN path (vgg16_winograd.h).
+  VggWinograd& winograd() { return *winograd_; }
 
  private:
   torch::nn::Sequential features_;
@@ -58,6 +63,7 @@ class Vgg16Impl : public torch::nn::Module {
   std::vector<torch::nn::Conv2d> convs_;  // the same modules, typed
   std::string source_;
   bool is_random_ = true;
+  std::shared_ptr<VggWinograd> winograd_ = std::make_shared<VggWinograd>();  // frozen CPU forward
 };
 TORCH_MODULE(Vgg16);
 
@@ -68,7 +74,9 @@ Vgg16 MakeVgg16(const std::optional<std::filesystem::path>& weights, uint64_t se
 
 // Freezes `vgg` (requires_grad off, eval mode) and moves it to `device` and `dtype`: the loss
 // network in training. A bf16 copy (dtype kBFloat16, when the U-Net trains in bf16) is frozen, so
-// it needs no float32 master weights, and its convolutions run at bf16 speed.
+// it needs no float32 master weights, and its convolutions run at bf16 speed. (A float32 one runs
+// oneDNN's Winograd convolutions on the CPU, vgg16_winograd.h: about as fast as its bf16 direct
+// ones, BENCHMARKS.md "Winograd VGG16".)
 void FreezeVgg16(Vgg16& vgg, const c10::Device& device, at::ScalarType dtype);
 
 // Features of every view, computed once per batch without gradients.

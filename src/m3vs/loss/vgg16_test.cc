@@ -104,9 +104,10 @@ TEST(Vgg16, ReturnsTheRequestedLayersInOrderWithTheirStrides) {
   const auto f4 = ComputeVggFeatures(vgg, images, {8, 15}, 4);
   EXPECT_EQ(f1.layers, (std::vector<int>{8, 15}));
   EXPECT_EQ(f1.Get(15).sizes(), (at::IntArrayRef{1, 3, 256, 8, 8}));
-  EXPECT_ALLCLOSE(f1.Get(8), f4.Get(8), 1e-5, 1e-6);
+  // oneDNN's Winograd tiles round differently for other batch sizes (vgg16_winograd.h).
+  EXPECT_ALLCLOSE(f1.Get(8), f4.Get(8), 1e-4, 1e-5);
   EXPECT_ALLCLOSE(
-      f1.Get(15).select(1, 2), vgg->forward(images[0].narrow(0, 2, 1), {15})[0], 1e-5, 1e-6);
+      f1.Get(15).select(1, 2), vgg->forward(images[0].narrow(0, 2, 1), {15})[0], 1e-4, 1e-5);
   EXPECT_THROW(f1.Get(22), InvalidArgument);
 }
 
