@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "m3vs/loss/vgg16_winograd.h"
+#include "m3vs/util/cpu_features.h"
 #include "m3vs/util/errors.h"
 #include "m3vs/util/file_utils.h"
 #include "m3vs/util/logging.h"
@@ -265,6 +266,9 @@ Vgg16 MakeVgg16(const std::optional<std::filesystem::path>& weights, uint64_t se
 }
 
 void FreezeVgg16(Vgg16& vgg, const c10::Device& device, at::ScalarType dtype) {
+  // An explicit bf16 on a CPU without native bf16: oneDNN would emulate it (1.6-2.1x slower than
+  // float32), so VGG16 stays float32 (and runs Winograd, vgg16_winograd.h).
+  if (device.is_cpu() && dtype == at::kBFloat16 && !HostHasNativeBf16()) dtype = at::kFloat;
   vgg->to(device, dtype);
   vgg->eval();
   for (auto& p : vgg->parameters()) p.requires_grad_(false);

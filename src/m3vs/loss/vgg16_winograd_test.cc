@@ -120,5 +120,19 @@ TEST(VggWinograd, Vgg16TapsEqualTheAtenPathAndFloat64) {
   }
 }
 
+// bf16 asked for on a CPU without native bf16: VGG16 stays float32 (oneDNN would emulate bf16).
+TEST(Vgg16, FreezesInBf16OnlyWhereTheCpuComputesIt) {
+  for (const char* native : {"0", "1"}) {
+    ScopedEnv env("M3VS_CPU_BF16", native);
+    Vgg16 vgg(1);
+    FreezeVgg16(vgg, c10::Device(c10::kCPU), at::kBFloat16);
+    const auto want = std::string(native) == "1" ? at::kBFloat16 : at::kFloat;
+    for (const auto& p : vgg->parameters()) {
+      EXPECT_EQ(p.scalar_type(), want) << "M3VS_CPU_BF16=" << native;
+      EXPECT_FALSE(p.requires_grad());
+    }
+  }
+}
+
 }  // namespace
 }  // namespace m3vs::loss
