@@ -144,10 +144,9 @@ void Bf16WeightGradTile(const WeightGradProblem& p,
       }
     }
   }
-  const int64_t taps = int64_t{p.kd} * p.kh * 3;
   M3VS_DC_UNROLL
   for (int o = 0; o < OCB; ++o) {
-    double* out = dw + ((o0 + o) * p.cin + ic) * taps + (i * p.kh + j) * 3;
+    double* out = WeightGradTaps(p, dw, o0 + o, ic, i, j);  // p.kw is 3 here
     M3VS_DC_UNROLL
     for (int k = 0; k < 3; ++k) out[k] += _mm512_reduce_add_ps(acc[o][k]);
   }

@@ -111,6 +111,12 @@ inline bool WeightGradRows(const WeightGradProblem& p,
   return true;
 }
 
+// Where dw's taps (o, ic, i, j, 0 .. kw - 1) start in dw (Cout, Cin, kD, kH, kW), contiguous.
+inline double* WeightGradTaps(
+    const WeightGradProblem& p, double* dw, int64_t o, int64_t ic, int i, int j) {
+  return dw + (o * p.cin + ic) * (int64_t{p.kd} * p.kh * p.kw) + (i * p.kh + j) * p.kw;
+}
+
 // The weight gradient's loop over work items [begin, end): each item's rows, every input channel
 // and tap row (i, j), output channels in blocks of 8 (where kMaxBlock >= 8), 4, 2 and 1, each
 // block one tiles.Run<OCB>(r0, r1, ic, i, j, o0). Tiles: a type with internal linkage per ISA

@@ -142,10 +142,9 @@ void WeightGradTile(const WeightGradProblem& p,
       }
     }
   }
-  const int64_t taps = int64_t{p.kd} * p.kh * p.kw;
   M3VS_DC_UNROLL
   for (int o = 0; o < OCB; ++o) {
-    double* out = dw + ((o0 + o) * p.cin + ic) * taps + (i * p.kh + j) * p.kw;
+    double* out = WeightGradTaps(p, dw, o0 + o, ic, i, j);
     M3VS_DC_UNROLL
     for (int k = 0; k < KW; ++k) out[k] += Isa::Sum(acc[o][k]);
   }
