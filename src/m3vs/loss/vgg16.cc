@@ -200,14 +200,15 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
                      .contiguous(at::MemoryFormat::ChannelsLast);
   std::map<int, at::Tensor> taps;
   const auto kinds = LayerKinds();
+  auto tapped = [&](int relu) { return std::count(layers.begin(), layers.end(), relu) > 0; };
+  bool done = false;
   if (!c10::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == at::kFloat) {
     // Frozen and float32 on the CPU: oneDNN's Winograd convolutions (vgg16_winograd.h).
     std::vector<VggStep> steps;
     size_t conv = 0;
     for (int i = 0; i <= deepest; ++i) {
       if (kinds[i] == Kind::kConv) {
-        const bool tap = std::count(layers.begin(), layers.end(), i + 1) > 0;  // its ReLU
-        steps.push_back({convs_[conv]->weight, convs_[conv]->bias, tap});
+        steps.push_back({convs_[conv]->weight, convs_[conv]->bias, tapped(i + 1)});  // its ReLU
         ++conv;
       } else if (kinds[i] == Kind::kPool) {
         steps.push_back({});
@@ -216,17 +217,13 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
     if (auto outs = winograd_->Run(x, steps)) {
       size_t next = 0;
       for (int i = 0; i <= deepest; ++i) {
-        if (kinds[i] == Kind::kRelu && std::count(layers.begin(), layers.end(), i)) {
-          taps[i] = (*outs)[next++].to(images.scalar_type());
-        }
+        if (kinds[i] == Kind::kRelu && tapped(i)) taps[i] = (*outs)[next++];
       }
-      std::vector<at::Tensor> out;
-      for (int l : layers) out.push_back(taps.at(l));
-      return out;
+      done = true;
     }
   }
   size_t conv = 0;
-  for (int i = 0; i <= deepest; ++i) {
+  for (int i = 0; !done && i <= deepest; ++i) {
     switch (kinds[i]) {
       case Kind::kConv:
         x = convs_[conv++]->forward(x);
@@ -238,12 +235,10 @@ std::vector<at::Tensor> Vgg16Impl::forward(const at::Tensor& images,
         x = MaxPool2x2(x);
         break;
     }
-    if (kinds[i] == Kind::kRelu && std::count(layers.begin(), layers.end(), i)) {
-      taps[i] = x.scalar_type() == images.scalar_type() ? x : x.to(images.scalar_type());
-    }
+    if (kinds[i] == Kind::kRelu && tapped(i)) taps[i] = x;
   }
   std::vector<at::Tensor> out;
-  for (int l : layers) out.push_back(taps.at(l));
+  for (int l : layers) out.push_back(taps.at(l).to(images.scalar_type()));  // no copy if same
   return out;
 }
 
