@@ -60,11 +60,11 @@ struct VggWinograd::Plan {
   struct Item {
     dnnl::primitive primitive;
     int src = 0, dst = 0;  // activation buffers
-    // Convolutions only: the float32 (Cout, Cin, 3, 3) weights, the layout their primitive
-    // wants (Winograd's transformed 6x6 tiles, 4x their size: 122 MB up to layer 22, made on
-    // the first call and held; making them on every call cost 0.1 s of a 2 s step), and the bias.
-    at::Tensor user_weights;
-    memory::desc weights;
+    // Convolutions only: the weights in the layout their primitive wants (Winograd's
+    // transformed 6x6 tiles, 4x their size: 122 MB up to layer 22, made with the plan and held;
+    // making them on every call cost 0.1 s of a 2 s step), their bytes, and the bias.
+    memory weights;
+    at::Tensor weight_bytes;
     memory bias;
     memory::desc scratchpad;  // its working memory, allocated per call
     bool tap = false;         // reorder dst into a channels-last tensor afterwards
@@ -72,8 +72,6 @@ struct VggWinograd::Plan {
   };
   std::vector<memory::desc> buffers;  // buffer 0: x, nhwc
   std::vector<Item> items;
-  std::vector<at::Tensor> weight_storage;  // the transformed weights' bytes
-  std::vector<memory> weights;             // weights[i]: item i's, in its primitive's layout
 
   bool Matches(const at::Tensor& x, const std::vector<VggStep>& steps) const {
     if (x.sizes().vec() != x_sizes || steps.size() != ids.size()) return false;
@@ -165,8 +163,13 @@ struct VggWinograd::Plan {
         reorder.scratchpad = rpd.scratchpad_desc();
         items.push_back(std::move(reorder));
       }
-      item.user_weights = step.weight.to(at::kFloat).contiguous();
-      item.weights = pd.weights_desc();
+      const auto weight = step.weight.to(at::kFloat).contiguous();
+      memory user(memory::desc({k, c, 3, 3}, kF32, Tag::oihw), engine, weight.data_ptr());
+      item.weight_bytes = at::empty({static_cast<int64_t>(pd.weights_desc().get_size())},
+                                    x.options().dtype(at::kByte));
+      item.weights = memory(pd.weights_desc(), engine, item.weight_bytes.data_ptr());
+      dnnl::reorder(user, item.weights).execute(stream, user, item.weights);
+      stream.wait();  // `weight` may be a temporary copy
       item.bias = memory(bias_desc, engine);
       const auto bias =
           step.bias.defined() ? step.bias.to(at::kFloat).contiguous() : at::zeros({k}, at::kFloat);
@@ -182,20 +185,8 @@ struct VggWinograd::Plan {
     }
   }
 
-  // All images of x (N, C, H, W) channels-last, with the weights in their primitives' layouts.
+  // All images of x (N, C, H, W) channels-last.
   std::vector<at::Tensor> Run(const at::Tensor& x) {
-    const auto bytes = x.options().dtype(at::kByte);
-    for (size_t i = weights.size(); i < items.size(); ++i) {  // the first call
-      weights.emplace_back();
-      const auto& w = items[i].user_weights;
-      if (!w.defined()) continue;
-      weight_storage.push_back(
-          at::empty({static_cast<int64_t>(items[i].weights.get_size())}, bytes));
-      memory user(
-          memory::desc({w.size(0), w.size(1), 3, 3}, kF32, Tag::oihw), engine, w.data_ptr());
-      weights[i] = memory(items[i].weights, engine, weight_storage.back().data_ptr());
-      dnnl::reorder(user, weights[i]).execute(stream, user, weights[i]);
-    }
     auto taps = EmptyTaps(x.options(), x.size(0));
     for (int64_t image = 0; image < x.size(0); ++image) RunImage(x, image, taps);
     return taps;
@@ -209,15 +200,14 @@ struct VggWinograd::Plan {
     storage[0] = x[image];
     mems[0] = memory(buffers[0], engine, storage[0].data_ptr());
     size_t next_tap = 0;
-    for (size_t i = 0; i < items.size(); ++i) {
-      const auto& item = items[i];
+    for (const auto& item : items) {
       storage[item.dst] = at::empty({static_cast<int64_t>(buffers[item.dst].get_size())},
                                     x.options().dtype(at::kByte));
       mems[item.dst] = memory(buffers[item.dst], engine, storage[item.dst].data_ptr());
       std::unordered_map<int, memory> args{{DNNL_ARG_SRC, mems[item.src]},
                                            {DNNL_ARG_DST, mems[item.dst]}};
-      if (item.user_weights.defined()) {
-        args.emplace(DNNL_ARG_WEIGHTS, weights[i]);
+      if (item.weights) {
+        args.emplace(DNNL_ARG_WEIGHTS, item.weights);
         args.emplace(DNNL_ARG_BIAS, item.bias);
       }
       at::Tensor scratch;
