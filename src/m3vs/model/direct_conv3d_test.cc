@@ -363,8 +363,9 @@ TEST(DirectConv3dWeightGrad, StrideTwoAlongDepthAndHeightEqualsAten) {
 }
 
 // Training layers that now run the kernel under autograd, in float against ATen in double: a
-// stride-2 convolution of few channels (conv1), a transposed convolution whose parities have 8
-// outputs (conv11), conv0 (32 input channels: an input gradient of 4 blocks of 8), and prob.
+// stride-2 convolution of few channels (conv1), its transpose (conv11: the parity pairs forward,
+// the gradients as conv1's forward and weight gradient), conv0 (32 input channels: an input
+// gradient of 4 blocks of 8), and prob.
 TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
   const auto kernels = HostKernels();
   if (kernels.empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
@@ -400,7 +401,7 @@ TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
         {at::randn({1, 8, 4, 6, 34}), at::randn({16, 8, 3, 3, 3}) * 0.2});
     check(
         "conv11",
-        "InterleaveParities",
+        "Stride2DeconvFunction",
         [&](auto& t) { return ConvTranspose3dStride2(t[0], t[1]); },
         [&](auto& t) { return at::conv_transpose3d(t[0], t[1], {}, 2, 1, 1); },
         {at::randn({1, 16, 3, 4, 9}), at::randn({16, 8, 3, 3, 3}) * 0.2});
@@ -544,7 +545,7 @@ TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {
       at::randn({1, 8, 3, 3, 3}) * 0.2);
   check(
       "conv11",
-      "InterleaveParities",
+      "Stride2DeconvFunction",
       [](const at::Tensor& x, const at::Tensor& w) { return ConvTranspose3dStride2(x, w); },
       [](const at::Tensor& x, const at::Tensor& w) {
         return at::conv_transpose3d(x, w, {}, 2, 1, 1);
@@ -555,7 +556,7 @@ TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {
 
 TEST(DirectConv3dWithGrad, UNetTrainingGradientsMatchTheAtenPath) {
   // CostRegNet in training mode (batch statistics), forward and backward: every layer through
-  // oneDNN against the direct kernel where it now applies (prob, conv1, conv11's parities).
+  // oneDNN against the direct kernel where it now applies (prob, conv1, conv11).
   if (HostKernels().empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
   CostRegNet net;
   net->train();

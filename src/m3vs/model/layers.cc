@@ -92,10 +92,10 @@ bool UseDirectWithGrad(int64_t stride,
   return stride == 1 && c10::GradMode::is_enabled() && DirectConv3dGradApplies(x, weight, o);
 }
 
-// bf16 under autograd with few channels (prob's 8 -> 1, conv11's parities 16 -> 8): oneDNN's
-// bf16 backward there is a reference loop (prob at 640x512, D = 192: 294 ms, 12 GFLOP/s), so
-// such a layer runs in float32 between two casts, through the direct kernel and its gradients
-// (42 ms in all; BENCHMARKS.md "bf16 direct kernel").
+// bf16 under autograd with few channels (prob's 8 -> 1, and conv11 where Stride2DeconvFunction
+// does not run): oneDNN's bf16 backward there is a reference loop (prob at 640x512, D = 192:
+// 294 ms, 12 GFLOP/s), so such a layer runs in float32 between two casts, through the direct
+// kernel and its gradients (42 ms in all; BENCHMARKS.md "bf16 direct kernel").
 bool Float32InTraining(const at::Tensor& x, int64_t in_channels, int64_t out_channels) {
   return c10::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == at::kBFloat16 &&
          in_channels <= 16 && out_channels <= 8 && SelectedConv3dKernel() != Conv3dKernel::kAten;
@@ -276,6 +276,83 @@ class InterleaveParities : public torch::autograd::Function<InterleaveParities> 
   }
 };
 
+// The weight gradient (Cout, Cin, 3, 3, 3) of a stride-2 k3 convolution with padding 1 of x
+// (B, Cin, D, H, W), even sizes, for its upstream gradient g (B, Cout, D/2, H/2, W/2): the direct
+// kernel's stride-2 rows along D and H, and along W g with zeros between its columns. (Two
+// stride-1 calls on x's even and odd columns, kW = 1 and 2, skip those zeros but ran 5-10 %
+// slower: the narrow kernels have fewer multiply-adds per load.)
+at::Tensor Stride2WeightGrad(const at::Tensor& x, const at::Tensor& g) {
+  auto spread = at::zeros({g.size(0), g.size(1), g.size(2), g.size(3), 2 * g.size(4)}, g.options());
+  spread.view({g.size(0), g.size(1), g.size(2), g.size(3), g.size(4), 2}).select(5, 0).copy_(g);
+  return DirectConv3dWeightGrad(x, spread, {3, 3, 3}, {}, /*stride_dh=*/2);
+}
+
+// The U-Net's transposed convolutions (conv7, conv9, conv11) under autograd on the CPU: a
+// stride-2 transposed convolution's gradients are those of the stride-2 convolution it
+// transposes, with the roles of x and g swapped. The input gradient is g's stride-2 k3
+// convolution with the weight as it is (oneDNN); the weight gradient is that convolution's
+// (oneDNN's, or the direct kernel's where g has at most 8 float32 channels and oneDNN runs a
+// reference loop: conv1's, Stride2WeightGrad). The 8 parity convolutions' gradients, their sum
+// and the de-interleave ran at about 60 GFLOP/s (conv11). The forward is inference's: the
+// parity pairs straight into the output (grad mode is off in forward).
+bool DirectStride2WeightGrad(at::ScalarType dtype, int64_t channels) {
+  return dtype == at::kFloat && channels <= 8;
+}
+
+class Stride2DeconvFunction : public torch::autograd::Function<Stride2DeconvFunction> {
+ public:
+  static at::Tensor forward(AutogradContext* ctx, const at::Tensor& x, const at::Tensor& weight) {
+    ctx->save_for_backward({x, weight});
+    return ConvTranspose3dStride2(x, weight);
+  }
+  static variable_list backward(AutogradContext* ctx, variable_list grad_outputs) {
+    const auto saved = ctx->get_saved_variables();
+    const auto x = saved[0].contiguous(), weight = saved[1].contiguous();
+    at::Tensor grad_x, grad_w;
+    if (!grad_outputs[0].defined()) return {grad_x, grad_w};
+    const auto g = grad_outputs[0].contiguous();
+    const std::array<int64_t, 3> twos{2, 2, 2}, ones{1, 1, 1}, zeros{0, 0, 0};
+    if (ctx->needs_input_grad(0)) {
+      grad_x = at::mkldnn_convolution(g, weight, {}, kPadOne, twos, ones, /*groups=*/1);
+    }
+    if (ctx->needs_input_grad(1)) {
+      if (DirectStride2WeightGrad(g.scalar_type(), g.size(1))) {
+        grad_w = Stride2WeightGrad(g, x);  // g is the strided convolution's input, x its gradient
+      } else {
+        grad_w = std::get<1>(at::convolution_backward(x,
+                                                      g,
+                                                      weight,
+                                                      c10::nullopt,
+                                                      twos,
+                                                      kPadOne,
+                                                      ones,
+                                                      false,
+                                                      zeros,
+                                                      1,
+                                                      {false, true, false}));
+      }
+    }
+    return {grad_x, grad_w};
+  }
+};
+
+// Where Stride2DeconvFunction runs: a CPU float32 x (B, Cin, D, H, W) under autograd, or a bf16
+// one where the CPU computes bf16 (conv11 in bf16: 76 -> 31 ms, forward and backward, against
+// float32 between casts), weight (Cin, Cout, 3, 3, 3) in x's dtype, no bias and m3vs's kernels on.
+// Its oneDNN weight gradient needs a g (B, Cout, 2D, 2H, 2W) that ATen's rule
+// (AtenUsesReferenceConv) gives to oneDNN rather than to its slow reference kernel.
+bool UseStride2DeconvWithGrad(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& b) {
+  const auto t = x.scalar_type();
+  if (!c10::GradMode::is_enabled() || b.defined() || !at::hasMKLDNN() || !x.device().is_cpu() ||
+      (t != at::kFloat && (t != at::kBFloat16 || !DirectConv3dTakesBf16())) || x.is_mkldnn() ||
+      weight.scalar_type() != t || SelectedConv3dKernel() == Conv3dKernel::kAten) {
+    return false;
+  }
+  const int64_t cout = weight.size(1);
+  return DirectStride2WeightGrad(t, cout) || x.size(0) > 1 ||
+         cout * 4 * x.size(2) * x.size(3) > 20480;
+}
+
 }  // namespace
 
 at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
@@ -283,6 +360,7 @@ at::Tensor ConvTranspose3dStride2(const at::Tensor& x,
                                   const at::Tensor& bias) {
   const auto [w, b] = TransposedConvWeights(x, weight, bias);
   if (x.is_cuda()) return at::conv_transpose3d(x, w, b, 2, 1, 1);
+  if (UseStride2DeconvWithGrad(x, w, b)) return Stride2DeconvFunction::apply(x, w);
   if (Float32InTraining(x, w.size(0), w.size(1))) {
     const auto xf = x.to(at::kFloat);
     return ConvTranspose3dStride2(xf, Cast(weight, xf), Cast(bias, xf)).to(at::kBFloat16);
@@ -378,12 +456,7 @@ class Stride2ConvFunction : public torch::autograd::Function<Stride2ConvFunction
     if (!grad_outputs[0].defined()) return {grad_x, grad_w};
     const auto g = grad_outputs[0].contiguous();
     if (ctx->needs_input_grad(0)) grad_x = ConvTranspose3dStride2(g, weight);
-    if (ctx->needs_input_grad(1)) {  // stride 2 along W: g with zeros between its columns
-      auto spread =
-          at::zeros({g.size(0), g.size(1), g.size(2), g.size(3), 2 * g.size(4)}, g.options());
-      spread.view({g.size(0), g.size(1), g.size(2), g.size(3), g.size(4), 2}).select(5, 0).copy_(g);
-      grad_w = DirectConv3dWeightGrad(x.contiguous(), spread, {3, 3, 3}, {}, /*stride_dh=*/2);
-    }
+    if (ctx->needs_input_grad(1)) grad_w = Stride2WeightGrad(x.contiguous(), g);
     return {grad_x, grad_w};
   }
 };

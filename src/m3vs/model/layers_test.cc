@@ -4,7 +4,10 @@
 #include <torch/csrc/autograd/grad_mode.h>
 
 #include <array>
+#include <string>
+#include <vector>
 
+#include "m3vs/model/direct_conv3d.h"
 #include "m3vs/util/errors.h"
 
 #include "tests/testing.h"
@@ -46,6 +49,53 @@ TEST(ConvTranspose3dStride2, GradientsEqualAten) {
   (ConvTranspose3dStride2(a[0], a[1], a[2]) * upstream).sum().backward();
   (at::conv_transpose3d(b[0], b[1], b[2], 2, 1, 1) * upstream).sum().backward();
   for (size_t i = 0; i < a.size(); ++i) EXPECT_ALLCLOSE(a[i].grad(), b[i].grad(), 1e-12, 1e-12);
+}
+
+// Under autograd on the CPU the U-Net's transposed convolutions (conv11's, conv9's and conv7's
+// channels) run as the transpose of a stride-2 convolution (Stride2DeconvFunction): the parity
+// pairs forward, oneDNN's stride-2 convolution of g for the input gradient and its weight
+// gradient (the direct kernel's for 8 float32 channels). Values and gradients against ATen in
+// double, in float32 and, where the CPU computes bf16, in bf16 (against double on the bf16 values).
+TEST(ConvTranspose3dStride2, TrainingGradientsAreTheStride2ConvolutionsOwn) {
+  if (!at::hasMKLDNN() || SelectedConv3dKernel() == Conv3dKernel::kAten) {
+    GTEST_SKIP() << "no oneDNN or no m3vs kernels here";
+  }
+  torch::AutoGradMode grad(true);
+  // {Cin, Cout, D, H, W}: g (Cout, 2D, 2H) large enough for ATen to give it to oneDNN.
+  const std::vector<std::array<int64_t, 5>> shapes{
+      {16, 8, 32, 24, 5}, {32, 16, 24, 16, 3}, {64, 32, 16, 12, 3}};
+  for (const auto dtype : {at::kFloat, at::kBFloat16}) {
+    if (dtype == at::kBFloat16 && !DirectConv3dTakesBf16()) continue;
+    for (const auto& s : shapes) {
+      const auto what = std::string(c10::toString(dtype)) + " " + std::to_string(s[0]) + " -> " +
+                        std::to_string(s[1]);
+      auto x = at::randn({1, s[0], s[2], s[3], s[4]}).to(dtype).requires_grad_();
+      auto w = (at::randn({s[0], s[1], 3, 3, 3}) * 0.1).to(dtype).requires_grad_();
+      auto y = ConvTranspose3dStride2(x, w);
+      ASSERT_EQ(y.scalar_type(), dtype) << what;
+      ASSERT_TRUE(y.grad_fn() &&
+                  y.grad_fn()->name().find("Stride2DeconvFunction") != std::string::npos)
+          << what << ": " << (y.grad_fn() ? y.grad_fn()->name() : "no node");
+      auto xd = x.detach().to(at::kDouble).requires_grad_();
+      auto wd = w.detach().to(at::kDouble).requires_grad_();
+      auto expected = at::conv_transpose3d(xd, wd, {}, 2, 1, 1);
+      const auto upstream = at::randn(expected.sizes()).to(dtype);
+      (y.to(at::kFloat) * upstream.to(at::kFloat)).sum().backward();
+      (expected * upstream.to(at::kDouble)).sum().backward();
+      // float32: within 1e-4 of the largest entry; bf16: its rounding (1/256 of each entry) on
+      // float32 sums, and 5e-3 of the largest entry.
+      const bool bf16 = dtype == at::kBFloat16;
+      auto close = [&](const at::Tensor& got, const at::Tensor& want) {
+        const double scale = want.abs().max().item<double>();
+        const auto bound =
+            bf16 ? want.abs() / 128 + 5e-3 * scale : at::full_like(want, 1e-4 * scale);
+        return ((got.to(at::kDouble) - want).abs() - bound).max().item<double>() <= 0.0;
+      };
+      EXPECT_TRUE(close(y, expected)) << what << " y";
+      EXPECT_TRUE(close(x.grad(), xd.grad())) << what << " dx";
+      EXPECT_TRUE(close(w.grad(), wd.grad())) << what << " dw";
+    }
+  }
 }
 
 TEST(ConvTranspose3dStride2, BFloat16CloseToFloat) {
