@@ -277,14 +277,21 @@ class InterleaveParities : public torch::autograd::Function<InterleaveParities> 
 };
 
 // The weight gradient (Cout, Cin, 3, 3, 3) of a stride-2 k3 convolution with padding 1 of x
-// (B, Cin, D, H, W), even sizes, for its upstream gradient g (B, Cout, D/2, H/2, W/2): the direct
-// kernel's stride-2 rows along D and H, and along W g with zeros between its columns. (Two
-// stride-1 calls on x's even and odd columns, kW = 1 and 2, skip those zeros but ran 5-10 %
-// slower: the narrow kernels have fewer multiply-adds per load.)
-at::Tensor Stride2WeightGrad(const at::Tensor& x, const at::Tensor& g) {
-  auto spread = at::zeros({g.size(0), g.size(1), g.size(2), g.size(3), 2 * g.size(4)}, g.options());
-  spread.view({g.size(0), g.size(1), g.size(2), g.size(3), g.size(4), 2}).select(5, 0).copy_(g);
-  return DirectConv3dWeightGrad(x, spread, {3, 3, 3}, {}, /*stride_dh=*/2);
+// (B, Cin, D, H, W), even sizes, with weight (in x's dtype), for its upstream gradient g
+// (B, Cout, D/2, H/2, W/2). oneDNN's, except for at most 8 float32 input channels, where
+// oneDNN's is a reference loop: there the direct kernel's stride-2 rows along D and H, and along
+// W g with zeros between its columns. (Two stride-1 calls on x's even and odd columns, kW = 1 and
+// 2, skip those zeros but ran 5-10 % slower: the narrow kernels have fewer multiply-adds per load.)
+at::Tensor Stride2WeightGrad(const at::Tensor& x, const at::Tensor& g, const at::Tensor& weight) {
+  if (x.scalar_type() == at::kFloat && x.size(1) <= 8) {
+    auto spread =
+        at::zeros({g.size(0), g.size(1), g.size(2), g.size(3), 2 * g.size(4)}, g.options());
+    spread.view({g.size(0), g.size(1), g.size(2), g.size(3), g.size(4), 2}).select(5, 0).copy_(g);
+    return DirectConv3dWeightGrad(x, spread, {3, 3, 3}, {}, /*stride_dh=*/2);
+  }
+  const std::array<int64_t, 3> twos{2, 2, 2}, ones{1, 1, 1}, zeros{0, 0, 0};
+  return std::get<1>(at::convolution_backward(
+      g, x, weight, c10::nullopt, twos, kPadOne, ones, false, zeros, 1, {false, true, false}));
 }
 
 // The U-Net's transposed convolutions (conv7, conv9, conv11) under autograd on the CPU: a
@@ -311,27 +318,12 @@ class Stride2DeconvFunction : public torch::autograd::Function<Stride2DeconvFunc
     at::Tensor grad_x, grad_w;
     if (!grad_outputs[0].defined()) return {grad_x, grad_w};
     const auto g = grad_outputs[0].contiguous();
-    const std::array<int64_t, 3> twos{2, 2, 2}, ones{1, 1, 1}, zeros{0, 0, 0};
+    const std::array<int64_t, 3> twos{2, 2, 2}, ones{1, 1, 1};
     if (ctx->needs_input_grad(0)) {
       grad_x = at::mkldnn_convolution(g, weight, {}, kPadOne, twos, ones, /*groups=*/1);
     }
-    if (ctx->needs_input_grad(1)) {
-      if (DirectStride2WeightGrad(g.scalar_type(), g.size(1))) {
-        grad_w = Stride2WeightGrad(g, x);  // g is the strided convolution's input, x its gradient
-      } else {
-        grad_w = std::get<1>(at::convolution_backward(x,
-                                                      g,
-                                                      weight,
-                                                      c10::nullopt,
-                                                      twos,
-                                                      kPadOne,
-                                                      ones,
-                                                      false,
-                                                      zeros,
-                                                      1,
-                                                      {false, true, false}));
-      }
-    }
+    // g is the strided convolution's input, x its upstream gradient.
+    if (ctx->needs_input_grad(1)) grad_w = Stride2WeightGrad(g, x, weight);
     return {grad_x, grad_w};
   }
 };
@@ -436,11 +428,13 @@ at::Tensor Conv3dRelu(const at::Tensor& x,
 }
 
 // A stride-2 k3 convolution with padding 1 of few input channels (conv1's 8 -> 16) under
-// autograd, on even sizes: oneDNN's forward, the input gradient as the
-// transposed convolution ConvTranspose3dStride2(g, weight), whose 8 parity convolutions have
-// Cin output channels and run in the direct kernel, and the weight gradient from the direct
-// kernel too. oneDNN's backward there (its reference weight gradient for so few channels) ran at
-// 41 GFLOP/s: 166 -> 141 ms at 640x512 (BENCHMARKS.md).
+// autograd, on even sizes: oneDNN's forward, the input gradient as the transposed convolution
+// ConvTranspose3dStride2(g, weight), whose parity pairs run in the direct kernel, and the weight
+// gradient Stride2WeightGrad's (the direct kernel's in float32). oneDNN's float32 backward there
+// (its reference weight gradient for so few channels) ran at 41 GFLOP/s: 166 -> 141 ms at
+// 640x512 (BENCHMARKS.md). In bf16, where the CPU computes it, oneDNN's backward took 64-67 ms
+// against 44-47 with the parity pairs' input gradient (BM_LayerGrad, the same sitting); conv3
+// and conv5 (16 and 32 input channels) are faster in oneDNN's backward in both dtypes.
 class Stride2ConvFunction : public torch::autograd::Function<Stride2ConvFunction> {
  public:
   static at::Tensor forward(AutogradContext* ctx, const at::Tensor& x, const at::Tensor& weight) {
@@ -456,7 +450,8 @@ class Stride2ConvFunction : public torch::autograd::Function<Stride2ConvFunction
     if (!grad_outputs[0].defined()) return {grad_x, grad_w};
     const auto g = grad_outputs[0].contiguous();
     if (ctx->needs_input_grad(0)) grad_x = ConvTranspose3dStride2(g, weight);
-    if (ctx->needs_input_grad(1)) grad_w = Stride2WeightGrad(x.contiguous(), g);
+    if (ctx->needs_input_grad(1))
+      grad_w = Stride2WeightGrad(x.contiguous(), g, weight.contiguous());
     return {grad_x, grad_w};
   }
 };
@@ -469,8 +464,10 @@ bool UseStride2WithGrad(const at::Tensor& x,
   if (stride != 2 || bias.defined() || !c10::GradMode::is_enabled() || !at::hasMKLDNN()) {
     return false;
   }
-  if (!x.device().is_cpu() || x.scalar_type() != at::kFloat || x.is_mkldnn() ||
-      weight.scalar_type() != at::kFloat || x.size(1) > 8 || weight.size(0) > 16 ||
+  const auto t = x.scalar_type();
+  if (!x.device().is_cpu() ||
+      (t != at::kFloat && (t != at::kBFloat16 || !DirectConv3dTakesBf16())) || x.is_mkldnn() ||
+      weight.scalar_type() != t || x.size(1) > 8 || weight.size(0) > 16 ||
       SelectedConv3dKernel() == Conv3dKernel::kAten) {
     return false;
   }

@@ -51,11 +51,52 @@ TEST(ConvTranspose3dStride2, GradientsEqualAten) {
   for (size_t i = 0; i < a.size(); ++i) EXPECT_ALLCLOSE(a[i].grad(), b[i].grad(), 1e-12, 1e-12);
 }
 
+// float32: within 1e-4 of want's largest entry; bf16: its rounding (1/256 of each entry) on
+// float32 sums, and 5e-3 of the largest entry.
+bool WithinPrecision(const at::Tensor& got, const at::Tensor& want, at::ScalarType dtype) {
+  const double scale = want.abs().max().item<double>();
+  const auto bound =
+      dtype == at::kBFloat16 ? want.abs() / 128 + 5e-3 * scale : at::full_like(want, 1e-4 * scale);
+  return ((got.to(at::kDouble) - want).abs() - bound).max().item<double>() <= 0.0;
+}
+
+// Runs ours(x, w) and reference(x, w) (in double, on x's and w's values) under autograd:
+// ours' node must be `node`, and its values and gradients within its dtype's precision.
+template <typename Ours, typename Reference>
+void ExpectTrainingLayer(const std::string& what,
+                         const char* node,
+                         Ours ours,
+                         Reference reference,
+                         const at::Tensor& x_in,
+                         const at::Tensor& w_in) {
+  const auto dtype = x_in.scalar_type();
+  auto x = x_in.clone().requires_grad_(), w = w_in.clone().requires_grad_();
+  auto y = ours(x, w);
+  ASSERT_EQ(y.scalar_type(), dtype) << what;
+  ASSERT_TRUE(y.grad_fn() && y.grad_fn()->name().find(node) != std::string::npos)
+      << what << ": " << (y.grad_fn() ? y.grad_fn()->name() : "no node");
+  auto xd = x.detach().to(at::kDouble).requires_grad_();
+  auto wd = w.detach().to(at::kDouble).requires_grad_();
+  auto expected = reference(xd, wd);
+  const auto upstream = at::randn(expected.sizes()).to(dtype);
+  (y.to(at::kFloat) * upstream.to(at::kFloat)).sum().backward();
+  (expected * upstream.to(at::kDouble)).sum().backward();
+  EXPECT_TRUE(WithinPrecision(y, expected, dtype)) << what << " y";
+  EXPECT_TRUE(WithinPrecision(x.grad(), xd.grad(), dtype)) << what << " dx";
+  EXPECT_TRUE(WithinPrecision(w.grad(), wd.grad(), dtype)) << what << " dw";
+}
+
+std::vector<at::ScalarType> TrainingDtypes() {
+  std::vector<at::ScalarType> dtypes{at::kFloat};
+  if (DirectConv3dTakesBf16()) dtypes.push_back(at::kBFloat16);
+  return dtypes;
+}
+
 // Under autograd on the CPU the U-Net's transposed convolutions (conv11's, conv9's and conv7's
 // channels) run as the transpose of a stride-2 convolution (Stride2DeconvFunction): the parity
 // pairs forward, oneDNN's stride-2 convolution of g for the input gradient and its weight
-// gradient (the direct kernel's for 8 float32 channels). Values and gradients against ATen in
-// double, in float32 and, where the CPU computes bf16, in bf16 (against double on the bf16 values).
+// gradient (the direct kernel's for 8 float32 channels). Against ATen in double, in float32 and,
+// where the CPU computes bf16, in bf16.
 TEST(ConvTranspose3dStride2, TrainingGradientsAreTheStride2ConvolutionsOwn) {
   if (!at::hasMKLDNN() || SelectedConv3dKernel() == Conv3dKernel::kAten) {
     GTEST_SKIP() << "no oneDNN or no m3vs kernels here";
@@ -64,37 +105,38 @@ TEST(ConvTranspose3dStride2, TrainingGradientsAreTheStride2ConvolutionsOwn) {
   // {Cin, Cout, D, H, W}: g (Cout, 2D, 2H) large enough for ATen to give it to oneDNN.
   const std::vector<std::array<int64_t, 5>> shapes{
       {16, 8, 32, 24, 5}, {32, 16, 24, 16, 3}, {64, 32, 16, 12, 3}};
-  for (const auto dtype : {at::kFloat, at::kBFloat16}) {
-    if (dtype == at::kBFloat16 && !DirectConv3dTakesBf16()) continue;
+  for (const auto dtype : TrainingDtypes()) {
     for (const auto& s : shapes) {
-      const auto what = std::string(c10::toString(dtype)) + " " + std::to_string(s[0]) + " -> " +
-                        std::to_string(s[1]);
-      auto x = at::randn({1, s[0], s[2], s[3], s[4]}).to(dtype).requires_grad_();
-      auto w = (at::randn({s[0], s[1], 3, 3, 3}) * 0.1).to(dtype).requires_grad_();
-      auto y = ConvTranspose3dStride2(x, w);
-      ASSERT_EQ(y.scalar_type(), dtype) << what;
-      ASSERT_TRUE(y.grad_fn() &&
-                  y.grad_fn()->name().find("Stride2DeconvFunction") != std::string::npos)
-          << what << ": " << (y.grad_fn() ? y.grad_fn()->name() : "no node");
-      auto xd = x.detach().to(at::kDouble).requires_grad_();
-      auto wd = w.detach().to(at::kDouble).requires_grad_();
-      auto expected = at::conv_transpose3d(xd, wd, {}, 2, 1, 1);
-      const auto upstream = at::randn(expected.sizes()).to(dtype);
-      (y.to(at::kFloat) * upstream.to(at::kFloat)).sum().backward();
-      (expected * upstream.to(at::kDouble)).sum().backward();
-      // float32: within 1e-4 of the largest entry; bf16: its rounding (1/256 of each entry) on
-      // float32 sums, and 5e-3 of the largest entry.
-      const bool bf16 = dtype == at::kBFloat16;
-      auto close = [&](const at::Tensor& got, const at::Tensor& want) {
-        const double scale = want.abs().max().item<double>();
-        const auto bound =
-            bf16 ? want.abs() / 128 + 5e-3 * scale : at::full_like(want, 1e-4 * scale);
-        return ((got.to(at::kDouble) - want).abs() - bound).max().item<double>() <= 0.0;
-      };
-      EXPECT_TRUE(close(y, expected)) << what << " y";
-      EXPECT_TRUE(close(x.grad(), xd.grad())) << what << " dx";
-      EXPECT_TRUE(close(w.grad(), wd.grad())) << what << " dw";
+      ExpectTrainingLayer(
+          std::string(c10::toString(dtype)) + " " + std::to_string(s[0]) + " -> " +
+              std::to_string(s[1]),
+          "Stride2DeconvFunction",
+          [](const at::Tensor& x, const at::Tensor& w) { return ConvTranspose3dStride2(x, w); },
+          [](const at::Tensor& x, const at::Tensor& w) {
+            return at::conv_transpose3d(x, w, {}, 2, 1, 1);
+          },
+          at::randn({1, s[0], s[2], s[3], s[4]}).to(dtype),
+          (at::randn({s[0], s[1], 3, 3, 3}) * 0.1).to(dtype));
     }
+  }
+}
+
+// conv1 (8 -> 16, stride 2) under autograd: oneDNN's forward, the parity pairs' input gradient
+// and Stride2WeightGrad's weight gradient (Stride2ConvFunction), in float32 and bf16.
+TEST(Conv3d, Stride2TrainingOfFewChannelsEqualsAten) {
+  if (!at::hasMKLDNN() || SelectedConv3dKernel() == Conv3dKernel::kAten) {
+    GTEST_SKIP() << "no oneDNN or no m3vs kernels here";
+  }
+  torch::AutoGradMode grad(true);
+  const std::array<int64_t, 3> pad{1, 1, 1};
+  for (const auto dtype : TrainingDtypes()) {
+    ExpectTrainingLayer(
+        std::string(c10::toString(dtype)) + " conv1",
+        "Stride2ConvFunction",
+        [&](const at::Tensor& x, const at::Tensor& w) { return Conv3d(x, w, {}, 2, pad); },
+        [&](const at::Tensor& x, const at::Tensor& w) { return at::conv3d(x, w, {}, 2, pad); },
+        at::randn({1, 8, 8, 12, 34}).to(dtype),
+        (at::randn({16, 8, 3, 3, 3}) * 0.2).to(dtype));
   }
 }
 
