@@ -261,9 +261,13 @@ Vgg16 MakeVgg16(const std::optional<std::filesystem::path>& weights, uint64_t se
 }
 
 void FreezeVgg16(Vgg16& vgg, const c10::Device& device, at::ScalarType dtype) {
-  // An explicit bf16 on a CPU without native bf16: oneDNN would emulate it (1.6-2.1x slower than
-  // float32), so VGG16 stays float32 (and runs Winograd, vgg16_winograd.h).
-  if (device.is_cpu() && dtype == at::kBFloat16 && !HostHasNativeBf16()) dtype = at::kFloat;
+  // bf16 on a CPU without native bf16: oneDNN would emulate it (1.6-2.1x slower than float32).
+  // With AVX512-BF16 but no AMX: the float32 Winograd VGG16 (vgg16_winograd.h) is faster, at the
+  // 640x512 training step 0.58-0.62 -> 0.52-0.60 s for 0.1 GiB more (the float32 taps).
+  if (device.is_cpu() && dtype == at::kBFloat16 &&
+      (!HostHasNativeBf16() || (VggWinogradEnabled() && !HostCpu().amx_bf16))) {
+    dtype = at::kFloat;
+  }
   vgg->to(device, dtype);
   vgg->eval();
   for (auto& p : vgg->parameters()) p.requires_grad_(false);

@@ -74,10 +74,11 @@ Vgg16 MakeVgg16(const std::optional<std::filesystem::path>& weights, uint64_t se
 
 // Freezes `vgg` (requires_grad off, eval mode) and moves it to `device` and `dtype`: the loss
 // network in training. A bf16 copy (dtype kBFloat16, when the U-Net trains in bf16) is frozen, so
-// it needs no float32 master weights, and its convolutions run at bf16 speed. On a CPU without
-// native bf16 (HostHasNativeBf16 false) it stays float32. A float32 one runs oneDNN's Winograd
-// convolutions on the CPU (vgg16_winograd.h), about as fast as its bf16 direct ones where the
-// CPU has AVX512-BF16 (BENCHMARKS.md "Winograd VGG16").
+// it needs no float32 master weights, and its convolutions run at bf16 speed. On the CPU a bf16
+// request stays float32 where the CPU has no native bf16 (HostHasNativeBf16 false), and where
+// the float32 one runs oneDNN's Winograd convolutions (vgg16_winograd.h) and the CPU has no AMX:
+// with AVX512-BF16 alone the Winograd VGG16 is 6-10 % faster than oneDNN's bf16 direct
+// convolutions, and its taps are float32 (BENCHMARKS.md "Winograd VGG16").
 void FreezeVgg16(Vgg16& vgg, const c10::Device& device, at::ScalarType dtype);
 
 // Features of every view, computed once per batch without gradients.

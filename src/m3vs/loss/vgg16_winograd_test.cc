@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "m3vs/loss/vgg16.h"
+#include "m3vs/util/cpu_features.h"
 
 #include "tests/testing.h"
 
@@ -121,15 +122,21 @@ TEST(VggWinograd, Vgg16TapsEqualTheAtenPathAndFloat64) {
 }
 
 // bf16 asked for on a CPU without native bf16: VGG16 stays float32 (oneDNN would emulate bf16).
-TEST(Vgg16, FreezesInBf16OnlyWhereTheCpuComputesIt) {
+// bf16 only where the CPU computes it natively and the float32 VGG16 is not the faster one
+// (Winograd, on a CPU without AMX).
+TEST(Vgg16, FreezesInBf16OnlyWhereTheCpuComputesItFaster) {
   for (const char* native : {"0", "1"}) {
-    ScopedEnv env("M3VS_CPU_BF16", native);
-    Vgg16 vgg(1);
-    FreezeVgg16(vgg, c10::Device(c10::kCPU), at::kBFloat16);
-    const auto want = std::string(native) == "1" ? at::kBFloat16 : at::kFloat;
-    for (const auto& p : vgg->parameters()) {
-      EXPECT_EQ(p.scalar_type(), want) << "M3VS_CPU_BF16=" << native;
-      EXPECT_FALSE(p.requires_grad());
+    for (const char* winograd : {"0", "1"}) {
+      ScopedEnv env("M3VS_CPU_BF16", native), env2("M3VS_VGG_WINOGRAD", winograd);
+      Vgg16 vgg(1);
+      FreezeVgg16(vgg, c10::Device(c10::kCPU), at::kBFloat16);
+      const bool bf16 = std::string(native) == "1" && (!VggWinogradEnabled() || HostCpu().amx_bf16);
+      const auto want = bf16 ? at::kBFloat16 : at::kFloat;
+      for (const auto& p : vgg->parameters()) {
+        EXPECT_EQ(p.scalar_type(), want)
+            << "M3VS_CPU_BF16=" << native << " M3VS_VGG_WINOGRAD=" << winograd;
+        EXPECT_FALSE(p.requires_grad());
+      }
     }
   }
 }
