@@ -7,6 +7,7 @@
 
 #include <array>
 #include <optional>
+#include <tuple>
 #include <utility>
 #include <vector>
 
@@ -276,6 +277,11 @@ class InterleaveParities : public torch::autograd::Function<InterleaveParities> 
   }
 };
 
+// Whether Stride2WeightGrad runs the direct kernel for x of this dtype and channel count.
+bool DirectStride2WeightGrad(at::ScalarType dtype, int64_t channels) {
+  return dtype == at::kFloat && channels <= 8;
+}
+
 // The weight gradient (Cout, Cin, 3, 3, 3) of a stride-2 k3 convolution with padding 1 of x
 // (B, Cin, D, H, W), even sizes, with weight (in x's dtype), for its upstream gradient g
 // (B, Cout, D/2, H/2, W/2). oneDNN's, except for at most 8 float32 input channels, where
@@ -283,7 +289,7 @@ class InterleaveParities : public torch::autograd::Function<InterleaveParities> 
 // W g with zeros between its columns. (Two stride-1 calls on x's even and odd columns, kW = 1 and
 // 2, skip those zeros but ran 5-10 % slower: the narrow kernels have fewer multiply-adds per load.)
 at::Tensor Stride2WeightGrad(const at::Tensor& x, const at::Tensor& g, const at::Tensor& weight) {
-  if (x.scalar_type() == at::kFloat && x.size(1) <= 8) {
+  if (DirectStride2WeightGrad(x.scalar_type(), x.size(1))) {
     auto spread =
         at::zeros({g.size(0), g.size(1), g.size(2), g.size(3), 2 * g.size(4)}, g.options());
     spread.view({g.size(0), g.size(1), g.size(2), g.size(3), g.size(4), 2}).select(5, 0).copy_(g);
@@ -302,10 +308,6 @@ at::Tensor Stride2WeightGrad(const at::Tensor& x, const at::Tensor& g, const at:
 // reference loop: conv1's, Stride2WeightGrad). The 8 parity convolutions' gradients, their sum
 // and the de-interleave ran at about 60 GFLOP/s (conv11). The forward is inference's: the
 // parity pairs straight into the output (grad mode is off in forward).
-bool DirectStride2WeightGrad(at::ScalarType dtype, int64_t channels) {
-  return dtype == at::kFloat && channels <= 8;
-}
-
 class Stride2DeconvFunction : public torch::autograd::Function<Stride2DeconvFunction> {
  public:
   static at::Tensor forward(AutogradContext* ctx, const at::Tensor& x, const at::Tensor& weight) {
@@ -329,9 +331,9 @@ class Stride2DeconvFunction : public torch::autograd::Function<Stride2DeconvFunc
 };
 
 // Where Stride2DeconvFunction runs: a CPU float32 x (B, Cin, D, H, W) under autograd, or a bf16
-// one where the CPU computes bf16 (conv11 in bf16: 76 -> 31 ms, forward and backward, against
-// float32 between casts), weight (Cin, Cout, 3, 3, 3) in x's dtype, no bias and m3vs's kernels on.
-// Its oneDNN weight gradient needs a g (B, Cout, 2D, 2H, 2W) that ATen's rule
+// one where the CPU computes bf16 (conv11 in bf16: 76-77 -> 31-39 ms, forward and backward,
+// against float32 between casts), weight (Cin, Cout, 3, 3, 3) in x's dtype, no bias and m3vs's
+// kernels on. Its oneDNN weight gradient needs a g (B, Cout, 2D, 2H, 2W) that ATen's rule
 // (AtenUsesReferenceConv) gives to oneDNN rather than to its slow reference kernel.
 bool UseStride2DeconvWithGrad(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& b) {
   const auto t = x.scalar_type();
