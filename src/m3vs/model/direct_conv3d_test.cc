@@ -420,9 +420,6 @@ TEST(DirectConv3dWithGrad, TrainingLayersEqualAten) {
   }
 }
 
-// bf16 under autograd: prob and conv11 run in float32 through the direct kernel's autograd
-// nodes, between casts (oneDNN's bf16 backward for them is a reference loop). Values and
-// gradients against float64 on the bf16 values, within bf16 rounding.
 // conv0 (32 -> 8) in bf16 training where the CPU has AVX512-BF16: the forward, the input
 // gradient and the weight gradient from the direct kernel's bf16 rows (DirectConv3dWithGrad);
 // values, dx, dw and the bias gradient against float64 on the bf16 values.
@@ -504,9 +501,14 @@ TEST(DirectConv3dWithGrad, Bf16TakesOnlyWhatItsBf16GradientsCompute) {
   EXPECT_TRUE(close(w.grad(), wd.grad(), 5e-3)) << "dw";
 }
 
-TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {
+// bf16 under autograd, the layers oneDNN's bf16 backward runs as a reference loop: prob in the
+// direct kernel's bf16 rows with a zero second output channel (a slice of it) where the CPU has
+// AVX512-BF16, else in float32 between casts, as a conv11 too small for Stride2DeconvFunction.
+// Values and gradients against float64 on the bf16 values, within bf16 rounding.
+TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndSmallConv11InTheDirectKernel) {
   if (HostKernels().empty()) GTEST_SKIP() << "no AVX2/AVX-512 kernel on this CPU";
   auto check = [](const char* what,
+                  const char* outer,
                   const char* node,
                   auto&& ours,
                   auto&& reference,
@@ -518,7 +520,8 @@ TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {
     auto y = ours(xb, wm.to(at::kBFloat16));  // as the model casts its float32 weights
     auto expected = reference(xd, wd);
     ASSERT_EQ(y.scalar_type(), at::kBFloat16) << what;
-    const auto inner = y.grad_fn()->next_edges().at(0).function;  // under the cast back
+    ASSERT_NE(y.grad_fn()->name().find(outer), std::string::npos) << what << y.grad_fn()->name();
+    const auto inner = y.grad_fn()->next_edges().at(0).function;  // under the cast or slice
     ASSERT_TRUE(inner && inner->name().find(node) != std::string::npos) << what;
     auto close = [](const at::Tensor& got, const at::Tensor& want) {
       const double scale = want.abs().max().item<double>();
@@ -536,6 +539,7 @@ TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {
   torch::AutoGradMode grad(true);
   check(
       "prob",
+      DirectConv3dTakesBf16() ? "SliceBackward" : "ToCopyBackward",
       "DirectConv3dFunction",
       [](const at::Tensor& x, const at::Tensor& w) {
         return Conv3d(x, w, {}, 1, {1, 1, 1});
@@ -545,6 +549,7 @@ TEST(DirectConv3dWithGrad, Bf16TrainingRunsProbAndConv11InFloat32) {
       at::randn({1, 8, 3, 3, 3}) * 0.2);
   check(
       "conv11",
+      "ToCopyBackward",
       "Stride2DeconvFunction",
       [](const at::Tensor& x, const at::Tensor& w) { return ConvTranspose3dStride2(x, w); },
       [](const at::Tensor& x, const at::Tensor& w) {

@@ -93,10 +93,11 @@ bool UseDirectWithGrad(int64_t stride,
   return stride == 1 && c10::GradMode::is_enabled() && DirectConv3dGradApplies(x, weight, o);
 }
 
-// bf16 under autograd with few channels (prob's 8 -> 1, and conv11 where Stride2DeconvFunction
-// does not run): oneDNN's bf16 backward there is a reference loop (prob at 640x512, D = 192:
-// 294 ms, 12 GFLOP/s), so such a layer runs in float32 between two casts, through the direct
-// kernel and its gradients (42 ms in all; BENCHMARKS.md "bf16 direct kernel").
+// bf16 under autograd with few channels where the direct kernel has no bf16 route (prob's
+// 8 -> 1 without AVX512-BF16's direct kernel, conv11 where Stride2DeconvFunction does not run):
+// oneDNN's bf16 backward there is a reference loop (prob at 640x512, D = 192: 294 ms,
+// 12 GFLOP/s), so such a layer runs in float32 between two casts, through the direct kernel and
+// its gradients (42 ms in all; BENCHMARKS.md "bf16 direct kernel").
 bool Float32InTraining(const at::Tensor& x, int64_t in_channels, int64_t out_channels) {
   return c10::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == at::kBFloat16 &&
          in_channels <= 16 && out_channels <= 8 && SelectedConv3dKernel() != Conv3dKernel::kAten;
@@ -549,6 +550,17 @@ at::Tensor Conv3d(const at::Tensor& x,
     const auto o = DirectOptions(padding, /*relu=*/false);
     if (UseDirect(stride, x, weight, o)) return DirectConv3d(x, weight, bias, o);
     if (UseDirectWithGrad(stride, x, weight, o)) return DirectConv3dWithGrad(x, weight, bias, o);
+    // One output channel in bf16 training (prob): the bf16 rows' input gradient pairs output
+    // channels, so the weight gets a zero second one and the result is the first. At 640x512,
+    // D = 192 forward 16 -> 8.5 ms and backward 30 -> 22 ms against float32 between casts
+    // (BM_LayerGrad, alternated).
+    if (x.scalar_type() == at::kBFloat16 && weight.size(0) == 1) {
+      const auto pair = at::cat({weight, at::zeros_like(weight)}, 0);
+      if (UseDirectWithGrad(stride, x, pair, o)) {
+        const auto pair_bias = bias.defined() ? at::cat({bias, at::zeros_like(bias)}, 0) : bias;
+        return DirectConv3dWithGrad(x, pair, pair_bias, o).narrow(1, 0, 1);
+      }
+    }
   }
   if (stride == 1 && Float32InTraining(x, x.size(1), weight.size(0))) {
     const auto xf = x.to(at::kFloat);
