@@ -453,8 +453,9 @@ class Stride2ConvFunction : public torch::autograd::Function<Stride2ConvFunction
     if (!grad_outputs[0].defined()) return {grad_x, grad_w};
     const auto g = grad_outputs[0].contiguous();
     if (ctx->needs_input_grad(0)) grad_x = ConvTranspose3dStride2(g, weight);
-    if (ctx->needs_input_grad(1))
+    if (ctx->needs_input_grad(1)) {
       grad_w = Stride2WeightGrad(x.contiguous(), g, weight.contiguous());
+    }
     return {grad_x, grad_w};
   }
 };
@@ -554,7 +555,7 @@ at::Tensor Conv3d(const at::Tensor& x,
     // channels, so the weight gets a zero second one and the result is the first. At 640x512,
     // D = 192 forward 16 -> 8.5 ms and backward 30 -> 22 ms against float32 between casts
     // (BM_LayerGrad, alternated).
-    if (x.scalar_type() == at::kBFloat16 && weight.size(0) == 1) {
+    if (x.device().is_cpu() && x.scalar_type() == at::kBFloat16 && weight.size(0) == 1) {
       const auto pair = at::cat({weight, at::zeros_like(weight)}, 0);
       if (UseDirectWithGrad(stride, x, pair, o)) {
         const auto pair_bias = bias.defined() ? at::cat({bias, at::zeros_like(bias)}, 0) : bias;
