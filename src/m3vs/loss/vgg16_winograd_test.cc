@@ -106,7 +106,9 @@ TEST(VggWinograd, Vgg16TapsEqualTheAtenPathAndFloat64) {
   c10::NoGradGuard no_grad;
   const std::vector<int> layers{8, 15, 22};
   const auto fast = vgg->forward(images, layers);
-  if (__builtin_cpu_supports("avx512f")) EXPECT_EQ(vgg->winograd().winograd_convolutions(), 10);
+  if (__builtin_cpu_supports("avx512f")) {
+    EXPECT_EQ(vgg->winograd().winograd_convolutions(), 10);
+  }
   std::vector<at::Tensor> aten;
   {
     ScopedEnv off("M3VS_VGG_WINOGRAD", "0");
@@ -121,9 +123,8 @@ TEST(VggWinograd, Vgg16TapsEqualTheAtenPathAndFloat64) {
   }
 }
 
-// bf16 asked for on a CPU without native bf16: VGG16 stays float32 (oneDNN would emulate bf16).
-// bf16 only where the CPU computes it natively and the float32 VGG16 is not the faster one
-// (Winograd, on a CPU without AMX).
+// bf16 asked for: VGG16 is bf16 only where the CPU computes bf16 natively (else oneDNN would
+// emulate it) and the float32 VGG16 is not the faster one (Winograd, on a CPU without AMX).
 TEST(Vgg16, FreezesInBf16OnlyWhereTheCpuComputesItFaster) {
   for (const char* native : {"0", "1"}) {
     for (const char* winograd : {"0", "1"}) {

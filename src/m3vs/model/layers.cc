@@ -278,6 +278,26 @@ class InterleaveParities : public torch::autograd::Function<InterleaveParities> 
   }
 };
 
+// ATen's rule (Convolution.cpp, use_mkldnn) for an ungrouped fp32 CPU convolution of an input
+// (B, Cin, D, H, ...): B > 1 or B * Cin * D * H > 20480 goes to oneDNN, the rest to slow_conv3d.
+bool AtenReferenceConvSize(int64_t batch, int64_t channels, int64_t depth, int64_t height) {
+  return batch == 1 && channels * depth * height <= 20480;
+}
+bool AtenUsesReferenceConv(const at::Tensor& x) {
+  return x.device().is_cpu() && x.scalar_type() == at::kFloat && !x.is_mkldnn() &&
+         AtenReferenceConvSize(x.size(0), x.size(1), x.size(2), x.size(3));
+}
+
+// What both stride-2 training functions (Stride2ConvFunction, Stride2DeconvFunction) need: a
+// CPU x under autograd in float32, or in bf16 where the CPU computes it, the weight in x's
+// dtype, no bias, oneDNN, and m3vs's kernels on.
+bool Stride2TrainingApplies(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias) {
+  const auto t = x.scalar_type();
+  return c10::GradMode::is_enabled() && !bias.defined() && at::hasMKLDNN() && x.device().is_cpu() &&
+         !x.is_mkldnn() && (t == at::kFloat || (t == at::kBFloat16 && DirectConv3dTakesBf16())) &&
+         weight.scalar_type() == t && SelectedConv3dKernel() != Conv3dKernel::kAten;
+}
+
 // Whether Stride2WeightGrad runs the direct kernel for x of this dtype and channel count.
 bool DirectStride2WeightGrad(at::ScalarType dtype, int64_t channels) {
   return dtype == at::kFloat && channels <= 8;
@@ -331,21 +351,15 @@ class Stride2DeconvFunction : public torch::autograd::Function<Stride2DeconvFunc
   }
 };
 
-// Where Stride2DeconvFunction runs: a CPU float32 x (B, Cin, D, H, W) under autograd, or a bf16
-// one where the CPU computes bf16 (conv11 in bf16: 76-77 -> 31-39 ms, forward and backward,
-// against float32 between casts), weight (Cin, Cout, 3, 3, 3) in x's dtype, no bias and m3vs's
-// kernels on. Its oneDNN weight gradient needs a g (B, Cout, 2D, 2H, 2W) that ATen's rule
-// (AtenUsesReferenceConv) gives to oneDNN rather than to its slow reference kernel.
+// Where Stride2DeconvFunction runs: Stride2TrainingApplies for x (B, Cin, D, H, W) and weight
+// (Cin, Cout, 3, 3, 3); in bf16 that includes conv11 (76-77 -> 31-39 ms, forward and backward,
+// against float32 between casts). Its oneDNN weight gradient needs a g (B, Cout, 2D, 2H, 2W)
+// that ATen's rule gives to oneDNN rather than to its slow reference kernel.
 bool UseStride2DeconvWithGrad(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& b) {
-  const auto t = x.scalar_type();
-  if (!c10::GradMode::is_enabled() || b.defined() || !at::hasMKLDNN() || !x.device().is_cpu() ||
-      (t != at::kFloat && (t != at::kBFloat16 || !DirectConv3dTakesBf16())) || x.is_mkldnn() ||
-      weight.scalar_type() != t || SelectedConv3dKernel() == Conv3dKernel::kAten) {
-    return false;
-  }
+  if (!Stride2TrainingApplies(x, weight, b)) return false;
   const int64_t cout = weight.size(1);
-  return DirectStride2WeightGrad(t, cout) || x.size(0) > 1 ||
-         cout * 4 * x.size(2) * x.size(3) > 20480;
+  return DirectStride2WeightGrad(x.scalar_type(), cout) ||
+         !AtenReferenceConvSize(x.size(0), cout, 2 * x.size(2), 2 * x.size(3));
 }
 
 }  // namespace
@@ -406,17 +420,6 @@ void ConvTranspose3dStride2ReluAdd(const at::Tensor& x,
 
 namespace {
 
-// ATen's rule (Convolution.cpp, use_mkldnn) for an ungrouped fp32 CPU convolution: B > 1 or
-// B * Cin * D * H > 20480 goes to oneDNN, the rest to slow_conv3d.
-bool AtenUsesReferenceConv(const at::Tensor& x) {
-  return x.device().is_cpu() && x.scalar_type() == at::kFloat && !x.is_mkldnn() && x.size(0) == 1 &&
-         x.size(1) * x.size(2) * x.size(3) <= 20480;
-}
-
-}  // namespace
-
-namespace {
-
 // Conv3d followed by ReLU; the direct kernel fuses the ReLU into its store.
 at::Tensor Conv3dRelu(const at::Tensor& x,
                       const at::Tensor& weight,
@@ -465,14 +468,8 @@ bool UseStride2WithGrad(const at::Tensor& x,
                         const at::Tensor& bias,
                         int64_t stride,
                         at::IntArrayRef padding) {
-  if (stride != 2 || bias.defined() || !c10::GradMode::is_enabled() || !at::hasMKLDNN()) {
-    return false;
-  }
-  const auto t = x.scalar_type();
-  if (!x.device().is_cpu() ||
-      (t != at::kFloat && (t != at::kBFloat16 || !DirectConv3dTakesBf16())) || x.is_mkldnn() ||
-      weight.scalar_type() != t || x.size(1) > 8 || weight.size(0) > 16 ||
-      SelectedConv3dKernel() == Conv3dKernel::kAten) {
+  if (stride != 2 || !Stride2TrainingApplies(x, weight, bias) || x.size(1) > 8 ||
+      weight.size(0) > 16) {
     return false;
   }
   for (int axis = 0; axis < 3; ++axis) {
@@ -555,7 +552,8 @@ at::Tensor Conv3d(const at::Tensor& x,
     // channels, so the weight gets a zero second one and the result is the first. At 640x512,
     // D = 192 forward 16 -> 8.5 ms and backward 30 -> 22 ms against float32 between casts
     // (BM_LayerGrad, alternated).
-    if (x.device().is_cpu() && x.scalar_type() == at::kBFloat16 && weight.size(0) == 1) {
+    if (c10::GradMode::is_enabled() && x.device().is_cpu() && x.scalar_type() == at::kBFloat16 &&
+        weight.size(0) == 1) {
       const auto pair = at::cat({weight, at::zeros_like(weight)}, 0);
       if (UseDirectWithGrad(stride, x, pair, o)) {
         const auto pair_bias = bias.defined() ? at::cat({bias, at::zeros_like(bias)}, 0) : bias;
