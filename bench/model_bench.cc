@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "m3vs/model/batch_norm_relu.h"
 #include "m3vs/model/cost_regularization.h"
 #include "m3vs/model/cost_volume.h"
 #include "m3vs/model/direct_conv3d.h"
@@ -437,6 +438,60 @@ void UNetTrainingLayers(benchmark::internal::Benchmark* b) {
   }
 }
 BENCHMARK(BM_LayerGrad)->Apply(UNetTrainingLayers)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// Training BatchNorm + ReLU on (1, C, D, H, W), forward then backward, as the U-Net's layers run
+// it. range: C, D, H, W, fused (0: ATen's batch_norm then relu_, 1: BatchNormReluTraining) and
+// bf16 (1: x in bf16 with float32 parameters). Counters: forward and backward ms.
+void BM_BatchNormRelu(benchmark::State& state) {
+  m3vs::SetNumThreads(0);
+  const int64_t c = state.range(0), fused = state.range(4), bf16 = state.range(5);
+  auto x = at::randn({1, c, state.range(1), state.range(2), state.range(3)});
+  if (bf16 == 1) x = x.to(at::kBFloat16);
+  x.set_requires_grad(true);
+  auto weight = (at::rand({c}) + 0.5).requires_grad_(),
+       bias = (at::rand({c}) - 0.5).requires_grad_();
+  auto mean = at::zeros({c}), var = at::ones({c});
+  auto run = [&] {
+    if (fused == 1) {
+      return m3vs::model::BatchNormReluTraining(x, weight, bias, mean, var, 0.1, 1e-5, true);
+    }
+    return at::batch_norm(x, weight, bias, mean, var, true, 0.1, 1e-5, true).relu_();
+  };
+  const auto upstream = at::randn_like(run().detach());
+  double fwd = 0, bwd = 0;
+  for (auto _ : state) {
+    x.mutable_grad() = at::Tensor();
+    const auto t0 = std::chrono::steady_clock::now();
+    auto y = run();
+    const auto t1 = std::chrono::steady_clock::now();
+    y.backward(upstream);
+    benchmark::DoNotOptimize(x.grad().data_ptr());
+    const auto t2 = std::chrono::steady_clock::now();
+    fwd += std::chrono::duration<double>(t1 - t0).count();
+    bwd += std::chrono::duration<double>(t2 - t1).count();
+  }
+  const double n = double(state.iterations());
+  state.counters["fwd_ms"] = fwd / n * 1e3;
+  state.counters["bwd_ms"] = bwd / n * 1e3;
+  state.SetLabel(std::string(fused ? "fused" : "aten") + (bf16 ? " bf16" : " fp32"));
+}
+void BatchNormReluShapes(benchmark::internal::Benchmark* b) {
+  for (int64_t bf16 : {0, 1}) {
+    for (const std::vector<int64_t>& shape :
+         {std::vector<int64_t>{8, 192, 128, 160}, std::vector<int64_t>{16, 96, 64, 80}}) {
+      for (int64_t fused : {0, 1}) {
+        auto args = shape;
+        args.push_back(fused);
+        args.push_back(bf16);
+        b->Args(args);
+      }
+    }
+  }
+}
+BENCHMARK(BM_BatchNormRelu)
+    ->Apply(BatchNormReluShapes)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_VarianceCostVolume(benchmark::State& state) {
   m3vs::SetNumThreads(0);

@@ -1,6 +1,7 @@
 m3vs_add_module(model TORCH SRCS
   precision.cc
   layers.cc
+  batch_norm_relu.cc
   feature_net.cc
   cost_volume.cc
   fused_cost_volume.cc
@@ -46,6 +47,7 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$" AND
 endif()
 m3vs_add_test(model_test TORCH SRCS
   layers_test.cc
+  batch_norm_relu_test.cc
   feature_net_test.cc
   normal_depth_test.cc
   m3vsnet_test.cc

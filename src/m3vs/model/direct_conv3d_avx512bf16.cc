@@ -130,9 +130,10 @@ void Bf16WeightGradTile(const WeightGradProblem& p,
     for (int k = 0; k < 3; ++k) acc[o][k] = _mm512_setzero_ps();
   }
   const int64_t steps = (p.wout + 31) / 32;
-  for (int64_t r = r0; r < r1; ++r) {
+  WeightGradRow row(p, r0);
+  for (int64_t r = r0; r < r1; ++r, row.Next(p)) {
     int64_t x_at, g_at;
-    if (!WeightGradRows(p, r, ic, i, j, o0, x_at, g_at)) continue;
+    if (!WeightGradRows(p, row, ic, i, j, o0, x_at, g_at)) continue;
     const uint16_t* xrow = p.x_bf16 + x_at;
     const uint16_t* grow = p.g_bf16 + g_at;
     for (int64_t s = 0; s < steps; ++s) {

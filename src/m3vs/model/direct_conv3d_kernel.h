@@ -93,21 +93,35 @@ struct WeightGradProblem {
   int64_t Items() const { return (Rows() + rows_per_item - 1) / rows_per_item; }
 };
 
-// Where upstream row r (b, d, h) of channel o0 and its input row for taps (i, j) of channel ic
+// Upstream row r as (b, d, h), stepped row by row: a tile visits its rows in order, and the
+// divisions of r cost as much as a row's multiply-adds (conv0's weight gradient, 8 outputs).
+struct WeightGradRow {
+  int64_t b = 0, d = 0, h = 0;
+  WeightGradRow(const WeightGradProblem& p, int64_t r)
+      : b(r / (p.hout * p.dout)), d((r / p.hout) % p.dout), h(r % p.hout) {}
+  void Next(const WeightGradProblem& p) {
+    if (++h < p.hout) return;
+    h = 0;
+    if (++d < p.dout) return;
+    d = 0;
+    ++b;
+  }
+};
+
+// Where upstream row (b, d, h) of channel o0 and its input row for taps (i, j) of channel ic
 // start, in elements of g and x; false where that input row is padding.
 inline bool WeightGradRows(const WeightGradProblem& p,
-                           int64_t r,
+                           const WeightGradRow& r,
                            int64_t ic,
                            int i,
                            int j,
                            int64_t o0,
                            int64_t& x_at,
                            int64_t& g_at) {
-  const int64_t h = r % p.hout, d = (r / p.hout) % p.dout, b = r / (p.hout * p.dout);
-  const int64_t id = d * p.sd - p.pd + i, ih = h * p.sh - p.ph + j;
+  const int64_t id = r.d * p.sd - p.pd + i, ih = r.h * p.sh - p.ph + j;
   if (id < 0 || id >= p.din || ih < 0 || ih >= p.hin) return false;
-  x_at = b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
-  g_at = b * p.g_b + o0 * p.g_c + d * p.g_d + h * p.g_h;
+  x_at = r.b * p.x_b + ic * p.x_c + id * p.x_d + ih * p.x_h;
+  g_at = r.b * p.g_b + o0 * p.g_c + r.d * p.g_d + r.h * p.g_h;
   return true;
 }
 

@@ -117,9 +117,10 @@ void WeightGradTile(const WeightGradProblem& p,
   const StepMasks first = MasksAt(p, 0);
   const StepMasks last[2] = {MasksAt(p, vectors >= 2 ? (vectors - 2) * kL : 0),
                              MasksAt(p, (vectors - 1) * kL)};
-  for (int64_t r = r0; r < r1; ++r) {
+  WeightGradRow row(p, r0);
+  for (int64_t r = r0; r < r1; ++r, row.Next(p)) {
     int64_t x_at, g_at;
-    if (!WeightGradRows(p, r, ic, i, j, o0, x_at, g_at)) continue;
+    if (!WeightGradRows(p, row, ic, i, j, o0, x_at, g_at)) continue;
     const float* xrow = p.x + x_at;
     const float* grow = p.g + g_at;
     if constexpr (KW == 3 && Isa::kAlign) {

@@ -11,6 +11,7 @@
 #include <utility>
 #include <vector>
 
+#include "m3vs/model/batch_norm_relu.h"
 #include "m3vs/model/direct_conv3d.h"
 #include "m3vs/model/direct_conv3d_grad.h"
 #include "m3vs/util/errors.h"
@@ -47,6 +48,25 @@ at::Tensor BatchNormCast(const at::Tensor& x, BatchNorm& bn) {
                         o.momentum().value_or(0.1),
                         o.eps(),
                         /*cudnn_enabled=*/true);
+}
+
+// Training BatchNorm, then ReLU where `relu`: one BatchNormReluTraining node where it applies,
+// with the module's running statistics and num_batches_tracked updated as its forward updates
+// them; otherwise the module, then relu_.
+template <typename BatchNorm>
+at::Tensor BatchNormReluTrain(const at::Tensor& y, BatchNorm& bn, bool relu = true) {
+  const auto& o = bn->options;
+  if (bn->is_training() && o.affine() && o.track_running_stats() && o.momentum().has_value() &&
+      BatchNormReluApplies(y, bn->weight, bn->bias, bn->running_mean, bn->running_var)) {
+    {
+      torch::NoGradGuard no_grad;
+      bn->num_batches_tracked.add_(1);
+    }
+    return BatchNormReluTraining(
+        y, bn->weight, bn->bias, bn->running_mean, bn->running_var, *o.momentum(), o.eps(), relu);
+  }
+  auto out = BatchNormCast(y, bn);
+  return relu ? out.relu_() : out;
 }
 
 // Inference with the BatchNorm folded in: (weight * s, beta - mean * s), s = gamma / sqrt(var +
@@ -631,22 +651,37 @@ at::Tensor BatchNormPerView(const at::Tensor& y, nn::BatchNorm2d& bn, int64_t vi
   const auto grouped =
       g == 1 ? y.reshape({1, views * c, h, w})
              : y.view({views, g, c, h, w}).transpose(0, 1).reshape({g, views * c, h, w});
-  const double momentum = *bn->options.momentum();
+  const double momentum = *bn->options.momentum(), keep = 1.0 - momentum;
+  const auto weight = bn->weight.repeat({views}), bias = bn->bias.repeat({views});
   auto mean = bn->running_mean.repeat({views}), var = bn->running_var.repeat({views});
-  auto out = at::batch_norm(grouped,
-                            bn->weight.repeat({views}),
-                            bn->bias.repeat({views}),
-                            mean,
-                            var,
-                            /*training=*/true,
-                            momentum,
-                            bn->options.eps(),
-                            /*cudnn_enabled=*/true);
-  {
+  const bool fused = BatchNormReluApplies(grouped, weight, bias, mean, var);
+  at::Tensor out;
+  if (fused) {
+    // Momentum 1: the slots get the views' statistics, and each view's update below is the
+    // kernel's own, so this equals V calls of the module bit for bit (statistics, and so the
+    // ReLU's masks in a later eval pass).
+    out = BatchNormReluTraining(grouped, weight, bias, mean, var, 1.0, bn->options.eps(), relu);
+    torch::NoGradGuard no_grad;
+    for (auto [running, stats] :
+         {std::pair{bn->running_mean, mean}, std::pair{bn->running_var, var}}) {
+      const auto per_view = stats.view({views, c}).to(at::kDouble);
+      for (int64_t v = 0; v < views; ++v) {
+        running.copy_(running.to(at::kDouble) * keep + per_view[v] * momentum);
+      }
+    }
+  } else {
+    out = at::batch_norm(grouped,
+                         weight,
+                         bias,
+                         mean,
+                         var,
+                         /*training=*/true,
+                         momentum,
+                         bn->options.eps(),
+                         /*cudnn_enabled=*/true);
     // Slot v holds keep * r + momentum * stat_v from the same r; view by view, r becomes
     // keep * r + momentum * stat_v in turn.
     torch::NoGradGuard no_grad;
-    const double keep = 1.0 - momentum;
     for (auto [running, slots] :
          {std::pair{bn->running_mean, mean}, std::pair{bn->running_var, var}}) {
       const auto start = running.clone();
@@ -655,11 +690,14 @@ at::Tensor BatchNormPerView(const at::Tensor& y, nn::BatchNorm2d& bn, int64_t vi
         running.mul_(keep).add_(per_view[v] - start * keep);
       }
     }
+  }
+  {
+    torch::NoGradGuard no_grad;
     bn->num_batches_tracked.add_(views);
   }
   // The ReLU in place before the view back: in place on a view, autograd would clone the whole
   // gradient for it (CopySlices).
-  if (relu) out.relu_();
+  if (relu && !fused) out.relu_();
   if (g == 1) return out.view(y.sizes());
   return out.view({g, views, c, h, w}).transpose(0, 1).reshape(y.sizes());
 }
@@ -723,6 +761,8 @@ at::Tensor ConvBnReLU2dImpl::forward(const at::Tensor& x, int64_t views) {
   auto normalise = [&](const at::Tensor& t) { return same ? bn(t) : BatchNormCast(t, bn); };
   at::Tensor out;
   if (views == 1 || !bn->is_training()) {
+    // The same kernel as BatchNormPerView's, so one view at a time and all at once agree.
+    if (bn->is_training()) return BatchNormReluTrain(y, bn, relu_);
     out = normalise(y);
   } else if (same && BatchNormPerViewApplies(bn)) {
     return BatchNormPerView(y, bn, views, relu_);
@@ -750,8 +790,7 @@ at::Tensor ConvBnReLU3dImpl::forward(const at::Tensor& x) {
     auto [w, b] = FoldBatchNorm(conv->weight, bn, /*out_axis=*/0, x);
     return Conv3dRelu(x, w, b, stride_, kPadOne);
   }
-  auto y = Conv3d(x, Cast(conv->weight, x), {}, stride_, kPadOne);
-  return (x.scalar_type() == conv->weight.scalar_type() ? bn(y) : BatchNormCast(y, bn)).relu_();
+  return BatchNormReluTrain(Conv3d(x, Cast(conv->weight, x), {}, stride_, kPadOne), bn);
 }
 
 at::Tensor ConvBnReLU3dImpl::ForwardDepthSlab(const at::Tensor& x) {
@@ -777,7 +816,7 @@ at::Tensor DeconvBnReLU3dImpl::forward(const at::Tensor& x) {
     auto [w, b] = FoldBatchNorm(deconv->weight, bn, /*out_axis=*/1, x);
     return ConvTranspose3dStride2(x, w, b).relu_();
   }
-  return BatchNormCast(ConvTranspose3dStride2(x, deconv->weight), bn).relu_();
+  return BatchNormReluTrain(ConvTranspose3dStride2(x, deconv->weight), bn);
 }
 
 void DeconvBnReLU3dImpl::ForwardAddInPlace(const at::Tensor& x, at::Tensor& skip) {
