@@ -371,6 +371,31 @@ BENCHMARK(BM_Conv2dLayerGrad)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// Times run() then backward of `upstream` per iteration, the gradients of `params` cleared
+// first; sets the fwd_ms and bwd_ms counters and returns the backward's seconds per iteration.
+template <typename Run>
+double TimeForwardBackward(benchmark::State& state,
+                           const Run& run,
+                           const at::Tensor& upstream,
+                           std::vector<at::Tensor> params) {
+  double fwd = 0, bwd = 0;
+  for (auto _ : state) {
+    for (auto& p : params) p.mutable_grad() = at::Tensor();
+    const auto t0 = std::chrono::steady_clock::now();
+    auto y = run();
+    const auto t1 = std::chrono::steady_clock::now();
+    y.backward(upstream);
+    benchmark::DoNotOptimize(params[0].grad().data_ptr());
+    const auto t2 = std::chrono::steady_clock::now();
+    fwd += std::chrono::duration<double>(t1 - t0).count();
+    bwd += std::chrono::duration<double>(t2 - t1).count();
+  }
+  const double n = double(state.iterations());
+  state.counters["fwd_ms"] = fwd / n * 1e3;
+  state.counters["bwd_ms"] = bwd / n * 1e3;
+  return bwd / n;
+}
+
 // One U-Net layer under autograd, as training runs it: forward, then backward of a random
 // upstream gradient into the input and the weight. range: Cin, Cout, D, H, W (the input's) and
 // op (0: Conv3d stride 1, 1: Conv3d stride 2, 2: ConvTranspose3dStride2) and bf16 (1: x in
@@ -392,24 +417,10 @@ void BM_LayerGrad(benchmark::State& state) {
                    : m3vs::model::Conv3d(x, wt, {}, op == 1 ? 2 : 1, {1, 1, 1});
   };
   const auto upstream = at::randn_like(run().detach());
-  double fwd = 0, bwd = 0;
-  for (auto _ : state) {
-    x.mutable_grad() = at::Tensor();
-    weight.mutable_grad() = at::Tensor();
-    const auto t0 = std::chrono::steady_clock::now();
-    auto y = run();
-    const auto t1 = std::chrono::steady_clock::now();
-    y.backward(upstream);
-    benchmark::DoNotOptimize(x.grad().data_ptr());
-    const auto t2 = std::chrono::steady_clock::now();
-    fwd += std::chrono::duration<double>(t1 - t0).count();
-    bwd += std::chrono::duration<double>(t2 - t1).count();
-  }
-  const double n = double(state.iterations()), out_points = double(upstream.numel()) / cout;
+  const double bwd = TimeForwardBackward(state, run, upstream, {x, weight});
+  const double out_points = double(upstream.numel()) / cout;
   const double macs = 27.0 * cin * cout * (op == 2 ? out_points / 8 : out_points);
-  state.counters["fwd_ms"] = fwd / n * 1e3;
-  state.counters["bwd_ms"] = bwd / n * 1e3;
-  state.counters["bwd_GFLOP/s"] = 4 * macs / (bwd / n) / 1e9;
+  state.counters["bwd_GFLOP/s"] = 4 * macs / bwd / 1e9;
   const char* names[] = {"conv s1", "conv s2", "deconv s2"};
   state.SetLabel(std::string(names[op]) + " " + std::to_string(cin) + "->" + std::to_string(cout) +
                  " in " + std::to_string(d) + "x" + std::to_string(h) + "x" + std::to_string(w) +
@@ -458,21 +469,7 @@ void BM_BatchNormRelu(benchmark::State& state) {
     return at::batch_norm(x, weight, bias, mean, var, true, 0.1, 1e-5, true).relu_();
   };
   const auto upstream = at::randn_like(run().detach());
-  double fwd = 0, bwd = 0;
-  for (auto _ : state) {
-    x.mutable_grad() = at::Tensor();
-    const auto t0 = std::chrono::steady_clock::now();
-    auto y = run();
-    const auto t1 = std::chrono::steady_clock::now();
-    y.backward(upstream);
-    benchmark::DoNotOptimize(x.grad().data_ptr());
-    const auto t2 = std::chrono::steady_clock::now();
-    fwd += std::chrono::duration<double>(t1 - t0).count();
-    bwd += std::chrono::duration<double>(t2 - t1).count();
-  }
-  const double n = double(state.iterations());
-  state.counters["fwd_ms"] = fwd / n * 1e3;
-  state.counters["bwd_ms"] = bwd / n * 1e3;
+  TimeForwardBackward(state, run, upstream, {x, weight, bias});
   state.SetLabel(std::string(fused ? "fused" : "aten") + (bf16 ? " bf16" : " fp32"));
 }
 void BatchNormReluShapes(benchmark::internal::Benchmark* b) {
