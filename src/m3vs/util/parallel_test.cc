@@ -61,7 +61,9 @@ TEST(ParallelForDynamic, RethrowsTheBodysExceptionOnTheCaller) {
       EXPECT_NE(std::string(e.what()).find("item 7 is bad"), std::string::npos);
     }
     // Inline, nothing after the failing index runs (with threads, others may be in flight).
-    if (threads == 1) EXPECT_EQ(calls.load(), 8);
+    if (threads == 1) {
+      EXPECT_EQ(calls.load(), 8);
+    }
   }
 }
 
