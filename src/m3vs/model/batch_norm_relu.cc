@@ -12,10 +12,6 @@
 #include "m3vs/model/simd.h"
 #include "m3vs/util/errors.h"
 
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wpsabi"  // V8f in the default clone: inlined, no ABI crossed
-#endif
-
 namespace m3vs::model {
 namespace {
 
@@ -74,14 +70,14 @@ M3VS_ALWAYS_INLINE double Sum(const V8f& v) {
 }
 
 // The ReLU's mask: where x scale + shift > 0, or is NaN (which ATen's ReLU passes on). The forward
-// and the backward evaluate this same expression, so they agree on every element.
-M3VS_ALWAYS_INLINE V8u Active(const V8f& pre) {
-  return reinterpret_cast<V8u>((pre > 0) | (pre != pre));
+// and the backward evaluate this same expression, so they agree on every element. v's lanes
+// outside the mask of pre become 0 (in place: a vector return outside the AVX clones would draw
+// -Wpsabi).
+M3VS_ALWAYS_INLINE void KeepActive(const V8f& pre, V8f& v) {
+  const V8u mask = reinterpret_cast<V8u>((pre > 0) | (pre != pre));
+  v = reinterpret_cast<V8f>(reinterpret_cast<V8u>(v) & mask);
 }
 M3VS_ALWAYS_INLINE bool Active(float pre) { return pre > 0 || pre != pre; }
-M3VS_ALWAYS_INLINE V8f Masked(const V8f& v, const V8u& mask) {
-  return reinterpret_cast<V8f>(reinterpret_cast<V8u>(v) & mask);
-}
 
 // The block's mean and sum of squared deviations, two passes; the second about the first's float
 // mean m, corrected by its own sum of deviations (sum (x - m)^2 - (sum (x - m))^2 / n).
@@ -128,8 +124,8 @@ M3VS_ALWAYS_INLINE void Normalise(const T* x, int64_t n, float scale, float shif
     a = a * scale + shift;
     b = b * scale + shift;
     if constexpr (kRelu) {
-      a = Masked(a, Active(a));
-      b = Masked(b, Active(b));
+      KeepActive(a, a);
+      KeepActive(b, b);
     }
     Store16(y + i, a, b);
   }
@@ -156,8 +152,8 @@ M3VS_ALWAYS_INLINE void GradSums(const T* x,
     Load16(x + i, xa, xb);
     Load16(g + i, ga, gb);
     if constexpr (kRelu) {
-      ga = Masked(ga, Active(xa * scale + shift));
-      gb = Masked(gb, Active(xb * scale + shift));
+      KeepActive(xa * scale + shift, ga);
+      KeepActive(xb * scale + shift, gb);
     }
     sg += ga + gb;
     sgx += ga * (xa - mean) + gb * (xb - mean);
@@ -183,8 +179,8 @@ M3VS_ALWAYS_INLINE void InputGrad(
     Load16(x + i, xa, xb);
     Load16(g + i, ga, gb);
     if constexpr (kRelu) {
-      ga = Masked(ga, Active(xa * scale + shift));
-      gb = Masked(gb, Active(xb * scale + shift));
+      KeepActive(xa * scale + shift, ga);
+      KeepActive(xb * scale + shift, gb);
     }
     Store16(dx + i, ga * scale + (xa * k1 + k0), gb * scale + (xb * k1 + k0));
   }
