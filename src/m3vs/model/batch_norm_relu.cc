@@ -191,8 +191,8 @@ M3VS_ALWAYS_INLINE void InputGrad(
   }
 }
 
-// The four passes over units [u0, u1), as ISA clones; T picked by `bf16`. `channel` holds the
-// per-channel constants (scale, shift, ...) as float arrays.
+// The four passes over units [u0, u1), as ISA clones; T picked by `bf16`. The per-channel
+// constants (scale, shift, ...) come as float arrays of C.
 template <typename T>
 const T* As(const void* p) {
   return static_cast<const T*>(p);

@@ -50,13 +50,21 @@ at::Tensor BatchNormCast(const at::Tensor& x, BatchNorm& bn) {
                         /*cudnn_enabled=*/true);
 }
 
+// A BatchNorm with gamma and beta whose running statistics follow a fixed momentum: what
+// BatchNormReluTrain and BatchNormPerView reproduce of the module's own training forward.
+template <typename BatchNorm>
+bool HasAffineMomentumStats(const BatchNorm& bn) {
+  const auto& o = bn->options;
+  return o.affine() && o.track_running_stats() && o.momentum().has_value();
+}
+
 // Training BatchNorm, then ReLU where `relu`: one BatchNormReluTraining node where it applies,
 // with the module's running statistics and num_batches_tracked updated as its forward updates
 // them; otherwise the module, then relu_.
 template <typename BatchNorm>
 at::Tensor BatchNormReluTrain(const at::Tensor& y, BatchNorm& bn, bool relu = true) {
   const auto& o = bn->options;
-  if (bn->is_training() && o.affine() && o.track_running_stats() && o.momentum().has_value() &&
+  if (bn->is_training() && HasAffineMomentumStats(bn) &&
       BatchNormReluApplies(y, bn->weight, bn->bias, bn->running_mean, bn->running_var)) {
     {
       torch::NoGradGuard no_grad;
@@ -640,12 +648,8 @@ std::optional<DirectConv3dOptions> OnePlaneOptions(const at::Tensor& x,
 // narrow and cat cost a copy of every activation in the forward and, in the backward, V
 // zero-filled full-size gradients summed (feature net backward at 640x512, V = 3: BENCHMARKS.md
 // "Fused feature term"). The running statistics get the V updates one after another, as V calls
-// would make them, and num_batches_tracked counts V. Then the ReLU where `relu`.
-bool BatchNormPerViewApplies(const nn::BatchNorm2d& bn) {
-  const auto& o = bn->options;
-  return o.affine() && o.track_running_stats() && o.momentum().has_value();
-}
-
+// would make them, and num_batches_tracked counts V. Then the ReLU where `relu`. Needs
+// HasAffineMomentumStats.
 at::Tensor BatchNormPerView(const at::Tensor& y, nn::BatchNorm2d& bn, int64_t views, bool relu) {
   const int64_t g = y.size(0) / views, c = y.size(1), h = y.size(2), w = y.size(3);
   const auto grouped =
@@ -764,7 +768,7 @@ at::Tensor ConvBnReLU2dImpl::forward(const at::Tensor& x, int64_t views) {
     // The same kernel as BatchNormPerView's, so one view at a time and all at once agree.
     if (bn->is_training()) return BatchNormReluTrain(y, bn, relu_);
     out = normalise(y);
-  } else if (same && BatchNormPerViewApplies(bn)) {
+  } else if (same && HasAffineMomentumStats(bn)) {
     return BatchNormPerView(y, bn, views, relu_);
   } else {
     const int64_t group = x.size(0) / views;
